@@ -1,0 +1,21 @@
+"""CasADi symbolic high-order inverse dynamics of serial robots in projective geometric algebra.
+
+>>> import pga_casadi as pc
+>>> robot = pc.RobotModel.from_example_robot_data("panda")
+>>> f = pc.inverse_dynamics(robot, order=2)       # casadi.Function
+>>> tau, dtau, ddtau = f(q, dq, ddq, d3q, d4q)    # doctest: +SKIP
+"""
+
+from . import algebra
+from .dynamics import inverse_dynamics, inverse_dynamics_expressions
+from .kinematics import forward_kinematics
+from .model import RobotModel
+
+__version__ = "0.1.0"
+__all__ = [
+    "algebra",
+    "RobotModel",
+    "inverse_dynamics",
+    "inverse_dynamics_expressions",
+    "forward_kinematics",
+]

@@ -1,0 +1,341 @@
+"""Projective geometric algebra R(3,0,1) over CasADi types (SX, MX, DM) and numpy arrays.
+
+Storage (the paper's, Sect. 4.1):
+
+* line / bivector ``L``: 6-vector on ``[e23, e31, e12, e01, e02, e03]``. For a line with unit
+  direction ``d`` through a point ``r`` this is the Plücker vector ``[d; r x d]``; a twist
+  ``[w; v]`` and a wrench ``[f; n]`` (force, moment about the origin) have the same layout.
+* motor ``M``: 8-vector on ``[1, e23, e31, e12, e01, e02, e03, e0123]``.
+* plane ``p = a e1 + b e2 + c e3 + d e0``: 4-vector ``[a, b, c, d]`` (the plane ax+by+cz+d=0).
+* point: 4-vector ``[x, y, z, w]`` on ``[e032, e013, e021, e123]`` (Euclidean point: w = 1).
+
+Motion is ``X = M~ X0 M`` (eq. 41); note the reverse order of the ``M X M~`` of Klein, kingdon and
+ganja. With this convention ``exp(q/2 L)`` moves by +q about (or along) ``L`` (right hand rule).
+
+Every function is written once over casadi types: numpy input is turned into ``casadi.DM``, and
+the result has the casadi type of the input. Constants stay numeric so CasADi folds them.
+
+The closed forms below use the isomorphism of the even subalgebra with the dual quaternions:
+a motor is ``R + T I`` with ``R = s + a.B``, ``T = p - b.B`` (B = [e23, e31, e12],
+I = e0123 central, I^2 = 0) and ``(a.B)(c.B) = -a.c - (a x c).B``. They are tested against a
+generic 16-component geometric product (``tests/ga_reference.py``).
+"""
+
+from __future__ import annotations
+
+from typing import Union
+
+import casadi as ca
+import numpy as np
+
+Casadi = Union[ca.SX, ca.MX, ca.DM]
+ArrayLike = Union[Casadi, np.ndarray, list, tuple]
+
+LINE_SIZE = 6
+MOTOR_SIZE = 8
+PLANE_SIZE = 4
+POINT_SIZE = 4
+
+
+def as_casadi(x: ArrayLike, size: int, name: str = "argument") -> Casadi:
+    """Return ``x`` as a casadi column of ``size`` entries, or raise ``ValueError`` naming it."""
+    if not isinstance(x, (ca.SX, ca.MX, ca.DM)):
+        x = ca.DM(np.asarray(x, dtype=float).reshape(-1, 1))
+    if x.numel() != size:
+        raise ValueError(f"{name} must have {size} entries, got shape {x.shape}")
+    if x.shape != (size, 1):
+        x = ca.reshape(x, size, 1)
+    return x
+
+
+def _split_line(L: Casadi):
+    return L[0:3], L[3:6]
+
+
+def _split_motor(M: Casadi):
+    return M[0], M[1:4], M[4:7], M[7]
+
+
+def _motor(s, a, b, p) -> Casadi:
+    return ca.vertcat(s, a, b, p)
+
+
+# --- motors -----------------------------------------------------------------------------------
+
+
+def reverse(M: ArrayLike) -> Casadi:
+    """Reverse ``M~`` of a motor (eq. 28): bivector part negated, scalar and e0123 kept."""
+    M = as_casadi(M, MOTOR_SIZE, "motor")
+    s, a, b, p = _split_motor(M)
+    return _motor(s, -a, -b, p)
+
+
+def motor_product(M1: ArrayLike, M2: ArrayLike) -> Casadi:
+    """Geometric product ``M1 M2`` of two motors (even multivectors), 48 multiplications.
+
+    With ``M = R + T I``: ``M1 M2 = R1 R2 + (R1 T2 + T1 R2) I``, each product a quaternion-like
+    product ``(s, a)(t, c) = (s t - a.c, s c + t a - a x c)`` in the basis B = [e23, e31, e12].
+    """
+    M1 = as_casadi(M1, MOTOR_SIZE, "first motor")
+    M2 = as_casadi(M2, MOTOR_SIZE, "second motor")
+    s1, a1, b1, p1 = _split_motor(M1)
+    s2, a2, b2, p2 = _split_motor(M2)
+    s = s1 * s2 - ca.dot(a1, a2)
+    a = s1 * a2 + s2 * a1 - ca.cross(a1, a2)
+    p = s1 * p2 + p1 * s2 + ca.dot(a1, b2) + ca.dot(b1, a2)
+    b = s1 * b2 + s2 * b1 - p2 * a1 - p1 * a2 - ca.cross(a1, b2) - ca.cross(b1, a2)
+    return _motor(s, a, b, p)
+
+
+def motor_rotation_translation(M: ArrayLike):
+    """Rotation matrix ``R`` and translation ``t`` of the rigid motion ``X -> M~ X M``.
+
+    A point ``x`` is moved to ``R x + t``; a line ``[d; m]`` to ``[R d; R m + t x R d]``.
+    ``R`` is the rotation of the unit quaternion ``(s, a)`` and ``t = 2 (s b + p a + a x b)``.
+    ``M`` must be normalised (``M~ M = 1``, i.e. ``s^2 + a.a = 1`` and ``s p = a.b``).
+    """
+    M = as_casadi(M, MOTOR_SIZE, "motor")
+    s, a, b, p = _split_motor(M)
+    ax, ay, az = a[0], a[1], a[2]
+    # R = (s^2 - a.a) I + 2 a a^T + 2 s [a]x
+    xx, yy, zz = ax * ax, ay * ay, az * az
+    xy, xz, yz = ax * ay, ax * az, ay * az
+    sx, sy, sz = s * ax, s * ay, s * az
+    R = ca.vertcat(
+        ca.horzcat(1 - 2 * (yy + zz), 2 * (xy - sz), 2 * (xz + sy)),
+        ca.horzcat(2 * (xy + sz), 1 - 2 * (xx + zz), 2 * (yz - sx)),
+        ca.horzcat(2 * (xz - sy), 2 * (yz + sx), 1 - 2 * (xx + yy)),
+    )
+    t = 2 * (s * b + p * a + ca.cross(a, b))
+    return R, t
+
+
+def sandwich(M: ArrayLike, L: ArrayLike) -> Casadi:
+    """Rigid motion of a line (or twist, wrench) ``M~ L M`` (eq. 41, 43), as ``[R d; R m + t x R d]``.
+
+    This is the 6x6 adjoint of screw theory applied to ``L``; for several lines moved by one
+    motor, ``casadi.cse`` shares ``R`` and ``t``.
+    """
+    L = as_casadi(L, LINE_SIZE, "line")
+    R, t = motor_rotation_translation(M)
+    d, m = _split_line(L)
+    Rd = ca.mtimes(R, d)
+    return ca.vertcat(Rd, ca.mtimes(R, m) + ca.cross(t, Rd))
+
+
+def sandwich_point(M: ArrayLike, P: ArrayLike) -> Casadi:
+    """Rigid motion ``M~ P M`` of a point ``[x, y, z, w]``: ``[R x + w t; w]``."""
+    P = as_casadi(P, POINT_SIZE, "point")
+    R, t = motor_rotation_translation(M)
+    return ca.vertcat(ca.mtimes(R, P[0:3]) + P[3] * t, P[3])
+
+
+# --- bivectors --------------------------------------------------------------------------------
+
+
+def bracket(X: ArrayLike, V: ArrayLike) -> Casadi:
+    """Commutator (Lie bracket) ``[X, V] = (X V - V X)/2`` of two bivectors (eq. 48), 18 mult.
+
+    With ``X = [x; y]`` and ``V = [w; v]``: ``[X, V] = [w x x; w x y + v x x]``, the screw-theory
+    ``ad_V X``; so a line attached to a body of twist ``V`` moves as ``dX/dt = [X, V]`` (eq. 46).
+    """
+    X = as_casadi(X, LINE_SIZE, "first bivector")
+    V = as_casadi(V, LINE_SIZE, "second bivector")
+    x, y = _split_line(X)
+    w, v = _split_line(V)
+    return ca.vertcat(ca.cross(w, x), ca.cross(w, y) + ca.cross(v, x))
+
+
+def pairing(L: ArrayLike, w: ArrayLike) -> Casadi:
+    """Joint torque or force ``tau = L * w = Delta(w ^ L)`` (eq. 95, 96).
+
+    The power pairing of a line (joint axis, twist) with a wrench: ``f . m_L + n . d_L`` for
+    ``L = [d_L; m_L]`` and ``w = [f; n]``.
+    """
+    L = as_casadi(L, LINE_SIZE, "line")
+    w = as_casadi(w, LINE_SIZE, "wrench")
+    return ca.dot(w[0:3], L[3:6]) + ca.dot(w[3:6], L[0:3])
+
+
+def dual_line(L: ArrayLike) -> Casadi:
+    """Poincaré dual ``J(L)`` of a bivector (eq. 19): ``e23 <-> e01, e31 <-> e02, e12 <-> e03``.
+
+    In this basis J is a swap of the two halves; on planes and points it keeps the coordinates
+    (``J(e1) = e032, J(e2) = e013, J(e3) = e021, J(e0) = e123``), so a plane's 4 coefficients
+    read as a point's and back.
+    """
+    L = as_casadi(L, LINE_SIZE, "line")
+    return ca.vertcat(L[3:6], L[0:3])
+
+
+def joint_motor(q, L: ArrayLike, prismatic: bool = False) -> Casadi:
+    """Joint motor ``exp(q/2 L)`` (eq. 33, 40), closed form without branch.
+
+    Revolute (``L`` a unit line, ``L^2 = -1``): ``cos(q/2) + sin(q/2) L``.
+    Prismatic (``L`` an ideal line ``[0; u]``, ``|u| = 1``): ``1 + (q/2) L``.
+    """
+    L = as_casadi(L, LINE_SIZE, "joint line")
+    if prismatic:
+        return ca.vertcat(1, (q / 2) * L, 0)
+    return ca.vertcat(ca.cos(q / 2), ca.sin(q / 2) * L, 0)
+
+
+# Taylor coefficients in x = theta^2 of sin(t)/t and (t cos t - sin t)/t^3 (both even in t).
+_SINC_SERIES = [(-1) ** k / float(np.prod(np.arange(1, 2 * k + 2))) for k in range(10)]
+_G_SERIES = [(-1) ** (k + 1) * 2 * (k + 1) / float(np.prod(np.arange(1, 2 * k + 4))) for k in range(10)]
+_SERIES_BOUND = 0.25  # use the series for theta^2 below this; both forms agree to ~1e-16 there
+
+
+def _even_function(x, series, exact):
+    """Evaluate f(theta) for x = theta^2, smooth at 0: series below the bound, exact above.
+
+    Both branches are finite everywhere (the exact one sees x clipped to the bound), so every
+    derivative of the result is right, including at theta = 0.
+    """
+    taylor = 0
+    for c in reversed(series):
+        taylor = taylor * x + c
+    xs = ca.fmax(x, _SERIES_BOUND)
+    return ca.if_else(x < _SERIES_BOUND, taylor, exact(xs))
+
+
+def _sinc(x):
+    return _even_function(x, _SINC_SERIES, lambda xs: ca.sin(ca.sqrt(xs)) / ca.sqrt(xs))
+
+
+def _g(x):
+    def exact(xs):
+        t = ca.sqrt(xs)
+        return (t * ca.cos(t) - ca.sin(t)) / (xs * t)
+
+    return _even_function(x, _G_SERIES, exact)
+
+
+def exp_bivector(B: ArrayLike) -> Casadi:
+    """Exponential ``exp(B)`` of a general bivector (screw) ``B = [a; b]`` (eq. 32, 38).
+
+    With ``theta = |a|`` and ``h = a.b`` (dual angle ``theta - eps h/theta``):
+    ``exp(B) = [cos theta, sinc(theta) a, sinc(theta) b + h g(theta) a, h sinc(theta)]``,
+    ``g(theta) = (theta cos theta - sin theta)/theta^3``. Smooth at theta = 0 (Taylor-safe), so
+    ``exp(q/2 L)`` of a unit line reduces to :func:`joint_motor` and a pure translation to
+    ``1 + b``.
+    """
+    B = as_casadi(B, LINE_SIZE, "bivector")
+    a, b = _split_line(B)
+    x = ca.dot(a, a)
+    h = ca.dot(a, b)
+    sinc = _sinc(x)
+    cos = ca.cos(ca.sqrt(ca.fmax(x, 0)))  # cos is even and smooth in sqrt(x); see _even_function
+    cos = ca.if_else(x < _SERIES_BOUND, _cos_series(x), cos)
+    return _motor(cos, sinc * a, sinc * b + h * _g(x) * a, h * sinc)
+
+
+_COS_SERIES = [(-1) ** k / float(np.prod(np.arange(1, 2 * k + 1))) for k in range(10)]
+
+
+def _cos_series(x):
+    out = 0
+    for c in reversed(_COS_SERIES):
+        out = out * x + c
+    return out
+
+
+# --- planes, points: meet and join ------------------------------------------------------------
+
+
+def meet_planes(p1: ArrayLike, p2: ArrayLike) -> Casadi:
+    """Meet ``p1 ^ p2`` of two planes: their line of intersection (eq. 5, 6).
+
+    With ``p = [n; d]``: ``[n1 x n2; d1 n2 - d2 n1]`` (an ideal line if the planes are parallel).
+    """
+    p1 = as_casadi(p1, PLANE_SIZE, "first plane")
+    p2 = as_casadi(p2, PLANE_SIZE, "second plane")
+    n1, d1, n2, d2 = p1[0:3], p1[3], p2[0:3], p2[3]
+    return ca.vertcat(ca.cross(n1, n2), d1 * n2 - d2 * n1)
+
+
+def meet_line_plane(L: ArrayLike, p: ArrayLike) -> Casadi:
+    """Meet ``L ^ p`` of a line and a plane: their point of intersection.
+
+    With ``L = [a; b]``, ``p = [n; d]``: ``[n x b - d a; a . n]`` (ideal point if parallel).
+    """
+    L = as_casadi(L, LINE_SIZE, "line")
+    p = as_casadi(p, PLANE_SIZE, "plane")
+    a, b = _split_line(L)
+    n, d = p[0:3], p[3]
+    return ca.vertcat(ca.cross(n, b) - d * a, ca.dot(a, n))
+
+
+def meet_planes3(p1: ArrayLike, p2: ArrayLike, p3: ArrayLike) -> Casadi:
+    """Meet ``p1 ^ p2 ^ p3`` of three planes: their common point (eq. 7-8)."""
+    return meet_line_plane(meet_planes(p1, p2), p3)
+
+
+def join_points(P1: ArrayLike, P2: ArrayLike) -> Casadi:
+    """Join ``P1 v P2 = J(J(P1) ^ J(P2))`` of two points (eq. 64): the line through both.
+
+    For Euclidean points the result is ``[P2 - P1; P1 x P2]``: direction from P1 to P2.
+    """
+    P1 = as_casadi(P1, POINT_SIZE, "first point")
+    P2 = as_casadi(P2, POINT_SIZE, "second point")
+    return dual_line(meet_planes(P1, P2))  # J keeps plane/point coordinates
+
+
+def join_line_point(L: ArrayLike, P: ArrayLike) -> Casadi:
+    """Join ``L v P = J(J(L) ^ J(P))`` of a line and a point: the plane containing both."""
+    L = as_casadi(L, LINE_SIZE, "line")
+    P = as_casadi(P, POINT_SIZE, "point")
+    return meet_line_plane(dual_line(L), P)
+
+
+def join_points3(P1: ArrayLike, P2: ArrayLike, P3: ArrayLike) -> Casadi:
+    """Join ``P1 v P2 v P3`` of three points: the plane through them."""
+    return join_line_point(join_points(P1, P2), P3)
+
+
+# --- conversions ------------------------------------------------------------------------------
+
+
+def motor_from_rotation_translation(R, t) -> np.ndarray:
+    """Numeric motor ``M`` with ``X -> M~ X M`` the motion ``x -> R x + t`` (inverse of
+    :func:`motor_rotation_translation`), for building models from frames."""
+    R = np.asarray(R, dtype=float).reshape(3, 3)
+    t = np.asarray(t, dtype=float).reshape(3)
+    s, a = _quaternion_from_matrix(R)
+    # Solves t = 2 (s b + p a + a x b) together with the motor constraint s p = a . b.
+    b = 0.5 * (s * t + np.cross(t, a))
+    p = 0.5 * float(a @ t)
+    return np.concatenate([[s], a, b, [p]])
+
+
+def _quaternion_from_matrix(R: np.ndarray):
+    """Unit quaternion (s, a) with R = (s^2 - a.a) I + 2 a a^T + 2 s [a]x (Shepperd's method)."""
+    tr = np.trace(R)
+    cands = [tr, R[0, 0], R[1, 1], R[2, 2]]
+    k = int(np.argmax(cands))
+    if k == 0:
+        s = 0.5 * np.sqrt(1.0 + tr)
+        a = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (4 * s)
+    else:
+        i = k - 1
+        j, m = (i + 1) % 3, (i + 2) % 3
+        ai = 0.5 * np.sqrt(max(1.0 + R[i, i] - R[j, j] - R[m, m], 0.0))
+        s = (R[m, j] - R[j, m]) / (4 * ai)
+        a = np.zeros(3)
+        a[i] = ai
+        a[j] = (R[j, i] + R[i, j]) / (4 * ai)
+        a[m] = (R[m, i] + R[i, m]) / (4 * ai)
+    if s < 0:
+        s, a = -s, -a
+    return s, a
+
+
+def line_from_point_direction(point, direction) -> np.ndarray:
+    """Numeric unit line ``[d; r x d]`` through ``point`` with direction ``direction``."""
+    d = np.asarray(direction, dtype=float).reshape(3)
+    nrm = np.linalg.norm(d)
+    if nrm == 0:
+        raise ValueError("direction of a line must not be zero")
+    d = d / nrm
+    r = np.asarray(point, dtype=float).reshape(3)
+    return np.concatenate([d, np.cross(r, d)])

@@ -1,0 +1,173 @@
+"""High-order inverse dynamics: tau and its time derivatives by O(n) recursions (Algorithm 2).
+
+Two exact formulations of the same map, both closed-form recursions of Lie brackets and
+sandwiches generalised to any derivative order by the Leibniz rule (``kinematics.transport``):
+
+``"local"`` (default)
+    Every quantity is kept in the body frame of its link (as Featherstone's and Pinocchio's
+    RNEA do), so the frame change from link i-1 to link i is a constant motor followed by the
+    joint motor ``exp(-q_i/2 A_i)`` about the constant body-frame joint line ``A_i``: its
+    sandwiches and brackets touch the few non-zero entries of ``A_i`` only, and the constant
+    parts fold. Forward: ``V_i^b = T_i(V_{i-1}^b) + q_i' A_i`` with derivatives by
+    ``transport`` (rate ``q_i' A_i'``); backward: body Newton-Euler
+    ``f^b = N^b V^b' + [N^b V^b, V^b]`` (eq. 73-81 moved to the body frame) differentiated by
+    Leibniz, ``w_i = f_i + T_{i+1}^{-1}(w_{i+1})`` and ``tau_i = A_i * w_i`` (eq. 95, 96).
+    The derivation is in ``docs/theory.md``.
+
+``"paper"``
+    The paper's Algorithms 1 and 2 as written: Algorithm 1 in the base frame, each link's
+    twists moved to its body frame (eq. 74-77), momenta there (eq. 78-80), their derivatives
+    moved back to the base frame (eq. 81-83), wrenches summed in the base frame (eq. 90-92) and
+    ``tau^(j) = sum C(j,m) L_i^(m) * w_i^(j-m)`` (eq. 96-98).
+
+Gravity is a base acceleration ``[0; -g]`` (the standard RNEA trick): the recursions then
+describe the motion seen from a frame falling freely, which by Galilean invariance has the same
+joint torques and the same time derivatives of them.
+"""
+
+from __future__ import annotations
+
+from math import comb
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from . import algebra
+from .kinematics import INPUT_NAMES, derivative_names, forward_recursion, joint_twist, transport
+from .model import RobotModel
+
+FORMULATIONS = ("local", "paper")
+
+
+def _adjoint(motor) -> ca.DM:
+    """Numeric 6x6 matrix of ``X -> M~ X M`` (sparse, for CasADi to skip the zeros)."""
+    cols = [np.array(algebra.sandwich(motor, e)).reshape(6) for e in np.eye(6)]
+    mat = np.column_stack(cols)
+    mat[np.abs(mat) < 1e-13] = 0.0
+    return ca.sparsify(ca.DM(mat))
+
+
+def _newton_euler(inertia: ca.DM, Vb: Sequence, order: int) -> list:
+    """Body wrench ``f^b = N V' + [N V, V]`` and its derivatives 0..order (Leibniz rule).
+
+    ``Vb[m]`` is the m-th time derivative of the body twist (m = 0..order+1), the gravity
+    trick's base acceleration included.
+    """
+    P = [ca.mtimes(inertia, V) for V in Vb]  # momenta and their derivatives (eq. 73, 78-80)
+    return [
+        P[j + 1] + sum(comb(j, m) * algebra.bracket(P[m], Vb[j - m]) for m in range(j + 1))
+        for j in range(order + 1)
+    ]
+
+
+def _check_order(order) -> int:
+    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 0:
+        raise ValueError(f"order must be a non-negative integer, got {order!r}")
+    if order + 3 > len(INPUT_NAMES):
+        raise ValueError(f"order {order} is above the largest supported, {len(INPUT_NAMES) - 3}")
+    return int(order)
+
+
+def _base_acceleration(robot: RobotModel) -> np.ndarray:
+    return np.concatenate([np.zeros(3), -robot.gravity])
+
+
+def _local(robot: RobotModel, qd: Sequence, order: int) -> list:
+    n, K = robot.n, order + 1
+    A = robot.body_lines()
+    C = robot.parent_motors()
+    to_child = [_adjoint(algebra.reverse(C[i])) for i in range(n)]  # X -> C X C~
+    to_parent = [_adjoint(C[i]) for i in range(n)]  # X -> C~ X C
+    A_parent = [np.array(to_parent[i] @ ca.DM(A[i])).reshape(6) for i in range(n)]
+    lines = [ca.DM(A[i]) for i in range(n)]
+    N = [ca.sparsify(ca.DM(robot.inertias[i])) for i in range(n)]
+    q = [[qd[j][i] for j in range(K + 2)] for i in range(n)]
+
+    zero = ca.DM.zeros(6, 1)
+    V_prev = [zero] * (K + 1)
+    V_prev[1] = ca.DM(_base_acceleration(robot))
+    Vb = []
+    for i in range(n):
+        prismatic = robot.is_prismatic(i)
+        D = transport(V_prev, joint_twist(q[i], A_parent[i], K), K)
+        rotate = algebra.joint_motor(-q[i][0], A[i], prismatic)  # exp(-q/2 A)
+        V = [algebra.sandwich(rotate, ca.mtimes(to_child[i], D[r])) + q[i][r + 1] * lines[i]
+             for r in range(K + 1)]
+        Vb.append(V)
+        V_prev = V
+
+    tau = [[None] * n for _ in range(order + 1)]
+    child = [zero] * (order + 1)
+    for i in reversed(range(n)):
+        f = _newton_euler(N[i], Vb[i], order)
+        w = [f[j] + child[j] for j in range(order + 1)]
+        for j in range(order + 1):
+            tau[j][i] = algebra.pairing(lines[i], w[j])
+        if i > 0:
+            D = transport(w, joint_twist(q[i], -A[i], order), order)
+            rotate = algebra.joint_motor(q[i][0], A[i], robot.is_prismatic(i))
+            child = [ca.mtimes(to_parent[i], algebra.sandwich(rotate, D[r])) for r in range(order + 1)]
+    return [ca.vertcat(*t) for t in tau]
+
+
+def _paper(robot: RobotModel, qd: Sequence, order: int) -> list:
+    n, K = robot.n, order + 1
+    _, body_motors, lines, twists = forward_recursion(robot, qd, K, _base_acceleration(robot))
+    N = [ca.sparsify(ca.DM(robot.inertias[i])) for i in range(n)]
+    tau = [[None] * n for _ in range(order + 1)]
+    w_next = [ca.DM.zeros(6, 1)] * (order + 1)
+    for i in reversed(range(n)):
+        MN, V = body_motors[i], twists[i]
+        to_body = algebra.reverse(MN)  # X^b = M^N X M^N~ (eq. 74)
+        Vb = [algebra.sandwich(to_body, D) for D in transport(V, V, K)]  # eq. 74-77
+        fb = _newton_euler(N[i], Vb, order)
+        f = [algebra.sandwich(MN, D) for D in transport(fb, [-x for x in Vb], order)]  # eq. 81-83
+        w = [f[j] + w_next[j] for j in range(order + 1)]  # eq. 90-92
+        for j in range(order + 1):  # eq. 96-98
+            tau[j][i] = sum(comb(j, m) * algebra.pairing(lines[i][m], w[j - m]) for m in range(j + 1))
+        w_next = w
+    return [ca.vertcat(*t) for t in tau]
+
+
+def inverse_dynamics_expressions(
+    robot: RobotModel, qd: Sequence, order: int = 2, formulation: str = "local"
+) -> list:
+    """Symbolic ``[tau, tau', ..., tau^(order)]`` for given derivatives ``qd[0..order+2]`` of q
+    (casadi column vectors of length n, SX or MX)."""
+    order = _check_order(order)
+    if formulation not in FORMULATIONS:
+        raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
+    if len(qd) != order + 3:
+        raise ValueError(f"order {order} needs q and {order + 2} derivatives, got {len(qd)} inputs")
+    for j, x in enumerate(qd):
+        if x.numel() != robot.n:
+            raise ValueError(f"{INPUT_NAMES[j]} must have {robot.n} entries, got shape {x.shape}")
+    build = _local if formulation == "local" else _paper
+    return build(robot, qd, order)
+
+
+def inverse_dynamics(
+    robot: RobotModel, order: int = 2, formulation: str = "local", cse: bool = True
+) -> ca.Function:
+    """The inverse dynamics and its first ``order`` time derivatives as a ``casadi.Function``.
+
+    Inputs ``q, dq, ddq, d3q, ...`` (q and its first ``order + 2`` time derivatives), outputs
+    ``tau, dtau, ddtau, d3tau, ...`` (``order + 1`` of them), all n-vectors (radians, metres,
+    newton metres, newtons and their time derivatives). Order 0 is plain inverse dynamics
+    ``tau(q, dq, ddq)``. The expression graph is built once in SX and simplified by
+    ``casadi.cse``; call the Function with numbers, SX or MX, or export it as C.
+
+    Example::
+
+        f = inverse_dynamics(RobotModel.from_example_robot_data("panda"), order=2)
+        tau, dtau, ddtau = f(q, dq, ddq, d3q, d4q)
+    """
+    order = _check_order(order)
+    qd = [ca.SX.sym(INPUT_NAMES[j], robot.n) for j in range(order + 3)]
+    out = inverse_dynamics_expressions(robot, qd, order, formulation)
+    if cse:
+        out = ca.cse(out)
+    return ca.Function(
+        "inverse_dynamics", qd, out, INPUT_NAMES[: order + 3], derivative_names("tau", order + 1)
+    )

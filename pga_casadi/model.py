@@ -1,0 +1,422 @@
+"""The serial robot in PGA terms: joint lines, home motors, body inertias, gravity.
+
+A :class:`RobotModel` holds, for joints ``i = 1..n`` of a serial chain (base -> tip):
+
+* ``lines[i]``: the joint line ``L_i^0`` in the base frame at the zero configuration (paper
+  Sect. 3.1): a unit line ``[d; r x d]`` for a revolute joint, an ideal line ``[0; u]`` (the
+  translation direction) for a prismatic joint;
+* ``home_motors[i]``: ``M_i^0``, the motor whose motion ``X -> M~ X M`` takes coordinates in the
+  body frame of link i to the base frame at the zero configuration (so body coordinates are
+  ``X^b = M_i^0 X M_i^0~``, Algorithm 1 line 4); the body frame is where the inertia is given;
+* ``inertias[i]``: the 6x6 general inertia ``N_i^b`` of eq. (68) in that body frame, mapping a
+  twist ``[w; v]`` to the momentum ``[p; h]`` (linear momentum, angular momentum about the
+  body origin);
+* ``gravity``: the gravity vector in the base frame.
+
+Everything is numeric (numpy); the symbolic recursions read it as constants so CasADi folds them.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from typing import Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+from . import algebra
+
+# Pinocchio joint models we represent, by shortname: (kind, axis or None for "unaligned").
+_PIN_JOINTS = {
+    "JointModelRX": ("revolute", (1.0, 0.0, 0.0)),
+    "JointModelRY": ("revolute", (0.0, 1.0, 0.0)),
+    "JointModelRZ": ("revolute", (0.0, 0.0, 1.0)),
+    "JointModelRevoluteUnaligned": ("revolute", None),
+    "JointModelRUBX": ("revolute", (1.0, 0.0, 0.0)),
+    "JointModelRUBY": ("revolute", (0.0, 1.0, 0.0)),
+    "JointModelRUBZ": ("revolute", (0.0, 0.0, 1.0)),
+    "JointModelRevoluteUnboundedUnaligned": ("revolute", None),
+    "JointModelPX": ("prismatic", (1.0, 0.0, 0.0)),
+    "JointModelPY": ("prismatic", (0.0, 1.0, 0.0)),
+    "JointModelPZ": ("prismatic", (0.0, 0.0, 1.0)),
+    "JointModelPrismaticUnaligned": ("prismatic", None),
+}
+
+_LOCK_HINT = (
+    "lock it with locked_joints=(...) or pass a reduced model "
+    "(pinocchio.buildReducedModel); only revolute and prismatic joints of a serial chain are "
+    "supported"
+)
+
+# Default locked joints of example-robot-data robots (the grippers of the arms).
+_DEFAULT_LOCKED = {
+    "panda": ("panda_finger_joint1", "panda_finger_joint2"),
+    "panda_collision": ("panda_finger_joint1", "panda_finger_joint2"),
+}
+
+# Constants this close to 0 or +-1 are snapped, so that CasADi sees exact zeros and ones
+# (cos(pi/2) = 6e-17 would otherwise cost a multiplication in every expression it touches).
+_SNAP = 1e-13
+
+
+def snap(x: np.ndarray) -> np.ndarray:
+    """Round entries within 1e-13 of 0, 1 or -1 to exactly that value."""
+    x = np.array(x, dtype=float)
+    for target in (0.0, 1.0, -1.0):
+        x[np.abs(x - target) < _SNAP] = target
+    return x
+
+
+def spatial_inertia(mass: float, com, inertia_com) -> np.ndarray:
+    """General inertia ``N`` of eq. (68) from mass, centre of mass ``c`` and the 3x3 inertia
+    about the centre of mass (all in the body frame).
+
+    ``N = [[m [c]^T, m I3], [J_O, m [c]]]`` with ``J_O = I_c + m [c]^T [c]`` the inertia about
+    the body origin: ``N [w; v] = [m (v - c x w); J_O w + m c x v]``.
+    """
+    c = np.asarray(com, dtype=float).reshape(3)
+    Ic = np.asarray(inertia_com, dtype=float).reshape(3, 3)
+    if mass < 0:
+        raise ValueError(f"mass must be non-negative, got {mass}")
+    cx = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
+    J0 = Ic + mass * cx.T @ cx
+    return np.block([[mass * cx.T, mass * np.eye(3)], [J0, mass * cx]])
+
+
+def _se3_matrix(R, t) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(t).reshape(3)
+    return T
+
+
+def _motor_of(T: np.ndarray) -> np.ndarray:
+    return snap(algebra.motor_from_rotation_translation(T[:3, :3], T[:3, 3]))
+
+
+def _numeric(x) -> np.ndarray:
+    return np.array(x, dtype=float).reshape(-1)
+
+
+@dataclass
+class RobotModel:
+    """Serial robot with revolute and prismatic joints (see the module docstring).
+
+    Build it with :meth:`from_urdf`, :meth:`from_pinocchio`, :meth:`from_example_robot_data`,
+    :meth:`from_dh`, or directly from the PGA data.
+    """
+
+    joint_names: list
+    joint_types: list  # "revolute" or "prismatic"
+    lines: np.ndarray  # (n, 6) L_i^0
+    home_motors: np.ndarray  # (n, 8) M_i^0
+    inertias: np.ndarray  # (n, 6, 6) N_i^b
+    gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
+    lower: Optional[np.ndarray] = None  # position limits (rad or m), or None
+    upper: Optional[np.ndarray] = None
+    velocity_limit: Optional[np.ndarray] = None
+    effort_limit: Optional[np.ndarray] = None
+    name: str = "robot"
+    pinocchio_model: object = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        n = len(self.joint_names)
+        self.joint_names = list(self.joint_names)
+        self.joint_types = list(self.joint_types)
+        self.lines = snap(np.asarray(self.lines, dtype=float).reshape(n, 6))
+        self.home_motors = snap(np.asarray(self.home_motors, dtype=float).reshape(n, 8))
+        self.inertias = np.asarray(self.inertias, dtype=float).reshape(n, 6, 6)
+        self.gravity = _numeric(self.gravity)
+        if n == 0:
+            raise ValueError("a robot needs at least one joint")
+        if len(self.joint_types) != n:
+            raise ValueError(f"joint_types has {len(self.joint_types)} entries for {n} joints")
+        if self.gravity.shape != (3,):
+            raise ValueError(f"gravity must be a 3-vector, got {self.gravity.shape}")
+        for i, (name, kind) in enumerate(zip(self.joint_names, self.joint_types)):
+            if kind not in ("revolute", "prismatic"):
+                raise ValueError(f"joint '{name}' has type '{kind}'; use 'revolute' or 'prismatic'")
+            d, m = self.lines[i, :3], self.lines[i, 3:]
+            if kind == "revolute" and not (
+                abs(np.linalg.norm(d) - 1) < 1e-9 and abs(d @ m) < 1e-9
+            ):
+                raise ValueError(f"line of revolute joint '{name}' is not a unit line: {self.lines[i]}")
+            if kind == "prismatic" and not (
+                np.linalg.norm(d) < 1e-12 and abs(np.linalg.norm(m) - 1) < 1e-9
+            ):
+                raise ValueError(
+                    f"line of prismatic joint '{name}' must be an ideal line [0; u], |u| = 1: "
+                    f"{self.lines[i]}"
+                )
+        for name in ("lower", "upper", "velocity_limit", "effort_limit"):
+            value = getattr(self, name)
+            if value is not None:
+                value = _numeric(value)
+                if value.shape != (n,):
+                    raise ValueError(f"{name} must have {n} entries, got {value.shape}")
+                setattr(self, name, value)
+
+    # --- sizes and derived constants ----------------------------------------------------------
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return len(self.joint_names)
+
+    def is_prismatic(self, i: int) -> bool:
+        return self.joint_types[i] == "prismatic"
+
+    def body_lines(self) -> np.ndarray:
+        """Joint lines in their own body frames, ``A_i = M_i^0 L_i^0 M_i^0~`` (constant)."""
+        return np.array(
+            [
+                snap(_dm(algebra.sandwich(algebra.reverse(self.home_motors[i]), self.lines[i])))
+                for i in range(self.n)
+            ]
+        )
+
+    def parent_motors(self) -> np.ndarray:
+        """``C_i = M_i^0 M_{i-1}^0~``: body i-1 coordinates to body i coordinates at q = 0
+        (``X^(i) = C_i X^(i-1) C_i~``; body 0 is the base)."""
+        out = []
+        prev = np.array([1.0, 0, 0, 0, 0, 0, 0, 0])
+        for i in range(self.n):
+            out.append(snap(_dm(algebra.motor_product(self.home_motors[i], algebra.reverse(prev)))))
+            prev = self.home_motors[i]
+        return np.array(out)
+
+    def pinocchio_configuration(self, q) -> np.ndarray:
+        """Pinocchio configuration vector of the joint positions ``q`` (angles for continuous
+        joints become (cos, sin)); requires a model built from Pinocchio."""
+        model = self._require_pinocchio()
+        q = _numeric(q)
+        if q.shape != (self.n,):
+            raise ValueError(f"q must have {self.n} entries, got {q.shape}")
+        out = np.zeros(model.nq)
+        for i in range(self.n):
+            joint = model.joints[i + 1]
+            if joint.nq == 2:
+                out[joint.idx_q : joint.idx_q + 2] = (math.cos(q[i]), math.sin(q[i]))
+            else:
+                out[joint.idx_q] = q[i]
+        return out
+
+    def _require_pinocchio(self):
+        if self.pinocchio_model is None:
+            raise ValueError(f"robot '{self.name}' was not built from a Pinocchio model")
+        return self.pinocchio_model
+
+    def summary(self) -> str:
+        """A table of the joints: name, type, L_i^0, mass."""
+        rows = [f"robot '{self.name}', {self.n} joints, gravity {self.gravity.tolist()}"]
+        for i in range(self.n):
+            L = " ".join(f"{v:+.4f}" for v in self.lines[i])
+            rows.append(
+                f"{i + 1:3d} {self.joint_names[i]:28s} {self.joint_types[i]:9s} "
+                f"L0 = [{L}]  m = {self.inertias[i][0, 3]:.4f} kg"
+            )
+        return "\n".join(rows)
+
+    # --- constructors -------------------------------------------------------------------------
+
+    @classmethod
+    def from_pinocchio(cls, model, gravity=None, name: Optional[str] = None) -> "RobotModel":
+        """From a ``pinocchio.Model`` of a serial chain of revolute/prismatic joints.
+
+        Continuous joints (Pinocchio's (cos, sin) representation, nq = 2) are one angle here.
+        Fixed joints are already merged by Pinocchio; lock others with
+        ``pinocchio.buildReducedModel`` or use :meth:`from_urdf` with ``locked_joints``.
+        The body frame of each link is its joint frame, where Pinocchio gives the inertia.
+        """
+        names, kinds, lines, motors, inertias = [], [], [], [], []
+        lower, upper, vel, eff = [], [], [], []
+        placement = np.eye(4)
+        for j in range(1, model.njoints):
+            joint = model.joints[j]
+            jname = model.names[j]
+            short = joint.shortname()
+            if short not in _PIN_JOINTS:
+                raise ValueError(f"joint '{jname}' has unsupported type {short}; {_LOCK_HINT}")
+            if model.parents[j] != j - 1:
+                raise ValueError(
+                    f"joint '{jname}' hangs from joint '{model.names[model.parents[j]]}', not from "
+                    f"the previous joint: the model is a tree, not a serial chain; {_LOCK_HINT}"
+                )
+            kind, axis = _PIN_JOINTS[short]
+            if axis is None:
+                axis = np.asarray(joint.extract().axis, dtype=float).reshape(3)
+            axis = np.asarray(axis) / np.linalg.norm(axis)
+            M = model.jointPlacements[j]
+            placement = placement @ _se3_matrix(M.rotation, M.translation)
+            R, t = placement[:3, :3], placement[:3, 3]
+            direction = R @ axis
+            if kind == "revolute":
+                line = algebra.line_from_point_direction(t, direction)
+            else:
+                line = np.concatenate([np.zeros(3), direction])
+            inertia = model.inertias[j]
+            names.append(jname)
+            kinds.append(kind)
+            lines.append(line)
+            motors.append(_motor_of(placement))
+            inertias.append(spatial_inertia(inertia.mass, inertia.lever, inertia.inertia))
+            if joint.nq == 2:
+                lower.append(-np.inf)
+                upper.append(np.inf)
+            else:
+                lower.append(model.lowerPositionLimit[joint.idx_q])
+                upper.append(model.upperPositionLimit[joint.idx_q])
+            vel.append(model.velocityLimit[joint.idx_v])
+            eff.append(model.effortLimit[joint.idx_v])
+        if not names:
+            raise ValueError("the Pinocchio model has no joints")
+        g = np.asarray(model.gravity.linear).copy() if gravity is None else gravity
+        return cls(
+            names, kinds, lines, motors, inertias, gravity=g, lower=lower, upper=upper,
+            velocity_limit=vel, effort_limit=eff, name=name or model.name or "robot",
+            pinocchio_model=model,
+        )
+
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str,
+        locked_joints: Union[Sequence[str], Mapping[str, float]] = (),
+        gravity=(0.0, 0.0, -9.81),
+    ) -> "RobotModel":
+        """From a URDF file. Fixed joints merge into their parent body (Pinocchio does this);
+        ``locked_joints`` (names, or a mapping name -> position) are fixed too, at 0 or the given
+        position. Floating, planar and mimic joints must be locked."""
+        import pinocchio as pin
+
+        try:
+            tree = ET.parse(path)
+        except (OSError, ET.ParseError) as exc:
+            raise ValueError(f"cannot read URDF '{path}': {exc}") from exc
+        locked = _locked_mapping(locked_joints)
+        for joint in tree.getroot().iter("joint"):
+            jname, jtype = joint.get("name"), joint.get("type")
+            if jname in locked:
+                continue
+            if jtype in ("floating", "planar"):
+                raise ValueError(f"joint '{jname}' has unsupported type '{jtype}'; {_LOCK_HINT}")
+            if joint.find("mimic") is not None:
+                raise ValueError(
+                    f"joint '{jname}' (type '{jtype}') is a mimic joint, which is not supported; "
+                    f"{_LOCK_HINT}"
+                )
+        model = pin.buildModelFromUrdf(str(path))
+        model = _reduce(model, locked)
+        model.gravity.linear = np.asarray(gravity, dtype=float)
+        return cls.from_pinocchio(model, name=model.name)
+
+    @classmethod
+    def from_example_robot_data(
+        cls,
+        name: str,
+        locked_joints: Optional[Union[Sequence[str], Mapping[str, float]]] = None,
+        gravity=(0.0, 0.0, -9.81),
+    ) -> "RobotModel":
+        """A robot of the ``example-robot-data`` collection, e.g. ``"panda"``, ``"ur5"``.
+
+        ``locked_joints=None`` locks the default joints (the two fingers of ``"panda"``).
+        """
+        import example_robot_data as erd
+
+        if locked_joints is None:
+            locked_joints = _DEFAULT_LOCKED.get(name, ())
+        try:
+            model = erd.load(name).model
+        except ValueError as exc:
+            raise ValueError(f"unknown example-robot-data robot '{name}': {exc}") from exc
+        model = _reduce(model, _locked_mapping(locked_joints))
+        model.gravity.linear = np.asarray(gravity, dtype=float)
+        return cls.from_pinocchio(model, name=name)
+
+    @classmethod
+    def from_dh(
+        cls,
+        dh: Sequence[Sequence[float]],
+        inertias: Sequence,
+        joint_types: Optional[Sequence[str]] = None,
+        joint_names: Optional[Sequence[str]] = None,
+        gravity=(0.0, 0.0, -9.81),
+        name: str = "dh_robot",
+    ) -> "RobotModel":
+        """From modified Denavit-Hartenberg parameters (Craig's convention, as the paper's
+        Fig. 1(b)): row i is ``(a_{i-1}, alpha_{i-1}, d_i, theta_i)`` with ``theta_i`` the
+        offset of a revolute joint's angle (``d_i`` that of a prismatic joint). The joint axis
+        is the z axis of frame i, which is also the body frame of link i:
+        ``T_{i-1,i} = RotX(alpha) TransX(a) RotZ(theta) TransZ(d)``, and
+        ``M_i^0 = prod exp(alpha/2 e23 + a/2 e01) exp(theta/2 e12 + d/2 e03)`` (eq. 99).
+
+        ``inertias[i]`` is a 6x6 general inertia (eq. 68) or a tuple
+        ``(mass, com, inertia_about_com)`` in frame i.
+        """
+        dh = np.asarray(dh, dtype=float)
+        if dh.ndim != 2 or dh.shape[1] != 4:
+            raise ValueError(f"dh must be an (n, 4) table of (a, alpha, d, theta), got {dh.shape}")
+        n = dh.shape[0]
+        joint_types = list(joint_types or ["revolute"] * n)
+        joint_names = list(joint_names or [f"joint{i + 1}" for i in range(n)])
+        if len(inertias) != n:
+            raise ValueError(f"inertias has {len(inertias)} entries for {n} DH rows")
+        motors, lines, N = [], [], []
+        M = np.array([1.0, 0, 0, 0, 0, 0, 0, 0])
+        for i, (a, alpha, d, theta) in enumerate(dh):
+            # sandwich(A B, X) applies A first: TransZ/RotZ first, then RotX/TransX, then the
+            # frames before (x_base = T_01 ... T_{i-1,i} x_i).
+            step = algebra.motor_product(
+                algebra.exp_bivector([0, 0, theta / 2, 0, 0, d / 2]),
+                algebra.exp_bivector([alpha / 2, 0, 0, a / 2, 0, 0]),
+            )
+            M = snap(_dm(algebra.motor_product(step, M)))
+            axis = [0, 0, 1, 0, 0, 0] if joint_types[i] == "revolute" else [0, 0, 0, 0, 0, 1]
+            motors.append(M)
+            lines.append(_dm(algebra.sandwich(M, axis)))
+            inertia = inertias[i]
+            if isinstance(inertia, (tuple, list)) and len(inertia) == 3:
+                inertia = spatial_inertia(*inertia)
+            N.append(np.asarray(inertia, dtype=float).reshape(6, 6))
+        return cls(joint_names, joint_types, lines, motors, N, gravity=gravity, name=name)
+
+
+def _dm(x) -> np.ndarray:
+    return np.array(x, dtype=float).reshape(-1)
+
+
+def _locked_mapping(locked) -> dict:
+    if isinstance(locked, Mapping):
+        return {str(k): float(v) for k, v in locked.items()}
+    if isinstance(locked, str):
+        locked = (locked,)
+    return {str(k): None for k in locked}
+
+
+def _reduce(model, locked: dict):
+    """Lock the named joints (at their given value, else the neutral position)."""
+    import pinocchio as pin
+
+    if not locked:
+        return model
+    unknown = [name for name in locked if not model.existJointName(name)]
+    if unknown:
+        raise ValueError(
+            f"locked_joints names unknown joint(s) {unknown}; the model's joints are "
+            f"{[model.names[j] for j in range(1, model.njoints)]}"
+        )
+    q_ref = pin.neutral(model)
+    ids = []
+    for name, value in locked.items():
+        jid = model.getJointId(name)
+        ids.append(jid)
+        if value is not None:
+            joint = model.joints[jid]
+            if joint.nq == 1:
+                q_ref[joint.idx_q] = value
+            elif joint.nq == 2:
+                q_ref[joint.idx_q : joint.idx_q + 2] = (math.cos(value), math.sin(value))
+            else:
+                raise ValueError(f"locked joint '{name}' has {joint.nq} coordinates; lock it at neutral")
+    return pin.buildReducedModel(model, sorted(ids), q_ref)
