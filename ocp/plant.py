@@ -1,0 +1,95 @@
+"""The elastic-joint robot as a plant to simulate: Pinocchio's ABA on the link side.
+
+No code of ``pga_casadi`` is in this loop, so a simulation checks plans made with our inverse
+dynamics independently. State ``x = [q, q', theta, theta']`` (4n), input the motor torque u:
+
+    q''     = ABA(q, q', K (theta - q))                        (link side, Pinocchio)
+    theta'' = (u - D theta' - K (theta - q)) / B               (motor side)
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import numpy as np
+
+import pga_casadi as pc
+
+from .sea import SEAParameters
+
+
+class ElasticJointPlant:
+    """Spong's elastic-joint model of ``robot`` with actuators ``sea``.
+
+    ``pinocchio_model`` overrides the robot's own Pinocchio model (for model mismatch, e.g. a
+    payload: see :func:`with_payload`); it must have the same joints.
+    """
+
+    def __init__(self, robot: pc.RobotModel, sea: SEAParameters, pinocchio_model=None):
+        if sea.n != robot.n:
+            raise ValueError(f"SEAParameters are for {sea.n} joints, robot '{robot.name}' has {robot.n}")
+        self.robot = robot
+        self.sea = sea
+        self.model = pinocchio_model if pinocchio_model is not None else robot._require_pinocchio()
+        if self.model.nv != robot.n:
+            raise ValueError(f"pinocchio_model has nv = {self.model.nv}, the robot has {robot.n} joints")
+        self.data = self.model.createData()
+
+    @property
+    def n(self) -> int:
+        return self.robot.n
+
+    def rhs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Time derivative of the state ``x = [q, q', theta, theta']`` under motor torque u."""
+        import pinocchio as pin
+
+        n = self.n
+        x = np.asarray(x, dtype=float)
+        q, dq, theta, dtheta = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
+        spring = self.sea.stiffness * (theta - q)
+        ddq = pin.aba(self.model, self.data, self.robot.pinocchio_configuration(q), dq, spring)
+        ddtheta = (np.asarray(u, dtype=float) - self.sea.motor_damping * dtheta - spring) / self.sea.motor_inertia
+        return np.concatenate([dq, ddq, dtheta, ddtheta])
+
+    def simulate(
+        self,
+        u_of_t: Callable[[float], np.ndarray],
+        x0: np.ndarray,
+        t_final: float,
+        t_eval: Optional[np.ndarray] = None,
+        method: str = "Radau",
+        rtol: float = 1e-10,
+        atol: float = 1e-10,
+        max_step: float = np.inf,
+    ):
+        """Integrate from ``x0`` over ``[0, t_final]`` with ``scipy.integrate.solve_ivp``.
+
+        Returns ``(t, X)`` with X of shape (len(t), 4n). Raises ``RuntimeError`` with the
+        integrator's message if it fails.
+        """
+        from scipy.integrate import solve_ivp
+
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.shape != (4 * self.n,):
+            raise ValueError(f"x0 must have 4n = {4 * self.n} entries [q, dq, theta, dtheta], got {x0.shape}")
+        sol = solve_ivp(
+            lambda t, x: self.rhs(x, u_of_t(t)), (0.0, float(t_final)), x0, method=method,
+            t_eval=t_eval, rtol=rtol, atol=atol, max_step=max_step,
+        )
+        if not sol.success:
+            raise RuntimeError(f"simulation failed: {sol.message}")
+        return sol.t, sol.y.T
+
+
+def with_payload(model, mass: float, offset=(0.0, 0.0, 0.0), joint: Optional[int] = None):
+    """Copy of a Pinocchio model with a point mass ``mass`` [kg] added to the last joint's body
+    (or ``joint``), at ``offset`` [m] in that joint's frame (e.g. the Panda flange is at
+    (0, 0, 0.107) in the frame of joint 7)."""
+    import pinocchio as pin
+
+    model = model.copy()
+    j = model.njoints - 1 if joint is None else int(joint)
+    model.inertias[j] = model.inertias[j] + pin.Inertia(
+        float(mass), np.asarray(offset, dtype=float), np.zeros((3, 3))
+    )
+    return model
