@@ -48,7 +48,8 @@ class ElasticJointPlant:
         q, dq, theta, dtheta = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
         spring = self.sea.stiffness * (theta - q)
         ddq = pin.aba(self.model, self.data, self.robot.pinocchio_configuration(q), dq, spring)
-        ddtheta = (np.asarray(u, dtype=float) - self.sea.motor_damping * dtheta - spring) / self.sea.motor_inertia
+        u = np.asarray(u, dtype=float)
+        ddtheta = (u - self.sea.motor_damping * dtheta - spring) / self.sea.motor_inertia
         return np.concatenate([dq, ddq, dtheta, ddtheta])
 
     def simulate(

@@ -144,7 +144,10 @@ def inverse_dynamics_expressions(
         if x.numel() != robot.n:
             raise ValueError(f"{INPUT_NAMES[j]} must have {robot.n} entries, got shape {x.shape}")
     build = _local if formulation == "local" else _paper
-    return build(robot, qd, order)
+    tau = build(robot, qd, order)
+    if np.any(robot.armature):  # rotor inertia of rigid drives, as pin.rnea adds it
+        tau = [t + ca.DM(robot.armature) * qd[j + 2] for j, t in enumerate(tau)]
+    return tau
 
 
 def inverse_dynamics(

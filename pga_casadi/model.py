@@ -11,7 +11,11 @@ A :class:`RobotModel` holds, for joints ``i = 1..n`` of a serial chain (base -> 
 * ``inertias[i]``: the 6x6 general inertia ``N_i^b`` of eq. (68) in that body frame, mapping a
   twist ``[w; v]`` to the momentum ``[p; h]`` (linear momentum, angular momentum about the
   body origin);
-* ``gravity``: the gravity vector in the base frame.
+* ``gravity``: the gravity vector in the base frame;
+* ``armature``: per-joint reflected rotor inertia of a rigid drive (Pinocchio's
+  ``model.armature``), adding ``armature_i q_i''`` to ``tau_i`` as in ``pin.rnea``. For series
+  elastic actuators the rotor sits behind the spring: leave it zero and give the motor inertia
+  to ``ocp.SEAParameters`` instead.
 
 Everything is numeric (numpy); the symbolic recursions read it as constants so CasADi folds them.
 """
@@ -117,6 +121,7 @@ class RobotModel:
     upper: Optional[np.ndarray] = None
     velocity_limit: Optional[np.ndarray] = None
     effort_limit: Optional[np.ndarray] = None
+    armature: Optional[np.ndarray] = None
     name: str = "robot"
     pinocchio_model: object = field(default=None, repr=False, compare=False)
 
@@ -149,7 +154,9 @@ class RobotModel:
                     f"line of prismatic joint '{name}' must be an ideal line [0; u], |u| = 1: "
                     f"{self.lines[i]}"
                 )
-        for name in ("lower", "upper", "velocity_limit", "effort_limit"):
+        if self.armature is None:
+            self.armature = np.zeros(n)
+        for name in ("lower", "upper", "velocity_limit", "effort_limit", "armature"):
             value = getattr(self, name)
             if value is not None:
                 value = _numeric(value)
@@ -274,7 +281,8 @@ class RobotModel:
         g = np.asarray(model.gravity.linear).copy() if gravity is None else gravity
         return cls(
             names, kinds, lines, motors, inertias, gravity=g, lower=lower, upper=upper,
-            velocity_limit=vel, effort_limit=eff, name=name or model.name or "robot",
+            velocity_limit=vel, effort_limit=eff, armature=np.asarray(model.armature).copy(),
+            name=name or model.name or "robot",
             pinocchio_model=model,
         )
 

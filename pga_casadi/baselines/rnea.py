@@ -91,7 +91,8 @@ def rnea_expression(model, q, dq, ddq, gravity=None):
         Rf = ca.mtimes(R_list[j], f)
         f_child = Rf
         n_child = ca.mtimes(R_list[j], nn) + ca.cross(p_list[j], Rf)
-    return ca.vertcat(*tau)
+    armature = np.asarray(model.armature, dtype=float)  # rotor inertia, as pin.rnea adds it
+    return ca.vertcat(*tau) + ca.DM(armature) * ddq
 
 
 def ad_inverse_dynamics(model, order: int = 2, gravity=None) -> ca.Function:

@@ -1,0 +1,226 @@
+"""RobotModel constructors: the paper's Panda data, DH tables, URDF errors, locking."""
+
+import textwrap
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import pga_casadi as pc
+
+# The paper, Sect. 4.1: L_i^0 (e23, e31, e12, e01, e02, e03) and M_i^0 (1, e23, ..., e0123).
+PAPER_LINES = np.array(
+    [
+        [0, 0, 1, 0, 0, 0],
+        [0, 1, 0, -0.333, 0, 0],
+        [0, 0, 1, 0, 0, 0],
+        [0, -1, 0, 0.649, 0, -0.0825],
+        [0, 0, 1, 0, 0, 0],
+        [0, -1, 0, 1.033, 0, 0],
+        [0, 0, -1, 0, 0.088, 0],
+    ]
+)
+PAPER_MOTORS = np.array(
+    [
+        [1, 0, 0, 0, 0, 0, 0.1665, 0],
+        [0.7071, -0.7071, 0, 0, 0, -0.1177, 0.1177, 0],
+        [1, 0, 0, 0, 0, 0, 0.3245, 0],
+        [0.7071, 0.7071, 0, 0, 0.0292, 0.2295, 0.2295, 0.0292],
+        [1, 0, 0, 0, 0, 0, 0.5165, 0],
+        [0.7071, 0.7071, 0, 0, 0, 0.3652, 0.3652, 0],
+        [0, 1, 0, 0, 0, 0.5165, 0, 0.044],
+    ]
+)
+# Fig. 1(b): modified DH (a_{i-1}, alpha_{i-1}, d_i, theta_i) of the Panda.
+PANDA_DH = [
+    (0, 0, 0.333, 0),
+    (0, -np.pi / 2, 0, 0),
+    (0, np.pi / 2, 0.316, 0),
+    (0.0825, np.pi / 2, 0, 0),
+    (-0.0825, -np.pi / 2, 0.384, 0),
+    (0, np.pi / 2, 0, 0),
+    (0.088, np.pi / 2, 0, 0),
+]
+
+
+def same_up_to_sign(a, b, atol):
+    return min(np.abs(a - b).max(), np.abs(a + b).max()) < atol
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return pc.RobotModel.from_example_robot_data("panda")
+
+
+def test_panda_from_example_robot_data_has_the_papers_lines_and_motors(panda):
+    assert panda.n == 7
+    assert panda.joint_names == [f"panda_joint{i}" for i in range(1, 8)]
+    for i in range(7):
+        assert same_up_to_sign(panda.lines[i], PAPER_LINES[i], 1e-12)
+        assert same_up_to_sign(panda.home_motors[i], PAPER_MOTORS[i], 5e-5)  # paper: 4 digits
+
+
+def test_dh_constructor_reproduces_the_paper_and_the_urdf_dynamics(panda):
+    inertias = [panda.inertias[i] for i in range(7)]  # same link frames as the DH frames
+    dh = pc.RobotModel.from_dh(PANDA_DH, inertias)
+    for i in range(7):
+        assert same_up_to_sign(dh.lines[i], PAPER_LINES[i], 1e-12)
+        assert same_up_to_sign(dh.home_motors[i], PAPER_MOTORS[i], 5e-5)
+    model, data = panda.pinocchio_model, panda.pinocchio_model.createData()
+    f = pc.inverse_dynamics(dh, order=0)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        q, dq, ddq = rng.normal(size=(3, 7))
+        ref = pin.rnea(model, data, q, dq, ddq)
+        assert np.allclose(np.array(f(q, dq, ddq)).ravel(), ref, atol=1e-9)
+
+
+def test_dh_inertia_tuples_and_prismatic_rows():
+    robot = pc.RobotModel.from_dh(
+        [(0, 0, 0.1, 0), (0.2, np.pi / 3, 0.0, 0.1)],
+        [(1.0, [0, 0, 0.1], np.eye(3) * 0.01), np.eye(6)],
+        joint_types=["revolute", "prismatic"],
+    )
+    assert robot.joint_types == ["revolute", "prismatic"]
+    assert np.allclose(robot.lines[1][:3], 0)  # an ideal line
+    assert robot.inertias[0][0, 3] == pytest.approx(1.0)  # m I3 block
+    with pytest.raises(ValueError, match="dh must be an"):
+        pc.RobotModel.from_dh([(0, 0, 1)], [np.eye(6)])
+    with pytest.raises(ValueError, match="inertias has 1 entries for 2 DH rows"):
+        pc.RobotModel.from_dh([(0, 0, 1, 0)] * 2, [np.eye(6)])
+
+
+def test_spatial_inertia_is_eq_68():
+    m, c, Ic = 2.0, np.array([0.1, -0.2, 0.3]), np.diag([0.1, 0.2, 0.3])
+    N = pc.model.spatial_inertia(m, c, Ic)
+    w, v = np.array([0.3, -1.0, 2.0]), np.array([1.0, 0.5, -0.2])
+    p = N @ np.r_[w, v]
+    # linear momentum m (v + w x c), angular momentum about the origin c x p + Ic w
+    lin = m * (v + np.cross(w, c))
+    assert np.allclose(p[:3], lin)
+    assert np.allclose(p[3:], np.cross(c, lin) + Ic @ w)
+
+
+def test_continuous_joints_are_one_angle():
+    kinova = pc.RobotModel.from_example_robot_data("kinova")
+    assert kinova.n == 6 and kinova.pinocchio_model.nq == 9
+    q = np.linspace(-2, 2, 6)
+    qp = kinova.pinocchio_configuration(q)
+    assert qp.shape == (9,)
+    assert np.allclose(qp[:2], [np.cos(-2), np.sin(-2)])
+
+
+URDF = """\
+<robot name="test">
+  <link name="base"/>
+  <link name="a"><inertial><mass value="1"/><origin xyz="0 0 0.1"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="b"><inertial><mass value="1"/><origin xyz="0 0 0.1"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="c"><inertial><mass value="0.5"/><origin xyz="0 0 0.05"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tool"><inertial><mass value="0.2"/><origin xyz="0 0 0.02"/>
+    <inertia ixx="0.001" iyy="0.001" izz="0.001" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="a"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="10" velocity="2"/></joint>
+  <joint name="j2" type="{j2}"><parent link="a"/><child link="b"/><origin xyz="0 0 0.2" rpy="0.3 0 0"/>
+    <axis xyz="0 1 1"/><limit lower="-1" upper="1" effort="10" velocity="2"/>{mimic}</joint>
+  <joint name="j3" type="prismatic"><parent link="b"/><child link="c"/><origin xyz="0.1 0 0.2"/>
+    <axis xyz="1 0 0"/><limit lower="-0.1" upper="0.1" effort="10" velocity="1"/></joint>
+  <joint name="flange" type="fixed"><parent link="c"/><child link="tool"/>
+    <origin xyz="0 0 0.1"/></joint>
+</robot>
+"""
+
+
+def write_urdf(tmp_path, j2="revolute", mimic=""):
+    path = tmp_path / "robot.urdf"
+    path.write_text(URDF.format(j2=j2, mimic=mimic))
+    return str(path)
+
+
+def test_urdf_with_fixed_and_unaligned_joints_matches_pinocchio(tmp_path):
+    path = write_urdf(tmp_path)
+    robot = pc.RobotModel.from_urdf(path)
+    assert robot.joint_names == ["j1", "j2", "j3"]
+    assert robot.joint_types == ["revolute", "revolute", "prismatic"]
+    assert np.allclose(robot.upper, [3, 1, 0.1]) and np.allclose(robot.velocity_limit, [2, 2, 1])
+    model = pin.buildModelFromUrdf(path)  # the fixed tool merges into link c
+    data = model.createData()
+    f = pc.inverse_dynamics(robot, order=0)
+    q, dq, ddq = np.random.default_rng(1).normal(size=(3, 3))
+    assert np.allclose(np.array(f(q, dq, ddq)).ravel(), pin.rnea(model, data, q, dq, ddq), atol=1e-12)
+
+
+def test_locked_joints_merge_into_the_parent_body(tmp_path):
+    path = write_urdf(tmp_path)
+    robot = pc.RobotModel.from_urdf(path, locked_joints={"j2": 0.4})
+    assert robot.joint_names == ["j1", "j3"]
+    full = pin.buildModelFromUrdf(path)
+    q_ref = np.array([0.0, 0.4, 0.0])
+    reduced = pin.buildReducedModel(full, [full.getJointId("j2")], q_ref)
+    f = pc.inverse_dynamics(robot, order=0)
+    q, dq, ddq = np.random.default_rng(2).normal(size=(3, 2))
+    ref = pin.rnea(reduced, reduced.createData(), q, dq, ddq)
+    assert np.allclose(np.array(f(q, dq, ddq)).ravel(), ref, atol=1e-12)
+
+
+@pytest.mark.parametrize("j2", ["floating", "planar"])
+def test_unsupported_urdf_joint_is_named_with_a_hint(tmp_path, j2):
+    path = write_urdf(tmp_path, j2=j2)
+    with pytest.raises(ValueError, match=rf"joint 'j2' has unsupported type '{j2}'.*locked_joints="):
+        pc.RobotModel.from_urdf(path)
+
+
+def test_mimic_joint_is_named_and_can_be_locked(tmp_path):
+    path = write_urdf(tmp_path, mimic='<mimic joint="j1" multiplier="1"/>')
+    with pytest.raises(ValueError, match=r"joint 'j2' \(type 'revolute'\) is a mimic joint.*locked_joints="):
+        pc.RobotModel.from_urdf(path)
+    assert pc.RobotModel.from_urdf(path, locked_joints=["j2"]).n == 2
+
+
+def test_unknown_locked_joint_is_named(tmp_path):
+    with pytest.raises(ValueError, match=r"locked_joints names unknown joint\(s\) \['nope'\]"):
+        pc.RobotModel.from_urdf(write_urdf(tmp_path), locked_joints=["nope"])
+    with pytest.raises(ValueError, match=r"unknown joint\(s\) \['panda_finger_joint3'\]"):
+        pc.RobotModel.from_example_robot_data("panda", locked_joints=["panda_finger_joint3"])
+
+
+def test_unreadable_urdf_is_named(tmp_path):
+    with pytest.raises(ValueError, match="cannot read URDF"):
+        pc.RobotModel.from_urdf(str(tmp_path / "missing.urdf"))
+
+
+def test_pinocchio_joint_types_we_do_not_support_are_named():
+    model = pin.Model()
+    model.addJoint(0, pin.JointModelSpherical(), pin.SE3.Identity(), "shoulder")
+    with pytest.raises(ValueError, match="joint 'shoulder' has unsupported type JointModelSpherical"):
+        pc.RobotModel.from_pinocchio(model)
+    with pytest.raises(ValueError, match="joint 'root_joint' has unsupported type JointModelFreeFlyer"):
+        pc.RobotModel.from_example_robot_data("so100")
+
+
+def test_trees_are_refused():
+    model = pin.Model()
+    a = model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "a")
+    model.addJoint(a, pin.JointModelRZ(), pin.SE3.Identity(), "b")
+    model.addJoint(a, pin.JointModelRZ(), pin.SE3.Identity(), "c")
+    with pytest.raises(ValueError, match="joint 'c' hangs from joint 'a'.*tree"):
+        pc.RobotModel.from_pinocchio(model)
+
+
+def test_bad_model_data_is_named():
+    with pytest.raises(ValueError, match="not a unit line"):
+        pc.RobotModel(["j"], ["revolute"], [[0, 0, 2, 0, 0, 0]], [np.eye(8)[0]], [np.eye(6)])
+    with pytest.raises(ValueError, match="type 'helical'"):
+        pc.RobotModel(["j"], ["helical"], [[0, 0, 1, 0, 0, 0]], [np.eye(8)[0]], [np.eye(6)])
+    with pytest.raises(ValueError, match="gravity must be a 3-vector"):
+        pc.RobotModel(["j"], ["revolute"], [[0, 0, 1, 0, 0, 0]], [np.eye(8)[0]], [np.eye(6)], gravity=[0, 1])
+    with pytest.raises(ValueError, match="unknown example-robot-data robot 'no_such_robot'"):
+        pc.RobotModel.from_example_robot_data("no_such_robot")
+
+
+def test_summary_lists_every_joint(panda):
+    text = panda.summary()
+    assert all(name in text for name in panda.joint_names)
+    assert textwrap.dedent(text).count("\n") == 7
