@@ -176,8 +176,9 @@ def joint_motor(q, L: ArrayLike, prismatic: bool = False) -> Casadi:
     """
     L = as_casadi(L, LINE_SIZE, "joint line")
     if prismatic:
-        return ca.vertcat(1, (q / 2) * L, 0)
-    return ca.vertcat(ca.cos(q / 2), ca.sin(q / 2) * L, 0)
+        return ca.vertcat(1, (0.5 * q) * L, 0)
+    half = 0.5 * q  # a multiplication, cheaper than a division in the generated code
+    return ca.vertcat(ca.cos(half), ca.sin(half) * L, 0)
 
 
 # Taylor coefficients in x = theta^2 of sin(t)/t and (t cos t - sin t)/t^3 (both even in t).

@@ -9,7 +9,7 @@ sandwiches generalised to any derivative order by the Leibniz rule (``kinematics
     joint motor ``exp(-q_i/2 A_i)`` about the constant body-frame joint line ``A_i``: its
     sandwiches and brackets touch the few non-zero entries of ``A_i`` only, and the constant
     parts fold. Forward: ``V_i^b = T_i(V_{i-1}^b) + q_i' A_i`` with derivatives by
-    ``transport`` (rate ``q_i' A_i'``); backward: body Newton-Euler
+    ``transport_images`` (rate ``q_i' A_i`` on the child side); backward: body Newton-Euler
     ``f^b = N^b V^b' + [N^b V^b, V^b]`` (eq. 73-81 moved to the body frame) differentiated by
     Leibniz, ``w_i = f_i + T_{i+1}^{-1}(w_{i+1})`` and ``tau_i = A_i * w_i`` (eq. 95, 96).
     The derivation is in ``docs/theory.md``.
@@ -34,7 +34,14 @@ import casadi as ca
 import numpy as np
 
 from . import algebra
-from .kinematics import INPUT_NAMES, derivative_names, forward_recursion, joint_twist, transport
+from .kinematics import (
+    INPUT_NAMES,
+    derivative_names,
+    forward_recursion,
+    joint_twist,
+    transport,
+    transport_images,
+)
 from .model import RobotModel
 
 FORMULATIONS = ("local", "paper")
@@ -48,17 +55,45 @@ def _adjoint(motor) -> ca.DM:
     return ca.sparsify(ca.DM(mat))
 
 
-def _newton_euler(inertia: ca.DM, Vb: Sequence, order: int) -> list:
-    """Body wrench ``f^b = N V' + [N V, V]`` and its derivatives 0..order (Leibniz rule).
+def _newton_euler(inertia: np.ndarray, Vb: Sequence, order: int) -> list:
+    """Body wrench ``f^b = N V' + [N V, V]`` (eq. 73, 78-81 in the body frame) and its time
+    derivatives 0..order by the Leibniz rule.
 
-    ``Vb[m]`` is the m-th time derivative of the body twist (m = 0..order+1), the gravity
-    trick's base acceleration included.
+    ``Vb[m]`` is the m-th time derivative of the body twist ``[w; v]`` (m = 0..order+1), the
+    gravity trick's base acceleration included. The bracket is evaluated at the centre of mass
+    ``c``: there the momentum is ``P_c = [m u; I_c w]`` with ``u = v + w x c`` the velocity of
+    the centre of mass, and the part ``u x m u`` of ``[P_c, V_c]`` vanishes (at every order:
+    ``sum_m C(j, m) u^(m) x u^(j-m) = 0`` by antisymmetry). So, exactly,
+
+        f^(j) = m (u^(j+1) + sum_m C(j, m) w^(m) x u^(j-m))
+        n^(j) = I_c w^(j+1) + sum_m C(j, m) w^(m) x (I_c w^(j-m)) + c x f^(j)
+
+    (Newton's and Euler's equations), a fifth fewer operations than ``N V`` and the full
+    6-vector bracket.
     """
-    P = [ca.mtimes(inertia, V) for V in Vb]  # momenta and their derivatives (eq. 73, 78-80)
-    return [
-        P[j + 1] + sum(comb(j, m) * algebra.bracket(P[m], Vb[j - m]) for m in range(j + 1))
-        for j in range(order + 1)
-    ]
+    mass, com, I_c = _mass_properties(inertia)
+    w = [V[0:3] for V in Vb]
+    u = [V[3:6] + ca.cross(wj, ca.DM(com)) for V, wj in zip(Vb, w)]  # velocity of the centre of mass
+    h = [ca.mtimes(ca.DM(I_c), wj) for wj in w]  # angular momentum about the centre of mass
+    out = []
+    for j in range(order + 1):
+        f = mass * (u[j + 1] + sum(comb(j, m) * ca.cross(w[m], u[j - m]) for m in range(j + 1)))
+        n = h[j + 1] + sum(comb(j, m) * ca.cross(w[m], h[j - m]) for m in range(j + 1))
+        out.append(ca.vertcat(f, n + ca.cross(ca.DM(com), f)))
+    return out
+
+
+def _mass_properties(N: np.ndarray):
+    """Mass, centre of mass and inertia about it, read back from a general inertia (eq. 68)."""
+    N = np.asarray(N, dtype=float)
+    mass = float(N[0, 3])
+    if mass > 0:
+        cx = -N[0:3, 0:3] / mass  # N[0:3, 0:3] = m [c]^T
+        com = np.array([cx[2, 1], cx[0, 2], cx[1, 0]])
+        I_c = N[3:6, 0:3] - mass * cx.T @ cx
+    else:
+        com, I_c = np.zeros(3), N[3:6, 0:3]
+    return mass, com, I_c
 
 
 def _check_order(order) -> int:
@@ -79,9 +114,8 @@ def _local(robot: RobotModel, qd: Sequence, order: int) -> list:
     C = robot.parent_motors()
     to_child = [_adjoint(algebra.reverse(C[i])) for i in range(n)]  # X -> C X C~
     to_parent = [_adjoint(C[i]) for i in range(n)]  # X -> C~ X C
-    A_parent = [np.array(to_parent[i] @ ca.DM(A[i])).reshape(6) for i in range(n)]
     lines = [ca.DM(A[i]) for i in range(n)]
-    N = [ca.sparsify(ca.DM(robot.inertias[i])) for i in range(n)]
+    N = robot.inertias
     q = [[qd[j][i] for j in range(K + 2)] for i in range(n)]
 
     zero = ca.DM.zeros(6, 1)
@@ -90,10 +124,11 @@ def _local(robot: RobotModel, qd: Sequence, order: int) -> list:
     Vb = []
     for i in range(n):
         prismatic = robot.is_prismatic(i)
-        D = transport(V_prev, joint_twist(q[i], A_parent[i], K), K)
-        rotate = algebra.joint_motor(-q[i][0], A[i], prismatic)  # exp(-q/2 A)
-        V = [algebra.sandwich(rotate, ca.mtimes(to_child[i], D[r])) + q[i][r + 1] * lines[i]
-             for r in range(K + 1)]
+        # exp(-q/2 A) as the reverse of exp(q/2 A): the backward pass reuses its sin and cos
+        rotate = algebra.reverse(algebra.joint_motor(q[i][0], A[i], prismatic))
+        images = [algebra.sandwich(rotate, ca.mtimes(to_child[i], x)) for x in V_prev]
+        U = transport_images(images, joint_twist(q[i], A[i], K), K)  # parent twist, child frame
+        V = [U[r] + q[i][r + 1] * lines[i] for r in range(K + 1)]
         Vb.append(V)
         V_prev = V
 
@@ -114,7 +149,7 @@ def _local(robot: RobotModel, qd: Sequence, order: int) -> list:
 def _paper(robot: RobotModel, qd: Sequence, order: int) -> list:
     n, K = robot.n, order + 1
     _, body_motors, lines, twists = forward_recursion(robot, qd, K, _base_acceleration(robot))
-    N = [ca.sparsify(ca.DM(robot.inertias[i])) for i in range(n)]
+    N = robot.inertias
     tau = [[None] * n for _ in range(order + 1)]
     w_next = [ca.DM.zeros(6, 1)] * (order + 1)
     for i in reversed(range(n)):

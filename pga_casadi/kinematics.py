@@ -48,6 +48,28 @@ def transport(x: Sequence, twist: Sequence, order: int) -> list:
     return out
 
 
+def transport_images(y: Sequence, twist: Sequence, order: int) -> list:
+    """The same derivatives as :func:`transport`, from the other side of the change of frame.
+
+    With the rate written on the output side, ``d/dt S(x) = S(dx/dt) + [W, S(x)]``, and the
+    images ``y[s] = S(x^(s))`` (s = 0..order), this returns ``[d^r/dt^r S(x)]`` for
+    r = 0..order by the Leibniz rule on a triangular table ``G[s][r] = d^r/dt^r S(x^(s))``,
+
+        G[s][r] = G[s+1][r-1] + sum_m C(r-1, m) [W^(m), G[s][r-1-m]].
+
+    Cheaper than :func:`transport` when ``W`` is sparse on the output side, e.g. ``q' A`` for a
+    joint line ``A`` along an axis of the child frame (a bracket with it only permutes entries).
+    """
+    G = [[y[s]] for s in range(order + 1)]
+    for r in range(1, order + 1):
+        for s in range(order - r + 1):
+            G[s].append(
+                G[s + 1][r - 1]
+                + sum(comb(r - 1, m) * algebra.bracket(twist[m], G[s][r - 1 - m]) for m in range(r))
+            )
+    return G[0]
+
+
 def joint_twist(dq: Sequence, line, order: int) -> list:
     """Derivatives ``[q' L, q'' L, ...]`` (``order`` of them) of the twist of a joint along a
     constant line ``L`` (eq. 52)."""
