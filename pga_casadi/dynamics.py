@@ -42,7 +42,7 @@ from .kinematics import (
     transport,
     transport_images,
 )
-from .model import RobotModel
+from .model import RobotModel, mass_properties
 
 FORMULATIONS = ("local", "paper")
 
@@ -71,7 +71,7 @@ def _newton_euler(inertia: np.ndarray, Vb: Sequence, order: int) -> list:
     (Newton's and Euler's equations), a fifth fewer operations than ``N V`` and the full
     6-vector bracket.
     """
-    mass, com, I_c = _mass_properties(inertia)
+    mass, com, I_c = mass_properties(inertia)
     w = [V[0:3] for V in Vb]
     u = [V[3:6] + ca.cross(wj, ca.DM(com)) for V, wj in zip(Vb, w)]  # velocity of the centre of mass
     h = [ca.mtimes(ca.DM(I_c), wj) for wj in w]  # angular momentum about the centre of mass
@@ -81,19 +81,6 @@ def _newton_euler(inertia: np.ndarray, Vb: Sequence, order: int) -> list:
         n = h[j + 1] + sum(comb(j, m) * ca.cross(w[m], h[j - m]) for m in range(j + 1))
         out.append(ca.vertcat(f, n + ca.cross(ca.DM(com), f)))
     return out
-
-
-def _mass_properties(N: np.ndarray):
-    """Mass, centre of mass and inertia about it, read back from a general inertia (eq. 68)."""
-    N = np.asarray(N, dtype=float)
-    mass = float(N[0, 3])
-    if mass > 0:
-        cx = -N[0:3, 0:3] / mass  # N[0:3, 0:3] = m [c]^T
-        com = np.array([cx[2, 1], cx[0, 2], cx[1, 0]])
-        I_c = N[3:6, 0:3] - mass * cx.T @ cx
-    else:
-        com, I_c = np.zeros(3), N[3:6, 0:3]
-    return mass, com, I_c
 
 
 def _check_order(order) -> int:
@@ -109,6 +96,7 @@ def _base_acceleration(robot: RobotModel) -> np.ndarray:
 
 
 def _local(robot: RobotModel, qd: Sequence, order: int) -> list:
+    robot = robot.with_axis_aligned_body_frames()
     n, K = robot.n, order + 1
     A = robot.body_lines()
     C = robot.parent_motors()

@@ -193,6 +193,42 @@ class RobotModel:
             prev = self.home_motors[i]
         return np.array(out)
 
+    def with_axis_aligned_body_frames(self) -> RobotModel:
+        """The same robot with each body frame turned (and moved along its joint line) so that
+        the joint line is an axis of the body frame.
+
+        A joint line already along a body axis (``±e23, ±e31, ±e12`` through the origin, or an
+        ideal line along an axis) keeps its frame; any other is made ``e12``, the z axis, by the
+        rotation taking z to its direction and the origin moved to the line's point closest to
+        the old origin. Only the coordinates in which the inertias are given change: joint lines,
+        torques and every time derivative are the same. The body-frame recursion of
+        :func:`pga_casadi.inverse_dynamics` uses this, so a bracket or a sandwich by the joint
+        motor touches two entries of a 6-vector instead of six.
+        """
+        body = self.body_lines()
+        motors, inertias = [], []
+        for i in range(self.n):
+            A = body[i]
+            prismatic = self.is_prismatic(i)
+            d = A[3:] if prismatic else A[:3]
+            point = np.zeros(3) if prismatic else np.cross(A[:3], A[3:])
+            if np.count_nonzero(d) == 1 and not np.any(point):
+                motors.append(self.home_motors[i])
+                inertias.append(self.inertias[i])
+                continue
+            R = snap(_rotation_from_z(d))  # new body axes in old body coordinates
+            R0, t0 = algebra.motor_rotation_translation(self.home_motors[i])
+            R0, t0 = np.array(R0, dtype=float), np.array(t0, dtype=float).reshape(3)
+            motors.append(_motor_of(_se3_matrix(R0 @ R, R0 @ point + t0)))
+            mass, com, I_c = _mass_properties(self.inertias[i])
+            inertias.append(spatial_inertia(mass, R.T @ (com - point), R.T @ I_c @ R))
+        return RobotModel(
+            self.joint_names, self.joint_types, self.lines, motors, inertias, gravity=self.gravity,
+            lower=self.lower, upper=self.upper, velocity_limit=self.velocity_limit,
+            effort_limit=self.effort_limit, armature=self.armature, name=self.name,
+            pinocchio_model=self.pinocchio_model,
+        )
+
     def pinocchio_configuration(self, q) -> np.ndarray:
         """Pinocchio configuration vector of the joint positions ``q`` (angles for continuous
         joints become (cos, sin)); requires a model built from Pinocchio."""
@@ -388,6 +424,36 @@ class RobotModel:
                 inertia = spatial_inertia(*inertia)
             N.append(np.asarray(inertia, dtype=float).reshape(6, 6))
         return cls(joint_names, joint_types, lines, motors, N, gravity=gravity, name=name)
+
+
+def _rotation_from_z(d) -> np.ndarray:
+    """A rotation matrix whose third column is the unit vector ``d`` (Rodrigues, z -> d)."""
+    d = np.asarray(d, dtype=float) / np.linalg.norm(d)
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, d)
+    s, c = np.linalg.norm(axis), float(z @ d)
+    if s < 1e-12:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    k = axis / s
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * K + (1 - c) * K @ K
+
+
+def mass_properties(N) -> tuple:
+    """Mass, centre of mass and 3x3 inertia about the centre of mass of a general inertia
+    (eq. 68), the inverse of :func:`spatial_inertia`."""
+    N = np.asarray(N, dtype=float).reshape(6, 6)
+    mass = float(N[0, 3])
+    if mass > 0:
+        cx = -N[0:3, 0:3] / mass  # N[0:3, 0:3] = m [c]^T
+        com = np.array([cx[2, 1], cx[0, 2], cx[1, 0]])
+        I_c = N[3:6, 0:3] - mass * cx.T @ cx
+    else:
+        com, I_c = np.zeros(3), N[3:6, 0:3]
+    return mass, com, I_c
+
+
+_mass_properties = mass_properties
 
 
 def _dm(x) -> np.ndarray:

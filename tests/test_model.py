@@ -224,3 +224,24 @@ def test_summary_lists_every_joint(panda):
     text = panda.summary()
     assert all(name in text for name in panda.joint_names)
     assert textwrap.dedent(text).count("\n") == 7
+
+
+def test_axis_aligned_body_frames_put_unaligned_joint_lines_on_z():
+    from pga_casadi.chains import random_chain
+
+    robot = pc.RobotModel.from_pinocchio(random_chain(6, seed=4, prismatic_every=3))
+    aligned = robot.with_axis_aligned_body_frames()
+    A = aligned.body_lines()
+    for i in range(robot.n):
+        expected = [0, 0, 0, 0, 0, 1] if robot.is_prismatic(i) else [0, 0, 1, 0, 0, 0]
+        assert np.allclose(A[i], expected, atol=1e-12)
+    assert np.allclose(aligned.lines, robot.lines)
+    # same masses; the inertia about the centre of mass keeps its eigenvalues
+    for i in range(robot.n):
+        m0, _, I0 = pc.model.mass_properties(robot.inertias[i])
+        m1, _, I1 = pc.model.mass_properties(aligned.inertias[i])
+        assert m0 == pytest.approx(m1)
+        assert np.allclose(np.linalg.eigvalsh(I0), np.linalg.eigvalsh(I1))
+    # and the Panda's frames (already on z) are kept as they are
+    panda = pc.RobotModel.from_example_robot_data("panda")
+    assert np.array_equal(panda.with_axis_aligned_body_frames().home_motors, panda.home_motors)
