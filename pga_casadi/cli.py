@@ -1,0 +1,168 @@
+"""The ``pga-casadi`` command: export the inverse dynamics as C, or describe a robot.
+
+::
+
+    pga-casadi export --robot panda --order 2 --out build/ [--jacobians] [--no-compile]
+    pga-casadi export --urdf arm.urdf --lock finger1 finger2 --order 1 --out build/
+    pga-casadi info --robot panda
+
+Bad arguments print one line and exit with status 2 (argparse's convention); a failing C
+compiler prints its command and output and exits with status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+import casadi as ca
+
+from .codegen import OPTIMIZATION_LEVELS, CompilerError, export_c
+from .dynamics import inverse_dynamics
+from .kinematics import INPUT_NAMES
+from .model import RobotModel
+
+MAX_ORDER = len(INPUT_NAMES) - 3
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but an error is one line ``pga-casadi: error: ...`` (no usage block)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _order(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"order must be an integer, got {text!r}") from None
+    if not 0 <= value <= MAX_ORDER:
+        raise argparse.ArgumentTypeError(f"order must be between 0 and {MAX_ORDER}, got {value}")
+    return value
+
+
+def _add_robot_arguments(parser: argparse.ArgumentParser) -> None:
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--robot", metavar="NAME", help="example-robot-data robot, e.g. panda")
+    source.add_argument("--urdf", metavar="PATH", help="URDF file of a serial robot")
+    parser.add_argument(
+        "--lock", metavar="JOINT", nargs="+", default=None,
+        help="joints to lock at 0 (default for --robot panda: the two fingers)",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="pga-casadi",
+        description="High-order inverse dynamics of serial robots in PGA: C export and info.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="{export,info}")
+
+    export = commands.add_parser(
+        "export", help="write C source, header, README and lib<name>.so",
+        description="Export tau, tau', ..., tau^(K) as C code (and a shared library).",
+    )
+    _add_robot_arguments(export)
+    export.add_argument("--order", type=_order, required=True, metavar="K",
+                        help=f"derivative order of tau, 0..{MAX_ORDER}")
+    export.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    export.add_argument("--name", default=None,
+                        help="C function name (default: <robot>_inverse_dynamics)")
+    export.add_argument("--jacobians", action="store_true",
+                        help="also export <name>_jac: every output's Jacobian w.r.t. every input")
+    export.add_argument("--no-compile", dest="compile", action="store_false",
+                        help="write the sources only")
+    export.add_argument("--opt", default="-O3", choices=OPTIMIZATION_LEVELS,
+                        help="optimisation level of the library build (default -O3)")
+    export.add_argument("--cc", default=None, metavar="COMPILER",
+                        help="C compiler (default: $CC or cc)")
+
+    info = commands.add_parser(
+        "info", help="joints, types, lines L_i^0, masses, instruction counts",
+        description="Describe a robot: joints, lines L_i^0, masses and the size of its model.",
+    )
+    _add_robot_arguments(info)
+    info.add_argument("--order", type=_order, default=2, metavar="K",
+                      help="count instructions for orders 0..K (default 2)")
+    return parser
+
+
+def _load(args, parser) -> RobotModel:
+    try:
+        if args.robot is not None:
+            return RobotModel.from_example_robot_data(args.robot, locked_joints=args.lock)
+        return RobotModel.from_urdf(args.urdf, locked_joints=args.lock or ())
+    except (ValueError, OSError) as exc:
+        parser.error(" ".join(str(exc).split()))  # exits with status 2
+    raise AssertionError("unreachable")
+
+
+def _operation_counts(fun: ca.Function) -> dict:
+    """Instructions of the cse'd SX Function by kind (multiplications, additions, ...)."""
+    kinds = {ca.OP_MUL: "mul", ca.OP_ADD: "add", ca.OP_SUB: "add", ca.OP_NEG: "neg",
+             ca.OP_SIN: "trig", ca.OP_COS: "trig", ca.OP_SQ: "mul", ca.OP_TWICE: "add"}
+    skip = {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST}
+    counts = {"mul": 0, "add": 0, "neg": 0, "trig": 0, "other": 0}
+    for k in range(fun.n_instructions()):
+        op = fun.instruction_id(k)
+        if op not in skip:
+            counts[kinds.get(op, "other")] += 1
+    return counts
+
+
+def _info(args, parser) -> int:
+    robot = _load(args, parser)
+    print(robot.summary())
+    print("\ninverse dynamics (casadi SX after cse): order, instructions, operations")
+    for order in range(args.order + 1):
+        fun = inverse_dynamics(robot, order)
+        ops = _operation_counts(fun)
+        detail = ", ".join(f"{v} {k}" for k, v in ops.items() if v)
+        print(f"  order {order}: {fun.n_instructions():7d} instructions ({detail})")
+    return 0
+
+
+def _export(args, parser) -> int:
+    robot = _load(args, parser)
+    name = args.name or f"{_identifier(robot.name)}_inverse_dynamics"
+    try:
+        result = export_c(
+            robot, args.out, name=name, order=args.order, jacobians=args.jacobians,
+            compile=args.compile, compiler=args.cc, optimization=args.opt,
+        )
+    except CompilerError as exc:
+        print(f"pga-casadi: compiler error: {exc}", file=sys.stderr)
+        return 1
+    except ValueError as exc:
+        parser.error(str(exc))
+    for path in (result.source, result.header, result.readme, result.library):
+        if path is not None:
+            print(path)
+    for fn, sz in result.sizes.items():
+        print(f"{fn}: sz_arg={sz.sz_arg} sz_res={sz.sz_res} sz_iw={sz.sz_iw} sz_w={sz.sz_w}")
+    timing = f"code generation {result.codegen_seconds:.2f} s"
+    if result.compile_seconds is not None:
+        timing += f", compile ({args.opt}) {result.compile_seconds:.2f} s"
+    print(timing)
+    return 0
+
+
+def _identifier(text: str) -> str:
+    out = "".join(c if c.isalnum() else "_" for c in text).strip("_") or "robot"
+    return out if out[0].isalpha() else "robot_" + out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pga-casadi``; returns the exit status (2 for bad arguments)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return _info(args, parser) if args.command == "info" else _export(args, parser)
+    except SystemExit as exc:  # argparse exits; return its status for main(argv) callers
+        return int(exc.code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
