@@ -129,6 +129,12 @@ def _symbolic(fun: ca.Function) -> tuple:
                 "externals or other non-expandable nodes); its C code would need CasADi's "
                 f"runtime memory, which export_c does not allow: {exc}"
             ) from exc
+    if any(fun.instruction_id(k) == ca.OP_CALL for k in range(fun.n_instructions())):
+        # SX graphs may embed calls to other Functions (solvers, externals): not plain code
+        raise ValueError(
+            f"Function '{fun.name()}' cannot be expanded to a plain SX graph: it calls other "
+            "Functions (solvers or externals), whose C code would need CasADi's runtime memory"
+        )
     if fun.has_free():
         raise ValueError(f"Function '{fun.name()}' has free variables {fun.get_free()}")
     inputs = fun.sx_in()
