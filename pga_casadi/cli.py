@@ -74,8 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="also export <name>_jac: every output's Jacobian w.r.t. every input")
     export.add_argument("--no-compile", dest="compile", action="store_false",
                         help="write the sources only")
-    export.add_argument("--opt", default="-O3", choices=OPTIMIZATION_LEVELS,
-                        help="optimisation level of the library build (default -O3)")
+    export.add_argument("--opt-level", default="3", choices=[o[2:] for o in OPTIMIZATION_LEVELS],
+                        help="optimisation level of the library build, cc -O<LEVEL> (default 3;"
+                             " 0 compiles large models ten times faster)")
     export.add_argument("--cc", default=None, metavar="COMPILER",
                         help="C compiler (default: $CC or cc)")
 
@@ -130,7 +131,7 @@ def _export(args, parser) -> int:
     try:
         result = export_c(
             robot, args.out, name=name, order=args.order, jacobians=args.jacobians,
-            compile=args.compile, compiler=args.cc, optimization=args.opt,
+            compile=args.compile, compiler=args.cc, optimization=f"-O{args.opt_level}",
         )
     except CompilerError as exc:
         print(f"pga-casadi: compiler error: {exc}", file=sys.stderr)
@@ -144,7 +145,7 @@ def _export(args, parser) -> int:
         print(f"{fn}: sz_arg={sz.sz_arg} sz_res={sz.sz_res} sz_iw={sz.sz_iw} sz_w={sz.sz_w}")
     timing = f"code generation {result.codegen_seconds:.2f} s"
     if result.compile_seconds is not None:
-        timing += f", compile ({args.opt}) {result.compile_seconds:.2f} s"
+        timing += f", compile (-O{args.opt_level}) {result.compile_seconds:.2f} s"
     print(timing)
     return 0
 
