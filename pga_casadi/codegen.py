@@ -17,8 +17,8 @@ the tests with the compiler, valgrind and two threads):
   ``<name>_checkout``/``<name>_release`` are no-ops, so any number of threads may call
   ``<name>(arg, res, iw, w, 0)`` at once, each with its own ``arg``, ``res``, ``iw``, ``w``.
 
-CasADi names unused arguments of its entry points (``iw``, ``w``, ``mem``) without using them,
-which ``-Wextra`` reports; the exporter adds ``(void)`` casts for them.
+CasADi's entry points take arguments they do not use (``iw``, ``w``, ``mem``), which
+``-Wextra`` reports; the exporter adds a ``(void)`` cast of each at the end of the body.
 """
 
 from __future__ import annotations
@@ -328,23 +328,37 @@ From Python: `casadi.external("{result_name}", "./lib{result_name}.so")`.
 
 # --- checking and compiling ---------------------------------------------------------------
 
+# A function definition opening at column 0 (CasADi indents everything inside a body).
 _FUNC_DEF = re.compile(
-    r"^(?P<head>(?:static\s+)?(?:CASADI_SYMBOL_EXPORT\s+)?[\w\s\*]*?\b\w+)\((?P<params>[^()]*)\)\s*\{"
+    r"^(?P<head>[A-Za-z_][\w\s\*]*?\b\w+)\((?P<params>[^()]*)\)\s*\{"
 )
 
 
 def _silence_unused_parameters(source: str) -> str:
-    """Add ``(void)p;`` for every parameter at the top of every function body, so that entry
-    points which take but do not use ``iw``, ``w`` or ``mem`` compile under ``-Wextra
-    -Werror`` (a cast of a used parameter is harmless)."""
-    out = []
-    for line in source.splitlines():
+    """Add ``(void)p;`` for each parameter a function body never mentions, as its last
+    statement (before a final ``return``), so that CasADi's entry points, which take but do not
+    use ``iw``, ``w`` or ``mem``, compile under ``-Wextra -Werror``."""
+    lines = source.splitlines()
+    out, i = [], 0
+    while i < len(lines):
+        line = lines[i]
         match = _FUNC_DEF.match(line)
-        if match and not line.rstrip().endswith("}") and match.group("params").strip() != "void":
-            params = [p for p in match.group("params").split(",") if p.strip()]
-            names = [re.findall(r"\w+", p)[-1] for p in params]
-            line = line.rstrip() + " " + " ".join(f"(void){p};" for p in names)
-        out.append(line)
+        if not match or line.rstrip().endswith("}"):
+            out.append(line)
+            i += 1
+            continue
+        end = i + 1
+        while end < len(lines) and lines[end].rstrip() != "}":  # bodies close at column 0
+            end += 1
+        body = lines[i + 1 : end]
+        params = [p for p in match.group("params").split(",") if p.strip() not in ("", "void")]
+        names = [re.findall(r"\w+", p)[-1] for p in params]
+        unused = [p for p in names if not any(re.search(rf"\b{p}\b", b) for b in body)]
+        if unused:
+            at = len(body) - (1 if body and body[-1].strip().startswith("return") else 0)
+            body.insert(at, "  " + " ".join(f"(void){p};" for p in unused))
+        out += [line, *body]
+        i = end
     return "\n".join(out) + "\n"
 
 
