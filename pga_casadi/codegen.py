@@ -191,13 +191,14 @@ def _describe_argument(fun: ca.Function, i: int, is_input: bool, robot) -> str:
     sp = fun.sparsity_in(i) if is_input else fun.sparsity_out(i)
     shape = f"{sp.size1()}" if sp.size2() == 1 else f"{sp.size1()} x {sp.size2()}, column-major"
     where = f"arg[{i}]" if is_input else f"res[{i}]"
-    jac = re.fullmatch(r"jac_(\w+?)_(d?\w*q)", name) if not is_input else None
+    pairs = {f"jac_{fun.name_out(o)}_{x}": (fun.name_out(o), x)
+             for o in range(fun.n_out()) for x in fun.name_in()}
     q_names = INPUT_NAMES
     tau_names = derivative_names("tau", 10)
-    if jac:
-        y, x = jac.groups()
+    if not is_input and name in pairs:
+        y, x = pairs[name]
         return (
-            f" *   {where:8s} {name:16s} {shape:24s} d {y} / d {x}: entry [i + n*j] is "
+            f" *   {where:8s} {name:16s} {shape:24s} d {y} / d {x}: entry [i + rows*j] is "
             f"d {y}_i / d {x}_j (unit of {y}_i per unit of {x}_j)"
         )
     order = _derivative_order(name, q_names if is_input else tau_names)
