@@ -1,0 +1,132 @@
+"""Initial guesses for :class:`ocp.PointToPoint`: a ruckig trajectory or a straight line.
+
+``ruckig`` computes the time-optimal, time-synchronised trajectory of every joint between two
+states under box limits on velocity, acceleration and jerk (Berscheid and Kroeger, RSS 2021).
+Its jerk is piecewise constant, so q'''' is a sum of Dirac pulses and tau'' (hence the motor
+torque u of an elastic joint) is unbounded at the switches: the sampled trajectory is a
+*guess*, not a feasible plan. Its duration initialises the final time T; since the OCP keeps
+ruckig's velocity, acceleration and jerk limits and adds more, that duration is also a lower
+bound of the minimum time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+
+@dataclass
+class Guess:
+    """A trajectory sampled on the grid ``t_k = k T / N`` (k = 0..N).
+
+    ``x[k] = (q, q', q'', q''')(t_k)`` with shape (N+1, 4, n); ``d4q[k]`` is q'''' on interval k
+    (shape (N, n)); ``source`` names where it came from.
+    """
+
+    T: float
+    x: np.ndarray
+    d4q: np.ndarray
+    source: str
+
+    @property
+    def N(self) -> int:
+        return self.d4q.shape[0]
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.linspace(0.0, self.T, self.N + 1)
+
+
+class RuckigTrajectory:
+    """A time-synchronised jerk-limited ruckig trajectory, with its exact (piecewise constant)
+    jerk.
+
+    ``start`` and ``goal`` are ``(q, q', q'')`` triples of n-vectors (the goal jerk cannot be
+    prescribed in ruckig); ``minimum_duration`` stretches the trajectory to at least that long.
+    """
+
+    def __init__(self, start: Sequence, goal: Sequence, velocity_limit, acceleration_limit,
+                 jerk_limit, minimum_duration: Optional[float] = None):
+        from ruckig import InputParameter, Result, Ruckig, Trajectory
+
+        q0, dq0, ddq0 = (np.asarray(v, dtype=float).reshape(-1) for v in start)
+        q1, dq1, ddq1 = (np.asarray(v, dtype=float).reshape(-1) for v in goal)
+        n = q0.size
+        limits = {}
+        for name, value in (("velocity_limit", velocity_limit),
+                            ("acceleration_limit", acceleration_limit),
+                            ("jerk_limit", jerk_limit)):
+            arr = np.broadcast_to(np.asarray(value, dtype=float), (n,))
+            if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+                raise ValueError(f"ruckig needs a finite positive {name} for every joint, got {arr}")
+            limits[name] = arr
+        inp = InputParameter(n)
+        inp.current_position, inp.current_velocity, inp.current_acceleration = q0, dq0, ddq0
+        inp.target_position, inp.target_velocity, inp.target_acceleration = q1, dq1, ddq1
+        inp.max_velocity = limits["velocity_limit"]
+        inp.max_acceleration = limits["acceleration_limit"]
+        inp.max_jerk = limits["jerk_limit"]
+        if minimum_duration is not None:
+            inp.minimum_duration = float(minimum_duration)
+        self.trajectory = Trajectory(n)
+        result = Ruckig(n).calculate(inp, self.trajectory)
+        if result not in (Result.Working, Result.Finished):
+            raise ValueError(f"ruckig could not compute a trajectory: {result}")
+        self.n = n
+        self.duration = float(self.trajectory.duration)
+        # Jerk switching times and values per joint: the brake pre-trajectory (only when the
+        # start violates a limit), then the seven phases of the profile.
+        self._switch, self._jerk = [], []
+        for profile in self.trajectory.profiles[0]:
+            durations = list(profile.brake.t) + list(profile.t)
+            jerks = list(profile.brake.j) + list(profile.j)
+            self._switch.append(np.cumsum(durations))
+            self._jerk.append(np.asarray(jerks, dtype=float))
+
+    def jerk(self, t: np.ndarray) -> np.ndarray:
+        """q'''(t) (right-continuous), shape (len(t), n); zero after the end."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        out = np.zeros((t.size, self.n))
+        for i in range(self.n):
+            phase = np.searchsorted(self._switch[i], t, side="right")
+            inside = phase < self._jerk[i].size
+            out[inside, i] = self._jerk[i][phase[inside]]
+        return out
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """``(q, q', q'', q''')`` at the times t: shape (len(t), 4, n)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        x = np.zeros((t.size, 4, self.n))
+        for k, tk in enumerate(t):
+            x[k, :3] = np.array(self.trajectory.at_time(float(min(tk, self.duration)))[:3])
+        x[:, 3] = self.jerk(t)
+        return x
+
+
+def ruckig_guess(start: Sequence, goal: Sequence, N: int, velocity_limit, acceleration_limit,
+                 jerk_limit, minimum_duration: Optional[float] = None) -> Guess:
+    """The ruckig trajectory between ``start = (q, q', q'')`` and ``goal`` sampled on N
+    intervals of its own duration. q'''' on interval k is the jerk difference over the
+    interval divided by its length (the Dirac pulses of ruckig spread over the interval)."""
+    traj = RuckigTrajectory(start, goal, velocity_limit, acceleration_limit, jerk_limit,
+                            minimum_duration)
+    T = traj.duration
+    t = np.linspace(0.0, T, N + 1)
+    x = traj.sample(t)
+    x[-1, 3] = 0.0  # the jerk after the end is zero; the OCP asks for rest
+    d4q = np.diff(x[:, 3], axis=0) / (T / N)
+    return Guess(T=T, x=x, d4q=d4q, source="ruckig")
+
+
+def linear_guess(q_start, q_goal, N: int, T: float) -> Guess:
+    """Naive guess: q moves on the straight line from ``q_start`` to ``q_goal`` at constant
+    velocity over ``T`` (q'' = q''' = q'''' = 0), ignoring the boundary derivatives."""
+    q0 = np.asarray(q_start, dtype=float).reshape(-1)
+    q1 = np.asarray(q_goal, dtype=float).reshape(-1)
+    s = np.linspace(0.0, 1.0, N + 1)[:, None]
+    x = np.zeros((N + 1, 4, q0.size))
+    x[:, 0] = q0 + s * (q1 - q0)
+    x[:, 1] = (q1 - q0) / T
+    return Guess(T=float(T), x=x, d4q=np.zeros((N, q0.size)), source="linear")

@@ -1,0 +1,548 @@
+"""Point-to-point optimal control of a robot with series elastic actuators, solved by IPOPT.
+
+The link positions q are flat outputs of Spong's elastic-joint model (see :mod:`ocp.sea`), so
+the OCP is posed on q alone: the state is ``x = (q, q', q'', q''')`` per joint, the control is
+q'''' held constant on each of N equal intervals of the horizon [0, T], and the chain of four
+integrators is discretised exactly (:mod:`ocp.integrator_chain`). Motor angle, velocity and
+torque follow from the flat maps ``theta = q + K^-1 tau``, ``theta' = q' + K^-1 tau'``,
+``u = B theta'' + D theta' + tau``, with tau, tau', tau'' from ``pc.inverse_dynamics(order=2)``.
+
+Time is normalised, ``s = t / T`` in [0, 1], and the decision variables are the derivatives
+with respect to s, ``p_i = T^i d^i q / dt^i`` and ``w = T^4 q''''``. Then the discretised chain
+is a set of *linear* equalities with constant coefficients, all variables are of the order of
+the joint travel, and T (a decision variable for minimum time) enters only the path constraints.
+
+Path constraints, each normalised by its limit so that every row is O(1):
+
+* at every node k = 0..N and at ``inner_points`` equally spaced points inside every interval:
+  joint position, velocity, acceleration and jerk limits, motor velocity |theta'|, and spring
+  torque |tau| or deflection |theta - q| = |tau| / K;
+* the motor torque u depends on q'''', which jumps at the nodes, so |u| <= u_max is imposed
+  at both ends of every interval (t_k^+ and t_{k+1}^-) and at the inner points.
+
+Objectives (a weighted sum; ``objective="time"`` means ``{"time": 1}``):
+
+* ``time``: T;
+* ``energy``: the motor energy proxy ``int_0^T u^T u dt`` (trapezoidal rule over the points
+  where u is constrained, both ends of every interval);
+* ``jerk``: ``int_0^T q'''^T q''' dt``, exact (q''' is linear on each interval).
+"""
+
+from __future__ import annotations
+
+import time
+from math import comb, factorial
+from typing import Mapping, Optional, Sequence, Union
+
+import casadi as ca
+import numpy as np
+
+import pga_casadi as pc
+
+from .errors import InfeasibleLimits, OCPFailed
+from .guess import Guess, linear_guess, ruckig_guess
+from .integrator_chain import transition
+from .sea import FLAT_INPUTS, SEAParameters, _per_joint, flat_map_expressions
+from .solution import Solution, flat_point_function
+
+OBJECTIVES = ("time", "energy", "jerk")
+KINEMATIC = ("q", "dq", "ddq", "d3q")  # limits on q^(r), r = 0..3: polynomials in t
+MOTOR_SIDE = ("u", "dtheta", "spring_torque", "deflection")  # through the flat maps
+
+# IPOPT defaults: exact Hessian, tight tolerances (rows are normalised, so 1e-9 is 1e-9 of a
+# limit), quiet. Any key can be overridden through ``solver_options``.
+DEFAULT_SOLVER_OPTIONS = {
+    "expand": True,
+    "print_time": False,
+    "ipopt.print_level": 0,
+    "ipopt.sb": "yes",
+    "ipopt.hessian_approximation": "exact",
+    "ipopt.tol": 1e-8,
+    "ipopt.constr_viol_tol": 1e-9,
+    "ipopt.max_iter": 1000,
+    "ipopt.mu_strategy": "adaptive",
+}
+
+# A node violation above this (in units of the limit) after "success" is a solver failure.
+NODE_TOLERANCE = 1e-6
+
+
+def _vector(value, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    arr = arr.reshape(-1) if arr.ndim == 1 else arr
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have {n} entries (one per joint), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+def _objective_weights(objective) -> dict:
+    if isinstance(objective, str):
+        objective = {objective: 1.0}
+    if not isinstance(objective, Mapping) or not objective:
+        raise ValueError(f"objective must be one of {OBJECTIVES} or a mapping of weights, "
+                         f"got {objective!r}")
+    weights = {}
+    for name, w in objective.items():
+        if name not in OBJECTIVES:
+            raise ValueError(f"unknown objective '{name}'; use {OBJECTIVES}")
+        w = float(w)
+        if not np.isfinite(w) or w < 0:
+            raise ValueError(f"objective weight of '{name}' must be finite and >= 0, got {w}")
+        if w > 0:
+            weights[name] = w
+    if not weights:
+        raise ValueError("all objective weights are zero")
+    return weights
+
+
+class PointToPoint:
+    """Motion of ``robot`` with elastic joints ``sea`` from ``q_start`` to ``q_goal``.
+
+    Parameters
+    ----------
+    robot, sea
+        The robot (a :class:`pga_casadi.RobotModel`) and its actuators (:class:`SEAParameters`,
+        with the motor-side limits ``torque_limit``, ``motor_velocity_limit`` and
+        ``spring_torque_limit`` or ``deflection_limit``).
+    q_start, q_goal
+        Link positions at t = 0 and t = T (n-vectors).
+    N
+        Number of intervals of the grid.
+    objective
+        ``"time"``, ``"energy"``, ``"jerk"`` or a mapping of weights, e.g.
+        ``{"time": 1.0, "energy": 1e-4}``.
+    T
+        Fixed duration [s]; ``None`` makes T a decision variable (needed for ``"time"``) in
+        ``T_bounds`` (default: 0.5x to 20x the duration of the ruckig guess).
+    position_limits
+        ``(lower, upper)``; default the robot's (URDF) limits. Infinite entries mean no limit.
+    velocity_limit, acceleration_limit, jerk_limit
+        Symmetric bounds on q', q'', q'''; ``velocity_limit`` defaults to the robot's, the
+        others to no limit. ``"none"``/``None`` disables.
+    start_derivatives, goal_derivatives
+        ``(q', q'', q''')`` at the ends; default rest. Rest (q' = q'' = q''' = 0) means the
+        link is still and, since theta' = q' + K^-1 (M q''' + ...) = 0, so is the motor:
+        the elastic robot is in its static equilibrium theta = q + K^-1 g(q).
+    inner_points
+        Extra points inside each interval where the path constraints are imposed too.
+    guess_limits
+        ``(velocity, acceleration, jerk)`` limits for the ruckig guess where the problem has
+        none (default: 4 x velocity limit per second for the acceleration, 25 x acceleration
+        per second for the jerk).
+    solver_options
+        Options of ``casadi.nlpsol('ipopt')``, merged over :data:`DEFAULT_SOLVER_OPTIONS`.
+    """
+
+    def __init__(
+        self,
+        robot: pc.RobotModel,
+        sea: SEAParameters,
+        q_start,
+        q_goal,
+        N: int = 50,
+        objective: Union[str, Mapping[str, float]] = "time",
+        T: Optional[float] = None,
+        T_bounds: Optional[Sequence[float]] = None,
+        position_limits: Optional[Sequence] = None,
+        velocity_limit="robot",
+        acceleration_limit=None,
+        jerk_limit=None,
+        start_derivatives: Optional[Sequence] = None,
+        goal_derivatives: Optional[Sequence] = None,
+        inner_points: int = 0,
+        guess_limits: Optional[Sequence] = None,
+        solver_options: Optional[Mapping] = None,
+        inverse_dynamics: Optional[ca.Function] = None,
+    ):
+        if not isinstance(sea, SEAParameters):
+            raise TypeError(f"sea must be an ocp.SEAParameters, got {type(sea).__name__}")
+        n = robot.n
+        if sea.n != n:
+            raise ValueError(f"SEAParameters are for {sea.n} joints, robot '{robot.name}' has {n}")
+        if int(N) != N or N < 2:
+            raise ValueError(f"N must be an integer >= 2, got {N}")
+        if int(inner_points) != inner_points or inner_points < 0:
+            raise ValueError(f"inner_points must be an integer >= 0, got {inner_points}")
+        self.robot, self.sea, self.n, self.N = robot, sea, n, int(N)
+        self.inner_points = int(inner_points)
+        self.q_start = _vector(q_start, n, "q_start")
+        self.q_goal = _vector(q_goal, n, "q_goal")
+        self.weights = _objective_weights(objective)
+        self.start_derivatives = self._derivatives(start_derivatives, "start_derivatives")
+        self.goal_derivatives = self._derivatives(goal_derivatives, "goal_derivatives")
+
+        if T is not None:
+            T = float(T)
+            if not np.isfinite(T) or T <= 0:
+                raise ValueError(f"T must be a positive duration, got {T}")
+        elif "time" not in self.weights and T_bounds is None:
+            raise ValueError("without a time weight in the objective, give a fixed duration T "
+                             "or T_bounds")
+        self.T_fixed = T
+        if T_bounds is not None:
+            T_bounds = tuple(float(v) for v in T_bounds)
+            if len(T_bounds) != 2 or not 0 < T_bounds[0] < T_bounds[1]:
+                raise ValueError(f"T_bounds must be (lower, upper) with 0 < lower < upper, "
+                                 f"got {T_bounds}")
+        self.T_bounds = T_bounds
+
+        self.limits = self._collect_limits(position_limits, velocity_limit, acceleration_limit,
+                                           jerk_limit)
+        self.guess_limits = self._guess_limits(guess_limits)
+        self.solver_options = {**DEFAULT_SOLVER_OPTIONS, **dict(solver_options or {})}
+        self._id = inverse_dynamics if inverse_dynamics is not None else pc.inverse_dynamics(
+            robot, order=2)
+        self._point = flat_point_function(robot, sea, self._id)
+        self._check_data()
+        self._solver = None
+
+    # --- data ---------------------------------------------------------------------------------
+
+    def _derivatives(self, value, name: str) -> np.ndarray:
+        if value is None:
+            return np.zeros((3, self.n))
+        if len(value) != 3:
+            raise ValueError(f"{name} must be (dq, ddq, d3q), got {len(value)} entries")
+        return np.array([_vector(v, self.n, f"{name}[{i}]") for i, v in enumerate(value)])
+
+    def _collect_limits(self, position_limits, velocity_limit, acceleration_limit, jerk_limit):
+        """Every limit as name -> (lower, upper) per joint (physical units)."""
+        n, robot, sea = self.n, self.robot, self.sea
+        limits = {}
+        if position_limits is None:
+            lo = robot.lower if robot.lower is not None else np.full(n, -np.inf)
+            hi = robot.upper if robot.upper is not None else np.full(n, np.inf)
+        else:
+            if len(position_limits) != 2:
+                raise ValueError("position_limits must be (lower, upper)")
+            lo, hi = (np.asarray(v, dtype=float).reshape(-1) for v in position_limits)
+            for name, v in (("lower", lo), ("upper", hi)):
+                if v.shape != (n,):
+                    raise ValueError(f"position_limits {name} must have {n} entries, got {v.shape}")
+        lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+        if np.any(lo >= hi):
+            j = int(np.argmax(lo >= hi))
+            raise ValueError(f"joint '{robot.joint_names[j]}': position lower limit {lo[j]} is not "
+                             f"below the upper limit {hi[j]}")
+        limits["q"] = (lo, hi)
+        if isinstance(velocity_limit, str) and velocity_limit == "robot":
+            velocity_limit = robot.velocity_limit
+        for name, value in (("dq", velocity_limit), ("ddq", acceleration_limit),
+                            ("d3q", jerk_limit), ("u", sea.torque_limit),
+                            ("dtheta", sea.motor_velocity_limit),
+                            ("spring_torque", sea.spring_torque_limit),
+                            ("deflection", sea.deflection_limit)):
+            if value is None or (isinstance(value, str) and value == "none"):
+                continue
+            bound = _per_joint(value, n, f"{name} limit", positive=True)
+            limits[name] = (-bound, bound)
+        return limits
+
+    def _guess_limits(self, guess_limits):
+        if guess_limits is not None:
+            if len(guess_limits) != 3:
+                raise ValueError("guess_limits must be (velocity, acceleration, jerk)")
+            return tuple(_per_joint(v, self.n, f"guess_limits[{i}]", positive=True)
+                         for i, v in enumerate(guess_limits))
+        if "dq" not in self.limits:
+            raise ValueError("the ruckig guess needs a velocity limit: give velocity_limit or "
+                             "guess_limits")
+        v = self.limits["dq"][1]
+        a = self.limits["ddq"][1] if "ddq" in self.limits else 4.0 * v
+        j = self.limits["d3q"][1] if "d3q" in self.limits else 25.0 * a
+        return v, a, j
+
+    def _check_data(self):
+        """Reject data no trajectory can satisfy, before building anything."""
+        names = self.robot.joint_names
+        lo, hi = self.limits["q"]
+        for label, q in (("q_start", self.q_start), ("q_goal", self.q_goal)):
+            bad = (q < lo) | (q > hi)
+            if np.any(bad):
+                j = int(np.argmax(bad))
+                raise InfeasibleLimits(
+                    f"{label} is outside the joint limits at joint '{names[j]}': "
+                    f"{q[j]:.6g} not in [{lo[j]:.6g}, {hi[j]:.6g}]",
+                    {"q": float(max(lo[j] - q[j], q[j] - hi[j]))})
+        for label, d in (("start_derivatives", self.start_derivatives),
+                         ("goal_derivatives", self.goal_derivatives)):
+            for i, key in enumerate(("dq", "ddq", "d3q")):
+                if key in self.limits:
+                    excess = np.abs(d[i]) - self.limits[key][1]
+                    if np.any(excess > 0):
+                        j = int(np.argmax(excess))
+                        raise InfeasibleLimits(f"{label}: {key} of joint '{names[j]}' exceeds its "
+                                               f"limit by {excess[j]:.6g}", {key: float(excess[j])})
+        # At the ends the spring holds the link: with the boundary state and q'''' = 0 the
+        # spring torque, motor velocity (and, at rest, the holding motor torque) are fixed.
+        for label, q, d in (("q_start", self.q_start, self.start_derivatives),
+                            ("q_goal", self.q_goal, self.goal_derivatives)):
+            values = self._point_values(q, d)
+            rest = not np.any(d)
+            for key in ("dtheta", "spring_torque", "deflection") + (("u",) if rest else ()):
+                if key in self.limits:
+                    excess = np.abs(values[key]) - self.limits[key][1]
+                    if np.any(excess > 0):
+                        j = int(np.argmax(excess))
+                        raise InfeasibleLimits(
+                            f"at {label} the {key} of joint '{names[j]}' is {values[key][j]:.6g}, "
+                            f"beyond its limit {self.limits[key][1][j]:.6g}", {key: float(excess[j])})
+
+    def _point_values(self, q, d, d4q=None) -> dict:
+        d4q = np.zeros(self.n) if d4q is None else d4q
+        args = [q, d[0], d[1], d[2], d4q]
+        out = self._point(*args)
+        values = {name: np.asarray(v).reshape(-1) for name, v in zip(self._point.name_out(), out)}
+        values.update(zip(FLAT_INPUTS, args))
+        return constraint_values(values, self.sea)
+
+    # --- the NLP ------------------------------------------------------------------------------
+
+    def _build(self):
+        """Variables, constraints and objective of the NLP, built once per problem."""
+        n, N, m = self.n, self.N, self.inner_points
+        In = np.eye(n)
+        Z = ca.MX.sym("Z", 4 * n, N + 1)  # columns (q, p1, p2, p3) at the nodes
+        W = ca.MX.sym("W", n, N)  # w = T^4 q'''' per interval
+        T = ca.MX.sym("T") if self.T_fixed is None else ca.DM(self.T_fixed)
+        x = ca.vertcat(ca.vec(Z), ca.vec(W), *([T] if self.T_fixed is None else []))
+
+        # Exact chain in normalised time: every interval has length 1/N.
+        Phi, Gamma = transition(1.0 / N)
+        A, Bw = np.kron(Phi, In), np.kron(Gamma[:, None], In)
+        dynamics = Z[:, 1:] - (ca.mtimes(A, Z[:, :N]) + ca.mtimes(Bw, W))
+
+        def scaled(d):  # physical boundary derivatives (dq, ddq, d3q) -> p1, p2, p3
+            return ca.vertcat(*[T ** (i + 1) * ca.DM(d[i]) for i in range(3)])
+
+        start = Z[:, 0] - ca.vertcat(ca.DM(self.q_start), scaled(self.start_derivatives))
+        goal = Z[:, N] - ca.vertcat(ca.DM(self.q_goal), scaled(self.goal_derivatives))
+        zeros = np.zeros(4 * n * (N + 2))
+        g, lbg, ubg = [ca.vec(dynamics), start, goal], [zeros], [zeros]
+
+        # Kinematic limits: the polynomial on each interval lies in the convex hull of its
+        # Bernstein coefficients, so bounding them bounds q, q', q'' everywhere (linear rows).
+        Y = ca.vertcat(Z[:, :N], W)  # (p0..p3, w) at the start of every interval
+        for r, name in enumerate(KINEMATIC):
+            if name not in self.limits:
+                continue
+            lo, hi = self.limits[name]
+            scale = np.ones(n) if r == 0 else np.asarray(hi)  # rows in units of the limit
+            lo_r, hi_r = (lo, hi) if r == 0 else (-np.ones(n), np.ones(n))
+            if r > 0:  # node positions are simple bounds on the variables (below)
+                g.append(ca.vec(Z[r * n:(r + 1) * n, :] / (T ** r * ca.DM(scale))))
+                lbg.append(np.tile(lo_r, N + 1))
+                ubg.append(np.tile(hi_r, N + 1))
+            inner = bernstein_inner(r, N)
+            if inner.shape[0]:
+                coeff = ca.mtimes(np.kron(inner, In), Y) / (T ** r)
+                coeff = coeff / ca.DM(np.tile(scale, inner.shape[0]))
+                g.append(ca.vec(coeff))
+                lbg.append(np.tile(lo_r, inner.shape[0] * N))
+                ubg.append(np.tile(hi_r, inner.shape[0] * N))
+
+        # Motor-side limits (nonlinear, through the flat maps): sampled. sigma_j in [0, 1)
+        # carry every row; sigma = 1 (the left limit at the next node) only u, which jumps
+        # with q''''; node N adds the rows of the goal.
+        names = [name for name in MOTOR_SIDE if name in self.limits]
+        sigmas = [j / (m + 1) for j in range(m + 1)]
+        rows = None
+        if names or "energy" in self.weights:
+            columns_z, columns_w = [], []
+            for s in sigmas + [1.0]:
+                P, G = transition(s / N)
+                columns_z.append(ca.mtimes(np.kron(P, In), Z[:, :N])
+                                 + ca.mtimes(np.kron(G[:, None], In), W))
+                columns_w.append(W)
+            columns_z.append(Z[:, N])
+            columns_w.append(W[:, N - 1])
+            Zs, Ws = ca.hcat(columns_z), ca.hcat(columns_w)
+            n_pts = Zs.shape[1]
+            point = self._scaled_point_function(names)
+            mapped = point.map(n_pts)(Zs, Ws, ca.repmat(T, 1, n_pts))
+            rows = dict(zip(point.name_out(), mapped))
+            node_cols = list(range(len(sigmas) * N)) + [n_pts - 1]
+            u_cols = list(range(n_pts - 1))  # every interval sample, sigma = 1 included
+            for name in names:
+                cols = u_cols if name == "u" else node_cols
+                g.append(ca.vec(rows[name][:, cols]))
+                lbg.append(-np.ones(n * len(cols)))
+                ubg.append(np.ones(n * len(cols)))
+
+        # Objective.
+        J = 0
+        if "time" in self.weights:
+            J += self.weights["time"] * T
+        if "energy" in self.weights:
+            U = rows["u_raw"]  # (n, n_pts): interval samples ordered by sigma, then node N
+            c = np.full(len(sigmas) + 1, 1.0 / len(sigmas))  # trapezoid on the sigma_j
+            c[0] = c[-1] = 0.5 / len(sigmas)
+            energy = sum(c[j] * ca.sumsqr(U[:, j * N:(j + 1) * N]) for j in range(len(c)))
+            J += self.weights["energy"] * (T / N) * energy
+        if "jerk" in self.weights:
+            a, b, h = Z[3 * n:, :N] / T ** 3, W / T ** 4, T / N
+            J += self.weights["jerk"] * h * ca.sum1(ca.sum2(a * a + a * b * h + b * b * h * h / 3))
+
+        self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
+        lo_q, hi_q = self.limits["q"]
+        free = np.full(3 * n, np.inf)
+        self._lbx_parts = [np.tile(np.concatenate([lo_q, -free]), N + 1), np.full(n * N, -np.inf)]
+        self._ubx_parts = [np.tile(np.concatenate([hi_q, free]), N + 1), np.full(n * N, np.inf)]
+        t0 = time.perf_counter()
+        self._solver = ca.nlpsol("point_to_point", "ipopt",
+                                 {"x": x, "f": J, "g": ca.vertcat(*g)}, dict(self.solver_options))
+        self.build_time_s = time.perf_counter() - t0
+
+    def _scaled_point_function(self, names) -> ca.Function:
+        """(z = (q, p1, p2, p3), w, T) -> the motor-side rows ``names``, each divided by its
+        limit, and ``u_raw`` (u in Nm, for the energy)."""
+        n = self.n
+        z, w, T = ca.SX.sym("z", 4 * n), ca.SX.sym("w", n), ca.SX.sym("T")
+        args = [z[:n]] + [z[i * n:(i + 1) * n] / T ** i for i in range(1, 4)] + [w / T ** 4]
+        flat = flat_map_expressions(self.robot, self.sea, *args, inverse_dynamics=self._id)
+        values = constraint_values({**dict(zip(FLAT_INPUTS, args)), **flat}, self.sea)
+        outs = [values[name] / ca.DM(self.limits[name][1]) for name in names] + [values["u"]]
+        return ca.Function("ocp_point", [z, w, T], outs, ["z", "w", "T"], names + ["u_raw"],
+                           {"cse": True})
+
+    # --- solving ------------------------------------------------------------------------------
+
+    def ruckig_guess(self, minimum_duration: Optional[float] = None) -> Guess:
+        """The ruckig trajectory between the boundary states, sampled on this grid (its
+        duration stretched to the fixed T, if one is given)."""
+        d0, d1 = self.start_derivatives, self.goal_derivatives
+        v, a, j = self.guess_limits
+        if self.T_fixed is not None:
+            minimum_duration = self.T_fixed
+        guess = ruckig_guess((self.q_start, d0[0], d0[1]), (self.q_goal, d1[0], d1[1]), self.N,
+                             v, a, j, minimum_duration)
+        if self.T_fixed is not None and abs(guess.T - self.T_fixed) > 1e-9 * self.T_fixed:
+            raise ValueError(f"the fixed duration T = {self.T_fixed} s is shorter than the "
+                             f"fastest motion under the kinematic limits ({guess.T:.6g} s)")
+        return guess
+
+    def linear_guess(self, T: Optional[float] = None) -> Guess:
+        """Straight line at constant velocity; T defaults to the fixed T or the time the
+        slowest joint needs at its velocity limit."""
+        if T is None:
+            if self.T_fixed is not None:
+                T = self.T_fixed
+            else:
+                T = float(np.max(np.abs(self.q_goal - self.q_start) / self.guess_limits[0]))
+                T = max(T, 1e-2)
+        return linear_guess(self.q_start, self.q_goal, self.N, T)
+
+    def solve(self, guess: Union[str, Guess] = "ruckig") -> Solution:
+        """Solve with IPOPT from ``guess`` (``"ruckig"``, ``"linear"`` or a :class:`Guess`).
+
+        Returns a :class:`Solution`; raises :class:`OCPFailed` (with IPOPT's status and the
+        worst constraint violations at the last iterate) if IPOPT does not report success
+        or if the returned plan violates a constraint at a node.
+        """
+        if isinstance(guess, str):
+            if guess == "ruckig":
+                guess = self.ruckig_guess()
+            elif guess == "linear":
+                guess = self.linear_guess()
+            else:
+                raise ValueError(f"guess must be 'ruckig', 'linear' or an ocp.Guess, got {guess!r}")
+        if not isinstance(guess, Guess):
+            raise TypeError(f"guess must be 'ruckig', 'linear' or an ocp.Guess, got {type(guess)}")
+        if guess.N != self.N or guess.x.shape[2] != self.n:
+            raise ValueError(f"guess has N = {guess.N}, n = {guess.x.shape[2]}; the problem has "
+                             f"N = {self.N}, n = {self.n}")
+        if self._solver is None:
+            self._build()
+        x0, lbx, ubx = self._initial_point(guess)
+        t0 = time.perf_counter()
+        result = self._solver(x0=x0, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg)
+        solve_time = time.perf_counter() - t0
+        stats = self._solver.stats()
+        solution = self._solution(np.asarray(result["x"]).reshape(-1), stats, solve_time,
+                                  float(result["f"]))
+        worst = solution.verify(refine=1)
+        if not stats["success"]:
+            err = OCPFailed("IPOPT did not find a solution", stats["return_status"], worst,
+                            stats.get("iter_count"))
+            err.solution = solution
+            raise err
+        scaled_worst = {k: v / self._limit_scale(k) for k, v in worst.items()}
+        if max(scaled_worst.values(), default=0.0) > NODE_TOLERANCE:
+            err = OCPFailed("IPOPT reported success but the plan violates a constraint at a node",
+                            stats["return_status"], worst, stats.get("iter_count"))
+            err.solution = solution
+            raise err
+        return solution
+
+    def _limit_scale(self, name: str) -> float:
+        if name in self.limits and name != "q":
+            return float(np.max(self.limits[name][1]))
+        return 1.0
+
+    def _initial_point(self, guess: Guess):
+        n, N = self.n, self.N
+        T = guess.T if self.T_fixed is None else self.T_fixed
+        powers = T ** np.arange(4)
+        Z = (guess.x * powers[None, :, None]).reshape(N + 1, 4 * n).T  # columns (q, p1, p2, p3)
+        W = guess.d4q.T * T ** 4
+        parts = [Z.T.reshape(-1), W.T.reshape(-1)]
+        lbx, ubx = list(self._lbx_parts), list(self._ubx_parts)
+        if self.T_fixed is None:
+            lo, hi = self.T_bounds if self.T_bounds is not None else (0.5 * guess.T, 20 * guess.T)
+            parts.append([T])
+            lbx.append([lo])
+            ubx.append([hi])
+        # Clip the guess into the simple bounds (a linear guess may touch them).
+        x0 = np.concatenate(parts)
+        lbx, ubx = np.concatenate(lbx), np.concatenate(ubx)
+        return np.clip(x0, lbx, ubx), lbx, ubx
+
+    def _solution(self, x: np.ndarray, stats: dict, solve_time: float, objective: float):
+        n, N = self.n, self.N
+        Z = x[: 4 * n * (N + 1)].reshape(N + 1, 4 * n)  # row k = (q, p1, p2, p3) at node k
+        W = x[4 * n * (N + 1): 4 * n * (N + 1) + n * N].reshape(N, n)
+        T = float(x[-1]) if self.T_fixed is None else self.T_fixed
+        nodes = Z.reshape(N + 1, 4, n) / (T ** np.arange(4))[None, :, None]
+        return Solution(
+            robot=self.robot, sea=self.sea, limits=self.limits, T=T, nodes=nodes,
+            d4q=W / T ** 4, status=stats["return_status"], success=bool(stats["success"]),
+            objective=objective, iterations=int(stats.get("iter_count", -1)),
+            solve_time_s=solve_time, point_function=self._point,
+        )
+
+
+def bernstein_inner(r: int, N: int) -> np.ndarray:
+    """Matrix mapping ``(p0, p1, p2, p3, w)`` at the start of an interval (normalised time,
+    interval length 1/N) to the inner Bernstein coefficients of ``p_r`` on that interval.
+
+    On the interval, ``p_r(sigma) = sum_i a_i sigma^i`` with ``a_i = p_{r+i} / (N^i i!)``
+    (``p_4 = w``), a polynomial of degree d = 4 - r in sigma in [0, 1]. Its Bernstein
+    coefficients are ``b_j = sum_{i<=j} C(j, i) / C(d, i) a_i``; b_0 and b_d are the values at
+    the ends (the nodes); the d - 1 inner ones are returned (shape (d - 1, 5)). The polynomial
+    lies in the convex hull of all d + 1 of them.
+    """
+    d = 4 - r
+    E = np.zeros((d + 1, 5))
+    for i in range(d + 1):
+        E[i, r + i] = 1.0 / (N ** i * factorial(i))
+    Bmat = np.array([[comb(j, i) / comb(d, i) if i <= j else 0.0 for i in range(d + 1)]
+                     for j in range(d + 1)])
+    return (Bmat @ E)[1:d]
+
+
+def constraint_values(values: Mapping, sea: SEAParameters) -> dict:
+    """The constrained quantities from the flat outputs: ``q, dq, ddq, d3q, u, dtheta``,
+    ``spring_torque = tau`` and ``deflection = theta - q = tau / K`` (works on numpy arrays of
+    shape (..., n) and on casadi column vectors)."""
+    tau = values["tau"]
+    if isinstance(tau, np.ndarray):
+        deflection = tau / sea.stiffness
+    else:
+        deflection = tau / ca.DM(sea.stiffness)
+    return {"q": values["q"], "dq": values["dq"], "ddq": values["ddq"], "d3q": values["d3q"],
+            "u": values["u"], "dtheta": values["dtheta"], "spring_torque": tau,
+            "deflection": deflection}

@@ -1,0 +1,201 @@
+"""The optimal plan: arrays on the grid, the exact state in between, verification, saving.
+
+The plan is the piecewise polynomial q(t) of degree 4 whose fourth derivative is constant on
+each interval ``[t_k, t_{k+1}]``, ``t_k = k T / N``. On interval k the state is
+``x(t_k + s) = Phi(s) x_k + Gamma(s) q''''_k`` (:mod:`ocp.integrator_chain`), and every other
+quantity (theta, theta', u, tau, ...) is the flat map of that state. u and tau'' jump at the
+nodes with q''''; the arrays on the grid hold their right limits ``u(t_k^+)`` for k < N and
+the left limit ``u(T^-)`` at k = N.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Optional, Union
+
+import casadi as ca
+import numpy as np
+
+import pga_casadi as pc
+
+from .integrator_chain import propagate
+from .sea import FLAT_INPUTS, FLAT_OUTPUTS, SEAParameters, flat_map_expressions
+
+# Keys of the saved .npz: (N+1) x n arrays on the grid, and q'''' per interval (N x n).
+GRID_KEYS = ("q", "dq", "ddq", "d3q", "tau", "dtau", "ddtau", "theta", "dtheta", "u")
+
+# SEAParameters field of each motor-side limit, for loading a saved plan.
+_SEA_LIMIT_FIELDS = {"u": "torque_limit", "dtheta": "motor_velocity_limit",
+                     "spring_torque": "spring_torque_limit", "deflection": "deflection_limit"}
+
+
+def flat_point_function(robot: pc.RobotModel, sea: SEAParameters,
+                        inverse_dynamics: Optional[ca.Function] = None) -> ca.Function:
+    """The flat maps as one Function (q, dq, ddq, d3q, d4q) -> (theta, dtheta, ddtheta, u,
+    tau, dtau, ddtau), sharing a prebuilt ``inverse_dynamics(robot, order=2)``."""
+    x = [ca.SX.sym(name, robot.n) for name in FLAT_INPUTS]
+    out = flat_map_expressions(robot, sea, *x, inverse_dynamics=inverse_dynamics)
+    return ca.Function("sea_flat_point", x, [out[k] for k in FLAT_OUTPUTS], FLAT_INPUTS,
+                       FLAT_OUTPUTS, {"cse": True})
+
+
+def _violation(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
+    """Largest amount by which ``values`` (..., n) leave [lower, upper] (0 if inside)."""
+    excess = np.maximum(lower - values, values - upper)
+    return float(max(0.0, np.max(excess))) if excess.size else 0.0
+
+
+class Solution:
+    """A solved point-to-point plan (see the module docstring).
+
+    Attributes on the grid (numpy, shape (N+1, n)): ``q, dq, ddq, d3q, tau, dtau, ddtau, theta,
+    dtheta, u``; ``d4q`` (N, n); ``t`` (N+1); ``T``; solver facts ``status, success, objective,
+    iterations, solve_time_s``; ``limits`` (name -> (lower, upper) per joint).
+    """
+
+    def __init__(self, robot: pc.RobotModel, sea: SEAParameters, limits: dict, T: float,
+                 nodes: np.ndarray, d4q: np.ndarray, status: str = "", success: bool = False,
+                 objective: float = math.nan, iterations: int = -1, solve_time_s: float = math.nan,
+                 point_function: Optional[ca.Function] = None):
+        self.robot, self.sea, self.limits = robot, sea, dict(limits)
+        self.T = float(T)
+        self.nodes = np.asarray(nodes, dtype=float)  # (N+1, 4, n): q, q', q'', q''' at t_k
+        self.d4q = np.asarray(d4q, dtype=float)  # (N, n)
+        self.N, self.n = self.d4q.shape
+        if self.nodes.shape != (self.N + 1, 4, self.n):
+            raise ValueError(f"nodes must have shape {(self.N + 1, 4, self.n)}, got {self.nodes.shape}")
+        self.status, self.success, self.objective = status, bool(success), float(objective)
+        self.iterations, self.solve_time_s = int(iterations), float(solve_time_s)
+        self._point = point_function if point_function is not None else flat_point_function(robot, sea)
+        self._maps = {}
+        self.t = np.linspace(0.0, self.T, self.N + 1)
+        # Grid values: right limits on every interval's start, the left limit at T.
+        k = np.r_[np.arange(self.N), self.N - 1]
+        s = np.r_[np.zeros(self.N), self.T / self.N]
+        grid = self.evaluate_interval(k, s)
+        for key in GRID_KEYS:
+            setattr(self, key, grid[key])
+        self.ddtheta = grid["ddtheta"]
+
+    @property
+    def h(self) -> float:
+        """Interval length T / N [s]."""
+        return self.T / self.N
+
+    # --- the exact state between the nodes ----------------------------------------------------
+
+    def _flat_map(self, m: int) -> ca.Function:
+        if m not in self._maps:
+            self._maps[m] = self._point.map(m)
+        return self._maps[m]
+
+    def evaluate_interval(self, k: np.ndarray, s: np.ndarray) -> dict:
+        """Everything at times ``t_k + s`` on intervals k (with that interval's q'''')."""
+        k = np.asarray(k, dtype=int).reshape(-1)
+        s = np.asarray(s, dtype=float).reshape(-1)
+        x = propagate(self.nodes[k], self.d4q[k], s)  # (m, 4, n)
+        d4q = self.d4q[k]
+        inputs = [x[:, i].T for i in range(4)] + [d4q.T]
+        outputs = self._flat_map(k.size)(*inputs)
+        values = {name: np.asarray(v).T for name, v in zip(FLAT_OUTPUTS, outputs)}
+        values.update({name: x[:, i] for i, name in enumerate(FLAT_INPUTS[:4])})
+        values["d4q"] = d4q
+        values["t"] = k * self.h + s
+        return values
+
+    def evaluate(self, t) -> dict:
+        """All quantities at the times ``t`` (array): q, dq, ddq, d3q, d4q, theta, dtheta,
+        ddtheta, u, tau, dtau, ddtau, each (len(t), n). At a node the interval to its right is
+        used (at T the last interval). Times outside [0, T] raise ``ValueError``."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if np.any(t < -1e-12 * self.T) or np.any(t > self.T * (1 + 1e-12)):
+            raise ValueError(f"times must lie in [0, T = {self.T}]")
+        k = np.clip(np.floor(t / self.h).astype(int), 0, self.N - 1)
+        return self.evaluate_interval(k, t - k * self.h)
+
+    def on_intervals(self, samples: int) -> dict:
+        """All quantities at ``samples + 1`` equally spaced points of every interval, ends
+        included (so both one-sided limits at each node appear): arrays of shape
+        (N * (samples + 1), n), ordered by interval."""
+        if int(samples) != samples or samples < 1:
+            raise ValueError(f"samples must be an integer >= 1, got {samples}")
+        k = np.repeat(np.arange(self.N), samples + 1)
+        s = np.tile(np.linspace(0.0, self.h, samples + 1), self.N)
+        return self.evaluate_interval(k, s)
+
+    # --- checks -------------------------------------------------------------------------------
+
+    def verify(self, refine: int = 10) -> dict:
+        """Worst violation of every constraint, on a grid ``refine`` times finer than the
+        optimisation grid (both ends of every interval included), from the exact polynomial
+        state: name -> violation in the constraint's unit (0.0 = satisfied). Also reports
+        ``"start"``/``"goal"`` (largest deviation of q from the boundary positions) and
+        ``"dynamics"`` (largest mismatch between the polynomial at the end of an interval and
+        the next node, scaled per derivative order by T^i so all entries are in radians)."""
+        from .problem import constraint_values
+
+        values = constraint_values(self.on_intervals(refine), self.sea)
+        report = {name: _violation(values[name], lo, hi) for name, (lo, hi) in self.limits.items()}
+        end = propagate(self.nodes[:-1], self.d4q, self.h)
+        scale = (self.T ** np.arange(4))[None, :, None]
+        report["dynamics"] = float(np.max(np.abs((end - self.nodes[1:]) * scale)))
+        return report
+
+    # --- saving -------------------------------------------------------------------------------
+
+    def info(self) -> dict:
+        """The JSON record (see :meth:`save`)."""
+        def bounds(v):
+            return [None if not np.isfinite(x) else float(x) for x in np.asarray(v)]
+
+        return {
+            "status": self.status, "success": self.success, "objective": self.objective,
+            "T": self.T, "iterations": self.iterations, "solve_time_s": self.solve_time_s,
+            "n": self.n, "N": self.N, "joint_names": list(self.robot.joint_names),
+            "robot": self.robot.name,
+            "stiffness": self.sea.stiffness.tolist(),
+            "motor_inertia": self.sea.motor_inertia.tolist(),
+            "motor_damping": self.sea.motor_damping.tolist(),
+            "limits": {name: {"lower": bounds(lo), "upper": bounds(hi)}
+                       for name, (lo, hi) in self.limits.items()},
+        }
+
+    def save(self, path: Union[str, Path]) -> tuple[Path, Path]:
+        """Write ``<path>.npz`` (keys t, q, dq, ddq, d3q, tau, dtau, ddtau, theta, dtheta, u
+        of shape (N+1, n) -- t is (N+1) -- and d4q of shape (N, n)) and ``<path>.json``
+        (:meth:`info`). ``path`` may end in ``.npz``. Returns both paths."""
+        path = Path(path)
+        if path.suffix == ".npz":
+            path = path.with_suffix("")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        npz, js = path.with_suffix(".npz"), path.with_suffix(".json")
+        np.savez(npz, t=self.t, d4q=self.d4q, **{k: getattr(self, k) for k in GRID_KEYS})
+        js.write_text(json.dumps(self.info(), indent=2) + "\n")
+        return npz, js
+
+    @classmethod
+    def load(cls, path: Union[str, Path], robot: pc.RobotModel) -> "Solution":
+        """Read a plan written by :meth:`save` for ``robot`` (the joint names must match)."""
+        path = Path(path)
+        if path.suffix in (".npz", ".json"):
+            path = path.with_suffix("")
+        info = json.loads(path.with_suffix(".json").read_text())
+        if list(info["joint_names"]) != list(robot.joint_names):
+            raise ValueError(f"the plan is for joints {info['joint_names']}, the robot has "
+                             f"{robot.joint_names}")
+        data = np.load(path.with_suffix(".npz"))
+        nodes = np.stack([data[k] for k in ("q", "dq", "ddq", "d3q")], axis=1)
+
+        def arr(v, missing):
+            return np.array([missing if x is None else x for x in v], dtype=float)
+
+        limits = {name: (arr(b["lower"], -np.inf), arr(b["upper"], np.inf))
+                  for name, b in info["limits"].items()}
+        sea = SEAParameters(info["n"], info["stiffness"], info["motor_inertia"],
+                            info["motor_damping"],
+                            **{field: limits[name][1] for name, field in _SEA_LIMIT_FIELDS.items()
+                               if name in limits})
+        return cls(robot, sea, limits, info["T"], nodes, data["d4q"], info["status"],
+                   info["success"], info["objective"], info["iterations"], info["solve_time_s"])
