@@ -23,8 +23,9 @@ Path constraints, each normalised by its limit so that every row is O(1):
 Objectives (a weighted sum; ``objective="time"`` means ``{"time": 1}``):
 
 * ``time``: T;
-* ``energy``: the motor energy proxy ``int_0^T u^T u dt`` (trapezoidal rule over the points
-  where u is constrained, both ends of every interval);
+* ``energy``: the motor energy proxy ``int_0^T u^T u dt`` (composite Simpson rule on every
+  interval over the points where u is constrained; an even ``inner_points`` gets one more point
+  so that the interval midpoint is one of them);
 * ``jerk``: ``int_0^T q'''^T q''' dt``, exact (q''' is linear on each interval).
 """
 
@@ -349,6 +350,8 @@ class PointToPoint:
         # carry every row; sigma = 1 (the left limit at the next node) only u, which jumps
         # with q''''; node N adds the rows of the goal.
         names = [name for name in MOTOR_SIDE if name in self.limits]
+        if "energy" in self.weights and m % 2 == 0:
+            m += 1  # Simpson's rule needs an even number of sub-intervals: add the midpoint
         sigmas = [j / (m + 1) for j in range(m + 1)]
         rows = None
         if names or "energy" in self.weights:
@@ -379,8 +382,9 @@ class PointToPoint:
             J += self.weights["time"] * T
         if "energy" in self.weights:
             U = rows["u_raw"]  # (n, n_pts): interval samples ordered by sigma, then node N
-            c = np.full(len(sigmas) + 1, 1.0 / len(sigmas))  # trapezoid on the sigma_j
-            c[0] = c[-1] = 0.5 / len(sigmas)
+            c = np.ones(m + 2)  # composite Simpson on the m + 2 points of an interval
+            c[1:-1:2], c[2:-1:2] = 4.0, 2.0
+            c /= 3.0 * (m + 1)
             energy = sum(c[j] * ca.sumsqr(U[:, j * N:(j + 1) * N]) for j in range(len(c)))
             J += self.weights["energy"] * (T / N) * energy
         if "jerk" in self.weights:

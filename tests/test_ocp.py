@@ -1,0 +1,294 @@
+"""Tests of the elastic-joint OCP (package ``ocp``).
+
+References are independent of the code under test: Spong's model evaluated with Pinocchio
+(``pin.crba``, ``pin.rnea``) and finite differences in time along a polynomial trajectory, the
+plant's ABA, ruckig's own sampling, polynomial evaluation with numpy, and a forward simulation.
+"""
+
+from __future__ import annotations
+
+import json
+from math import comb
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import ocp
+import pga_casadi as pc
+from ocp.integrator_chain import propagate, transition
+from ocp.problem import bernstein_inner
+from pga_casadi.chains import random_chain
+
+# --- flat maps against Spong's model -----------------------------------------------------------
+
+
+def _poly_trajectory(n, seed, degree=6):
+    """q(t) = sum_j c_j t^j and its derivatives (numpy, exact)."""
+    c = np.random.default_rng(seed).normal(scale=0.6, size=(degree + 1, n))
+    polys = [np.polynomial.Polynomial(c[:, i]) for i in range(n)]
+
+    def derivative(t, k):
+        return np.array([p.deriv(k)(t) if k else p(t) for p in polys])
+
+    return derivative
+
+
+def _spong_tau(model, data, q, dq, ddq):
+    """Link-side torque M(q) q'' + c(q, q') + g(q) from crba and rnea (with zero q'')."""
+    M = pin.crba(model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    return M @ ddq + pin.rnea(model, data, q, dq, np.zeros_like(q))
+
+
+@pytest.mark.parametrize("robot_name", ["panda", "chain3"])
+def test_flat_maps_match_spong_model_by_finite_differences(robot_name):
+    if robot_name == "panda":
+        robot = pc.RobotModel.from_example_robot_data("panda")
+    else:
+        robot = pc.RobotModel.from_pinocchio(random_chain(3, seed=4, prismatic_every=0))
+    n = robot.n
+    model, data = robot.pinocchio_model, robot.pinocchio_model.createData()
+    rng = np.random.default_rng(1)
+    sea = ocp.SEAParameters(n, stiffness=rng.uniform(200, 2000, n),
+                            motor_inertia=rng.uniform(0.05, 0.5, n),
+                            motor_damping=rng.uniform(0.0, 2.0, n))
+    F = ocp.flat_maps(robot, sea)
+    qt = _poly_trajectory(n, seed=2)
+
+    def tau_at(t):
+        return _spong_tau(model, data, qt(t, 0), qt(t, 1), qt(t, 2))
+
+    t0, h = 0.3, 1e-2
+    f = {k: tau_at(t0 + k * h) for k in (-2, -1, 0, 1, 2)}
+    dtau = (-f[2] + 8 * f[1] - 8 * f[-1] + f[-2]) / (12 * h)  # O(h^4) stencils
+    ddtau = (-f[2] + 16 * f[1] - 30 * f[0] + 16 * f[-1] - f[-2]) / (12 * h ** 2)
+    K, B, D = sea.stiffness, sea.motor_inertia, sea.motor_damping
+    theta = qt(t0, 0) + f[0] / K
+    dtheta = qt(t0, 1) + dtau / K
+    ddtheta = qt(t0, 2) + ddtau / K
+    u = B * ddtheta + D * dtheta + f[0]
+    out = [np.asarray(v).reshape(-1) for v in F(*[qt(t0, k) for k in range(5)])]
+    got = dict(zip(ocp.sea.FLAT_OUTPUTS, out))
+    scale = 1 + np.abs(f[0]).max()
+    np.testing.assert_allclose(got["tau"], f[0], atol=1e-9 * scale)
+    np.testing.assert_allclose(got["dtau"], dtau, atol=1e-6 * scale)
+    np.testing.assert_allclose(got["ddtau"], ddtau, atol=1e-5 * scale)
+    np.testing.assert_allclose(got["theta"], theta, atol=1e-9)
+    np.testing.assert_allclose(got["dtheta"], dtheta, atol=1e-7)
+    np.testing.assert_allclose(got["ddtheta"], ddtheta, atol=1e-6)
+    np.testing.assert_allclose(got["u"], u, atol=1e-5 * scale)
+
+
+def test_flat_maps_are_consistent_with_the_aba_plant():
+    """With theta, theta' and u from the flat maps, the plant (Pinocchio ABA + motor ODE) must
+    return exactly q'' and theta'' of the flat outputs."""
+    robot = pc.RobotModel.from_pinocchio(random_chain(3, seed=7, prismatic_every=0))
+    sea = ocp.SEAParameters(3, stiffness=[300, 500, 800], motor_inertia=[0.2, 0.1, 0.05],
+                            motor_damping=0.3)
+    x = list(np.random.default_rng(3).normal(size=(5, 3)))
+    theta, dtheta, ddtheta, u, *_ = (np.asarray(v).reshape(-1) for v in ocp.flat_maps(robot, sea)(*x))
+    plant = ocp.ElasticJointPlant(robot, sea)
+    rate = plant.rhs(np.concatenate([x[0], x[1], theta, dtheta]), u)
+    np.testing.assert_allclose(rate[3:6], x[2], atol=1e-9)
+    np.testing.assert_allclose(rate[9:], ddtheta, atol=1e-8)
+
+
+# --- the exact chain, Bernstein bounds, ruckig -------------------------------------------------
+
+
+def test_integrator_chain_is_the_exact_polynomial():
+    rng = np.random.default_rng(0)
+    x0, v = rng.normal(size=(4, 2)), rng.normal(size=2)
+    h = 0.37
+    # q(t) = sum_j x_j t^j / j! + v t^4 / 24, differentiated with numpy
+    coeffs = [x0[j] / np.prod(np.arange(1, j + 1)) for j in range(4)] + [v / 24]
+    for i in range(2):
+        p = np.polynomial.Polynomial([c[i] for c in coeffs])
+        expected = [p.deriv(k)(h) if k else p(h) for k in range(4)]
+        np.testing.assert_allclose(propagate(x0, v, h)[:, i], expected, atol=1e-13)
+    Phi_a, _ = transition(0.2)
+    Phi_b, _ = transition(0.3)
+    np.testing.assert_allclose(Phi_a @ Phi_b, transition(0.5)[0], atol=1e-15)
+
+
+@pytest.mark.parametrize("r", [0, 1, 2])
+def test_bernstein_coefficients_reproduce_and_bound_the_polynomial(r):
+    N = 7
+    y = np.random.default_rng(r).normal(size=5)  # p0..p3, w at the interval start
+    d = 4 - r
+    a = [y[r + i] / (N ** i * np.prod(np.arange(1, i + 1))) for i in range(d + 1)]
+    poly = np.polynomial.Polynomial(a)
+    b = np.concatenate([[poly(0.0)], bernstein_inner(r, N) @ y, [poly(1.0)]])
+    s = np.linspace(0, 1, 201)
+    bernstein = sum(b[j] * comb(d, j) * s ** j * (1 - s) ** (d - j) for j in range(d + 1))
+    np.testing.assert_allclose(bernstein, poly(s), atol=1e-12)
+    assert b.min() - 1e-12 <= poly(s).min() and poly(s).max() <= b.max() + 1e-12
+
+
+def test_ruckig_jerk_is_the_derivative_of_its_acceleration():
+    traj = ocp.RuckigTrajectory(([0.0, 0.0], [0, 0], [0, 0]), ([1.0, -0.4], [0, 0], [0, 0]),
+                                [1.0, 2.0], [3.0, 3.0], [20.0, 40.0])
+    t = np.linspace(0.01, traj.duration - 0.01, 37)
+    eps = 1e-7
+    x = traj.sample(t)
+    x_eps = traj.sample(t + eps)
+    fd = (x_eps[:, 2] - x[:, 2]) / eps
+    np.testing.assert_allclose(x[:, 3], fd, atol=1e-5)  # piecewise constant jerk, right limits
+    assert np.all(np.abs(x[:, 1]) <= np.array([1.0, 2.0]) + 1e-9)
+    # time-synchronised: every joint reaches the goal at the same time
+    np.testing.assert_allclose(traj.sample([traj.duration])[0, 0], [1.0, -0.4], atol=1e-12)
+
+
+# --- a small OCP -------------------------------------------------------------------------------
+
+LIMITS = dict(position_limits=([-3.0, -3.0], [3.0, 3.0]), velocity_limit=4.0,
+              acceleration_limit=20.0, jerk_limit=200.0)
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    robot = pc.RobotModel.from_example_robot_data("double_pendulum")
+    sea = ocp.SEAParameters(2, stiffness=50.0, motor_inertia=0.01, torque_limit=[0.9, 0.6],
+                            motor_velocity_limit=5.0, spring_torque_limit=3.0)
+    return robot, sea
+
+
+@pytest.fixture(scope="module")
+def min_time(pendulum):
+    robot, sea = pendulum
+    problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=24, **LIMITS)
+    return problem, problem.solve()
+
+
+def test_min_time_solves_and_verifies_between_nodes(min_time):
+    problem, sol = min_time
+    assert sol.success and sol.status == "Solve_Succeeded"
+    report = sol.verify(refine=10)
+    assert set(problem.limits) <= set(report)
+    assert max(report.values()) <= 1e-6, report
+    # minimum time pushes a limit: some constraint is active
+    active = [np.max(np.abs(getattr(sol, k)) / problem.limits[k][1])
+              for k in ("dq", "ddq", "d3q", "u", "dtheta")]
+    assert max(active) > 1 - 1e-4
+    # the OCP keeps ruckig's kinematic limits and adds more: ruckig's time is a lower bound
+    assert sol.T >= problem.ruckig_guess().T - 1e-9
+    # rest at both ends on the link and the motor side
+    for k in (0, -1):
+        np.testing.assert_allclose(sol.dq[k], 0, atol=1e-9)
+        np.testing.assert_allclose(sol.ddq[k], 0, atol=1e-9)
+        np.testing.assert_allclose(sol.dtheta[k], 0, atol=1e-9)
+    np.testing.assert_allclose(sol.q[-1], [1.0, -0.5], atol=1e-12)
+
+
+def test_simulation_tracks_the_plan(min_time):
+    _, sol = min_time
+    res = ocp.simulate(sol, hold=0.2, rtol=1e-9, atol=1e-9)
+    assert res.deviation < 1e-3
+    assert res.deviation_theta < 1e-3
+    assert res.residual < 1e-3  # the plan ends in the elastic robot's equilibrium
+    # with a payload the open-loop plan no longer tracks (the check can fail)
+    model = ocp.with_payload(sol.robot.pinocchio_model, 0.2, (0.0, 0.0, 0.2))
+    off = ocp.simulate(sol, plant=ocp.ElasticJointPlant(sol.robot, sol.sea, model),
+                       rtol=1e-6, atol=1e-6)
+    assert off.deviation > 10 * res.deviation
+
+
+def test_save_writes_npz_and_json(min_time, tmp_path):
+    problem, sol = min_time
+    npz, js = sol.save(tmp_path / "out" / "solution.npz")
+    data = np.load(npz)
+    N, n = sol.N, sol.n
+    assert data["t"].shape == (N + 1,)
+    for key in ("q", "dq", "ddq", "d3q", "tau", "dtau", "ddtau", "theta", "dtheta", "u"):
+        assert data[key].shape == (N + 1, n), key
+    assert data["d4q"].shape == (N, n)
+    info = json.loads(js.read_text())
+    for key in ("status", "success", "objective", "T", "iterations", "solve_time_s", "n", "N",
+                "joint_names", "stiffness", "motor_inertia", "motor_damping", "limits"):
+        assert key in info, key
+    assert info["limits"]["u"]["upper"] == [0.9, 0.6]
+    assert set(info["limits"]) == set(problem.limits)
+    again = ocp.Solution.load(js, sol.robot)
+    np.testing.assert_allclose(again.u, sol.u, atol=1e-12)
+    assert again.verify(10) == pytest.approx(sol.verify(10), abs=1e-12)
+
+
+def test_min_jerk_and_energy_objectives(pendulum):
+    robot, sea = pendulum
+    T = 1.2
+    sols = {}
+    for objective in ("jerk", "energy"):
+        problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [0.6, -0.3], N=16, T=T,
+                                   objective=objective, **LIMITS)
+        sols[objective] = sol = problem.solve()
+        assert sol.T == T and max(sol.verify(5).values()) <= 1e-6
+    # the objective values are the integrals, checked by quadrature on a fine grid
+    fine = sols["jerk"].on_intervals(200)
+    dt = sols["jerk"].h / 200
+    simpson = np.ones(201)
+    simpson[1:-1:2], simpson[2:-1:2] = 4.0, 2.0  # exact for the quadratic jerk squared
+    w = np.tile(simpson / 3, sols["jerk"].N) * dt
+    assert sols["jerk"].objective == pytest.approx(np.sum(w[:, None] * fine["d3q"] ** 2), rel=1e-6)
+    fine = sols["energy"].on_intervals(200)
+    energy = np.sum(w[:, None] * fine["u"] ** 2)
+    assert sols["energy"].objective == pytest.approx(energy, rel=1e-2)  # Simpson on 3 points per interval
+    # each optimum beats the other's plan on its own objective
+    jerk_of_energy = np.sum(w[:, None] * sols["energy"].on_intervals(200)["d3q"] ** 2)
+    assert sols["jerk"].objective <= jerk_of_energy
+
+
+def test_infeasible_dynamics_raise_ocp_failed(pendulum):
+    robot, _ = pendulum
+    # torque just above what holds the arm still, with a fixed short duration: IPOPT must fail
+    static = ocp.flat_maps(robot, ocp.SEAParameters(2, 50.0, 0.01))([1.0, -0.5], *[[0, 0]] * 4)
+    hold = np.abs(np.asarray(static[4]).reshape(-1))
+    sea = ocp.SEAParameters(2, stiffness=50.0, motor_inertia=0.01, torque_limit=hold * 1.05 + 1e-3)
+    problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=12, T=0.6,
+                               objective="jerk", solver_options={"ipopt.max_iter": 150}, **LIMITS)
+    with pytest.raises(ocp.OCPFailed) as info:
+        problem.solve()
+    assert info.value.status != "Solve_Succeeded"
+    assert info.value.violations and max(info.value.violations.values()) > 1e-6
+
+
+def test_data_contradicting_the_limits_are_rejected(pendulum):
+    robot, sea = pendulum
+    with pytest.raises(ocp.InfeasibleLimits, match="q_goal.*joint2"):
+        ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -3.5], **LIMITS)
+    weak = ocp.SEAParameters(2, stiffness=50.0, motor_inertia=0.01, torque_limit=1e-3)
+    with pytest.raises(ocp.InfeasibleLimits, match="u of joint"):  # cannot hold the arm
+        ocp.PointToPoint(robot, weak, [0.0, 0.0], [1.0, -0.5], **LIMITS)
+    try:
+        ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -3.5], **LIMITS)
+    except ValueError as exc:  # also a ValueError (bad input)
+        assert isinstance(exc, ocp.OCPFailed) and exc.status == "infeasible_limits"
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(q_goal=[1.0, 0.0, 0.0]), "q_goal must have 2 entries"),
+    (dict(q_start=[0.0]), "q_start must have 2 entries"),
+    (dict(N=1), "N must be an integer"),
+    (dict(objective="fast"), "unknown objective"),
+    (dict(objective="energy"), "give a fixed duration T"),
+    (dict(T=-1.0), "T must be a positive"),
+    (dict(velocity_limit=[1.0, 2.0, 3.0]), "dq limit"),
+    (dict(start_derivatives=([0, 0], [0, 0])), "start_derivatives must be"),
+])
+def test_bad_inputs_raise_clear_errors(pendulum, kwargs, match):
+    robot, sea = pendulum
+    args = dict(q_start=[0.0, 0.0], q_goal=[1.0, -0.5], **LIMITS)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        ocp.PointToPoint(robot, sea, **args)
+
+
+def test_wrong_sea_size_and_guess_shape(pendulum):
+    robot, _ = pendulum
+    with pytest.raises(ValueError, match="SEAParameters are for 3 joints"):
+        ocp.PointToPoint(robot, ocp.SEAParameters(3, 50.0, 0.01), [0, 0], [1, 0], **LIMITS)
+    robot, sea = pendulum
+    problem = ocp.PointToPoint(robot, sea, [0, 0], [1, 0], N=10, **LIMITS)
+    other = ocp.linear_guess([0, 0], [1, 0], 12, 1.0)
+    with pytest.raises(ValueError, match="guess has N = 12"):
+        problem.solve(other)
