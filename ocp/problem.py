@@ -304,14 +304,18 @@ class PointToPoint:
     # --- the NLP ------------------------------------------------------------------------------
 
     def _build(self):
-        """Variables, constraints and objective of the NLP, built once per problem."""
+        """Variables, constraints, objective and derivatives of the NLP, built once."""
+        t0 = time.perf_counter()
         n, N, m = self.n, self.N, self.inner_points
         In = np.eye(n)
-        Z = ca.MX.sym("Z", 4 * n, N + 1)  # columns (q, p1, p2, p3) at the nodes
-        W = ca.MX.sym("W", n, N)  # w = T^4 q'''' per interval
-        T = ca.MX.sym("T") if self.T_fixed is None else ca.DM(self.T_fixed)
-        x = ca.vertcat(ca.vec(Z), ca.vec(W), *([T] if self.T_fixed is None else []))
+        nz, nw = 4 * n * (N + 1), n * N
+        nx = nz + nw + (1 if self.T_fixed is None else 0)
+        xs = ca.SX.sym("x", nx)
+        Z = ca.reshape(xs[:nz], 4 * n, N + 1)  # columns (q, p1, p2, p3) at the nodes
+        W = ca.reshape(xs[nz:nz + nw], n, N)  # w = T^4 q'''' per interval
+        T = xs[-1] if self.T_fixed is None else ca.DM(self.T_fixed)
 
+        # --- the light part: linear chain, boundary states, kinematic limits, time, jerk ---
         # Exact chain in normalised time: every interval has length 1/N.
         Phi, Gamma = transition(1.0 / N)
         A, Bw = np.kron(Phi, In), np.kron(Gamma[:, None], In)
@@ -326,7 +330,7 @@ class PointToPoint:
         g, lbg, ubg = [ca.vec(dynamics), start, goal], [zeros], [zeros]
 
         # Kinematic limits: the polynomial on each interval lies in the convex hull of its
-        # Bernstein coefficients, so bounding them bounds q, q', q'' everywhere (linear rows).
+        # Bernstein coefficients, so bounding them bounds q, q', q'' everywhere.
         Y = ca.vertcat(Z[:, :N], W)  # (p0..p3, w) at the start of every interval
         for r, name in enumerate(KINEMATIC):
             if name not in self.limits:
@@ -341,20 +345,27 @@ class PointToPoint:
             inner = bernstein_inner(r, N)
             if inner.shape[0]:
                 coeff = ca.mtimes(np.kron(inner, In), Y) / (T ** r)
-                coeff = coeff / ca.DM(np.tile(scale, inner.shape[0]))
-                g.append(ca.vec(coeff))
+                g.append(ca.vec(coeff / ca.DM(np.tile(scale, inner.shape[0]))))
                 lbg.append(np.tile(lo_r, inner.shape[0] * N))
                 ubg.append(np.tile(hi_r, inner.shape[0] * N))
+        f_light = 0
+        if "time" in self.weights:
+            f_light += self.weights["time"] * T
+        if "jerk" in self.weights:
+            a, b, h = Z[3 * n:, :N] / T ** 3, W / T ** 4, T / N
+            f_light += self.weights["jerk"] * h * ca.sum1(ca.sum2(a * a + a * b * h + b * b * h * h / 3))
+        g_light = ca.vertcat(*g)
 
-        # Motor-side limits (nonlinear, through the flat maps): sampled. sigma_j in [0, 1)
-        # carry every row; sigma = 1 (the left limit at the next node) only u, which jumps
-        # with q''''; node N adds the rows of the goal.
+        # --- the heavy part: motor-side limits through the flat maps, at sample points ---
+        # sigma_j in [0, 1) carry every row; sigma = 1 (the left limit at the next node) only
+        # u, which jumps with q''''; the last column is node N (rows of the goal).
         names = [name for name in MOTOR_SIDE if name in self.limits]
-        if "energy" in self.weights and m % 2 == 0:
+        energy = "energy" in self.weights
+        if energy and m % 2 == 0:
             m += 1  # Simpson's rule needs an even number of sub-intervals: add the midpoint
         sigmas = [j / (m + 1) for j in range(m + 1)]
-        rows = None
-        if names or "energy" in self.weights:
+        heavy = bool(names) or energy
+        if heavy:
             columns_z, columns_w = [], []
             for s in sigmas + [1.0]:
                 P, G = transition(s / N)
@@ -363,55 +374,110 @@ class PointToPoint:
                 columns_w.append(W)
             columns_z.append(Z[:, N])
             columns_w.append(W[:, N - 1])
-            Zs, Ws = ca.hcat(columns_z), ca.hcat(columns_w)
-            n_pts = Zs.shape[1]
+            n_pts = len(columns_z) * N - (N - 1)
+            Ys = ca.vertcat(ca.hcat(columns_z), ca.hcat(columns_w), ca.repmat(T, 1, n_pts))
             point = self._scaled_point_function(names)
-            mapped = point.map(n_pts)(Zs, Ws, ca.repmat(T, 1, n_pts))
-            rows = dict(zip(point.name_out(), mapped))
-            node_cols = list(range(len(sigmas) * N)) + [n_pts - 1]
-            u_cols = list(range(n_pts - 1))  # every interval sample, sigma = 1 included
-            for name in names:
-                cols = u_cols if name == "u" else node_cols
-                g.append(ca.vec(rows[name][:, cols]))
-                lbg.append(-np.ones(n * len(cols)))
-                ubg.append(np.ones(n * len(cols)))
-
-        # Objective.
-        J = 0
-        if "time" in self.weights:
-            J += self.weights["time"] * T
-        if "energy" in self.weights:
-            U = rows["u_raw"]  # (n, n_pts): interval samples ordered by sigma, then node N
-            c = np.ones(m + 2)  # composite Simpson on the m + 2 points of an interval
+            n_r = n * len(names)
+            # rows of vec(R) (R = n_r x n_pts) that are constraints, and their bounds
+            select = []
+            for j in range(n_pts):
+                sigma_one = len(sigmas) * N <= j < n_pts - 1
+                for i, name in enumerate(names):
+                    if name == "u" or not sigma_one:
+                        select.extend(range(j * n_r + i * n, j * n_r + (i + 1) * n))
+            Sel = ca.DM(ca.Sparsity.triplet(len(select), n_r * n_pts, list(range(len(select))),
+                                            select), 1.0)
+            lbg.append(-np.ones(len(select)))
+            ubg.append(np.ones(len(select)))
+            # energy = (w / N) sum_j c_j T |u_j|^2: composite Simpson per interval
+            c = np.ones(m + 2)
             c[1:-1:2], c[2:-1:2] = 4.0, 2.0
             c /= 3.0 * (m + 1)
-            energy = sum(c[j] * ca.sumsqr(U[:, j * N:(j + 1) * N]) for j in range(len(c)))
-            J += self.weights["energy"] * (T / N) * energy
-        if "jerk" in self.weights:
-            a, b, h = Z[3 * n:, :N] / T ** 3, W / T ** 4, T / N
-            J += self.weights["jerk"] * h * ca.sum1(ca.sum2(a * a + a * b * h + b * b * h * h / 3))
-
+            cE = np.r_[np.repeat(c, N), 0.0] * (self.weights.get("energy", 0.0) / N)
         self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
+
         lo_q, hi_q = self.limits["q"]
         free = np.full(3 * n, np.inf)
-        self._lbx_parts = [np.tile(np.concatenate([lo_q, -free]), N + 1), np.full(n * N, -np.inf)]
-        self._ubx_parts = [np.tile(np.concatenate([hi_q, free]), N + 1), np.full(n * N, np.inf)]
-        t0 = time.perf_counter()
-        self._solver = ca.nlpsol("point_to_point", "ipopt",
-                                 {"x": x, "f": J, "g": ca.vertcat(*g)}, dict(self.solver_options))
+        self._lbx_parts = [np.tile(np.concatenate([lo_q, -free]), N + 1), np.full(nw, -np.inf)]
+        self._ubx_parts = [np.tile(np.concatenate([hi_q, free]), N + 1), np.full(nw, np.inf)]
+        opts = dict(self.solver_options)
+        structured = opts.pop("structured_derivatives", True)
+        if not heavy:
+            nlp = {"x": xs, "f": f_light, "g": g_light}
+        elif not structured:
+            # CasADi differentiates the whole expanded graph (slow to build for big robots)
+            R, E = point.map(n_pts)(Ys)
+            nlp = {"x": xs, "f": f_light + ca.dot(ca.DM(cE), E.T),
+                   "g": ca.vertcat(g_light, ca.mtimes(Sel, ca.vec(R)))}
+        else:
+            nlp, extra = self._structured(xs, f_light, g_light, Ys, point, Sel, cE, n_pts)
+            opts.update(extra)
+            opts["expand"] = False  # everything below the map is SX already
+        self._solver = ca.nlpsol("point_to_point", "ipopt", nlp, opts)
         self.build_time_s = time.perf_counter() - t0
 
+    def _structured(self, xs, f_light, g_light, Ys, point, Sel, cE, n_pts):
+        """The NLP with hand-assembled derivatives of the heavy part.
+
+        Every sample point j sees ``y_j = S_j x + y0_j`` (linear in x: the exact chain). With
+        ``r(y)`` the rows of one point, the constraint Jacobian is ``Sel blockdiag(dr/dy) S``
+        and the Lagrangian Hessian ``S^T blockdiag(H_j) S`` with H_j the Hessian of
+        ``lam_j^T r + mu_j e`` in the 5n + 1 inputs of one point: CasADi differentiates one
+        point symbolically (small SX) and the map evaluates it on the grid, instead of
+        differentiating the expanded graph of all points at once.
+        """
+        nx, ny = xs.shape[0], Ys.shape[0]
+        vecY = ca.vec(Ys)
+        S_fun = ca.Function("S", [xs], [ca.jacobian(vecY, xs), vecY])
+        S, y0 = S_fun(np.zeros(nx))
+        S, y0 = ca.DM(S), ca.DM(y0)  # exact: vec(Ys) is affine in x
+        y, lam, mu = ca.SX.sym("y", ny), ca.SX.sym("lam", point.size1_out(0)), ca.SX.sym("mu")
+        r, e = point(y)
+        jac_pt = ca.Function("ocp_point_jac", [y], [ca.jacobian(r, y)], {"cse": True})
+        hess_pt = ca.Function("ocp_point_hess", [y, lam, mu],
+                              [ca.hessian(ca.dot(lam, r) + mu * e, y)[0]], {"cse": True})
+        n_light = g_light.shape[0]
+
+        x, p = ca.MX.sym("x", nx), ca.MX.sym("p", 0)
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_light + Sel.shape[0])
+        Yx = ca.reshape(ca.mtimes(S, x) + y0, ny, n_pts)
+        R, E = point.map(n_pts)(Yx)
+        light = ca.Function("ocp_light", [xs], [f_light, g_light])
+        fl, gl = light(x)
+        f = fl + ca.dot(ca.DM(cE), E.T)
+        g = ca.vertcat(gl, ca.mtimes(Sel, ca.vec(R)))
+
+        def blockdiag(M):
+            return ca.diagcat(*ca.horzsplit(M, list(range(0, ny * n_pts + 1, ny))))
+
+        jl = ca.Function("ocp_light_jac", [xs], [ca.jacobian(g_light, xs)])
+        Jh = ca.mtimes(Sel, ca.mtimes(blockdiag(jac_pt.map(n_pts)(Yx)), S))
+        jac_g = ca.Function("nlp_jac_g", [x, p], [g, ca.vertcat(jl(x), Jh)],
+                            ["x", "p"], ["g", "jac_g_x"])
+
+        lam_sx, lamf_sx = ca.SX.sym("lam", n_light), ca.SX.sym("lam_f")
+        hl = ca.Function("ocp_light_hess", [xs, lamf_sx, lam_sx],
+                         [ca.hessian(lamf_sx * f_light + ca.dot(lam_sx, g_light), xs)[0]])
+        Lam = ca.reshape(ca.mtimes(Sel.T, lam_g[n_light:]), point.size1_out(0), n_pts)
+        Mu = lam_f * ca.DM(cE).T
+        Hh = blockdiag(hess_pt.map(n_pts)(Yx, Lam, Mu))
+        H = hl(x, lam_f, lam_g[:n_light]) + ca.mtimes(S.T, ca.mtimes(Hh, S))
+        hess = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [ca.triu(H)],
+                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        return {"x": x, "f": f, "g": g}, {"jac_g": jac_g, "hess_lag": hess}
+
     def _scaled_point_function(self, names) -> ca.Function:
-        """(z = (q, p1, p2, p3), w, T) -> the motor-side rows ``names``, each divided by its
-        limit, and ``u_raw`` (u in Nm, for the energy)."""
+        """y = (z = (q, p1, p2, p3), w, T) -> (rows, e): the motor-side rows ``names`` stacked,
+        each divided by its limit, and ``e = T |u|^2`` (the energy integrand times T)."""
         n = self.n
-        z, w, T = ca.SX.sym("z", 4 * n), ca.SX.sym("w", n), ca.SX.sym("T")
+        y = ca.SX.sym("y", 5 * n + 1)
+        z, w, T = y[:4 * n], y[4 * n:5 * n], y[5 * n]
         args = [z[:n]] + [z[i * n:(i + 1) * n] / T ** i for i in range(1, 4)] + [w / T ** 4]
         flat = flat_map_expressions(self.robot, self.sea, *args, inverse_dynamics=self._id)
         values = constraint_values({**dict(zip(FLAT_INPUTS, args)), **flat}, self.sea)
-        outs = [values[name] / ca.DM(self.limits[name][1]) for name in names] + [values["u"]]
-        return ca.Function("ocp_point", [z, w, T], outs, ["z", "w", "T"], names + ["u_raw"],
-                           {"cse": True})
+        rows = ca.vertcat(*[values[name] / ca.DM(self.limits[name][1]) for name in names])
+        return ca.Function("ocp_point", [y], [rows, T * ca.sumsqr(values["u"])], ["y"],
+                           ["rows", "e"], {"cse": True})
 
     # --- solving ------------------------------------------------------------------------------
 

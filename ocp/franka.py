@@ -1,0 +1,68 @@
+"""The Franka Emika Panda with series elastic actuators: limits and a standard task.
+
+Shared by ``examples/panda_min_time.py``, ``examples/panda_vibration.py`` and
+``benchmarks/ocp.py`` so that they plan the same motion.
+
+Numbers (``shared/reference/franka-panda.md``):
+
+* joint position, velocity, acceleration and jerk limits: Franka's "FER/Panda" joint-space
+  control parameters;
+* motor torque limits |u| <= (87, 87, 87, 87, 12, 12, 12) Nm (Franka's tau_max);
+* reflected rotor inertias B = (0.6057, 0.6057, 0.4625, 0.4625, 0.2055, 0.2055, 0.2055) kg m^2
+  (FR3, as published with Drake's Franka description).
+
+The Panda has no published joint stiffness. We choose series elastic actuators of
+K = 3000 Nm/rad on joints 1-4 and 1000 Nm/rad on joints 5-7 (inside the SEA range 1e2-3e3
+Nm/rad of the reference): locked-link motor frequencies sqrt(K/B) of 70 rad/s (11 Hz), low
+enough that a rigid-body plan makes the arm ring. The motor velocity limit is the joint
+velocity limit, the spring deflection limit 0.05 rad.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import pga_casadi as pc
+
+from .problem import PointToPoint
+from .sea import SEAParameters
+
+Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+DQ_MAX = np.array([2.1750, 2.1750, 2.1750, 2.1750, 2.6100, 2.6100, 2.6100])
+DDQ_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+D3Q_MAX = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
+TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+MOTOR_INERTIA = np.array([0.6057, 0.6057, 0.4625, 0.4625, 0.2055, 0.2055, 0.2055])
+STIFFNESS = np.array([3000.0, 3000.0, 3000.0, 3000.0, 1000.0, 1000.0, 1000.0])
+DEFLECTION_MAX = 0.05
+
+# The task: from the usual "ready" pose to a pose across the workspace, both inside the limits.
+Q_START = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+Q_GOAL = np.array([1.2, 0.2, -0.6, -1.4, 0.8, 2.2, -0.4])
+
+
+def panda_robot() -> pc.RobotModel:
+    """The 7-joint Panda of example-robot-data (fingers locked)."""
+    return pc.RobotModel.from_example_robot_data("panda")
+
+
+def panda_sea(stiffness=STIFFNESS) -> SEAParameters:
+    """SEA parameters of the elastic Panda (module docstring); ``stiffness`` overrides K."""
+    return SEAParameters(7, stiffness=stiffness, motor_inertia=MOTOR_INERTIA,
+                         torque_limit=TAU_MAX, motor_velocity_limit=DQ_MAX,
+                         deflection_limit=DEFLECTION_MAX)
+
+
+def panda_point_to_point(N: int = 60, robot: pc.RobotModel | None = None,
+                         sea: SEAParameters | None = None, **kwargs) -> PointToPoint:
+    """Minimum-time rest-to-rest motion ``Q_START -> Q_GOAL`` under Franka's limits.
+
+    Keyword arguments go to :class:`ocp.PointToPoint` (e.g. ``objective``, ``solver_options``).
+    """
+    robot = robot if robot is not None else panda_robot()
+    sea = sea if sea is not None else panda_sea()
+    options = dict(position_limits=(Q_MIN, Q_MAX), velocity_limit=DQ_MAX,
+                   acceleration_limit=DDQ_MAX, jerk_limit=D3Q_MAX)
+    options.update(kwargs)
+    return PointToPoint(robot, sea, Q_START, Q_GOAL, N=N, **options)

@@ -1,0 +1,84 @@
+"""Matplotlib figures of a plan: link and motor angles, motor torque, deflection, motor velocity.
+
+Every curve is drawn from the exact polynomial state between the nodes (``samples`` points per
+interval), so the jumps of u at the nodes and any overshoot between them are visible.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from .solution import Solution
+
+
+def _figure(n: int, title: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = 2 if n > 3 else 1
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(10 if cols == 2 else 6, 1.9 * rows + 0.8),
+                             sharex=True, squeeze=False)
+    fig.suptitle(title)
+    axes = axes.ravel()
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    return plt, fig, axes[:n]
+
+
+def _limit_lines(ax, limits, key, j, scale=1.0):
+    if limits is not None and key in limits:
+        lo, hi = limits[key]
+        for v in (lo[j], hi[j]):
+            if np.isfinite(v):
+                ax.axhline(v * scale, color="r", lw=0.8, ls="--")
+
+
+def plot_solution(solution: Solution, out_dir, samples: int = 10, prefix: str = "",
+                  title: Optional[str] = None) -> list:
+    """Write ``q_theta.png``, ``motor_torque.png``, ``deflection.png`` and
+    ``motor_velocity.png`` (with ``prefix``) to ``out_dir``; returns their paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    v = solution.on_intervals(samples)
+    t, names, lim = v["t"], solution.robot.joint_names, solution.limits
+    title = title or f"{solution.robot.name}: T = {solution.T:.4f} s, N = {solution.N}"
+    paths = []
+    panels = [
+        ("q_theta.png", "link q (solid) and motor theta (dashed) [rad]",
+         lambda j: [(v["q"][:, j], "-", "q"), (v["theta"][:, j], "--", "theta")], "q", 1.0),
+        ("motor_torque.png", "motor torque u [Nm] and its limits",
+         lambda j: [(v["u"][:, j], "-", "u")], "u", 1.0),
+        ("deflection.png", "spring deflection theta - q [mrad]",
+         lambda j: [(1e3 * (v["theta"][:, j] - v["q"][:, j]), "-", "deflection")],
+         "deflection", 1e3),
+        ("motor_velocity.png", "motor velocity theta' [rad/s] and its limits",
+         lambda j: [(v["dtheta"][:, j], "-", "dtheta")], "dtheta", 1.0),
+    ]
+    for fname, ylabel, curves, key, scale in panels:
+        plt, fig, axes = _figure(solution.n, f"{title}\n{ylabel}")
+        for j, ax in enumerate(axes):
+            for y, style, label in curves(j):
+                ax.plot(t, y, style, lw=1.2, label=label)
+            if key != "q":
+                _limit_lines(ax, lim, key, j, scale)
+            if key == "deflection" and "spring_torque" in lim:
+                ax.axhline(1e3 * lim["spring_torque"][1][j] / solution.sea.stiffness[j],
+                           color="r", lw=0.8, ls="--")
+                ax.axhline(-1e3 * lim["spring_torque"][1][j] / solution.sea.stiffness[j],
+                           color="r", lw=0.8, ls="--")
+            ax.set_title(names[j], fontsize=9)
+            ax.grid(alpha=0.3)
+        for ax in axes[-2:]:
+            ax.set_xlabel("t [s]")
+        fig.tight_layout()
+        path = out_dir / f"{prefix}{fname}"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
