@@ -47,7 +47,8 @@ def main(argv=None) -> dict:
     print(f"open-loop simulation (Pinocchio ABA): max |q - q_plan| = {sim.deviation:.2e} rad, "
           f"max |theta - theta_plan| = {sim.deviation_theta:.2e} rad, "
           f"residual after T = {sim.residual:.2e} rad")
-    paths = plot_solution(solution, out, title=f"elastic Panda, minimum time T = {solution.T:.3f} s")
+    title = f"elastic Panda, minimum time T = {solution.T:.3f} s"
+    paths = plot_solution(solution, out, title=title)
     npz, js = solution.save(out / "solution")
     check = {"T": solution.T, "iterations": solution.iterations,
              "solve_time_s": solution.solve_time_s, "build_time_s": problem.build_time_s,

@@ -1,7 +1,7 @@
 """Residual vibration of the elastic Panda: rigid-body plan vs elasticity-aware optimal plan.
 
-    python examples/panda_vibration.py [--N 60] [--hold 1.0] [--plan results/panda_min_time/solution.npz]
-                                       [--out results/panda_vibration]
+    python examples/panda_vibration.py [--N 60] [--hold 1.0]
+        [--plan results/panda_min_time/solution.npz] [--out results/panda_vibration]
 
 The same rest-to-rest motion of ``examples/panda_min_time.py`` is executed twice in simulation
 on the elastic robot (Pinocchio ABA link side + motor dynamics, ``ocp.ElasticJointPlant``):
@@ -110,8 +110,10 @@ def main(argv=None) -> dict:
     axes = axes.ravel()
     for j in range(7):
         ax = axes[j]
-        ax.plot(t_r[after_r] - T_r, 1e3 * (q_r[after_r, j] - franka.Q_GOAL[j]), label="rigid plan (ruckig)")
-        ax.plot(sim.t[after_o] - T, 1e3 * (sim.q[after_o, j] - franka.Q_GOAL[j]), label="optimal plan")
+        ax.plot(t_r[after_r] - T_r, 1e3 * (q_r[after_r, j] - franka.Q_GOAL[j]),
+                label="rigid plan (ruckig)")
+        ax.plot(sim.t[after_o] - T, 1e3 * (sim.q[after_o, j] - franka.Q_GOAL[j]),
+                label="optimal plan")
         ax.set_title(robot.joint_names[j], fontsize=9)
         ax.set_ylabel("q - q_goal [mrad]")
         ax.grid(alpha=0.3)
@@ -137,7 +139,8 @@ def main(argv=None) -> dict:
     fig.savefig(out / "tracking.png", dpi=110)
     plt.close(fig)
     (out / "vibration.json").write_text(json.dumps(result, indent=2) + "\n")
-    for name in ("vibration.png", "tracking.png", "vibration.json", "solution.npz", "solution.json"):
+    names = ("vibration.png", "tracking.png", "vibration.json", "solution.npz", "solution.json")
+    for name in names:
         print(f"wrote {out / name}")
     return result
 

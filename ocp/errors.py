@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Mapping, Optional
+from collections.abc import Mapping
 
 
 class OCPFailed(RuntimeError):
@@ -15,8 +15,8 @@ class OCPFailed(RuntimeError):
     """
 
     def __init__(self, message: str, status: str = "unknown",
-                 violations: Optional[Mapping[str, float]] = None,
-                 iterations: Optional[int] = None):
+                 violations: Mapping[str, float] | None = None,
+                 iterations: int | None = None):
         self.status = status
         self.violations = dict(violations or {})
         self.iterations = iterations
@@ -34,5 +34,5 @@ class InfeasibleLimits(OCPFailed, ValueError):
     Both an :class:`OCPFailed` and a ``ValueError``: it is bad input *and* a failed problem.
     """
 
-    def __init__(self, message: str, violations: Optional[Mapping[str, float]] = None):
+    def __init__(self, message: str, violations: Mapping[str, float] | None = None):
         super().__init__(message, status="infeasible_limits", violations=violations)

@@ -11,8 +11,8 @@ bound of the minimum time.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Optional, Sequence
 
 import numpy as np
 
@@ -48,7 +48,7 @@ class RuckigTrajectory:
     """
 
     def __init__(self, start: Sequence, goal: Sequence, velocity_limit, acceleration_limit,
-                 jerk_limit, minimum_duration: Optional[float] = None):
+                 jerk_limit, minimum_duration: float | None = None):
         from ruckig import InputParameter, Result, Ruckig, Trajectory
 
         q0, dq0, ddq0 = (np.asarray(v, dtype=float).reshape(-1) for v in start)
@@ -60,7 +60,8 @@ class RuckigTrajectory:
                             ("jerk_limit", jerk_limit)):
             arr = np.broadcast_to(np.asarray(value, dtype=float), (n,))
             if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-                raise ValueError(f"ruckig needs a finite positive {name} for every joint, got {arr}")
+                raise ValueError(f"ruckig needs a finite positive {name} for every joint, "
+                                 f"got {arr}")
             limits[name] = arr
         inp = InputParameter(n)
         inp.current_position, inp.current_velocity, inp.current_acceleration = q0, dq0, ddq0
@@ -106,7 +107,7 @@ class RuckigTrajectory:
 
 
 def ruckig_guess(start: Sequence, goal: Sequence, N: int, velocity_limit, acceleration_limit,
-                 jerk_limit, minimum_duration: Optional[float] = None) -> Guess:
+                 jerk_limit, minimum_duration: float | None = None) -> Guess:
     """The ruckig trajectory between ``start = (q, q', q'')`` and ``goal`` sampled on N
     intervals of its own duration. q'''' on interval k is the jerk difference over the
     interval divided by its length (the Dirac pulses of ruckig spread over the interval)."""

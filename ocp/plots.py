@@ -7,7 +7,6 @@ interval), so the jumps of u at the nodes and any overshoot between them are vis
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -40,7 +39,7 @@ def _limit_lines(ax, limits, key, j, scale=1.0):
 
 
 def plot_solution(solution: Solution, out_dir, samples: int = 10, prefix: str = "",
-                  title: Optional[str] = None) -> list:
+                  title: str | None = None) -> list:
     """Write ``q_theta.png``, ``motor_torque.png``, ``deflection.png`` and
     ``motor_velocity.png`` (with ``prefix``) to ``out_dir``; returns their paths."""
     out_dir = Path(out_dir)

@@ -32,8 +32,8 @@ Objectives (a weighted sum; ``objective="time"`` means ``{"time": 1}``):
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping, Sequence
 from math import comb, factorial
-from typing import Mapping, Optional, Sequence, Union
 
 import casadi as ca
 import numpy as np
@@ -145,19 +145,19 @@ class PointToPoint:
         q_start,
         q_goal,
         N: int = 50,
-        objective: Union[str, Mapping[str, float]] = "time",
-        T: Optional[float] = None,
-        T_bounds: Optional[Sequence[float]] = None,
-        position_limits: Optional[Sequence] = None,
+        objective: str | Mapping[str, float] = "time",
+        T: float | None = None,
+        T_bounds: Sequence[float] | None = None,
+        position_limits: Sequence | None = None,
         velocity_limit="robot",
         acceleration_limit=None,
         jerk_limit=None,
-        start_derivatives: Optional[Sequence] = None,
-        goal_derivatives: Optional[Sequence] = None,
+        start_derivatives: Sequence | None = None,
+        goal_derivatives: Sequence | None = None,
         inner_points: int = 0,
-        guess_limits: Optional[Sequence] = None,
-        solver_options: Optional[Mapping] = None,
-        inverse_dynamics: Optional[ca.Function] = None,
+        guess_limits: Sequence | None = None,
+        solver_options: Mapping | None = None,
+        inverse_dynamics: ca.Function | None = None,
     ):
         if not isinstance(sea, SEAParameters):
             raise TypeError(f"sea must be an ocp.SEAParameters, got {type(sea).__name__}")
@@ -291,14 +291,16 @@ class PointToPoint:
                         j = int(np.argmax(excess))
                         raise InfeasibleLimits(
                             f"at {label} the {key} of joint '{names[j]}' is {values[key][j]:.6g}, "
-                            f"beyond its limit {self.limits[key][1][j]:.6g}", {key: float(excess[j])})
+                            f"beyond its limit {self.limits[key][1][j]:.6g}",
+                            {key: float(excess[j])})
 
     def _point_values(self, q, d, d4q=None) -> dict:
         d4q = np.zeros(self.n) if d4q is None else d4q
         args = [q, d[0], d[1], d[2], d4q]
         out = self._point(*args)
-        values = {name: np.asarray(v).reshape(-1) for name, v in zip(self._point.name_out(), out)}
-        values.update(zip(FLAT_INPUTS, args))
+        names = self._point.name_out()
+        values = {name: np.asarray(v).reshape(-1) for name, v in zip(names, out, strict=True)}
+        values.update(zip(FLAT_INPUTS, args, strict=True))
         return constraint_values(values, self.sea)
 
     # --- the NLP ------------------------------------------------------------------------------
@@ -353,7 +355,8 @@ class PointToPoint:
             f_light += self.weights["time"] * T
         if "jerk" in self.weights:
             a, b, h = Z[3 * n:, :N] / T ** 3, W / T ** 4, T / N
-            f_light += self.weights["jerk"] * h * ca.sum1(ca.sum2(a * a + a * b * h + b * b * h * h / 3))
+            integral = ca.sum1(ca.sum2(a * a + a * b * h + b * b * h * h / 3))  # exact
+            f_light += self.weights["jerk"] * h * integral
         g_light = ca.vertcat(*g)
 
         # --- the heavy part: motor-side limits through the flat maps, at sample points ---
@@ -474,14 +477,14 @@ class PointToPoint:
         z, w, T = y[:4 * n], y[4 * n:5 * n], y[5 * n]
         args = [z[:n]] + [z[i * n:(i + 1) * n] / T ** i for i in range(1, 4)] + [w / T ** 4]
         flat = flat_map_expressions(self.robot, self.sea, *args, inverse_dynamics=self._id)
-        values = constraint_values({**dict(zip(FLAT_INPUTS, args)), **flat}, self.sea)
+        values = constraint_values({**dict(zip(FLAT_INPUTS, args, strict=True)), **flat}, self.sea)
         rows = ca.vertcat(*[values[name] / ca.DM(self.limits[name][1]) for name in names])
         return ca.Function("ocp_point", [y], [rows, T * ca.sumsqr(values["u"])], ["y"],
                            ["rows", "e"], {"cse": True})
 
     # --- solving ------------------------------------------------------------------------------
 
-    def ruckig_guess(self, minimum_duration: Optional[float] = None) -> Guess:
+    def ruckig_guess(self, minimum_duration: float | None = None) -> Guess:
         """The ruckig trajectory between the boundary states, sampled on this grid (its
         duration stretched to the fixed T, if one is given)."""
         d0, d1 = self.start_derivatives, self.goal_derivatives
@@ -495,7 +498,7 @@ class PointToPoint:
                              f"fastest motion under the kinematic limits ({guess.T:.6g} s)")
         return guess
 
-    def linear_guess(self, T: Optional[float] = None) -> Guess:
+    def linear_guess(self, T: float | None = None) -> Guess:
         """Straight line at constant velocity; T defaults to the fixed T or the time the
         slowest joint needs at its velocity limit."""
         if T is None:
@@ -506,7 +509,7 @@ class PointToPoint:
                 T = max(T, 1e-2)
         return linear_guess(self.q_start, self.q_goal, self.N, T)
 
-    def solve(self, guess: Union[str, Guess] = "ruckig") -> Solution:
+    def solve(self, guess: str | Guess = "ruckig") -> Solution:
         """Solve with IPOPT from ``guess`` (``"ruckig"``, ``"linear"`` or a :class:`Guess`).
 
         Returns a :class:`Solution`; raises :class:`OCPFailed` (with IPOPT's status and the

@@ -15,7 +15,6 @@ tolerance; with a model mismatch (e.g. a payload, :func:`ocp.with_payload`) they
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -46,7 +45,7 @@ class SimulationResult:
     residual: float
 
 
-def simulate(solution: Solution, plant: Optional[ElasticJointPlant] = None, hold: float = 0.0,
+def simulate(solution: Solution, plant: ElasticJointPlant | None = None, hold: float = 0.0,
              samples_per_interval: int = 10, rtol: float = 1e-10, atol: float = 1e-10,
              method: str = "Radau") -> SimulationResult:
     """Integrate the elastic robot from the plan's initial state under the plan's u(t).
@@ -68,7 +67,8 @@ def simulate(solution: Solution, plant: Optional[ElasticJointPlant] = None, hold
     times, states, inputs = [], [], []
     for k in range(solution.N):
         def u_of_t(s, k=k):
-            return solution.evaluate_interval(np.array([k]), np.array([min(max(s, 0.0), h)]))["u"][0]
+            s = np.array([min(max(s, 0.0), h)])
+            return solution.evaluate_interval(np.array([k]), s)["u"][0]
 
         t, X = plant.simulate(u_of_t, x, h, t_eval=s_eval, method=method, rtol=rtol, atol=atol)
         times.append(k * h + t)

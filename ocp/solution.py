@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Optional, Union
 
 import casadi as ca
 import numpy as np
@@ -32,7 +31,7 @@ _SEA_LIMIT_FIELDS = {"u": "torque_limit", "dtheta": "motor_velocity_limit",
 
 
 def flat_point_function(robot: pc.RobotModel, sea: SEAParameters,
-                        inverse_dynamics: Optional[ca.Function] = None) -> ca.Function:
+                        inverse_dynamics: ca.Function | None = None) -> ca.Function:
     """The flat maps as one Function (q, dq, ddq, d3q, d4q) -> (theta, dtheta, ddtheta, u,
     tau, dtau, ddtau), sharing a prebuilt ``inverse_dynamics(robot, order=2)``."""
     x = [ca.SX.sym(name, robot.n) for name in FLAT_INPUTS]
@@ -58,17 +57,20 @@ class Solution:
     def __init__(self, robot: pc.RobotModel, sea: SEAParameters, limits: dict, T: float,
                  nodes: np.ndarray, d4q: np.ndarray, status: str = "", success: bool = False,
                  objective: float = math.nan, iterations: int = -1, solve_time_s: float = math.nan,
-                 point_function: Optional[ca.Function] = None):
+                 point_function: ca.Function | None = None):
         self.robot, self.sea, self.limits = robot, sea, dict(limits)
         self.T = float(T)
         self.nodes = np.asarray(nodes, dtype=float)  # (N+1, 4, n): q, q', q'', q''' at t_k
         self.d4q = np.asarray(d4q, dtype=float)  # (N, n)
         self.N, self.n = self.d4q.shape
         if self.nodes.shape != (self.N + 1, 4, self.n):
-            raise ValueError(f"nodes must have shape {(self.N + 1, 4, self.n)}, got {self.nodes.shape}")
+            raise ValueError(f"nodes must have shape {(self.N + 1, 4, self.n)}, "
+                             f"got {self.nodes.shape}")
         self.status, self.success, self.objective = status, bool(success), float(objective)
         self.iterations, self.solve_time_s = int(iterations), float(solve_time_s)
-        self._point = point_function if point_function is not None else flat_point_function(robot, sea)
+        if point_function is None:
+            point_function = flat_point_function(robot, sea)
+        self._point = point_function
         self._maps = {}
         self.t = np.linspace(0.0, self.T, self.N + 1)
         # Grid values: right limits on every interval's start, the left limit at T.
@@ -99,7 +101,7 @@ class Solution:
         d4q = self.d4q[k]
         inputs = [x[:, i].T for i in range(4)] + [d4q.T]
         outputs = self._flat_map(k.size)(*inputs)
-        values = {name: np.asarray(v).T for name, v in zip(FLAT_OUTPUTS, outputs)}
+        values = {name: np.asarray(v).T for name, v in zip(FLAT_OUTPUTS, outputs, strict=True)}
         values.update({name: x[:, i] for i, name in enumerate(FLAT_INPUTS[:4])})
         values["d4q"] = d4q
         values["t"] = k * self.h + s
@@ -162,7 +164,7 @@ class Solution:
                        for name, (lo, hi) in self.limits.items()},
         }
 
-    def save(self, path: Union[str, Path]) -> tuple[Path, Path]:
+    def save(self, path: str | Path) -> tuple[Path, Path]:
         """Write ``<path>.npz`` (keys t, q, dq, ddq, d3q, tau, dtau, ddtau, theta, dtheta, u
         of shape (N+1, n) -- t is (N+1) -- and d4q of shape (N, n)) and ``<path>.json``
         (:meth:`info`). ``path`` may end in ``.npz``. Returns both paths."""
@@ -176,7 +178,7 @@ class Solution:
         return npz, js
 
     @classmethod
-    def load(cls, path: Union[str, Path], robot: pc.RobotModel) -> "Solution":
+    def load(cls, path: str | Path, robot: pc.RobotModel) -> Solution:
         """Read a plan written by :meth:`save` for ``robot`` (the joint names must match)."""
         path = Path(path)
         if path.suffix in (".npz", ".json"):

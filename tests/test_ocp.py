@@ -69,7 +69,7 @@ def test_flat_maps_match_spong_model_by_finite_differences(robot_name):
     ddtheta = qt(t0, 2) + ddtau / K
     u = B * ddtheta + D * dtheta + f[0]
     out = [np.asarray(v).reshape(-1) for v in F(*[qt(t0, k) for k in range(5)])]
-    got = dict(zip(ocp.sea.FLAT_OUTPUTS, out))
+    got = dict(zip(ocp.sea.FLAT_OUTPUTS, out, strict=True))
     scale = 1 + np.abs(f[0]).max()
     np.testing.assert_allclose(got["tau"], f[0], atol=1e-9 * scale)
     np.testing.assert_allclose(got["dtau"], dtau, atol=1e-6 * scale)
@@ -87,7 +87,8 @@ def test_flat_maps_are_consistent_with_the_aba_plant():
     sea = ocp.SEAParameters(3, stiffness=[300, 500, 800], motor_inertia=[0.2, 0.1, 0.05],
                             motor_damping=0.3)
     x = list(np.random.default_rng(3).normal(size=(5, 3)))
-    theta, dtheta, ddtheta, u, *_ = (np.asarray(v).reshape(-1) for v in ocp.flat_maps(robot, sea)(*x))
+    out = ocp.flat_maps(robot, sea)(*x)
+    theta, dtheta, ddtheta, u, *_ = (np.asarray(v).reshape(-1) for v in out)
     plant = ocp.ElasticJointPlant(robot, sea)
     rate = plant.rhs(np.concatenate([x[0], x[1], theta, dtheta]), u)
     np.testing.assert_allclose(rate[3:6], x[2], atol=1e-9)
@@ -232,7 +233,7 @@ def test_min_jerk_and_energy_objectives(pendulum):
     assert sols["jerk"].objective == pytest.approx(np.sum(w[:, None] * fine["d3q"] ** 2), rel=1e-6)
     fine = sols["energy"].on_intervals(200)
     energy = np.sum(w[:, None] * fine["u"] ** 2)
-    assert sols["energy"].objective == pytest.approx(energy, rel=1e-2)  # Simpson on 3 points per interval
+    assert sols["energy"].objective == pytest.approx(energy, rel=1e-2)  # Simpson, 3 points
     # each optimum beats the other's plan on its own objective
     jerk_of_energy = np.sum(w[:, None] * sols["energy"].on_intervals(200)["d3q"] ** 2)
     assert sols["jerk"].objective <= jerk_of_energy
@@ -292,3 +293,27 @@ def test_wrong_sea_size_and_guess_shape(pendulum):
     other = ocp.linear_guess([0, 0], [1, 0], 12, 1.0)
     with pytest.raises(ValueError, match="guess has N = 12"):
         problem.solve(other)
+
+
+def test_structured_derivatives_equal_casadi_ad(pendulum):
+    """The hand-assembled Jacobian and Hessian (per-point SX derivatives mapped over the grid)
+    against CasADi's AD of the whole expanded NLP, at a random point."""
+    robot, sea = pendulum
+    solvers = []
+    for structured in (True, False):
+        problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=6,
+                                   objective={"time": 1.0, "energy": 0.3}, inner_points=1,
+                                   solver_options={"structured_derivatives": structured}, **LIMITS)
+        problem._build()
+        solvers.append(problem._solver)
+    jac = [s.get_function("nlp_jac_g") for s in solvers]
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=jac[0].size1_in(0))
+    x[-1] = 0.7  # T
+    lam = rng.normal(size=jac[0].size1_out(0))
+    for name, args in (("nlp_jac_g", [x, []]), ("nlp_hess_l", [x, [], 0.8, lam])):
+        a, b = (s.get_function(name)(*args) for s in solvers)
+        a, b = (v if isinstance(v, (list, tuple)) else [v] for v in (a, b))
+        for u, v in zip(a, b, strict=True):
+            scale = 1 + np.abs(v.full()).max()
+            np.testing.assert_allclose(u.full(), v.full(), atol=1e-12 * scale)
