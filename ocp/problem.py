@@ -129,13 +129,23 @@ class PointToPoint:
         link is still and, since theta' = q' + K^-1 (M q''' + ...) = 0, so is the motor:
         the elastic robot is in its static equilibrium theta = q + K^-1 g(q).
     inner_points
-        Extra points inside each interval where the path constraints are imposed too.
+        Extra points inside each interval where the motor-side constraints (u, theta',
+        spring) are imposed too. The kinematic limits need none: they are imposed on the
+        Bernstein coefficients of the polynomial, which bound it on the whole interval.
     guess_limits
         ``(velocity, acceleration, jerk)`` limits for the ruckig guess where the problem has
         none (default: 4 x velocity limit per second for the acceleration, 25 x acceleration
         per second for the jerk).
     solver_options
         Options of ``casadi.nlpsol('ipopt')``, merged over :data:`DEFAULT_SOLVER_OPTIONS`.
+        One extra key: ``"structured_derivatives"`` (default True) assembles the exact
+        Jacobian and Hessian from the derivatives of one sample point (CasADi SX, mapped over
+        the grid); False lets CasADi differentiate the whole expanded NLP, which gives the
+        same numbers but builds far slower for a 7-joint arm (45 s instead of 7 s at N = 30).
+    inverse_dynamics
+        A prebuilt ``pc.inverse_dynamics(robot, order=2)`` to share between problems.
+
+    Solving: :meth:`solve` returns a :class:`Solution` or raises :class:`OCPFailed`.
     """
 
     def __init__(
@@ -312,10 +322,11 @@ class PointToPoint:
         In = np.eye(n)
         nz, nw = 4 * n * (N + 1), n * N
         nx = nz + nw + (1 if self.T_fixed is None else 0)
-        xs = ca.SX.sym("x", nx)
-        Z = ca.reshape(xs[:nz], 4 * n, N + 1)  # columns (q, p1, p2, p3) at the nodes
-        W = ca.reshape(xs[nz:nz + nw], n, N)  # w = T^4 q'''' per interval
-        T = xs[-1] if self.T_fixed is None else ca.DM(self.T_fixed)
+        xs = ca.SX.sym("x", nx)  # IPOPT's variables: the ones below divided by _scale()
+        xu = ca.DM(self._scale()) * xs
+        Z = ca.reshape(xu[:nz], 4 * n, N + 1)  # columns (q, p1, p2, p3) at the nodes
+        W = ca.reshape(xu[nz:nz + nw], n, N)  # w = T^4 q'''' per interval
+        T = xu[-1] if self.T_fixed is None else ca.DM(self.T_fixed)
 
         # --- the light part: linear chain, boundary states, kinematic limits, time, jerk ---
         # Exact chain in normalised time: every interval has length 1/N.
@@ -531,11 +542,12 @@ class PointToPoint:
         if self._solver is None:
             self._build()
         x0, lbx, ubx = self._initial_point(guess)
+        D = self._scale()
         t0 = time.perf_counter()
-        result = self._solver(x0=x0, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg)
+        result = self._solver(x0=x0 / D, lbx=lbx / D, ubx=ubx / D, lbg=self._lbg, ubg=self._ubg)
         solve_time = time.perf_counter() - t0
         stats = self._solver.stats()
-        solution = self._solution(np.asarray(result["x"]).reshape(-1), stats, solve_time,
+        solution = self._solution(D * np.asarray(result["x"]).reshape(-1), stats, solve_time,
                                   float(result["f"]))
         worst = solution.verify(refine=1)
         if not stats["success"]:
@@ -556,6 +568,24 @@ class PointToPoint:
             return float(np.max(self.limits[name][1]))
         return 1.0
 
+    def _scale(self) -> np.ndarray:
+        """Scale of every variable, so that IPOPT sees O(1) numbers: 1 for positions, the
+        largest |p_r| (r = 1..3) and |w| of the ruckig trajectory per derivative order, and
+        its duration for T. Without it w ~ 1e4 for the Panda, and IPOPT's Hessian
+        regularisation swamps its curvature (slow crawling towards the optimum)."""
+        if getattr(self, "_scale_cache", None) is None:
+            n, N = self.n, self.N
+            g = self.ruckig_guess()
+            powers = g.T ** np.arange(5)
+            order = [max(1.0, float(np.max(np.abs(g.x[:, r]))) * powers[r]) if r else 1.0
+                     for r in range(4)]
+            order.append(max(1.0, float(np.max(np.abs(g.d4q))) * powers[4]))
+            parts = [np.tile(np.repeat(order[:4], n), N + 1), np.full(n * N, order[4])]
+            if self.T_fixed is None:
+                parts.append([g.T])
+            self._scale_cache = np.concatenate(parts)
+        return self._scale_cache
+
     def _initial_point(self, guess: Guess):
         n, N = self.n, self.N
         T = guess.T if self.T_fixed is None else self.T_fixed
@@ -565,7 +595,11 @@ class PointToPoint:
         parts = [Z.T.reshape(-1), W.T.reshape(-1)]
         lbx, ubx = list(self._lbx_parts), list(self._ubx_parts)
         if self.T_fixed is None:
-            lo, hi = self.T_bounds if self.T_bounds is not None else (0.5 * guess.T, 20 * guess.T)
+            if self.T_bounds is not None:
+                lo, hi = self.T_bounds
+            else:  # from the kinematic minimum time, whatever the guess
+                T_ruckig = self.ruckig_guess().T
+                lo, hi = 0.5 * T_ruckig, 20.0 * T_ruckig
             parts.append([T])
             lbx.append([lo])
             ubx.append([hi])
