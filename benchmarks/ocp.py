@@ -17,13 +17,20 @@ import json
 import os
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
 import casadi as ca
 
-import ocp
-from ocp import franka
+# This file is named like the package it measures: drop its own directory from the import path
+# (Python puts it first when the file runs as a script) so that `import ocp` finds the package.
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+sys.path.insert(0, str(_HERE.parent))
+
+import ocp  # noqa: E402
+from ocp import franka  # noqa: E402
 
 
 def run(N: int, guess: str, problem, repeat: int) -> dict:

@@ -1,20 +1,24 @@
 """Residual vibration of the elastic Panda: rigid-body plan vs elasticity-aware optimal plan.
 
-    python examples/panda_vibration.py [--N 60] [--hold 1.0]
+    python examples/panda_vibration.py [--N 60] [--hold 0.6]
         [--plan results/panda_min_time/solution.npz] [--out results/panda_vibration]
 
-The same rest-to-rest motion of ``examples/panda_min_time.py`` is executed twice in simulation
-on the elastic robot (Pinocchio ABA link side + motor dynamics, ``ocp.ElasticJointPlant``):
+The rest-to-rest motion of ``examples/panda_min_time.py`` is executed twice in simulation on the
+elastic robot (``ocp.ElasticJointPlant``: Pinocchio's ABA on the link side, motor dynamics), both
+with the same motor-position PD loop that SEA drives have (the motors alone cannot hold a pose
+open loop: a constant torque has no position stiffness),
+
+    u = u_ff(t) + Kp (theta_ref(t) - theta) + Kd (theta_ref'(t) - theta'),
+    Kp = B wc^2, Kd = 2 zeta wc B, wc = 40 rad/s, zeta = 0.7:
 
 1. *rigid*: the ruckig trajectory under Franka's kinematic limits, stretched to the optimal
-   duration T, with the motor torque of the rigid robot, u = M(q) q'' + c + g + B q''
-   (rotor inertia included, springs ignored: no elasticity compensation);
-2. *optimal*: the minimum-time plan's motor torque u(t) from the flat maps.
+   duration T, with the rigid-robot torque u_ff = M(q) q'' + c + g + B q'' and theta_ref = q
+   (springs ignored: no elasticity compensation);
+2. *optimal*: the minimum-time plan's u_ff(t) and theta_ref(t) from the flat maps.
 
-Both start in the elastic robot's equilibrium at q_start and hold the static goal torque
-g(q_goal) after T. Plots: the link error q - q_goal after T (residual oscillation) and the
-whole tracking error. Writes vibration.png, tracking.png, vibration.json, and the plan
-(solution.npz/json) under --out.
+After T both hold their goal (u_ff = g(q_goal)). Plots: the link error q - q_goal after T
+(residual oscillation) and the tracking error over the whole run. Writes vibration.png,
+tracking.png, vibration.json and the plan (solution.npz/json) under --out.
 """
 
 from __future__ import annotations
@@ -25,45 +29,42 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from scipy.integrate import solve_ivp
 
 import ocp
 from ocp import franka
 
+WC, ZETA = 40.0, 0.7  # motor PD loop: bandwidth [rad/s] and damping
 
-def rigid_execution(robot, sea, T: float, hold: float, samples: int = 2000):
-    """Simulate the ruckig trajectory of duration T with rigid-body motor torques."""
-    plant = ocp.ElasticJointPlant(robot, sea)
-    model, data = plant.model, plant.data
-    traj = ocp.RuckigTrajectory((franka.Q_START, np.zeros(7), np.zeros(7)),
-                                (franka.Q_GOAL, np.zeros(7), np.zeros(7)),
-                                franka.DQ_MAX, franka.DDQ_MAX, franka.D3Q_MAX, minimum_duration=T)
 
-    def rigid_torque(q, dq, ddq):
-        return pin.rnea(model, data, q, dq, ddq) + sea.motor_inertia * ddq
+def execute(plant, reference, x0, breaks, samples_per_segment=40):
+    """Integrate the plant under ``u = u_ff + PD(theta_ref - theta)``; ``reference(t)`` returns
+    (u_ff, theta_ref, dtheta_ref). Integration restarts at ``breaks`` (where u_ff jumps)."""
+    n, B = plant.n, plant.sea.motor_inertia
+    Kp, Kd = B * WC ** 2, 2 * ZETA * WC * B
 
-    g_start = rigid_torque(franka.Q_START, np.zeros(7), np.zeros(7))
-    g_goal = rigid_torque(franka.Q_GOAL, np.zeros(7), np.zeros(7))
+    def rhs(t, x):
+        u_ff, th, dth = reference(t)
+        u = u_ff + Kp * (th - x[2 * n:3 * n]) + Kd * (dth - x[3 * n:])
+        return plant.rhs(x, u)
 
-    def u_of_t(t):
-        if t >= traj.duration:
-            return g_goal
-        q, dq, ddq = (np.asarray(v) for v in traj.trajectory.at_time(float(t))[:3])
-        return rigid_torque(q, dq, ddq)
-
-    x0 = np.concatenate([franka.Q_START, np.zeros(7),
-                         franka.Q_START + g_start / sea.stiffness, np.zeros(7)])
-    t_eval = np.linspace(0.0, traj.duration + hold, samples + 1)
-    # max_step resolves the jerk switches of ruckig inside the input
-    t, X = plant.simulate(u_of_t, x0, traj.duration + hold, t_eval=t_eval,
-                          max_step=traj.duration / 400, rtol=1e-9, atol=1e-9)
-    plan = traj.sample(np.minimum(t, traj.duration))[:, 0]
-    return t, X[:, :7], plan, traj.duration
+    ts, xs = [], []
+    for a, b in zip(breaks[:-1], breaks[1:], strict=True):
+        m = max(samples_per_segment, int(np.ceil((b - a) / 2e-3)))  # at least every 2 ms
+        t_eval = np.linspace(a, b, m + 1)
+        sol = solve_ivp(rhs, (a, b), x0, method="Radau", t_eval=t_eval, rtol=1e-9, atol=1e-9)
+        if not sol.success:
+            raise RuntimeError(f"simulation failed: {sol.message}")
+        ts.append(sol.t)
+        xs.append(sol.y.T)
+        x0 = sol.y[:, -1]
+    return np.concatenate(ts), np.vstack(xs)
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--N", type=int, default=60)
-    parser.add_argument("--hold", type=float, default=1.0, help="simulated time after T [s]")
+    parser.add_argument("--hold", type=float, default=0.6, help="simulated time after T [s]")
     parser.add_argument("--plan", default=None, help="reuse a saved optimal plan (.npz)")
     parser.add_argument("--out", default="results/panda_vibration")
     args = parser.parse_args(argv)
@@ -78,26 +79,71 @@ def main(argv=None) -> dict:
         solution = franka.panda_point_to_point(N=args.N, robot=robot, sea=sea).solve()
         print(f"optimal plan: T = {solution.T:.4f} s, {solution.iterations} iterations")
     solution.save(out / "solution")
-    T = solution.T
+    T, K = solution.T, sea.stiffness
+    plant = ocp.ElasticJointPlant(robot, sea)
+    model, data = plant.model, plant.data
+    zero = np.zeros(7)
 
-    sim = ocp.simulate(solution, hold=args.hold)
-    t_r, q_r, plan_r, T_r = rigid_execution(robot, sea, T, args.hold)
-    after_r = t_r >= T_r
-    after_o = sim.t >= T
+    def rigid_torque(q, dq, ddq):
+        return pin.rnea(model, data, q, dq, ddq) + sea.motor_inertia * ddq
+
+    # 1. rigid plan: ruckig + rigid inverse dynamics, theta_ref = q
+    traj = ocp.RuckigTrajectory((franka.Q_START, zero, zero), (franka.Q_GOAL, zero, zero),
+                                franka.DQ_MAX, franka.DDQ_MAX, franka.D3Q_MAX, minimum_duration=T)
+    g_goal = rigid_torque(franka.Q_GOAL, zero, zero)
+
+    def rigid_reference(t):
+        if t >= traj.duration:
+            return g_goal, franka.Q_GOAL, zero
+        q, dq, ddq = (np.asarray(v) for v in traj.trajectory.at_time(float(t))[:3])
+        return rigid_torque(q, dq, ddq), q, dq
+
+    g_start = rigid_torque(franka.Q_START, zero, zero)
+    x0 = np.concatenate([franka.Q_START, zero, franka.Q_START + g_start / K, zero])
+    switches = sorted({float(t) for s in traj._switch for t in s if 0 < t < traj.duration})
+    breaks_r = [0.0, *switches, traj.duration, traj.duration + args.hold]
+    t_r, X_r = execute(plant, rigid_reference, x0, breaks_r, samples_per_segment=20)
+    plan_r = traj.sample(np.minimum(t_r, traj.duration))[:, 0]
+
+    # 2. optimal plan: flat-map torque and motor angle
+    hold_o = (solution.tau[-1], solution.theta[-1], zero)
+
+    def optimal_reference(t):
+        if t >= T:
+            return hold_o
+        v = solution.evaluate([min(t, T)])
+        return v["u"][0], v["theta"][0], v["dtheta"][0]
+
+    start = solution.evaluate([0.0])
+    x0 = np.concatenate([start["q"][0], start["dq"][0], start["theta"][0], start["dtheta"][0]])
+    breaks_o = [*solution.t, T + args.hold]
+    t_o, X_o = execute(plant, optimal_reference, x0, breaks_o, samples_per_segment=10)
+    plan_o = np.vstack([solution.evaluate(np.minimum(t_o[t_o < T], T))["q"],
+                        np.tile(solution.q[-1], (int(np.sum(t_o >= T)), 1))])
+
+    q_r, q_o = X_r[:, :7], X_o[:, :7]
+    after_r, after_o = t_r >= traj.duration, t_o >= T
     res_r = np.abs(q_r[after_r] - franka.Q_GOAL)
-    res_o = np.abs(sim.q[after_o] - franka.Q_GOAL)
+    res_o = np.abs(q_o[after_o] - franka.Q_GOAL)
+    # oscillation about the final value (the rigid plan also leaves a static offset g/K)
+    osc_r = np.ptp(q_r[t_r >= traj.duration + args.hold / 2], axis=0) / 2
+    osc_o = np.ptp(q_o[t_o >= T + args.hold / 2], axis=0) / 2
     result = {
-        "T": T, "ruckig_T": T_r,
+        "T": T, "ruckig_T": traj.duration, "pd_bandwidth_rad_s": WC, "pd_damping": ZETA,
         "rigid_residual_max_rad": float(res_r.max()),
         "optimal_residual_max_rad": float(res_o.max()),
+        "rigid_oscillation_amplitude_rad": float(osc_r.max()),
+        "optimal_oscillation_amplitude_rad": float(osc_o.max()),
         "rigid_tracking_max_rad": float(np.abs(q_r - plan_r).max()),
-        "optimal_tracking_max_rad": sim.deviation,
+        "optimal_tracking_max_rad": float(np.abs(q_o - plan_o).max()),
         "rigid_residual_per_joint_rad": res_r.max(0).tolist(),
         "optimal_residual_per_joint_rad": res_o.max(0).tolist(),
     }
-    print(f"residual oscillation after T (max |q - q_goal|): rigid plan "
-          f"{result['rigid_residual_max_rad']:.2e} rad, optimal plan "
-          f"{result['optimal_residual_max_rad']:.2e} rad")
+    print(f"after T, max |q - q_goal|: rigid plan {result['rigid_residual_max_rad']:.2e} rad, "
+          f"optimal plan {result['optimal_residual_max_rad']:.2e} rad")
+    print(f"oscillation amplitude in the second half of the hold: rigid "
+          f"{result['rigid_oscillation_amplitude_rad']:.2e} rad, optimal "
+          f"{result['optimal_oscillation_amplitude_rad']:.2e} rad")
     print(f"tracking error during the motion: rigid {result['rigid_tracking_max_rad']:.2e} rad, "
           f"optimal {result['optimal_tracking_max_rad']:.2e} rad")
 
@@ -110,10 +156,10 @@ def main(argv=None) -> dict:
     axes = axes.ravel()
     for j in range(7):
         ax = axes[j]
-        ax.plot(t_r[after_r] - T_r, 1e3 * (q_r[after_r, j] - franka.Q_GOAL[j]),
-                label="rigid plan (ruckig)")
-        ax.plot(sim.t[after_o] - T, 1e3 * (sim.q[after_o, j] - franka.Q_GOAL[j]),
-                label="optimal plan")
+        ax.plot(t_r[after_r] - traj.duration, 1e3 * (q_r[after_r, j] - franka.Q_GOAL[j]),
+                label="rigid plan (ruckig + rigid torque)")
+        ax.plot(t_o[after_o] - T, 1e3 * (q_o[after_o, j] - franka.Q_GOAL[j]),
+                label="optimal elastic plan")
         ax.set_title(robot.joint_names[j], fontsize=9)
         ax.set_ylabel("q - q_goal [mrad]")
         ax.grid(alpha=0.3)
@@ -121,14 +167,14 @@ def main(argv=None) -> dict:
     axes[0].legend(fontsize=8)
     for ax in axes[5:7]:
         ax.set_xlabel("t - T [s]")
-    fig.suptitle(f"elastic Panda at the goal: residual oscillation after T = {T:.3f} s")
+    fig.suptitle(f"elastic Panda at the goal after T = {T:.3f} s (same motor PD loop)")
     fig.tight_layout()
     fig.savefig(out / "vibration.png", dpi=110)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.semilogy(t_r, np.abs(q_r - plan_r).max(1) + 1e-16, label="rigid plan: max_j |q - q_plan|")
-    ax.semilogy(sim.t, np.abs(sim.q - sim.q_plan).max(1) + 1e-16,
+    ax.semilogy(t_o, np.abs(q_o - plan_o).max(1) + 1e-16,
                 label="optimal plan: max_j |q - q_plan|")
     ax.axvline(T, color="k", lw=0.8, ls=":")
     ax.set_xlabel("t [s]")

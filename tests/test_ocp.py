@@ -317,3 +317,14 @@ def test_structured_derivatives_equal_casadi_ad(pendulum):
         for u, v in zip(a, b, strict=True):
             scale = 1 + np.abs(v.full()).max()
             np.testing.assert_allclose(u.full(), v.full(), atol=1e-12 * scale)
+
+
+def test_given_boundary_derivatives(pendulum):
+    robot, sea = pendulum
+    start = ([0.5, -0.3], [0.0, 0.0], [0.0, 0.0])
+    problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [0.8, -0.4], N=12,
+                               start_derivatives=start, **LIMITS)
+    sol = problem.solve()
+    np.testing.assert_allclose(sol.dq[0], start[0], atol=1e-9)
+    np.testing.assert_allclose(sol.dq[-1], 0.0, atol=1e-9)
+    assert max(sol.verify(10).values()) <= 1e-6
