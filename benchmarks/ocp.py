@@ -87,6 +87,9 @@ def main(argv=None):
         "(shared machine: wall times are indicative, ratios in the same run are the measure).",
         "Task: `ocp.franka.panda_point_to_point(N)` (Franka limits, |u| <= 87/12 Nm, "
         "K = 3000/1000 Nm/rad, B of the FR3).",
+        "Both guesses run with the same variable scaling (derived from the ruckig trajectory, "
+        "see docs/elastic-joint-planning.md); the comparison isolates the starting point. "
+        "Most of an iteration is the exact Hessian of the flat map at the 2N + 1 sample points.",
         "",
         "| N | guess | status | build s | solve s | iterations | ms / iteration | T [s] | "
         "solve time vs ruckig | worst verify(10) |",
