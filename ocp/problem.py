@@ -9,16 +9,23 @@ torque follow from the flat maps ``theta = q + K^-1 tau``, ``theta' = q' + K^-1 
 
 Time is normalised, ``s = t / T`` in [0, 1], and the decision variables are the derivatives
 with respect to s, ``p_i = T^i d^i q / dt^i`` and ``w = T^4 q''''``. Then the discretised chain
-is a set of *linear* equalities with constant coefficients, all variables are of the order of
-the joint travel, and T (a decision variable for minimum time) enters only the path constraints.
+is a set of *linear* equalities with constant coefficients and T (a decision variable for
+minimum time) enters only the path constraints. IPOPT sees every variable divided by a scale
+per derivative order (:meth:`PointToPoint._scale`).
 
 Path constraints, each normalised by its limit so that every row is O(1):
 
-* at every node k = 0..N and at ``inner_points`` equally spaced points inside every interval:
-  joint position, velocity, acceleration and jerk limits, motor velocity |theta'|, and spring
-  torque |tau| or deflection |theta - q| = |tau| / K;
+* joint position, velocity, acceleration and jerk limits on the whole of every interval: the
+  polynomial d^r q / dt^r lies in the convex hull of its Bernstein coefficients, which are
+  linear in (p, w) (:func:`bernstein_inner`); bounding them is sufficient;
+* motor velocity |theta'| and spring torque |tau| or deflection |theta - q| = |tau| / K at
+  every node and at ``inner_points`` equally spaced points inside every interval;
 * the motor torque u depends on q'''', which jumps at the nodes, so |u| <= u_max is imposed
   at both ends of every interval (t_k^+ and t_{k+1}^-) and at the inner points.
+
+The motor-side rows are the expensive part (the flat map, i.e. inverse dynamics of order 2, at
+2N + 1 points or more). Their exact Jacobian and Hessian are assembled from the derivatives of
+one point (:meth:`PointToPoint._structured`).
 
 Objectives (a weighted sum; ``objective="time"`` means ``{"time": 1}``):
 
