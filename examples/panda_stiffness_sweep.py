@@ -1,0 +1,76 @@
+"""How soft may the Panda's springs be? Minimum time against the SEA stiffness.
+
+    python examples/panda_stiffness_sweep.py [--N 40] [--scales 1 0.5 0.35]
+        [--out results/panda_stiffness_sweep]
+
+The task of ``examples/panda_min_time.py`` with K scaled by each factor (K = 3000/1000 Nm/rad
+at scale 1). For each: the minimum time, IPOPT's iterations, and how close each family of
+limits comes to binding (max |value| / limit over the plan). Writes sweep.md and sweep.json
+under --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+import ocp
+from ocp import franka
+from ocp.problem import constraint_values
+
+
+def main(argv=None) -> list:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument("--N", type=int, default=40)
+    parser.add_argument("--scales", type=float, nargs="+", default=[1.0, 0.5, 0.35])
+    parser.add_argument("--out", default="results/panda_stiffness_sweep")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    robot = franka.panda_robot()
+    rows = []
+    for scale in args.scales:
+        sea = franka.panda_sea(stiffness=franka.STIFFNESS * scale)
+        row = {"scale": scale, "K": (franka.STIFFNESS * scale).tolist()}
+        try:
+            sol = franka.panda_point_to_point(N=args.N, robot=robot, sea=sea).solve()
+        except ocp.OCPFailed as exc:
+            row.update(status=exc.status, message=str(exc))
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+            continue
+        values = constraint_values(sol.on_intervals(10), sea)
+        usage = {k: float(np.max(np.abs(values[k]) / hi)) for k, (lo, hi) in sol.limits.items()
+                 if k != "q"}
+        row.update(status=sol.status, T=sol.T, iterations=sol.iterations,
+                   solve_time_s=sol.solve_time_s, usage=usage,
+                   worst_verify=max(sol.verify(10).values()))
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    (out / "sweep.json").write_text(json.dumps(rows, indent=2) + "\n")
+    keys = ["dq", "ddq", "d3q", "u", "dtheta", "deflection"]
+    lines = [f"Command: `python examples/panda_stiffness_sweep.py --N {args.N} --scales "
+             + " ".join(map(str, args.scales)) + "`", "",
+             "| K scale | K joints 1-4 / 5-7 [Nm/rad] | status | T [s] | iterations | "
+             + " | ".join(f"max {k} / limit" for k in keys) + " |",
+             "|---|---|---|---|---|" + "---|" * len(keys)]
+    for r in rows:
+        K = r["K"]
+        if "T" in r:
+            use = " | ".join(f"{r['usage'].get(k, float('nan')):.2f}" for k in keys)
+            lines.append(f"| {r['scale']} | {K[0]:.0f} / {K[4]:.0f} | {r['status']} | "
+                         f"{r['T']:.4f} | {r['iterations']} | {use} |")
+        else:
+            lines.append(f"| {r['scale']} | {K[0]:.0f} / {K[4]:.0f} | {r['status']} | - | - | "
+                         + " | ".join("-" for _ in keys) + " |")
+    (out / "sweep.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {out / 'sweep.md'} and {out / 'sweep.json'}")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
