@@ -304,14 +304,16 @@ class RobotModel:
             lines.append(line)
             motors.append(_motor_of(placement))
             inertias.append(spatial_inertia(inertia.mass, inertia.lever, inertia.inertia))
-            if joint.nq == 2:
-                lower.append(-np.inf)
-                upper.append(np.inf)
-            else:
-                lower.append(model.lowerPositionLimit[joint.idx_q])
-                upper.append(model.upperPositionLimit[joint.idx_q])
-            vel.append(model.velocityLimit[joint.idx_v])
-            eff.append(model.effortLimit[joint.idx_v])
+            lo, up = -np.inf, np.inf
+            if joint.nq == 1:
+                lo, up = model.lowerPositionLimit[joint.idx_q], model.upperPositionLimit[joint.idx_q]
+                if lo == up:  # a URDF without <limit>: Pinocchio reads 0 and 0, i.e. no limit
+                    lo, up = -np.inf, np.inf
+            lower.append(lo)
+            upper.append(up)
+            # a zero velocity or effort limit is no limit (URDF without one), not a locked joint
+            vel.append(model.velocityLimit[joint.idx_v] or np.inf)
+            eff.append(model.effortLimit[joint.idx_v] or np.inf)
         if not names:
             raise ValueError("the Pinocchio model has no joints")
         g = np.asarray(model.gravity.linear).copy() if gravity is None else gravity

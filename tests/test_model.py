@@ -245,3 +245,10 @@ def test_axis_aligned_body_frames_put_unaligned_joint_lines_on_z():
     # and the Panda's frames (already on z) are kept as they are
     panda = pc.RobotModel.from_example_robot_data("panda")
     assert np.array_equal(panda.with_axis_aligned_body_frames().home_motors, panda.home_motors)
+
+
+def test_a_urdf_without_limits_has_no_limits():
+    """Pinocchio reads a missing <limit> as 0 and 0: that is no limit, not a locked joint."""
+    robot = pc.RobotModel.from_example_robot_data("double_pendulum")
+    assert np.all(np.isneginf(robot.lower)) and np.all(np.isposinf(robot.upper))
+    assert np.all(np.isposinf(robot.velocity_limit)) and np.all(np.isposinf(robot.effort_limit))
