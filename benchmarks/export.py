@@ -99,9 +99,10 @@ def _ns_per_call(binary: Path, calls: int) -> float:
 
 
 def _export_row(label: str, target, build: Path, optimizations, name: str,
-                jacobians: bool = False) -> tuple:
+                jacobians: bool = False, split: bool = False) -> tuple:
     """Generate once (timed), then compile at each optimisation level (timed)."""
-    gen = export_c(target, build / name, name=name, compile=False, jacobians=jacobians)
+    gen = export_c(target, build / name, name=name, compile=False, jacobians=jacobians,
+                   split=split)
     row = {
         "model": label,
         "instructions": sum(f.n_instructions() for f in gen.functions),
@@ -148,13 +149,20 @@ def main(argv=None) -> int:
         _, row = _export_row(f"chain ({args.chain}), order 2", chain, build, chain_opts,
                              f"chain{args.chain}_o2")
         rows.append(row)
+        _, row = _export_row(f"chain ({args.chain}), order 2, split per link", chain, build,
+                             ("-O3", "-O0"), f"chain{args.chain}_o2_split", split=True)
+        rows.append(row)
+        _, row = _export_row("Panda (7), order 2, split per link", panda, build, ("-O3", "-O0"),
+                             "panda_o2_split", split=True)
+        rows.append(row)
 
         # Per-call time: the libraries as export_c builds them (-O3), runs interleaved.
         ours = export_c(panda, build / "time_pga", name="pga_panda")
         base = export_c(ad, build / "time_ad", name="ad_panda")
         ours_o0 = export_c(panda, build / "time_pga_o0", name="pga_panda_o0", optimization="-O0")
+        ours_split = export_c(panda, build / "time_pga_split", name="pga_panda_split", split=True)
         bins = {"pga": _loop_binary(ours, build), "ad": _loop_binary(base, build),
-                "pga_O0": _loop_binary(ours_o0, build)}
+                "pga_O0": _loop_binary(ours_o0, build), "pga_split": _loop_binary(ours_split, build)}
         samples = {key: [] for key in bins}
         for _ in range(args.runs):
             for key, binary in bins.items():
@@ -170,6 +178,8 @@ def main(argv=None) -> int:
         "ad_rnea_median_ns": statistics.median(samples["ad"]),
         "pga_O0_ns_per_call": samples["pga_O0"],
         "pga_O0_median_ns": statistics.median(samples["pga_O0"]),
+        "pga_split_ns_per_call": samples["pga_split"],
+        "pga_split_median_ns": statistics.median(samples["pga_split"]),
     }
     timing["ratio_ad_over_pga"] = round(timing["ad_rnea_median_ns"] / timing["pga_median_ns"], 2)
     cc_version = subprocess.run([default_compiler(), "--version"], capture_output=True,
@@ -226,6 +236,9 @@ def _markdown(report: dict) -> str:
         f"| PGA, library built with -O0 | {t['pga_O0_median_ns']:.0f} | "
         f"{', '.join(f'{v:.0f}' for v in t['pga_O0_ns_per_call'])} | "
         f"{t['pga_O0_median_ns'] / t['pga_median_ns']:.2f} |",
+        f"| PGA, split per link (`split=True`) | {t['pga_split_median_ns']:.0f} | "
+        f"{', '.join(f'{v:.0f}' for v in t['pga_split_ns_per_call'])} | "
+        f"{t['pga_split_median_ns'] / t['pga_median_ns']:.2f} |",
         "",
         f"Library size (Panda order 2, -O3): {report['panda_order2_library_kB']} kB.",
         "",

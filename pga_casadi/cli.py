@@ -79,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
                              " 0 compiles large models ten times faster)")
     export.add_argument("--cc", default=None, metavar="COMPILER",
                         help="C compiler (default: $CC or cc)")
+    export.add_argument("--split", action="store_true",
+                        help="one C function per link and pass: long chains compile in seconds"
+                             " at -O3 (about a quarter more work per call for the Panda)")
 
     info = commands.add_parser(
         "info", help="joints, types, lines L_i^0, masses, instruction counts",
@@ -132,6 +135,7 @@ def _export(args, parser) -> int:
         result = export_c(
             robot, args.out, name=name, order=args.order, jacobians=args.jacobians,
             compile=args.compile, compiler=args.cc, optimization=f"-O{args.opt_level}",
+            split=args.split,
         )
     except CompilerError as exc:
         print(f"pga-casadi: compiler error: {exc}", file=sys.stderr)

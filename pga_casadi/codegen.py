@@ -35,7 +35,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from .dynamics import _check_order, inverse_dynamics_expressions
+from .dynamics import _check_order, inverse_dynamics, inverse_dynamics_expressions
 from .kinematics import INPUT_NAMES, derivative_names
 from .model import RobotModel
 
@@ -118,8 +118,31 @@ def _check_name(name: str) -> str:
     return name
 
 
-def _symbolic(fun: ca.Function) -> tuple:
-    """Inputs and outputs of ``fun`` as SX expressions (MX Functions are expanded)."""
+def _calls_only_sx(fun: ca.Function) -> bool:
+    """An MX Function whose every call is to an SX Function (``inverse_dynamics(split=True)``):
+    its C is plain code too, one C function per called Function plus the caller's work array."""
+    if not fun.is_a("MXFunction"):
+        return False
+    called = fun.find_functions()
+    return bool(called) and all(f.is_a("SXFunction") and _plain_sx(f) for f in called)
+
+
+def _plain_sx(fun: ca.Function) -> bool:
+    return not any(fun.instruction_id(k) == ca.OP_CALL for k in range(fun.n_instructions()))
+
+
+def _symbolic(fun: ca.Function, split: bool = False) -> tuple:
+    """Inputs and outputs of ``fun`` as SX expressions (MX Functions are expanded), or, with
+    ``split``, as MX if ``fun`` only calls SX Functions (see :func:`_calls_only_sx`)."""
+    if split:
+        if not _calls_only_sx(fun):
+            raise ValueError(
+                f"split=True needs an MX Function that only calls SX Functions (such as "
+                f"inverse_dynamics(robot, split=True)); '{fun.name()}' is not one"
+            )
+        inputs = fun.mx_in()
+        outputs = [ca.densify(y) for y in fun.call(inputs)]
+        return inputs, outputs, fun.name_in(), fun.name_out()
     if not fun.is_a("SXFunction"):
         try:
             fun = fun.expand()
@@ -129,7 +152,7 @@ def _symbolic(fun: ca.Function) -> tuple:
                 "externals or other non-expandable nodes); its C code would need CasADi's "
                 f"runtime memory, which export_c does not allow: {exc}"
             ) from exc
-    if any(fun.instruction_id(k) == ca.OP_CALL for k in range(fun.n_instructions())):
+    if not _plain_sx(fun):
         # SX graphs may embed calls to other Functions (solvers, externals): not plain code
         raise ValueError(
             f"Function '{fun.name()}' cannot be expanded to a plain SX graph: it calls other "
@@ -459,6 +482,7 @@ def export_c(
     formulation: str = "local",
     compiler: str | None = None,
     optimization: str = "-O3",
+    split: bool = False,
 ) -> ExportResult:
     """Write ``<name>.c``, ``<name>.h``, ``README.md`` in ``out_dir``; build ``lib<name>.so``.
 
@@ -471,6 +495,12 @@ def export_c(
     the library is built with ``<optimization> -fPIC -shared`` (``-O3`` by default; ``-O0``
     compiles large graphs ten times faster, see :data:`OPTIMIZATION_LEVELS`) and a failing
     compiler raises :class:`CompilerError` with the command and its output.
+
+    ``split=True`` (for a RobotModel) exports :func:`pga_casadi.inverse_dynamics` with
+    ``split=True``: one small C function per link and pass, called from the top one through the
+    work array ``w``, so that long chains compile in seconds at ``-O3`` (compile time grows
+    linearly with the number of joints instead of faster); for a Function, ``split=True`` keeps
+    an MX Function that calls only SX Functions as it is instead of expanding it.
     """
     name = _check_name(name)
     if optimization not in OPTIMIZATION_LEVELS:
@@ -480,16 +510,20 @@ def export_c(
     if isinstance(robot_or_function, RobotModel):
         robot = robot_or_function
         order = _check_order(2 if order is None else order)
-        qd = [ca.SX.sym(INPUT_NAMES[j], robot.n) for j in range(order + 3)]
-        outputs = inverse_dynamics_expressions(robot, qd, order, formulation)
-        names_in, names_out = INPUT_NAMES[: order + 3], derivative_names("tau", order + 1)
-        inputs = qd
+        if split:
+            fun = inverse_dynamics(robot, order, formulation=formulation, split=True)
+            inputs, outputs, names_in, names_out = _symbolic(fun, split=True)
+        else:
+            qd = [ca.SX.sym(INPUT_NAMES[j], robot.n) for j in range(order + 3)]
+            outputs = inverse_dynamics_expressions(robot, qd, order, formulation)
+            names_in, names_out = INPUT_NAMES[: order + 3], derivative_names("tau", order + 1)
+            inputs = qd
     elif isinstance(robot_or_function, ca.Function):
         if order is not None:
             raise ValueError(
                 "order applies to a RobotModel; a casadi.Function already fixes its order"
             )
-        inputs, outputs, names_in, names_out = _symbolic(robot_or_function)
+        inputs, outputs, names_in, names_out = _symbolic(robot_or_function, split)
     else:
         raise TypeError(
             "robot_or_function must be a pga_casadi.RobotModel or a casadi.Function, got "

@@ -95,43 +95,98 @@ def _base_acceleration(robot: RobotModel) -> np.ndarray:
     return np.concatenate([np.zeros(3), -robot.gravity])
 
 
-def _local(robot: RobotModel, qd: Sequence, order: int) -> list:
-    robot = robot.with_axis_aligned_body_frames()
-    n, K = robot.n, order + 1
-    A = robot.body_lines()
-    C = robot.parent_motors()
-    to_child = [_adjoint(algebra.reverse(C[i])) for i in range(n)]  # X -> C X C~
-    to_parent = [_adjoint(C[i]) for i in range(n)]  # X -> C~ X C
-    lines = [ca.DM(A[i]) for i in range(n)]
-    N = robot.inertias
-    q = [[qd[j][i] for j in range(K + 2)] for i in range(n)]
+class _BodyFrameRecursion:
+    """The ``"local"`` formulation, one link at a time (see the module docstring).
 
-    zero = ca.DM.zeros(6, 1)
-    V_prev = [zero] * (K + 1)
-    V_prev[1] = ca.DM(_base_acceleration(robot))
-    Vb = []
-    for i in range(n):
-        prismatic = robot.is_prismatic(i)
+    ``forward(i, V_prev, q)`` maps the body twist derivatives of link i-1 (``None`` at the base)
+    and joint i's derivatives ``q[0..order+2]`` to those of link i; ``backward(i, Vb, child, q)``
+    maps link i's twists and the wrench derivatives ``child`` it receives from link i+1
+    (``None`` at the tip, already in link i's frame) to ``tau_i, ..., tau_i^(order)`` and the
+    wrench derivatives link i passes to link i-1 (``None`` at the base).
+    """
+
+    def __init__(self, robot: RobotModel, order: int):
+        self.robot = robot.with_axis_aligned_body_frames()
+        self.order, self.K = order, order + 1
+        self.A = self.robot.body_lines()
+        C = self.robot.parent_motors()
+        self.to_child = [_adjoint(algebra.reverse(c)) for c in C]  # X -> C X C~
+        self.to_parent = [_adjoint(c) for c in C]  # X -> C~ X C
+        self.lines = [ca.DM(a) for a in self.A]
+
+    def base(self) -> list:
+        V = [ca.DM.zeros(6, 1)] * (self.K + 1)
+        V[1] = ca.DM(_base_acceleration(self.robot))
+        return V
+
+    def forward(self, i: int, V_prev, q: Sequence) -> list:
+        K, A = self.K, self.A[i]
+        V_prev = self.base() if V_prev is None else V_prev
         # exp(-q/2 A) as the reverse of exp(q/2 A): the backward pass reuses its sin and cos
-        rotate = algebra.reverse(algebra.joint_motor(q[i][0], A[i], prismatic))
-        images = [algebra.sandwich(rotate, ca.mtimes(to_child[i], x)) for x in V_prev]
-        U = transport_images(images, joint_twist(q[i], A[i], K), K)  # parent twist, child frame
-        V = [U[r] + q[i][r + 1] * lines[i] for r in range(K + 1)]
-        Vb.append(V)
-        V_prev = V
+        rotate = algebra.reverse(algebra.joint_motor(q[0], A, self.robot.is_prismatic(i)))
+        images = [algebra.sandwich(rotate, ca.mtimes(self.to_child[i], x)) for x in V_prev]
+        U = transport_images(images, joint_twist(q, A, K), K)  # parent twist, child frame
+        return [U[r] + q[r + 1] * self.lines[i] for r in range(K + 1)]
 
-    tau = [[None] * n for _ in range(order + 1)]
-    child = [zero] * (order + 1)
+    def backward(self, i: int, Vb: Sequence, child, q: Sequence):
+        order, A = self.order, self.A[i]
+        f = _newton_euler(self.robot.inertias[i], Vb, order)
+        w = f if child is None else [f[j] + child[j] for j in range(order + 1)]
+        tau = [algebra.pairing(self.lines[i], w[j]) for j in range(order + 1)]
+        if i == 0:
+            return tau, None
+        D = transport(w, joint_twist(q, -A, order), order)
+        rotate = algebra.joint_motor(q[0], A, self.robot.is_prismatic(i))
+        return tau, [ca.mtimes(self.to_parent[i], algebra.sandwich(rotate, D[r])) for r in range(order + 1)]
+
+
+def _local(robot: RobotModel, qd: Sequence, order: int) -> list:
+    rec = _BodyFrameRecursion(robot, order)
+    n = robot.n
+    q = [[qd[j][i] for j in range(order + 3)] for i in range(n)]
+    Vb, V = [], None
+    for i in range(n):
+        V = rec.forward(i, V, q[i])
+        Vb.append(V)
+    tau, child = [None] * n, None
     for i in reversed(range(n)):
-        f = _newton_euler(N[i], Vb[i], order)
-        w = [f[j] + child[j] for j in range(order + 1)]
-        for j in range(order + 1):
-            tau[j][i] = algebra.pairing(lines[i], w[j])
-        if i > 0:
-            D = transport(w, joint_twist(q[i], -A[i], order), order)
-            rotate = algebra.joint_motor(q[i][0], A[i], robot.is_prismatic(i))
-            child = [ca.mtimes(to_parent[i], algebra.sandwich(rotate, D[r])) for r in range(order + 1)]
-    return [ca.vertcat(*t) for t in tau]
+        tau[i], child = rec.backward(i, Vb[i], child, q[i])
+    return [ca.vertcat(*[tau[i][j] for i in range(n)]) for j in range(order + 1)]
+
+
+def _split(x, count: int) -> list:
+    return [x[6 * r : 6 * r + 6] for r in range(count)]
+
+
+def _local_split(robot: RobotModel, qd: Sequence, order: int, cse: bool) -> list:
+    """The same recursion with each link's forward and backward step a separate SX Function,
+    called from an MX graph: the generated C is 2n small functions instead of one large one,
+    so compilers need time linear in n (see docs/export-to-c.md)."""
+    rec = _BodyFrameRecursion(robot, order)
+    n, K = robot.n, order + 1
+    simplify = ca.cse if cse else (lambda x: x)
+    q = [ca.vertcat(*[qd[j][i] for j in range(order + 3)]) for i in range(n)]
+    Vb, V = [], None
+    for i in range(n):
+        qs = ca.SX.sym("q", order + 3)
+        Vs = None if i == 0 else ca.SX.sym("V_prev", 6 * (K + 1))
+        out = ca.vertcat(*rec.forward(i, None if Vs is None else _split(Vs, K + 1), ca.vertsplit(qs)))
+        inputs = [qs] if Vs is None else [Vs, qs]
+        step = ca.Function(f"forward_{i + 1}", inputs, [simplify(out)])
+        V = step(q[i]) if Vs is None else step(V, q[i])
+        Vb.append(V)
+    tau, child = [None] * n, None
+    for i in reversed(range(n)):
+        qs, Vs = ca.SX.sym("q", order + 3), ca.SX.sym("Vb", 6 * (K + 1))
+        cs = None if child is None else ca.SX.sym("child", 6 * (order + 1))
+        t, c = rec.backward(i, _split(Vs, K + 1), None if cs is None else _split(cs, order + 1),
+                            ca.vertsplit(qs))
+        outputs = [ca.vertcat(*t)] + ([] if c is None else [ca.vertcat(*c)])
+        inputs = [Vs, qs] + ([] if cs is None else [cs])
+        step = ca.Function(f"backward_{i + 1}", inputs, [simplify(x) for x in outputs])
+        res = step.call([Vb[i], q[i]] + ([] if child is None else [child]))
+        tau[i], child = res[0], (res[1] if len(res) > 1 else None)
+    return [ca.vertcat(*[tau[i][j] for i in range(n)]) for j in range(order + 1)]
 
 
 def _paper(robot: RobotModel, qd: Sequence, order: int) -> list:
@@ -153,11 +208,7 @@ def _paper(robot: RobotModel, qd: Sequence, order: int) -> list:
     return [ca.vertcat(*t) for t in tau]
 
 
-def inverse_dynamics_expressions(
-    robot: RobotModel, qd: Sequence, order: int = 2, formulation: str = "local"
-) -> list:
-    """Symbolic ``[tau, tau', ..., tau^(order)]`` for given derivatives ``qd[0..order+2]`` of q
-    (casadi column vectors of length n, SX or MX)."""
+def _check(robot: RobotModel, qd: Sequence, order, formulation: str) -> int:
     order = _check_order(order)
     if formulation not in FORMULATIONS:
         raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
@@ -166,15 +217,31 @@ def inverse_dynamics_expressions(
     for j, x in enumerate(qd):
         if x.numel() != robot.n:
             raise ValueError(f"{INPUT_NAMES[j]} must have {robot.n} entries, got shape {x.shape}")
-    build = _local if formulation == "local" else _paper
-    tau = build(robot, qd, order)
+    return order
+
+
+def _with_armature(robot: RobotModel, qd: Sequence, tau: list) -> list:
     if np.any(robot.armature):  # rotor inertia of rigid drives, as pin.rnea adds it
         tau = [t + ca.DM(robot.armature) * qd[j + 2] for j, t in enumerate(tau)]
     return tau
 
 
+def inverse_dynamics_expressions(
+    robot: RobotModel, qd: Sequence, order: int = 2, formulation: str = "local"
+) -> list:
+    """Symbolic ``[tau, tau', ..., tau^(order)]`` for given derivatives ``qd[0..order+2]`` of q
+    (casadi column vectors of length n, SX or MX)."""
+    order = _check(robot, qd, order, formulation)
+    build = _local if formulation == "local" else _paper
+    return _with_armature(robot, qd, build(robot, qd, order))
+
+
 def inverse_dynamics(
-    robot: RobotModel, order: int = 2, formulation: str = "local", cse: bool = True
+    robot: RobotModel,
+    order: int = 2,
+    formulation: str = "local",
+    cse: bool = True,
+    split: bool = False,
 ) -> ca.Function:
     """The inverse dynamics and its first ``order`` time derivatives as a ``casadi.Function``.
 
@@ -184,16 +251,26 @@ def inverse_dynamics(
     ``tau(q, dq, ddq)``. The expression graph is built once in SX and simplified by
     ``casadi.cse``; call the Function with numbers, SX or MX, or export it as C.
 
+    ``split=True`` (``"local"`` formulation only) returns the same map as an MX Function that
+    calls one small SX Function per link and pass, for C export of long chains: its C compiles
+    in time linear in n, at a small cost per call.
+
     Example::
 
         f = inverse_dynamics(RobotModel.from_example_robot_data("panda"), order=2)
         tau, dtau, ddtau = f(q, dq, ddq, d3q, d4q)
     """
     order = _check_order(order)
+    names_in, names_out = INPUT_NAMES[: order + 3], derivative_names("tau", order + 1)
+    if split:
+        if formulation != "local":
+            raise ValueError(f"split=True needs formulation='local', got {formulation!r}")
+        qd = [ca.MX.sym(INPUT_NAMES[j], robot.n) for j in range(order + 3)]
+        _check(robot, qd, order, formulation)
+        out = _with_armature(robot, qd, _local_split(robot, qd, order, cse))
+        return ca.Function("inverse_dynamics", qd, out, names_in, names_out)
     qd = [ca.SX.sym(INPUT_NAMES[j], robot.n) for j in range(order + 3)]
     out = inverse_dynamics_expressions(robot, qd, order, formulation)
     if cse:
         out = ca.cse(out)
-    return ca.Function(
-        "inverse_dynamics", qd, out, INPUT_NAMES[: order + 3], derivative_names("tau", order + 1)
-    )
+    return ca.Function("inverse_dynamics", qd, out, names_in, names_out)

@@ -281,3 +281,24 @@ def test_threads_have_no_data_race_under_helgrind(example_binaries):
     )
     assert proc.returncode == 0, proc.stderr
     assert "ERROR SUMMARY: 0 errors" in proc.stderr
+
+
+def test_split_export_matches_pinocchio_and_compiles_as_strict_c99(tmp_path):
+    """split=True: one C function per link and pass, same numbers as Pinocchio."""
+    model = random_chain(6, seed=9, prismatic_every=3)
+    robot = pc.RobotModel.from_pinocchio(model)
+    result = export_c(robot, tmp_path, name="chain_split", order=1, split=True, optimization="-O1")
+    source = result.source.read_text()
+    assert "forward_6" in source and "backward_1" in source  # the per-link functions
+    assert result.work.sz_w > 0  # values between the links live in the caller's work array
+    _run(["cc", *STRICT, "-c", result.source, "-o", tmp_path / "chain_split.o"])
+    ext = ca.external("chain_split", str(result.library))
+    data = model.createData()
+    for x in _states(robot.n, 3, seed=2):
+        tau, dtau = (np.array(v).ravel() for v in ext(*x[:4]))
+        np.testing.assert_allclose(tau, pin.rnea(model, data, *x[:3]), atol=1e-10)
+        dq_, dv_, M = pin.computeRNEADerivatives(model, data, *x[:3])
+        M = np.triu(M) + np.triu(M, 1).T
+        np.testing.assert_allclose(dtau, dq_ @ x[1] + dv_ @ x[2] + M @ x[3], atol=1e-10)
+    with pytest.raises(ValueError, match="split=True needs an MX Function"):
+        export_c(pc.inverse_dynamics(robot, order=0), tmp_path / "x", name="x", split=True)

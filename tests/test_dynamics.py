@@ -189,3 +189,14 @@ def test_bad_orders_and_sizes_are_refused():
         pc.inverse_dynamics_expressions(robot, qd, order=0)
     with pytest.raises(ValueError, match="order 1 needs q and 3 derivatives, got 3 inputs"):
         pc.inverse_dynamics_expressions(robot, qd, order=1)
+
+
+def test_split_function_is_the_same_map():
+    robot = robot_of("chain_prismatic_5")
+    f, g = pc.inverse_dynamics(robot, order=2), pc.inverse_dynamics(robot, order=2, split=True)
+    assert g.is_a("MXFunction") and len(g.find_functions()) == 2 * robot.n
+    states = random_states(robot, 4, 5, seed=1)
+    for a, b in zip(evaluate(f, states), evaluate(g, states)):
+        assert np.allclose(a, b, rtol=1e-13, atol=1e-12)
+    with pytest.raises(ValueError, match="split=True needs formulation='local'"):
+        pc.inverse_dynamics(robot, order=1, formulation="paper", split=True)
