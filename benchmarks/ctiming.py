@@ -1,0 +1,135 @@
+"""Time CasADi Functions as generated C: ``casadi.CodeGenerator``, ``cc -O3``, a C loop.
+
+The generated functions are compiled in their own translation unit (no inlining into the loop),
+the loop perturbs one input entry per call (nothing can be hoisted) and keeps a checksum of an
+output. For each function the harness reports ns per call of each of ``repeats`` runs of
+``calls`` calls, and its outputs at the unperturbed inputs, which :func:`time_functions` checks
+against CasADi's own evaluation before any number is returned.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+BUILD = Path(__file__).resolve().parent / "build"
+CC = os.environ.get("CC", "cc")
+CFLAGS = ["-O3"]
+
+
+def _run(cmd: Sequence[str], **kw) -> subprocess.CompletedProcess:
+    out = subprocess.run(list(cmd), capture_output=True, text=True, **kw)
+    if out.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({out.returncode}):\n{out.stderr[-4000:]}")
+    return out
+
+
+def compiler_version() -> str:
+    return _run([CC, "--version"]).stdout.splitlines()[0]
+
+
+def _renamed(name: str, f: ca.Function) -> ca.Function:
+    """The same SX Function under a C-safe unique name."""
+    ins = f.sx_in()
+    return ca.Function(name, ins, f.call(ins), f.name_in(), f.name_out())
+
+
+def _harness(names: Sequence[str], funcs: Sequence[ca.Function], inputs: Sequence) -> str:
+    lines = [
+        '#include <stdio.h>', '#include <stdlib.h>', '#include <time.h>', '#include "gen.h"',
+        "static double now_ns(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t);",
+        "  return 1e9 * (double)t.tv_sec + (double)t.tv_nsec; }",
+        "int main(int argc, char **argv) {",
+        "  long calls = atol(argv[1]); int repeats = atoi(argv[2]); double sink = 0;",
+        '  printf("{");',
+    ]
+    for k, (name, f, x) in enumerate(zip(names, funcs, inputs, strict=True)):
+        lines.append("  {")
+        for i, xi in enumerate(x):
+            vals = ", ".join(repr(float(v)) for v in np.asarray(xi, dtype=float).ravel())
+            lines.append(f"    static casadi_real in{i}[] = {{{vals}}};")
+        for i in range(f.n_out()):
+            lines.append(f"    static casadi_real out{i}[{max(f.nnz_out(i), 1)}];")
+        lines.append(f"    const casadi_real *arg[{max(f.sz_arg(), 1)}] = {{0}};")
+        lines.append(f"    casadi_real *res[{max(f.sz_res(), 1)}] = {{0}};")
+        lines.append(f"    static casadi_int iw[{max(f.sz_iw(), 1)}];")
+        lines.append(f"    static casadi_real w[{max(f.sz_w(), 1)}];")
+        lines += [f"    arg[{i}] = in{i};" for i in range(f.n_in())]
+        lines += [f"    res[{i}] = out{i};" for i in range(f.n_out())]
+        lines.append(f"    {name}(arg, res, iw, w, 0);")
+        comma = ", " if k else ""
+        lines.append(f'    printf("{comma}\\"{name}\\": {{\\"outputs\\": [");')
+        for i in range(f.n_out()):
+            sep = ", " if i else ""
+            lines.append(f'    printf("{sep}[");')
+            lines.append(f"    for (int j = 0; j < {f.nnz_out(i)}; ++j) "
+                         f'printf("%s%.17g", j ? ", " : "", out{i}[j]);')
+            lines.append('    printf("]");')
+        lines.append('    printf("], \\"ns_per_call\\": [");')
+        n0 = max(f.nnz_in(0), 1)
+        lines += [
+            "    double base = in0[0];",
+            "    for (int r = 0; r < repeats; ++r) {",
+            "      double t0 = now_ns();",
+            "      for (long c = 0; c < calls; ++c) {",
+            f"        in0[c % {n0}] += 1e-12 * (double)((c & 3) - 1.5);",
+            f"        {name}(arg, res, iw, w, 0);",
+            "        sink += out0[0];",
+            "      }",
+            "      double t1 = now_ns();",
+            '      printf("%s%.6g", r ? ", " : "", (t1 - t0) / (double)calls);',
+            "    }",
+            "    in0[0] = base;",
+            '    printf("]}");',
+            "  }",
+        ]
+    lines += ['  printf(", \\"sink\\": %g}\\n", sink);', "  return 0;", "}"]
+    return "\n".join(lines) + "\n"
+
+
+def time_functions(
+    functions: Mapping[str, ca.Function],
+    inputs: Mapping[str, Sequence],
+    calls: int | Mapping[str, int] = 100_000,
+    repeats: int = 5,
+    tag: str = "bench",
+    rtol: float = 1e-9,
+) -> dict:
+    """ns per call (one value per repeat) of each Function as generated C compiled ``-O3``.
+
+    ``inputs[name]`` are the numeric inputs of ``functions[name]``; ``calls`` may differ per
+    function. Returns ``{name: [ns, ...]}``. Raises ``RuntimeError`` if the compiler fails or
+    the compiled C disagrees with CasADi's evaluation.
+    """
+    folder = BUILD / tag
+    folder.mkdir(parents=True, exist_ok=True)
+    result = {}
+    for name, f in functions.items():  # one program per function: small, independent builds
+        cname = "f_" + "".join(ch if ch.isalnum() else "_" for ch in name)
+        g = _renamed(cname, f)
+        gen = ca.CodeGenerator("gen.c", {"with_header": True})
+        gen.add(g)
+        gen.generate(str(folder) + os.sep)
+        count = calls if isinstance(calls, int) else calls[name]
+        (folder / "main.c").write_text(_harness([cname], [g], [inputs[name]]))
+        _run([CC, *CFLAGS, "-c", "gen.c", "-o", "gen.o"], cwd=folder)
+        _run([CC, *CFLAGS, "-c", "main.c", "-o", "main.o"], cwd=folder)
+        _run([CC, "main.o", "gen.o", "-o", "bench", "-lm"], cwd=folder)
+        out = json.loads(_run(["./bench", str(count), str(repeats)], cwd=folder).stdout)[cname]
+        expected = [np.array(v, dtype=float).ravel() for v in _as_tuple(f(*inputs[name]))]
+        for got, want in zip(out["outputs"], expected, strict=True):
+            err = np.max(np.abs(np.array(got) - want), initial=0.0)
+            if err > rtol * max(1.0, np.max(np.abs(want), initial=0.0)):
+                raise RuntimeError(f"generated C of '{name}' disagrees with CasADi by {err:.3g}")
+        result[name] = out["ns_per_call"]
+    return result
+
+
+def _as_tuple(x):
+    return x if isinstance(x, tuple) else (x,)

@@ -1,0 +1,287 @@
+"""Benchmark: tau, tau', tau'' of the Panda by every method, and the scaling with n.
+
+Run from the repository root (takes a few minutes; the Pinocchio harness is built once, ~2-5
+minutes, and cached in benchmarks/build/):
+
+    nice python -m benchmarks.inverse_dynamics            # Panda table + scaling plot
+    nice python -m benchmarks.inverse_dynamics --quick    # fewer calls, n <= 12 (smoke run)
+
+Per method, in one run: ``n_instructions`` of the CasADi Function after ``cse`` and ns per call
+of its generated C compiled with ``cc -O3`` and timed in a C loop (median of 5 runs of >= 100 000
+calls); Pinocchio's C++ API timed in a C++ loop the same way. Every compiled program's outputs
+are checked against the PGA result before a time is kept. Writes
+``benchmarks/results/inverse_dynamics.{json,md}`` and ``docs/figures/scaling.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+import pga_casadi as pc
+from pga_casadi.baselines.poe import poe_inverse_dynamics
+from pga_casadi.baselines.rnea import ad_inverse_dynamics
+from pga_casadi.chains import random_chain
+
+from .ctiming import BUILD, compiler_version, time_functions
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+FIGURES = ROOT / "docs" / "figures"
+ORDER = 2
+
+# Pinocchio's C++ API: flags from the issue (the prebuilt library's Eigen alignment must match,
+# so no -march=native).
+PIN_FLAGS = [
+    "-O3", "-std=c++17", "-DNDEBUG",
+    "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
+    "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
+]
+PIN_LIBS = ["-lpinocchio_parsers", "-lpinocchio_default", "-lurdfdom_model", "-lboost_filesystem",
+            "-lboost_serialization", "-lconsole_bridge", "-ltinyxml2"]
+
+# The paper's test motion (reference/franka-panda.md): q_i = A_i cos(w_i t)
+AMPLITUDE = np.array([-1.2944, 0.7175, -0.5691, 0.5849, 1.6216, -0.9188, 0.4218])
+OMEGA = np.array([1.7074, 3.0800, 2.1085, 3.5904, 1.4183, 2.2856, 5.9275])
+
+
+def trajectory_derivatives(t: float, count: int) -> list:
+    """``[q, q', ..., q^(count-1)]`` of ``q_i = A_i cos(w_i t)`` at time t (closed form)."""
+    return [AMPLITUDE * OMEGA**k * np.cos(OMEGA * t + k * np.pi / 2) for k in range(count)]
+
+
+def _prefix() -> Path:
+    import cmeel
+
+    return Path(cmeel.__file__).resolve().parent.parent / "cmeel.prefix"
+
+
+def panda_urdf() -> Path:
+    import example_robot_data.robots_loader as rl
+
+    return Path(rl.getModelPath(rl.PandaLoader.path)) / rl.PandaLoader.path / "urdf" / "panda.urdf"
+
+
+def pinocchio_binary() -> Path:
+    """Build (once) the C++ harness against the pin wheel's headers and libraries."""
+    src = Path(__file__).resolve().parent / "pinocchio_bench.cpp"
+    exe = BUILD / "pinocchio_bench"
+    if exe.exists() and exe.stat().st_mtime > src.stat().st_mtime:
+        return exe
+    BUILD.mkdir(parents=True, exist_ok=True)
+    p = _prefix()
+    inc = [f"-I{p / d}" for d in ("include", "include/eigen3", "include/urdfdom_headers",
+                                   "include/urdfdom")]
+    if not (p / "include" / "eigen3").exists():
+        raise RuntimeError("Eigen headers missing: pip install 'pga-casadi[bench]' (cmeel-eigen)")
+    cmd = ["c++", *PIN_FLAGS, *inc, str(src), "-o", str(exe), f"-L{p / 'lib'}",
+           f"-Wl,-rpath,{p / 'lib'}", *PIN_LIBS]
+    print("building the Pinocchio harness (a few minutes) ...", flush=True)
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"building {exe.name} failed:\n{out.stderr[-4000:]}")
+    return exe
+
+
+def time_pinocchio(x: list, calls: int, repeats: int) -> dict:
+    exe = pinocchio_binary()
+    stdin = " ".join(repr(float(v)) for v in np.concatenate(x[:5]))
+    out = subprocess.run([str(exe), str(panda_urdf()), str(calls), str(repeats)], input=stdin,
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"{exe.name} failed ({out.returncode}): {out.stderr}")
+    return json.loads(out.stdout)
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import pinocchio
+
+    return {"cpu": cpu, "cores": os.cpu_count(), "system": platform.platform(),
+            "compiler": compiler_version(), "cflags": "-O3", "casadi": ca.__version__,
+            "pinocchio": pinocchio.__version__, "python": platform.python_version()}
+
+
+def _median(values) -> float:
+    return float(np.median(values))
+
+
+def panda_results(calls: int, repeats: int) -> list:
+    robot = pc.RobotModel.from_example_robot_data("panda")
+    x = trajectory_derivatives(1.0, ORDER + 3)
+    funcs = {
+        "pga": pc.inverse_dynamics(robot, ORDER),
+        "pga_paper": pc.inverse_dynamics(robot, ORDER, formulation="paper"),
+        "poe": poe_inverse_dynamics(robot.pinocchio_model, ORDER),
+        "ad_rnea": ad_inverse_dynamics(robot.pinocchio_model, ORDER),
+    }
+    reference = [np.array(v).ravel() for v in funcs["pga"](*x)]
+    for name, f in funcs.items():  # every method computes the same numbers
+        for got, want in zip([np.array(v).ravel() for v in f(*x)], reference, strict=True):
+            if np.max(np.abs(got - want)) > 1e-8 * max(1.0, np.max(np.abs(want))):
+                raise RuntimeError(f"{name} disagrees with pga at the benchmark state")
+    times = time_functions(funcs, {k: x for k in funcs}, calls, repeats, tag="panda")
+    pin_out = time_pinocchio(x, calls, repeats)
+    for key, k in (("tau", 0), ("dtau", 1), ("ddtau", 2)):
+        err = np.max(np.abs(np.array(pin_out[key]) - reference[k]))
+        if err > 1e-8 * max(1.0, np.max(np.abs(reference[k]))):
+            raise RuntimeError(f"Pinocchio's {key} disagrees with pga by {err:.3g}")
+    rows = []
+    outputs = {"pga": "tau, dtau, ddtau", "pga_paper": "tau, dtau, ddtau",
+               "poe": "tau, dtau, ddtau", "ad_rnea": "tau, dtau, ddtau"}
+    for name, f in funcs.items():
+        rows.append({"method": name, "outputs": outputs[name], "n_instructions": f.n_instructions(),
+                     "ns_per_call": _median(times[name]), "ns_runs": times[name]})
+    for name, outs in (("pinocchio_rnea", "tau"), ("pinocchio_derivatives", "tau, dtau"),
+                       ("pinocchio_second_order", "tau, dtau, ddtau")):
+        t = pin_out["ns_per_call"][name]
+        rows.append({"method": name, "outputs": outs, "n_instructions": None,
+                     "ns_per_call": _median(t), "ns_runs": t})
+    return rows
+
+
+SCALING_N = (2, 4, 7, 10, 15, 20, 30, 40, 50, 60)
+SCALING_METHODS = ("pga", "poe", "ad_rnea")
+
+
+def scaling_results(sizes, repeats: int, budget_ns: float) -> list:
+    rows = []
+    for n in sizes:
+        model = random_chain(n, seed=n, prismatic_every=0)
+        robot = pc.RobotModel.from_pinocchio(model)
+        funcs = {
+            "pga": pc.inverse_dynamics(robot, ORDER),
+            "poe": poe_inverse_dynamics(model, ORDER),
+            "ad_rnea": ad_inverse_dynamics(model, ORDER),
+        }
+        x = [np.random.default_rng(n).uniform(-1, 1, n) for _ in range(ORDER + 3)]
+        # about budget_ns per repeat, from ~1 ns per instruction
+        calls = {k: int(max(200, min(100_000, budget_ns / f.n_instructions())))
+                 for k, f in funcs.items()}
+        times = time_functions(funcs, {k: x for k in funcs}, calls, repeats, tag=f"chain{n}")
+        for name, f in funcs.items():
+            rows.append({"n": n, "method": name, "n_instructions": f.n_instructions(),
+                         "ns_per_call": _median(times[name]), "calls": calls[name]})
+        print(f"  n = {n:2d}: " + ", ".join(
+            f"{r['method']} {r['n_instructions']} instr {r['ns_per_call']:.0f} ns"
+            for r in rows[-3:]), flush=True)
+    return rows
+
+
+def targets(rows: list) -> dict:
+    by = {r["method"]: r for r in rows}
+    pga = by["pga"]
+    return {
+        "pga_over_poe_instructions": pga["n_instructions"] / by["poe"]["n_instructions"],
+        "pga_over_ad_rnea_instructions": pga["n_instructions"] / by["ad_rnea"]["n_instructions"],
+        "pga_over_pinocchio_rnea_time": pga["ns_per_call"] / by["pinocchio_rnea"]["ns_per_call"],
+        "limits": {"pga_over_poe_instructions": 0.85, "pga_over_ad_rnea_instructions": 0.7,
+                   "pga_over_pinocchio_rnea_time": 1.0},
+    }
+
+
+def markdown(result: dict) -> str:
+    rows = result["results"]
+    pga = next(r for r in rows if r["method"] == "pga")
+    out = [f"Panda (n = 7), order {result['order']}: tau, tau', tau'' at the paper's test "
+           f"motion, t = 1 s. Machine: {result['machine']['cpu']}, "
+           f"{result['machine']['compiler']}, CasADi {result['machine']['casadi']}, "
+           f"Pinocchio {result['machine']['pinocchio']}.", "",
+           "| method | computes | n_instructions | x pga | ns per call | x pga |",
+           "|---|---|---:|---:|---:|---:|"]
+    for r in rows:
+        ni = r["n_instructions"]
+        ni_s, ni_r = ("-", "-") if ni is None else (f"{ni}", f"{ni / pga['n_instructions']:.2f}")
+        out.append(f"| {r['method']} | {r['outputs']} | {ni_s} | {ni_r} | "
+                   f"{r['ns_per_call']:.0f} | {r['ns_per_call'] / pga['ns_per_call']:.2f} |")
+    t = result["targets"]
+    out += ["", "Targets (measured in this run):", "",
+            f"- pga / poe instructions = {t['pga_over_poe_instructions']:.3f} (target <= 0.85)",
+            f"- pga / ad_rnea instructions = {t['pga_over_ad_rnea_instructions']:.3f} "
+            "(target <= 0.7)",
+            f"- pga (tau, tau', tau'') / pinocchio_rnea (tau) time = "
+            f"{t['pga_over_pinocchio_rnea_time']:.3f} (target < 1)"]
+    if result.get("scaling"):
+        sizes = sorted({r["n"] for r in result["scaling"]})
+        out += ["", "Scaling, random revolute chains (`random_chain(n, seed=n, prismatic_every=0)`)"
+                ", order 2: instructions / ns per call", "",
+                "| n | " + " | ".join(SCALING_METHODS) + " |",
+                "|---:|" + "---:|" * len(SCALING_METHODS)]
+        for n in sizes:
+            cells = []
+            for m in SCALING_METHODS:
+                r = next(r for r in result["scaling"] if r["n"] == n and r["method"] == m)
+                cells.append(f"{r['n_instructions']} / {r['ns_per_call']:.0f}")
+            out.append(f"| {n} | " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
+def plot_scaling(scaling: list, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for m in SCALING_METHODS:
+        rs = sorted((r for r in scaling if r["method"] == m), key=lambda r: r["n"])
+        ns = [r["n"] for r in rs]
+        axes[0].plot(ns, [r["n_instructions"] for r in rs], "o-", label=m)
+        axes[1].plot(ns, [r["ns_per_call"] / 1000 for r in rs], "o-", label=m)
+    axes[0].set_ylabel("instructions after cse")
+    axes[1].set_ylabel("time per call of -O3 C (us)")
+    for ax in axes:
+        ax.set_xlabel("number of joints n")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+    fig.suptitle("tau, tau', tau'' of random revolute chains")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer calls and n <= 12")
+    parser.add_argument("--calls", type=int, default=100_000)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--no-scaling", action="store_true")
+    args = parser.parse_args(argv)
+    calls = 20_000 if args.quick else args.calls
+    started = time.time()
+    print("Panda ...", flush=True)
+    rows = panda_results(calls, args.repeats)
+    result = {"robot": "panda", "order": ORDER, "machine": machine(), "results": rows,
+              "targets": targets(rows), "scaling": []}
+    if not args.no_scaling:
+        print("scaling ...", flush=True)
+        sizes = [n for n in SCALING_N if n <= 12] if args.quick else SCALING_N
+        result["scaling"] = scaling_results(sizes, args.repeats, 5e7 if args.quick else 2e8)
+        plot_scaling(result["scaling"], FIGURES / "scaling.png")
+    result["seconds"] = round(time.time() - started, 1)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "inverse_dynamics.json").write_text(json.dumps(result, indent=1) + "\n")
+    table = markdown(result)
+    (RESULTS / "inverse_dynamics.md").write_text(table)
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
