@@ -70,20 +70,27 @@ def adjoint(R, p, X):
     return ca.vertcat(Rx, ca.mtimes(R, X[3:6]) + ca.cross(p, Rx))
 
 
-def screw_exponential(screw: np.ndarray, q, prismatic: bool):
-    """``exp(Y^ q)`` of a numeric unit joint screw ``Y = [w; v]`` as ``(R, p)``.
+def screw_exponential(screw, q, prismatic: bool):
+    """``exp(Y^ q)`` of a unit joint screw ``Y = [w; v]`` as ``(R, p)``.
 
     Revolute (``|w| = 1``, zero pitch, axis through ``r = w x v``): Rodrigues'
     ``R = I + sin q w^ + (1 - cos q) w^2`` and ``p = (I - R) r``. Prismatic (``w = 0``,
-    ``|v| = 1``): ``R = I``, ``p = v q``.
+    ``|v| = 1``): ``R = I``, ``p = v q``. ``screw`` is numeric (then ``w^``, ``w^2`` and ``r``
+    are constants) or a casadi 6-vector.
     """
-    w, v = np.asarray(screw[:3], dtype=float), np.asarray(screw[3:], dtype=float)
+    Y = _const(screw)
+    w, v = Y[0:3], Y[3:6]
     if prismatic:
-        return ca.DM.eye(3), ca.DM(v) * q
-    K = ca.DM(_hat_np(w))
-    R = ca.DM.eye(3) + ca.sin(q) * K + (1 - ca.cos(q)) * ca.DM(_hat_np(w) @ _hat_np(w))
-    r = ca.DM(np.cross(w, v))
+        return ca.DM.eye(3), v * q
+    K = _hat(w)
+    R = ca.DM.eye(3) + ca.sin(q) * K + (1 - ca.cos(q)) * ca.mtimes(K, K)
+    r = ca.cross(w, v)
     return R, r - ca.mtimes(R, r)
+
+
+def _const(x):
+    """Model data as casadi: numeric arrays become DM (folded by CasADi), SX stays symbolic."""
+    return x if isinstance(x, (ca.SX, ca.MX)) else ca.DM(np.asarray(x, dtype=float))
 
 
 def _hat_np(w) -> np.ndarray:
@@ -95,6 +102,7 @@ def spatial_inertia(mass, com, inertia_com):
     ``c`` and inertia ``I_c`` about it (all in the frame the twist is written in):
     ``M = [[I_c + m c^ c^T, m c^], [m c^T, m I]]`` (casadi or numpy entries)."""
     C = _hat(com)
+    mass = _const(mass) if not isinstance(mass, (int, float)) else mass
     return ca.vertcat(
         ca.horzcat(inertia_com + mass * ca.mtimes(C, C.T), mass * C),
         ca.horzcat(mass * C.T, mass * ca.DM.eye(3)),
@@ -225,46 +233,60 @@ def _momentum_derivatives(u: Sequence, V: Sequence, count: int) -> list:
     return table[0]
 
 
+def poe_forward(model, qd: Sequence, order: int) -> tuple:
+    """The forward pass to twist derivative ``order``: per link ``S_i^(0..order)``,
+    ``V_i^(0..order)`` (spatial, gravity as base acceleration) and the spatial inertia
+    ``M_i`` (6x6). ``qd[j]`` (j = 0..order+1) are q and its derivatives."""
+    chain = _as_chain(model)
+    zero = ca.DM.zeros(6, 1)
+    V_prev = [zero] * (order + 1)
+    if order >= 1:
+        V_prev[1] = ca.vertcat(ca.DM.zeros(3, 1), -_const(chain.gravity))  # gravity trick
+    R, p = ca.DM.eye(3), ca.DM.zeros(3, 1)
+    S_all, V_all, M_all = [], [], []
+    for i in range(chain.n):
+        q = [qd[j][i] for j in range(order + 2)]
+        S = [adjoint(R, p, _const(chain.screws[i]))]
+        for l in range(1, order + 1):
+            S.append(sum(comb(l - 1, m) * ad(V_prev[m], S[l - 1 - m]) for m in range(l)))
+        V = [V_prev[l] + sum(comb(l, m) * S[m] * q[l - m + 1] for m in range(l + 1))
+             for l in range(order + 1)]
+        Re, pe = screw_exponential(chain.screws[i], q[0], chain.kinds[i] == "prismatic")
+        R, p = ca.mtimes(R, Re), p + ca.mtimes(R, pe)  # g_i = g_{i-1} exp(Y_i q_i)
+        # spatial inertia of link i: centre of mass and inertia carried by g_i
+        com = ca.mtimes(R, _const(chain.coms[i])) + p
+        Ic = ca.mtimes(ca.mtimes(R, _const(chain.inertias[i])), R.T)
+        M_all.append(spatial_inertia(_const(chain.masses[i]), com, Ic))
+        S_all.append(S)
+        V_all.append(V)
+        V_prev = V
+    return S_all, V_all, M_all
+
+
+def poe_momenta(V: Sequence, M, count: int) -> list:
+    """``[Pi, Pi', ..., Pi^(count)]`` of one link, ``Pi = M V``, from its twist derivatives
+    ``V[0..count]`` and spatial inertia ``M``; ``W = Pi'`` is its Newton-Euler wrench."""
+    # D V = V' - [V, V] = V': start the body rates from V' ([V, V] = 0 exactly, which the
+    # expression graph would not see)
+    u = [ca.mtimes(M, x) for x in [V[0]] + _body_rates(V[1:], V, count - 1)]
+    return _momentum_derivatives(u, V, count)
+
+
 def poe_inverse_dynamics_expressions(model, qd: Sequence, order: int = 2) -> list:
     """Symbolic ``[tau, tau', ..., tau^(order)]`` by Müller's spatial algorithm (module
     docstring) for ``qd[0..order+2]`` (q and its derivatives, casadi n-vectors)."""
     chain = _as_chain(model)
-    n, K = chain.n, order + 1  # twists are needed to derivative K = order + 1
     if len(qd) != order + 3:
         raise ValueError(f"order {order} needs q and {order + 2} derivatives, got {len(qd)}")
-    zero = ca.DM.zeros(6, 1)
-    V_prev = [zero] * (K + 1)
-    V_prev[1] = ca.DM(np.concatenate([np.zeros(3), -chain.gravity]))  # gravity trick
-    R, p = ca.DM.eye(3), ca.DM.zeros(3, 1)
-    S_all, V_all, M_all = [], [], []
-    for i in range(n):
-        q = [qd[j][i] for j in range(K + 2)]
-        S = [adjoint(R, p, ca.DM(chain.screws[i]))]
-        for l in range(1, K + 1):
-            S.append(sum(comb(l - 1, m) * ad(V_prev[m], S[l - 1 - m]) for m in range(l)))
-        V = [V_prev[l] + sum(comb(l, m) * S[m] * q[l - m + 1] for m in range(l + 1))
-             for l in range(K + 1)]
-        Re, pe = screw_exponential(chain.screws[i], q[0], chain.kinds[i] == "prismatic")
-        R, p = ca.mtimes(R, Re), p + ca.mtimes(R, pe)  # g_i = g_{i-1} exp(Y_i q_i)
-        # spatial inertia of link i: centre of mass and inertia carried by g_i
-        com = ca.mtimes(R, ca.DM(chain.coms[i])) + p
-        Ic = ca.mtimes(ca.mtimes(R, ca.DM(chain.inertias[i])), R.T)
-        M_all.append(spatial_inertia(chain.masses[i], com, Ic))
-        S_all.append(S)
-        V_all.append(V)
-        V_prev = V
-
-    tau = [[None] * n for _ in range(order + 1)]
-    W_next = [zero] * (order + 1)
-    for i in reversed(range(n)):
-        V, S, M = V_all[i], S_all[i], M_all[i]
-        # D V = V' - [V, V] = V': start the body rates from V' ([V, V] = 0 exactly, which the
-        # expression graph would not see)
-        u = [ca.mtimes(M, x) for x in [V[0]] + _body_rates(V[1:], V, K - 1)]
-        Pi = _momentum_derivatives(u, V, K)
+    K = order + 1  # twists are needed to derivative order + 1
+    S_all, V_all, M_all = poe_forward(chain, qd, K)
+    tau = [[None] * chain.n for _ in range(order + 1)]
+    W_next = [ca.DM.zeros(6, 1)] * (order + 1)
+    for i in reversed(range(chain.n)):
+        Pi = poe_momenta(V_all[i], M_all[i], K)
         W = [Pi[k + 1] + W_next[k] for k in range(order + 1)]
         for k in range(order + 1):
-            tau[k][i] = sum(comb(k, m) * ca.dot(S[m], W[k - m]) for m in range(k + 1))
+            tau[k][i] = sum(comb(k, m) * ca.dot(S_all[i][m], W[k - m]) for m in range(k + 1))
         W_next = W
     return [ca.vertcat(*t) for t in tau]
 
