@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import casadi as ca
@@ -93,42 +93,71 @@ def _harness(names: Sequence[str], funcs: Sequence[ca.Function], inputs: Sequenc
     return "\n".join(lines) + "\n"
 
 
+class Program:
+    """A compiled timing program of one Function: ``run(calls, repeats)`` -> ns per call each."""
+
+    def __init__(self, folder: Path, cname: str):
+        self.folder, self.cname = folder, cname
+
+    def run(self, calls: int, repeats: int = 1) -> dict:
+        out = _run(["./bench", str(calls), str(repeats)], cwd=self.folder).stdout
+        return json.loads(out)[self.cname]
+
+
+def build(name: str, f: ca.Function, inputs: Sequence, tag: str, rtol: float = 1e-9) -> Program:
+    """Generate, compile (``cc -O3``, own translation unit) and check one Function's program.
+
+    Raises ``RuntimeError`` if the compiler fails or the compiled C disagrees with CasADi's
+    evaluation at ``inputs``.
+    """
+    cname = "f_" + "".join(ch if ch.isalnum() else "_" for ch in name)
+    folder = BUILD / tag / cname
+    folder.mkdir(parents=True, exist_ok=True)
+    g = _renamed(cname, f)
+    gen = ca.CodeGenerator("gen.c", {"with_header": True})
+    gen.add(g)
+    gen.generate(str(folder) + os.sep)
+    (folder / "main.c").write_text(_harness([cname], [g], [inputs]))
+    _run([CC, *CFLAGS, "-c", "gen.c", "-o", "gen.o"], cwd=folder)
+    _run([CC, *CFLAGS, "-c", "main.c", "-o", "main.o"], cwd=folder)
+    _run([CC, "main.o", "gen.o", "-o", "bench", "-lm"], cwd=folder)
+    program = Program(folder, cname)
+    got = program.run(1, 1)["outputs"]
+    expected = [np.array(v, dtype=float).ravel() for v in _as_tuple(f(*inputs))]
+    for a, b in zip(got, expected, strict=True):
+        err = np.max(np.abs(np.array(a) - b), initial=0.0)
+        if err > rtol * max(1.0, np.max(np.abs(b), initial=0.0)):
+            raise RuntimeError(f"generated C of '{name}' disagrees with CasADi by {err:.3g}")
+    return program
+
+
+def round_robin(runners: Mapping[str, Callable[[], float | dict]], repeats: int) -> dict:
+    """Run each timing callable once per round, ``repeats`` rounds, methods interleaved, so
+    that a change of load on a shared machine hits every method alike. A callable returns one
+    ns-per-call value or a dict of several (a program timing several methods)."""
+    times: dict = {}
+    for _ in range(repeats):
+        for name, run in runners.items():
+            value = run()
+            for key, v in (value.items() if isinstance(value, dict) else [(name, value)]):
+                times.setdefault(key, []).append(v)
+    return times
+
+
 def time_functions(
     functions: Mapping[str, ca.Function],
     inputs: Mapping[str, Sequence],
     calls: int | Mapping[str, int] = 100_000,
     repeats: int = 5,
     tag: str = "bench",
-    rtol: float = 1e-9,
 ) -> dict:
-    """ns per call (one value per repeat) of each Function as generated C compiled ``-O3``.
-
-    ``inputs[name]`` are the numeric inputs of ``functions[name]``; ``calls`` may differ per
-    function. Returns ``{name: [ns, ...]}``. Raises ``RuntimeError`` if the compiler fails or
-    the compiled C disagrees with CasADi's evaluation.
-    """
-    folder = BUILD / tag
-    folder.mkdir(parents=True, exist_ok=True)
-    result = {}
-    for name, f in functions.items():  # one program per function: small, independent builds
-        cname = "f_" + "".join(ch if ch.isalnum() else "_" for ch in name)
-        g = _renamed(cname, f)
-        gen = ca.CodeGenerator("gen.c", {"with_header": True})
-        gen.add(g)
-        gen.generate(str(folder) + os.sep)
-        count = calls if isinstance(calls, int) else calls[name]
-        (folder / "main.c").write_text(_harness([cname], [g], [inputs[name]]))
-        _run([CC, *CFLAGS, "-c", "gen.c", "-o", "gen.o"], cwd=folder)
-        _run([CC, *CFLAGS, "-c", "main.c", "-o", "main.o"], cwd=folder)
-        _run([CC, "main.o", "gen.o", "-o", "bench", "-lm"], cwd=folder)
-        out = json.loads(_run(["./bench", str(count), str(repeats)], cwd=folder).stdout)[cname]
-        expected = [np.array(v, dtype=float).ravel() for v in _as_tuple(f(*inputs[name]))]
-        for got, want in zip(out["outputs"], expected, strict=True):
-            err = np.max(np.abs(np.array(got) - want), initial=0.0)
-            if err > rtol * max(1.0, np.max(np.abs(want), initial=0.0)):
-                raise RuntimeError(f"generated C of '{name}' disagrees with CasADi by {err:.3g}")
-        result[name] = out["ns_per_call"]
-    return result
+    """ns per call (one value per repeat) of each Function as generated C compiled ``-O3``,
+    repeats interleaved across functions. Returns ``{name: [ns, ...]}``."""
+    programs = {name: build(name, f, inputs[name], tag) for name, f in functions.items()}
+    counts = {name: calls if isinstance(calls, int) else calls[name] for name in programs}
+    runners = {name: (lambda p=p, c=counts[name]: p.run(c, 1)["ns_per_call"][0])
+               for name, p in programs.items()}
+    return round_robin(runners, repeats)
 
 
 def _as_tuple(x):

@@ -32,7 +32,7 @@ from pga_casadi.baselines.poe import poe_inverse_dynamics
 from pga_casadi.baselines.rnea import ad_inverse_dynamics
 from pga_casadi.chains import random_chain
 
-from .ctiming import BUILD, compiler_version, time_functions
+from .ctiming import BUILD, build, compiler_version, round_robin, time_functions
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
@@ -92,7 +92,7 @@ def pinocchio_binary() -> Path:
     return exe
 
 
-def time_pinocchio(x: list, calls: int, repeats: int) -> dict:
+def run_pinocchio(x: list, calls: int, repeats: int) -> dict:
     exe = pinocchio_binary()
     stdin = " ".join(repr(float(v)) for v in np.concatenate(x[:5]))
     out = subprocess.run([str(exe), str(panda_urdf()), str(calls), str(repeats)], input=stdin,
@@ -136,23 +136,29 @@ def panda_results(calls: int, repeats: int) -> list:
         for got, want in zip([np.array(v).ravel() for v in f(*x)], reference, strict=True):
             if np.max(np.abs(got - want)) > 1e-8 * max(1.0, np.max(np.abs(want))):
                 raise RuntimeError(f"{name} disagrees with pga at the benchmark state")
-    times = time_functions(funcs, {k: x for k in funcs}, calls, repeats, tag="panda")
-    pin_out = time_pinocchio(x, calls, repeats)
+    pin_out = run_pinocchio(x, 1, 1)
     for key, k in (("tau", 0), ("dtau", 1), ("ddtau", 2)):
         err = np.max(np.abs(np.array(pin_out[key]) - reference[k]))
         if err > 1e-8 * max(1.0, np.max(np.abs(reference[k]))):
             raise RuntimeError(f"Pinocchio's {key} disagrees with pga by {err:.3g}")
+    programs = {name: build(name, f, x, "panda") for name, f in funcs.items()}
+    runners = {name: (lambda p=p: p.run(calls, 1)["ns_per_call"][0])
+               for name, p in programs.items()}
+    runners["pinocchio"] = lambda: {k: v[0] for k, v in
+                                    run_pinocchio(x, calls, 1)["ns_per_call"].items()}
+    times = round_robin(runners, repeats)
     rows = []
     outputs = {"pga": "tau, dtau, ddtau", "pga_paper": "tau, dtau, ddtau",
                "poe": "tau, dtau, ddtau", "ad_rnea": "tau, dtau, ddtau"}
     for name, f in funcs.items():
         rows.append({"method": name, "outputs": outputs[name], "n_instructions": f.n_instructions(),
-                     "ns_per_call": _median(times[name]), "ns_runs": times[name]})
+                     "ns_per_call": _median(times[name]), "ns_min": min(times[name]),
+                     "ns_runs": times[name]})
     for name, outs in (("pinocchio_rnea", "tau"), ("pinocchio_derivatives", "tau, dtau"),
                        ("pinocchio_second_order", "tau, dtau, ddtau")):
-        t = pin_out["ns_per_call"][name]
+        t = times[name]
         rows.append({"method": name, "outputs": outs, "n_instructions": None,
-                     "ns_per_call": _median(t), "ns_runs": t})
+                     "ns_per_call": _median(t), "ns_min": min(t), "ns_runs": t})
     return rows
 
 
