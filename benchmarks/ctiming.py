@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -93,11 +94,37 @@ def _harness(names: Sequence[str], funcs: Sequence[ca.Function], inputs: Sequenc
     return "\n".join(lines) + "\n"
 
 
+def executed_instructions(cmd: Sequence[str], cwd=None, stdin: str | None = None) -> int:
+    """Machine instructions executed by ``cmd`` (valgrind's cachegrind ``I refs``)."""
+    out = subprocess.run(["valgrind", "--tool=cachegrind", "--cache-sim=no",
+                          "--cachegrind-out-file=/dev/null", *cmd], cwd=cwd, input=stdin,
+                         capture_output=True, text=True)
+    match = re.search(r"I\s+refs:\s+([\d,]+)", out.stderr)
+    if out.returncode != 0 or match is None:
+        raise RuntimeError(
+            f"valgrind {' '.join(cmd)} failed ({out.returncode}): {out.stderr[-2000:]}"
+        )
+    return int(match.group(1).replace(",", ""))
+
+
+def instructions_per_call(make_cmd: Callable[[int], Sequence[str]], calls: int = 1000,
+                          cwd=None, stdin: str | None = None) -> float:
+    """Executed machine instructions per call, load-independent: the difference of two runs
+    of ``make_cmd(calls)`` and ``make_cmd(2 calls)`` (start-up and parsing cancel)."""
+    lo = executed_instructions(make_cmd(calls), cwd, stdin)
+    hi = executed_instructions(make_cmd(2 * calls), cwd, stdin)
+    return (hi - lo) / calls
+
+
 class Program:
     """A compiled timing program of one Function: ``run(calls, repeats)`` -> ns per call each."""
 
     def __init__(self, folder: Path, cname: str):
         self.folder, self.cname = folder, cname
+
+    def instructions_per_call(self, calls: int = 1000) -> float:
+        """x86 instructions executed per call (valgrind), see :func:`instructions_per_call`."""
+        return instructions_per_call(lambda c: ["./bench", str(c), "1"], calls, self.folder)
 
     def run(self, calls: int, repeats: int = 1) -> dict:
         out = _run(["./bench", str(calls), str(repeats)], cwd=self.folder).stdout

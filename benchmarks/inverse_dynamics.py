@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -32,12 +33,13 @@ from pga_casadi.baselines.poe import poe_inverse_dynamics
 from pga_casadi.baselines.rnea import ad_inverse_dynamics
 from pga_casadi.chains import random_chain
 
-from .ctiming import BUILD, build, compiler_version, round_robin, time_functions
+from .ctiming import BUILD, build, compiler_version, instructions_per_call, round_robin
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 FIGURES = ROOT / "docs" / "figures"
 ORDER = 2
+VALGRIND = shutil.which("valgrind") is not None
 
 # Pinocchio's C++ API: flags from the issue (the prebuilt library's Eigen alignment must match,
 # so no -march=native).
@@ -147,23 +149,63 @@ def panda_results(calls: int, repeats: int) -> list:
     runners["pinocchio"] = lambda: {k: v[0] for k, v in
                                     run_pinocchio(x, calls, 1)["ns_per_call"].items()}
     times = round_robin(runners, repeats)
+    # executed machine instructions per call: deterministic, unlike time on a shared machine
+    ir = {name: p.instructions_per_call() for name, p in programs.items()} if VALGRIND else {}
+    if VALGRIND:
+        stdin = " ".join(repr(float(v)) for v in np.concatenate(x[:5]))
+        for name, arg in (("pinocchio_rnea", "rnea"), ("pinocchio_derivatives", "derivatives"),
+                          ("pinocchio_second_order", "second_order")):
+            ir[name] = instructions_per_call(
+                lambda c, a=arg: [str(pinocchio_binary()), str(panda_urdf()), str(c), "1", a],
+                200, stdin=stdin)
     rows = []
     outputs = {"pga": "tau, dtau, ddtau", "pga_paper": "tau, dtau, ddtau",
                "poe": "tau, dtau, ddtau", "ad_rnea": "tau, dtau, ddtau"}
     for name, f in funcs.items():
         rows.append({"method": name, "outputs": outputs[name], "n_instructions": f.n_instructions(),
                      "ns_per_call": _median(times[name]), "ns_min": min(times[name]),
-                     "ns_runs": times[name]})
+                     "ns_runs": times[name], "x86_instructions_per_call": ir.get(name)})
     for name, outs in (("pinocchio_rnea", "tau"), ("pinocchio_derivatives", "tau, dtau"),
                        ("pinocchio_second_order", "tau, dtau, ddtau")):
         t = times[name]
         rows.append({"method": name, "outputs": outs, "n_instructions": None,
-                     "ns_per_call": _median(t), "ns_min": min(t), "ns_runs": t})
+                     "ns_per_call": _median(t), "ns_min": min(t), "ns_runs": t,
+                     "x86_instructions_per_call": ir.get(name)})
     return rows
 
 
 SCALING_N = (2, 4, 7, 10, 15, 20, 30, 40, 50, 60)
-SCALING_METHODS = ("pga", "poe", "ad_rnea")
+SCALING_METHODS = ("pga", "poe", "ad_rnea", "pga_zframes")
+
+
+def z_aligned(model):
+    """The same chain with every joint frame turned (a constant rotation Q_i, Q_i e_z = axis)
+    so that each joint is a revolute-Z joint; inertias re-expressed in the turned frames. Same
+    dynamics, but the body-frame joint lines of the local PGA formulation become e12, as in
+    URDF robots like the Panda. Revolute joints only."""
+    import pinocchio as pin
+
+    new = pin.Model()
+    new.name = model.name + "_z"
+    Q_prev = np.eye(3)
+    for j in range(1, model.njoints):
+        axis = np.asarray(model.joints[j].extract().axis, dtype=float).ravel()
+        axis /= np.linalg.norm(axis)
+        z = np.array([0.0, 0.0, 1.0])
+        v, c = np.cross(z, axis), float(z @ axis)
+        if np.linalg.norm(v) < 1e-12:
+            Q = np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+        else:  # Rodrigues: the rotation taking e_z to the axis
+            K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+            Q = np.eye(3) + K + K @ K / (1 + c)
+        placement = pin.SE3(Q_prev.T, np.zeros(3)) * model.jointPlacements[j] * pin.SE3(
+            Q, np.zeros(3))
+        jid = new.addJoint(j - 1, pin.JointModelRZ(), placement, model.names[j])
+        new.appendBodyToJoint(jid, pin.SE3(Q, np.zeros(3)).actInv(model.inertias[j]),
+                              pin.SE3.Identity())
+        Q_prev = Q
+    new.gravity = model.gravity
+    return new
 
 
 def scaling_results(sizes, repeats: int, budget_ns: float) -> list:
@@ -175,18 +217,24 @@ def scaling_results(sizes, repeats: int, budget_ns: float) -> list:
             "pga": pc.inverse_dynamics(robot, ORDER),
             "poe": poe_inverse_dynamics(model, ORDER),
             "ad_rnea": ad_inverse_dynamics(model, ORDER),
+            "pga_zframes": pc.inverse_dynamics(pc.RobotModel.from_pinocchio(z_aligned(model)),
+                                               ORDER),
         }
         x = [np.random.default_rng(n).uniform(-1, 1, n) for _ in range(ORDER + 3)]
         # about budget_ns per repeat, from ~1 ns per instruction
         calls = {k: int(max(200, min(100_000, budget_ns / f.n_instructions())))
                  for k, f in funcs.items()}
-        times = time_functions(funcs, {k: x for k in funcs}, calls, repeats, tag=f"chain{n}")
+        programs = {k: build(k, f, x, f"chain{n}") for k, f in funcs.items()}
+        times = round_robin({k: (lambda p=p, c=calls[k]: p.run(c, 1)["ns_per_call"][0])
+                             for k, p in programs.items()}, repeats)
         for name, f in funcs.items():
+            ir = programs[name].instructions_per_call(200) if VALGRIND else None
             rows.append({"n": n, "method": name, "n_instructions": f.n_instructions(),
-                         "ns_per_call": _median(times[name]), "calls": calls[name]})
+                         "ns_per_call": _median(times[name]), "ns_min": min(times[name]),
+                         "calls": calls[name], "x86_instructions_per_call": ir})
         print(f"  n = {n:2d}: " + ", ".join(
             f"{r['method']} {r['n_instructions']} instr {r['ns_per_call']:.0f} ns"
-            for r in rows[-3:]), flush=True)
+            for r in rows[-len(funcs):]), flush=True)
     return rows
 
 
@@ -197,6 +245,9 @@ def targets(rows: list) -> dict:
         "pga_over_poe_instructions": pga["n_instructions"] / by["poe"]["n_instructions"],
         "pga_over_ad_rnea_instructions": pga["n_instructions"] / by["ad_rnea"]["n_instructions"],
         "pga_over_pinocchio_rnea_time": pga["ns_per_call"] / by["pinocchio_rnea"]["ns_per_call"],
+        "pga_over_pinocchio_rnea_x86_instructions": (
+            pga["x86_instructions_per_call"] / by["pinocchio_rnea"]["x86_instructions_per_call"]
+            if pga.get("x86_instructions_per_call") else float("nan")),
         "limits": {"pga_over_poe_instructions": 0.85, "pga_over_ad_rnea_instructions": 0.7,
                    "pga_over_pinocchio_rnea_time": 1.0},
     }
@@ -209,31 +260,39 @@ def markdown(result: dict) -> str:
            f"motion, t = 1 s. Machine: {result['machine']['cpu']}, "
            f"{result['machine']['compiler']}, CasADi {result['machine']['casadi']}, "
            f"Pinocchio {result['machine']['pinocchio']}.", "",
-           "| method | computes | n_instructions | x pga | ns per call | x pga |",
-           "|---|---|---:|---:|---:|---:|"]
+           "| method | computes | n_instructions | x pga | ns per call (median) | x pga "
+           "| x86 instructions per call | x pga |",
+           "|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         ni = r["n_instructions"]
         ni_s, ni_r = ("-", "-") if ni is None else (f"{ni}", f"{ni / pga['n_instructions']:.2f}")
+        ir, ir0 = r.get("x86_instructions_per_call"), pga.get("x86_instructions_per_call")
+        ir_s, ir_r = ("-", "-") if ir is None else (f"{ir:.0f}", f"{ir / ir0:.2f}")
         out.append(f"| {r['method']} | {r['outputs']} | {ni_s} | {ni_r} | "
-                   f"{r['ns_per_call']:.0f} | {r['ns_per_call'] / pga['ns_per_call']:.2f} |")
+                   f"{r['ns_per_call']:.0f} | {r['ns_per_call'] / pga['ns_per_call']:.2f} | "
+                   f"{ir_s} | {ir_r} |")
     t = result["targets"]
     out += ["", "Targets (measured in this run):", "",
             f"- pga / poe instructions = {t['pga_over_poe_instructions']:.3f} (target <= 0.85)",
             f"- pga / ad_rnea instructions = {t['pga_over_ad_rnea_instructions']:.3f} "
             "(target <= 0.7)",
             f"- pga (tau, tau', tau'') / pinocchio_rnea (tau) time = "
-            f"{t['pga_over_pinocchio_rnea_time']:.3f} (target < 1)"]
+            f"{t['pga_over_pinocchio_rnea_time']:.3f} (target < 1); executed instructions: "
+            f"{t['pga_over_pinocchio_rnea_x86_instructions']:.3f}"]
     if result.get("scaling"):
         sizes = sorted({r["n"] for r in result["scaling"]})
         out += ["", "Scaling, random revolute chains (`random_chain(n, seed=n, prismatic_every=0)`)"
-                ", order 2: instructions / ns per call", "",
+                ", order 2: CasADi instructions / ns per call (median) / x86 instructions per "
+                "call", "",
                 "| n | " + " | ".join(SCALING_METHODS) + " |",
                 "|---:|" + "---:|" * len(SCALING_METHODS)]
         for n in sizes:
             cells = []
             for m in SCALING_METHODS:
                 r = next(r for r in result["scaling"] if r["n"] == n and r["method"] == m)
-                cells.append(f"{r['n_instructions']} / {r['ns_per_call']:.0f}")
+                ir = r.get("x86_instructions_per_call")
+                cells.append(f"{r['n_instructions']} / {r['ns_per_call']:.0f} / "
+                             + ("-" if ir is None else f"{ir:.0f}"))
             out.append(f"| {n} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
 
@@ -244,14 +303,19 @@ def plot_scaling(scaling: list, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    have_ir = all(r.get("x86_instructions_per_call") for r in scaling)
+    fig, axes = plt.subplots(1, 3 if have_ir else 2, figsize=(14 if have_ir else 10, 4))
     for m in SCALING_METHODS:
         rs = sorted((r for r in scaling if r["method"] == m), key=lambda r: r["n"])
         ns = [r["n"] for r in rs]
         axes[0].plot(ns, [r["n_instructions"] for r in rs], "o-", label=m)
         axes[1].plot(ns, [r["ns_per_call"] / 1000 for r in rs], "o-", label=m)
-    axes[0].set_ylabel("instructions after cse")
-    axes[1].set_ylabel("time per call of -O3 C (us)")
+        if have_ir:
+            axes[2].plot(ns, [r["x86_instructions_per_call"] for r in rs], "o-", label=m)
+    axes[0].set_ylabel("CasADi instructions after cse")
+    axes[1].set_ylabel("time per call of -O3 C (us, median)")
+    if have_ir:
+        axes[2].set_ylabel("x86 instructions executed per call")
     for ax in axes:
         ax.set_xlabel("number of joints n")
         ax.grid(True, alpha=0.3)

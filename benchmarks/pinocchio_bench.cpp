@@ -7,7 +7,9 @@
 //             + T_q q'' + T_v q''' + M q''''
 //     (T_va = T_aa = 0), the second derivatives from ComputeRNEASecondOrderDerivatives.
 //
-// Usage: pinocchio_bench URDF CALLS REPEATS < inputs   (inputs: q, dq, ddq, d3q, d4q, n each)
+// Usage: pinocchio_bench URDF CALLS REPEATS [METHOD] < inputs
+//   (inputs: q, dq, ddq, d3q, d4q, n each; METHOD = rnea | derivatives | second_order times only
+//   that one, for instruction counting under valgrind; default all three)
 // Prints one JSON object: the outputs at the given inputs (checked by the Python driver against
 // the PGA result) and, per method, the ns per call of each repeat.
 // Built by benchmarks/inverse_dynamics.py; see there for the compiler flags.
@@ -91,10 +93,11 @@ static void print_times(const char *name, const std::vector<double> &t) {
 }
 
 int main(int argc, char **argv) {
-  if (argc != 4) {
-    std::fprintf(stderr, "usage: %s URDF CALLS REPEATS < inputs\n", argv[0]);
+  if (argc != 4 && argc != 5) {
+    std::fprintf(stderr, "usage: %s URDF CALLS REPEATS [METHOD] < inputs\n", argv[0]);
     return 2;
   }
+  const std::string only = argc == 5 ? argv[4] : "";
   const long calls = std::stol(argv[2]);
   const int repeats = std::stoi(argv[3]);
   Model full;
@@ -130,17 +133,18 @@ int main(int argc, char **argv) {
   Vec qc = q;
   double sink = 0;
   auto bump = [&](long c) { qc[c % n] = q[c % n] + 1e-9 * (c & 7); };
-  auto t_rnea = time_it(calls, repeats, [&](long c) {
+  auto reps = [&](const char *name) { return only.empty() || only == name ? repeats : 0; };
+  auto t_rnea = time_it(calls, reps("rnea"), [&](long c) {
     bump(c);
     sink += rnea(model, data, qc, d[0], d[1])[0];
   });
   Result r;
-  auto t_first = time_it(calls, repeats, [&](long c) {
+  auto t_first = time_it(calls, reps("derivatives"), [&](long c) {
     bump(c);
     first_order(model, data, qc, d, r);
     sink += r.dtau[0];
   });
-  auto t_second = time_it(calls, repeats, [&](long c) {
+  auto t_second = time_it(calls, reps("second_order"), [&](long c) {
     bump(c);
     second_order(model, data, qc, d, r, tmp);
     sink += r.ddtau[0];
