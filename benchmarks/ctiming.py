@@ -137,7 +137,7 @@ def build(name: str, f: ca.Function, inputs: Sequence, tag: str, rtol: float = 1
     Raises ``RuntimeError`` if the compiler fails or the compiled C disagrees with CasADi's
     evaluation at ``inputs``.
     """
-    cname = "f_" + "".join(ch if ch.isalnum() else "_" for ch in name)
+    cname = "f_" + "_".join("".join(ch if ch.isalnum() else " " for ch in name).split())
     folder = BUILD / tag / cname
     folder.mkdir(parents=True, exist_ok=True)
     g = _renamed(cname, f)
