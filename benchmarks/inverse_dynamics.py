@@ -117,7 +117,8 @@ def machine() -> dict:
 
     return {"cpu": cpu, "cores": os.cpu_count(), "system": platform.platform(),
             "compiler": compiler_version(), "cflags": "-O3", "casadi": ca.__version__,
-            "pinocchio": pinocchio.__version__, "python": platform.python_version()}
+            "pinocchio": pinocchio.__version__, "python": platform.python_version(),
+            "load_average_1_5_15_min": os.getloadavg()}
 
 
 def _median(values) -> float:

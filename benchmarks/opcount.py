@@ -300,17 +300,16 @@ def markdown(result: dict) -> str:
         ("General revolute robot (generic constants), per joint, order 2", "general_per_joint"),
         ("Panda, order 2, totals", "panda"),
     ):
+        panda = key == "panda"
         lines += ["", f"### {title}: multiplications / additions", "",
-                  "| method | forward | Newton-Euler | backward | sum of phases | "
-                  + ("Function (instructions)" if key == "panda" else "") + " |",
-                  "|---|---:|---:|---:|---:|" + ("---:|" if key == "panda" else "|")]
+                  "| method | forward | Newton-Euler | backward | sum of phases |"
+                  + (" Function: mul / add (instructions) |" if panda else ""),
+                  "|---|---:|---:|---:|---:|" + ("---:|" if panda else "")]
         for method, ph in result["algorithms"][key].items():
             cells = [_ma(ph[p]) for p in ("forward", "newton_euler", "backward", "sum")]
-            if key == "panda":
+            if panda:
                 t = ph["total"]
                 cells.append(f"{t['mul']} / {t['add']} ({t['instructions']})")
-            else:
-                cells.append("")
             lines.append(f"| {method} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
