@@ -192,13 +192,12 @@ def z_aligned(model):
     for j in range(1, model.njoints):
         axis = np.asarray(model.joints[j].extract().axis, dtype=float).ravel()
         axis /= np.linalg.norm(axis)
-        z = np.array([0.0, 0.0, 1.0])
-        v, c = np.cross(z, axis), float(z @ axis)
-        if np.linalg.norm(v) < 1e-12:
-            Q = np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
-        else:  # Rodrigues: the rotation taking e_z to the axis
-            K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-            Q = np.eye(3) + K + K @ K / (1 + c)
+        # an orthonormal frame with z along the axis (x from the least aligned base vector;
+        # robust for any axis, unlike Rodrigues near -z)
+        helper = np.eye(3)[int(np.argmin(np.abs(axis)))]
+        x_axis = np.cross(helper, axis)
+        x_axis /= np.linalg.norm(x_axis)
+        Q = np.column_stack([x_axis, np.cross(axis, x_axis), axis])
         placement = pin.SE3(Q_prev.T, np.zeros(3)) * model.jointPlacements[j] * pin.SE3(
             Q, np.zeros(3))
         jid = new.addJoint(j - 1, pin.JointModelRZ(), placement, model.names[j])
