@@ -309,7 +309,9 @@ def plot_scaling(scaling: list, path: Path) -> None:
         rs = sorted((r for r in scaling if r["method"] == m), key=lambda r: r["n"])
         ns = [r["n"] for r in rs]
         axes[0].plot(ns, [r["n_instructions"] for r in rs], "o-", label=m)
-        axes[1].plot(ns, [r["ns_per_call"] / 1000 for r in rs], "o-", label=m)
+        separate = any(r.get("note") for r in rs)  # re-measured apart from the others
+        axes[1].plot(ns, [r["ns_per_call"] / 1000 for r in rs], "o-",
+                     label=m + (" (separate run)" if separate else ""))
         if have_ir:
             axes[2].plot(ns, [r["x86_instructions_per_call"] for r in rs], "o-", label=m)
     axes[0].set_ylabel("CasADi instructions after cse")
