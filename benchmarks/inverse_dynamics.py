@@ -176,36 +176,7 @@ def panda_results(calls: int, repeats: int) -> list:
 
 
 SCALING_N = (2, 4, 7, 10, 15, 20, 30, 40, 50, 60)
-SCALING_METHODS = ("pga", "poe", "ad_rnea", "pga_zframes")
-
-
-def z_aligned(model):
-    """The same chain with every joint frame turned (a constant rotation Q_i, Q_i e_z = axis)
-    so that each joint is a revolute-Z joint; inertias re-expressed in the turned frames. Same
-    dynamics, but the body-frame joint lines of the local PGA formulation become e12, as in
-    URDF robots like the Panda. Revolute joints only."""
-    import pinocchio as pin
-
-    new = pin.Model()
-    new.name = model.name + "_z"
-    Q_prev = np.eye(3)
-    for j in range(1, model.njoints):
-        axis = np.asarray(model.joints[j].extract().axis, dtype=float).ravel()
-        axis /= np.linalg.norm(axis)
-        # an orthonormal frame with z along the axis (x from the least aligned base vector;
-        # robust for any axis, unlike Rodrigues near -z)
-        helper = np.eye(3)[int(np.argmin(np.abs(axis)))]
-        x_axis = np.cross(helper, axis)
-        x_axis /= np.linalg.norm(x_axis)
-        Q = np.column_stack([x_axis, np.cross(axis, x_axis), axis])
-        placement = pin.SE3(Q_prev.T, np.zeros(3)) * model.jointPlacements[j] * pin.SE3(
-            Q, np.zeros(3))
-        jid = new.addJoint(j - 1, pin.JointModelRZ(), placement, model.names[j])
-        new.appendBodyToJoint(jid, pin.SE3(Q, np.zeros(3)).actInv(model.inertias[j]),
-                              pin.SE3.Identity())
-        Q_prev = Q
-    new.gravity = model.gravity
-    return new
+SCALING_METHODS = ("pga", "poe", "ad_rnea")
 
 
 def scaling_results(sizes, repeats: int, budget_ns: float) -> list:
@@ -217,8 +188,6 @@ def scaling_results(sizes, repeats: int, budget_ns: float) -> list:
             "pga": pc.inverse_dynamics(robot, ORDER),
             "poe": poe_inverse_dynamics(model, ORDER),
             "ad_rnea": ad_inverse_dynamics(model, ORDER),
-            "pga_zframes": pc.inverse_dynamics(pc.RobotModel.from_pinocchio(z_aligned(model)),
-                                               ORDER),
         }
         x = [np.random.default_rng(n).uniform(-1, 1, n) for _ in range(ORDER + 3)]
         # about budget_ns per repeat, from ~1 ns per instruction
@@ -334,6 +303,8 @@ def main(argv=None) -> int:
     parser.add_argument("--calls", type=int, default=100_000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-scaling", action="store_true")
+    parser.add_argument("--max-n", type=int, default=max(SCALING_N),
+                        help="largest chain of the scaling series (gcc needs minutes for n > 30)")
     args = parser.parse_args(argv)
     calls = 20_000 if args.quick else args.calls
     started = time.time()
@@ -343,7 +314,7 @@ def main(argv=None) -> int:
               "targets": targets(rows), "scaling": []}
     if not args.no_scaling:
         print("scaling ...", flush=True)
-        sizes = [n for n in SCALING_N if n <= 12] if args.quick else SCALING_N
+        sizes = [n for n in SCALING_N if n <= (12 if args.quick else args.max_n)]
         result["scaling"] = scaling_results(sizes, args.repeats, 5e7 if args.quick else 2e8)
         plot_scaling(result["scaling"], FIGURES / "scaling.png")
     result["seconds"] = round(time.time() - started, 1)

@@ -46,17 +46,3 @@ def test_generated_c_timing_runs_and_checks_its_outputs():
     times = ctiming.time_functions({"tiny": f}, {"tiny": [np.array([0.1, 0.2, 0.3])]},
                                    calls=1000, repeats=2, tag="pytest")
     assert len(times["tiny"]) == 2 and all(t > 0 for t in times["tiny"])
-
-
-def test_z_aligned_frames_keep_the_dynamics():
-    import pinocchio as pin
-
-    from benchmarks.inverse_dynamics import z_aligned
-    from pga_casadi.chains import random_chain
-
-    model = random_chain(4, seed=2, prismatic_every=0)
-    turned = z_aligned(model)
-    assert all(turned.joints[j].shortname() == "JointModelRZ" for j in range(1, 5))
-    q, v, a = np.random.default_rng(0).uniform(-1, 1, (3, 4))
-    assert np.allclose(pin.rnea(model, model.createData(), q, v, a),
-                       pin.rnea(turned, turned.createData(), q, v, a), atol=1e-10)
