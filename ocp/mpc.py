@@ -1,0 +1,813 @@
+"""Embedded tracking MPC for elastic-joint robots, in the flat coordinates, exported as plain C.
+
+Flat state and model
+--------------------
+For Spong's elastic-joint model (see :mod:`ocp.sea`) the link positions q are flat outputs:
+with the flat state ``x = (q, q', q'', q''')`` (4n) and the input ``v = q''''`` (n), the
+dynamics are the exact, linear, decoupled chain of four integrators per joint. With v held
+constant over a sample of length h,
+
+    x_{k+1} = A x_k + B v_k,   A = kron(A1, I_n),   B = kron(b1, I_n),
+    A1 = [[1, h, h^2/2, h^3/6], [0, 1, h, h^2/2], [0, 0, 1, h], [0, 0, 0, 1]],
+    b1 = [h^4/24, h^3/6, h^2/2, h],
+
+so the prediction model of the MPC is exact; only the constraints and the torque cost are
+nonlinear, through the flat maps ``u(x, v)``, ``theta'(x)``, ``tau(x)`` of :mod:`ocp.sea`.
+
+State conversion (:func:`flat_state_function`)
+    The measurement is ``y = (q, q', theta, theta')``. The link side gives
+    ``M(q) q'' = K (theta - q) - h(q, q')`` with ``h = tau(q, q', 0)``, and differentiating it,
+    ``tau'(q, q', q'', q''') = M(q) q''' + r(q, q', q'')`` with ``r = tau'(q, q', q'', 0)``, so
+    ``M q''' = K (theta' - q') - r``. M is the exact Jacobian ``d tau / d q''`` of our own inverse
+    dynamics (tau is affine in q''), both systems are solved with one explicit Cholesky
+    factorisation ``M = L L^T`` written in CasADi (n^3/6 multiplications, no symbolic inverse).
+
+Real-time iteration (:class:`MPCController`)
+    One QP per sample, in deviations ``dz`` from a guess: the previous solution's ``v`` shifted
+    by one sample and rolled out from the measured flat state (so the guess satisfies the
+    dynamics and ``dx_0 = 0``). The QP is the Gauss-Newton model of
+
+        sum_k  |W_q (q_k - q_ref,k)|^2 + |W_dq (q'_k - q'_ref,k)|^2 + |W_v v_k|^2
+             + |W_u u_k / u_max|^2 + rho_1 s_k + rho_2 s_k^2
+
+    subject to the exact dynamics, hard motor-torque limits ``|u_k| <= u_max`` (k = 0..N-1) and
+    soft limits (one slack ``s_k >= 0`` per stage, in units of the limit) on ``theta'_k``, the
+    spring torque ``tau_k`` (deflection limits are spring-torque limits ``K * deflection``),
+    ``q_k`` and ``q'_k`` (k = 1..N). ``q'_ref`` is the central difference of the reference
+    window. The torque limit at stage 0 is exact: with x_0 fixed, u_0 is affine in v_0
+    (``tau''`` is ``M(q) q'''' +`` terms in x). The states are soft so that the QP stays
+    feasible when model mismatch or noise puts the measured state at a limit.
+
+C export (:func:`export_mpc`)
+    The conversion, the QP data, the QP solver (CasADi's ``qrqp``, an active-set method that
+    CasADi code-generates) and the update are CasADi Functions; one generated C file holds them
+    with a small hand-written driver (``ocp/mpc_c/driver.c``) that checks the inputs, calls them
+    in order and falls back to a safe torque; the Python controller drives the very same
+    Functions in the CasADi virtual machine, so both agree to rounding.
+
+Statuses and fallback (:class:`MPCStatus`)
+    ``OK``; ``REFERENCE_CLIPPED`` (the reference window left the joint limits and was clipped
+    into them; u is the MPC solution for the clipped window); ``BAD_MEASUREMENT`` (a NaN or Inf
+    in the measurement, or a flat state that is not finite: u is the gravity torque ``g(q)`` at
+    the last valid measured q, 0 if there was none); ``BAD_REFERENCE`` (NaN or Inf in the
+    reference) and ``QP_FAILED`` (the QP solver failed or returned a non-finite step; the warm
+    start is reset): u is the motor-side gravity compensation with damping
+    ``u = g(q) - D_fb theta'`` at the measurement. Every returned u is clipped to ``|u| <= u_max``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import enum
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence, Union
+
+import casadi as ca
+import numpy as np
+
+import pga_casadi as pc
+
+from .sea import SEAParameters, flat_map_expressions
+
+MEASUREMENT_NAMES = ["q", "dq", "theta", "dtheta"]
+_C_DIR = Path(__file__).with_name("mpc_c")
+CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
+
+
+class MPCStatus(enum.IntEnum):
+    """What :meth:`MPCController.step` did (the same codes are returned by the C ``step``)."""
+
+    OK = 0
+    REFERENCE_CLIPPED = 1
+    BAD_MEASUREMENT = 2
+    BAD_REFERENCE = 3
+    QP_FAILED = 4
+
+
+# --------------------------------------------------------------------------------------------
+# State conversion
+# --------------------------------------------------------------------------------------------
+
+
+def cholesky(M: ca.SX) -> list:
+    """Lower factor ``L`` (rows of SX scalars) of a symmetric positive definite ``M = L L^T``:
+    ``n^3/6`` multiplications and n square roots, straight-line code (no pivoting, no branch:
+    M is a mass matrix)."""
+    n = M.shape[0]
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        L[j][j] = ca.sqrt(M[j, j] - sum(L[j][k] * L[j][k] for k in range(j)))
+        for i in range(j + 1, n):
+            L[i][j] = (M[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    return L
+
+
+def cholesky_solve(L: list, b: ca.SX) -> ca.SX:
+    """``x = (L L^T)^-1 b`` by forward and back substitution (``n^2`` multiplications)."""
+    n = len(L)
+    y = [None] * n
+    for i in range(n):  # L y = b
+        y[i] = (b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):  # L^T x = y
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+    return ca.vertcat(*x)
+
+
+def flat_state_expressions(robot: pc.RobotModel, sea: SEAParameters, q, dq, theta, dtheta,
+                           inverse_dynamics_1: Optional[ca.Function] = None):
+    """``(ddq, d3q)`` (SX) of the measured state (module docstring, "State conversion").
+
+    ``inverse_dynamics_1`` may pass a prebuilt ``pc.inverse_dynamics(robot, order=1)``."""
+    n = robot.n
+    f1 = inverse_dynamics_1 if inverse_dynamics_1 is not None else pc.inverse_dynamics(robot, order=1)
+    K = ca.DM(sea.stiffness)
+    zero = ca.SX.zeros(n)
+    a = ca.SX.sym("a", n)
+    tau_a, _ = f1(q, dq, a, zero)
+    M = ca.jacobian(tau_a, a)  # tau is affine in q'': the exact mass matrix, a function of q
+    L = cholesky(0.5 * (M + M.T))  # symmetric by construction; average the two halves' rounding
+    h, _ = f1(q, dq, zero, zero)
+    ddq = cholesky_solve(L, K * (theta - q) - h)
+    _, r = f1(q, dq, ddq, zero)  # tau' = M q''' + r(q, q', q'')
+    d3q = cholesky_solve(L, K * (dtheta - dq) - r)
+    return ddq, d3q
+
+
+def flat_state_function(robot: pc.RobotModel, sea: SEAParameters) -> ca.Function:
+    """``casadi.Function`` ``(q, dq, theta, dtheta) -> x``: the measured state of the
+    elastic-joint robot to the flat state ``x = [q; q'; q''; q''']`` (4n; module docstring,
+    "State conversion")."""
+    _check_sea(robot, sea)
+    y = [ca.SX.sym(name, robot.n) for name in MEASUREMENT_NAMES]
+    ddq, d3q = flat_state_expressions(robot, sea, *y)
+    x = ca.cse(ca.vertcat(y[0], y[1], ddq, d3q))
+    return ca.Function("mpc_flat_state", y, [x], MEASUREMENT_NAMES, ["x"])
+
+
+def _check_sea(robot: pc.RobotModel, sea: SEAParameters) -> None:
+    if not isinstance(sea, SEAParameters):
+        raise TypeError(f"sea must be ocp.SEAParameters, got {type(sea).__name__}")
+    if sea.n != robot.n:
+        raise ValueError(f"SEAParameters are for {sea.n} joints, the robot '{robot.name}' has {robot.n}")
+
+
+# --------------------------------------------------------------------------------------------
+# Reference trajectories
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Reference:
+    """A joint reference ``q(t)`` with derivatives, sampled at times ``t`` (shape (T,), (T, n))."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: Optional[np.ndarray] = None
+    ddq: Optional[np.ndarray] = None
+    d3q: Optional[np.ndarray] = None
+
+    def __post_init__(self):
+        self.t = np.asarray(self.t, dtype=float).reshape(-1)
+        self.q = np.atleast_2d(np.asarray(self.q, dtype=float))
+        if self.q.shape[0] != self.t.size:
+            raise ValueError(f"q must have one row per time sample ({self.t.size}), got {self.q.shape}")
+        if self.t.size < 2 or np.any(np.diff(self.t) <= 0):
+            raise ValueError("t must be strictly increasing with at least 2 samples")
+        for name in ("dq", "ddq", "d3q"):
+            value = getattr(self, name)
+            if value is not None:
+                value = np.asarray(value, dtype=float).reshape(self.q.shape)
+                setattr(self, name, value)
+
+    @property
+    def n(self) -> int:
+        return self.q.shape[1]
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    def sample(self, times) -> np.ndarray:
+        """q at ``times`` (linear interpolation, held constant outside ``[t0, t_end]``), (len, n)."""
+        times = np.asarray(times, dtype=float).reshape(-1)
+        return np.column_stack([np.interp(times, self.t, self.q[:, j]) for j in range(self.n)])
+
+    def window(self, t: float, horizon: int, dt: float) -> np.ndarray:
+        """The MPC reference window: q at ``t, t + dt, ..., t + horizon dt``, shape (horizon+1, n)."""
+        return self.sample(t + dt * np.arange(horizon + 1))
+
+
+def load_reference(path: Union[str, os.PathLike]) -> Reference:
+    """A :class:`Reference` from an ``.npz`` with keys ``t``, ``q`` and optionally ``dq``,
+    ``ddq``, ``d3q`` (the layout of ``results/panda_min_time/solution.npz``)."""
+    with np.load(path) as data:
+        if "t" not in data or "q" not in data:
+            raise ValueError(f"{path} must hold arrays 't' and 'q', it has {sorted(data.files)}")
+        return Reference(**{k: data[k] for k in ("t", "q", "dq", "ddq", "d3q") if k in data})
+
+
+def rest_to_rest(q_start, q_goal, duration: float, samples: int = 1001,
+                 t_start: float = 0.0) -> Reference:
+    """Smooth point-to-point motion ``q(t) = q0 + (q1 - q0) s(t / T)`` with the 9th-order
+    polynomial ``s = 126 r^5 - 420 r^6 + 540 r^7 - 315 r^8 + 70 r^9``, whose first four
+    derivatives vanish at both ends (rest to rest in q, q', q'', q''', q'''')."""
+    q0 = np.asarray(q_start, dtype=float).reshape(-1)
+    q1 = np.asarray(q_goal, dtype=float).reshape(-1)
+    if q0.shape != q1.shape:
+        raise ValueError(f"q_start and q_goal must have the same shape, got {q0.shape} and {q1.shape}")
+    if not duration > 0:
+        raise ValueError(f"duration must be positive, got {duration}")
+    c = np.array([0, 0, 0, 0, 0, 126, -420, 540, -315, 70], dtype=float)
+    r = np.linspace(0.0, 1.0, samples)
+    poly = np.polynomial.Polynomial(c)
+    s = [poly.deriv(m)(r) / duration**m if m else poly(r) for m in range(4)]
+    dqs = q1 - q0
+    return Reference(t_start + r * duration, q0 + np.outer(s[0], dqs), np.outer(s[1], dqs),
+                     np.outer(s[2], dqs), np.outer(s[3], dqs))
+
+
+# --------------------------------------------------------------------------------------------
+# The MPC formulation
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class MPCOptions:
+    """Horizon, weights and solver settings of the tracking MPC (module docstring for the cost).
+
+    Weights are per joint (scalar broadcast). ``joint_margin`` [rad or m] shrinks the joint
+    range used both for the soft constraints and for clipping the reference. ``fallback_damping``
+    is ``D_fb`` of the fallback torque, default ``motor_inertia / 0.05 s``.
+    """
+
+    horizon: int = 20
+    dt: float = 0.01
+    weight_q: Union[float, Sequence[float]] = 1e6
+    weight_dq: Union[float, Sequence[float]] = 1e2
+    weight_d4q: Union[float, Sequence[float]] = 1e-6
+    weight_u: Union[float, Sequence[float]] = 1e-2
+    slack_l1: float = 1e4
+    slack_l2: float = 1e4
+    joint_margin: float = 0.0
+    qp_max_iter: int = 50
+    qp_tol: float = 1e-8
+    fallback_damping: Optional[Union[float, Sequence[float]]] = None
+
+    def __post_init__(self):
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)) \
+                or self.horizon < 2:
+            raise ValueError(f"horizon must be an integer >= 2, got {self.horizon!r}")
+        self.horizon = int(self.horizon)
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt must be a positive sample time in seconds, got {self.dt!r}")
+        if not (isinstance(self.qp_max_iter, (int, np.integer)) and self.qp_max_iter >= 1):
+            raise ValueError(f"qp_max_iter must be a positive integer, got {self.qp_max_iter!r}")
+        for name in ("slack_l1", "slack_l2", "joint_margin"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)!r}")
+
+
+def _weights(value, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size == 1:
+        arr = np.full(n, arr[0])
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"{name} must be a non-negative scalar or {n} values (one per joint), got {value!r}")
+    return arr
+
+
+def chain_matrices(n: int, dt: float):
+    """Exact zero-order-hold discretisation ``(A, B)`` of ``x' = (q', q'', q''', v)`` for the
+    flat state ``x = (q, q', q'', q''')`` stacked joint-block-wise (4n) and ``v = q''''`` (n)."""
+    A1 = np.array([[1, dt, dt**2 / 2, dt**3 / 6], [0, 1, dt, dt**2 / 2], [0, 0, 1, dt], [0, 0, 0, 1]])
+    b1 = np.array([[dt**4 / 24], [dt**3 / 6], [dt**2 / 2], [dt]])
+    return np.kron(A1, np.eye(n)), np.kron(b1, np.eye(n))
+
+
+class TrackingMPC:
+    """The tracking MPC of ``robot`` with actuators ``sea``: its CasADi Functions and QP solver.
+
+    Limits: motor torque ``sea.torque_limit`` (the URDF effort limit if None; required),
+    ``sea.motor_velocity_limit``, spring torque ``min(sea.spring_torque_limit,
+    K sea.deflection_limit)``, joint range ``robot.lower/upper`` shrunk by
+    ``options.joint_margin``, joint velocity ``robot.velocity_limit``; each optional one is
+    left out where absent or infinite.
+
+    Attributes: ``flat_state``, ``qp_data``, ``qp``, ``update``, ``fallback`` (casadi
+    Functions that :func:`export_mpc` writes as C), ``n``, ``horizon``, ``dt``.
+    """
+
+    def __init__(self, robot: pc.RobotModel, sea: SEAParameters,
+                 options: Optional[MPCOptions] = None):
+        _check_sea(robot, sea)
+        self.robot, self.sea = robot, sea
+        self.options = opt = options if options is not None else MPCOptions()
+        n, N, dt = robot.n, opt.horizon, opt.dt
+        self.n, self.horizon, self.dt = n, N, dt
+        self._limits()
+        self.fallback_damping = (sea.motor_inertia / 0.05 if opt.fallback_damping is None
+                                 else _weights(opt.fallback_damping, n, "fallback_damping"))
+        self.flat_state = flat_state_function(robot, sea)
+        self._build_stage_functions()
+        self._build_qp()
+
+    # -- limits ---------------------------------------------------------------------------
+    def _limits(self):
+        robot, sea, n = self.robot, self.sea, self.robot.n
+        u_max = sea.torque_limit if sea.torque_limit is not None else robot.effort_limit
+        u_max = np.asarray(u_max, dtype=float).reshape(-1)
+        if u_max.shape != (n,) or not np.all(np.isfinite(u_max) & (u_max > 0)):
+            raise ValueError("the MPC needs finite positive motor torque limits: set "
+                             "sea.torque_limit (the URDF effort limit is used if it is None), "
+                             f"got {u_max}")
+        self.u_max = u_max
+        spring = np.full(n, np.inf)
+        if sea.spring_torque_limit is not None:
+            spring = np.minimum(spring, sea.spring_torque_limit)
+        if sea.deflection_limit is not None:
+            spring = np.minimum(spring, sea.stiffness * sea.deflection_limit)
+        dtheta = sea.motor_velocity_limit if sea.motor_velocity_limit is not None else np.full(n, np.inf)
+        margin = self.options.joint_margin
+        lower = np.asarray(robot.lower, dtype=float) + margin
+        upper = np.asarray(robot.upper, dtype=float) - margin
+        if np.any(upper <= lower):
+            bad = [robot.joint_names[j] for j in np.flatnonzero(upper <= lower)]
+            raise ValueError(f"joint_margin {margin} leaves no range for joint(s) {bad}")
+        self.q_lower, self.q_upper = lower, upper
+        dq_max = np.asarray(robot.velocity_limit, dtype=float)
+        # soft constraint groups on the state: (name, lower, upper) per joint, x -> value
+        groups = [("dtheta", -dtheta, dtheta), ("tau", -spring, spring), ("q", lower, upper),
+                  ("dq", -dq_max, dq_max)]
+        self.soft_groups = []
+        for name, lo, hi in groups:
+            keep = np.flatnonzero(np.isfinite(lo) & np.isfinite(hi))
+            if keep.size:
+                self.soft_groups.append((name, keep, lo[keep], hi[keep]))
+        self.n_soft = sum(g[1].size for g in self.soft_groups)
+
+    # -- stage functions ------------------------------------------------------------------
+    def _soft_values(self, values: dict) -> ca.SX:
+        """Soft-constrained quantities normalised to [-1, 1] (centre and half-width)."""
+        rows = []
+        for name, keep, lo, hi in self.soft_groups:
+            mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+            rows.append((values[name][keep.tolist()] - ca.DM(mid)) / ca.DM(half))
+        return ca.vertcat(*rows)
+
+    def _build_stage_functions(self):
+        robot, sea, n = self.robot, self.sea, self.n
+        f2 = pc.inverse_dynamics(robot, order=2)
+        q, dq, ddq, d3q, d4q = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq", "d3q", "d4q"))
+        x = ca.vertcat(q, dq, ddq, d3q)
+        e = flat_map_expressions(robot, sea, q, dq, ddq, d3q, d4q, inverse_dynamics=f2)
+        values = {"dtheta": e["dtheta"], "tau": e["tau"], "q": q, "dq": dq}
+        soft = self._soft_values(values)
+        u = e["u"]
+        # stage k: u_k(x_k, v_k) for the torque constraint/cost, soft(x_k) for the state limits
+        Ju = ca.jacobian(u, ca.vertcat(x, d4q))
+        Js = ca.jacobian(soft, x)
+        self.stage = ca.Function("mpc_stage", [x, d4q], ca.cse([u, Ju, soft, Js]),
+                                 ["x", "v"], ["u", "Ju", "soft", "Js"])
+        xs = ca.SX.sym("x", 4 * n)
+        f1 = pc.inverse_dynamics(robot, order=1)
+        tau, dtau = f1(xs[:n], xs[n:2 * n], xs[2 * n:3 * n], xs[3 * n:])
+        soft_N = self._soft_values({"dtheta": xs[n:2 * n] + ca.DM(1 / sea.stiffness) * dtau,
+                                    "tau": tau, "q": xs[:n], "dq": xs[n:2 * n]})
+        self.terminal = ca.Function("mpc_terminal", [xs], ca.cse([soft_N, ca.jacobian(soft_N, xs)]),
+                                    ["x"], ["soft", "Js"])
+        self.torque = ca.Function("mpc_torque", [x, d4q], ca.cse([u]), ["x", "v"], ["u"])
+        g = pc.inverse_dynamics(robot, order=0)(q, ca.DM.zeros(n), ca.DM.zeros(n))
+        dth = ca.SX.sym("dtheta", n)
+        u_fb = ca.fmin(ca.fmax(g - ca.DM(self.fallback_damping) * dth, -self.u_max), self.u_max)
+        self.fallback = ca.Function("mpc_fallback", [q, dth], ca.cse([u_fb]), ["q", "dtheta"], ["u"])
+
+    # -- the QP ---------------------------------------------------------------------------
+    def _build_qp(self):
+        n, N, dt, opt = self.n, self.horizon, self.dt, self.options
+        ns = self.n_soft
+        A, B = chain_matrices(n, dt)
+        A_dm, B_dm = ca.DM(A), ca.DM(B)
+        wq = _weights(opt.weight_q, n, "weight_q")
+        wdq = _weights(opt.weight_dq, n, "weight_dq")
+        wv = _weights(opt.weight_d4q, n, "weight_d4q")
+        wu = _weights(opt.weight_u, n, "weight_u") / self.u_max**2
+
+        xhat = ca.MX.sym("xhat", 4 * n)
+        vbar = ca.MX.sym("vbar", n, N)
+        qref = ca.MX.sym("qref", n, N + 1)
+        # guess: roll the shifted inputs out from the measured flat state (dx_0 = 0 then)
+        X = [xhat]
+        for k in range(N):
+            X.append(ca.mtimes(A_dm, X[k]) + ca.mtimes(B_dm, vbar[:, k]))
+        Xm = ca.horzcat(*X[:N])
+        stage = self.stage.map(N)
+        U, JU, S, JS = stage(Xm, vbar)
+        S_N, JS_N = self.terminal(X[N])
+        # reference velocity by differences of the window (central inside, one-sided at ends)
+        dqref = [None] * (N + 1)
+        for k in range(N + 1):
+            lo, hi = max(k - 1, 0), min(k + 1, N)
+            dqref[k] = (qref[:, hi] - qref[:, lo]) / ((hi - lo) * dt)
+
+        Dq = ca.DM(np.diag(np.concatenate([wq, wdq, np.zeros(2 * n)])))
+        hblocks, gblocks, lbx, ubx = [], [], [], []
+        # variables: [dv_0 | dx_1 s_1 dv_1 | ... | dx_N s_N]
+        for k in range(N + 1):
+            if k > 0:  # dx_k, s_k
+                xk = X[k]
+                err = ca.vertcat(wq * (xk[:n] - qref[:, k]), wdq * (xk[n:2 * n] - dqref[k]),
+                                 ca.DM.zeros(2 * n))
+                Hx, gx = Dq, err
+                if k < N:
+                    Ju = JU[:, (5 * n) * k:(5 * n) * (k + 1)]
+                    Jux, Juv = Ju[:, :4 * n], Ju[:, 4 * n:]
+                    WJx, WJv = ca.DM(wu) * Jux, ca.DM(wu) * Juv
+                    Hx = Hx + ca.mtimes(Jux.T, WJx)
+                    Hxv = ca.mtimes(Jux.T, WJv)
+                    gx = gx + ca.mtimes(WJx.T, U[:, k])
+                hblocks.append(("x", Hx))
+                gblocks += [gx, ca.DM(opt.slack_l1)]
+                lbx += [-np.inf] * (4 * n) + [0.0]
+                ubx += [np.inf] * (4 * n + 1)
+            if k < N:  # dv_k
+                Ju = JU[:, (5 * n) * k:(5 * n) * (k + 1)]
+                Juv = Ju[:, 4 * n:]
+                Hv = ca.DM(np.diag(wv)) + ca.mtimes(Juv.T, ca.DM(wu) * Juv)
+                gv = wv * vbar[:, k] + ca.mtimes((ca.DM(wu) * Juv).T, U[:, k])
+                hblocks.append(("v", Hv, Hxv if k > 0 else None))
+                gblocks.append(gv)
+                lbx += [-np.inf] * n
+                ubx += [np.inf] * n
+
+        H = self._assemble_hessian(hblocks)
+        g = ca.vertcat(*gblocks)
+        Amat, lba, uba = self._assemble_constraints(A_dm, B_dm, U, JU, S, JS, S_N, JS_N)
+        self.n_var = H.shape[0]
+        self.n_con = Amat.shape[0]
+        self.qp_data = ca.Function(
+            "mpc_qp_data", [xhat, vbar, qref],
+            [H, ca.densify(g), Amat, ca.densify(lba), ca.densify(uba)],  # C reads vectors dense
+            ["xhat", "vbar", "qref"], ["h", "g", "a", "lba", "uba"])
+        self.lbx = np.array(lbx)
+        self.ubx = np.array(ubx)
+        self.qp = ca.conic("mpc_qp", "qrqp", {"h": H.sparsity(), "a": Amat.sparsity()}, {
+            "max_iter": int(opt.qp_max_iter), "constr_viol_tol": opt.qp_tol,
+            "dual_inf_tol": opt.qp_tol, "print_iter": False, "print_header": False,
+            "print_info": False, "error_on_fail": False})
+        self._build_update()
+        for f in (self.qp_data, self.update):  # the C driver reads every vector output dense
+            for i in range(f.n_out()):
+                if f.name_out(i) not in ("h", "a") and not f.sparsity_out(i).is_dense():
+                    raise AssertionError(f"{f.name()} output {f.name_out(i)} is not dense")
+
+    def _assemble_hessian(self, blocks) -> ca.MX:
+        """Block-diagonal GN Hessian: per stage [dx_k s_k dv_k], with the u-cost coupling
+        ``Hxv`` between dx_k and dv_k."""
+        n, ns_slack = self.n, 1
+        parts = []
+        i = 0
+        while i < len(blocks):
+            b = blocks[i]
+            if b[0] == "v" and b[2] is None:  # stage 0: dv_0 alone
+                parts.append(b[1])
+                i += 1
+                continue
+            Hx = b[1]
+            if i + 1 < len(blocks) and blocks[i + 1][0] == "v":
+                Hv, Hxv = blocks[i + 1][1], blocks[i + 1][2]
+                Z1 = ca.MX(4 * n, ns_slack)
+                Hs = ca.MX(ca.DM(self.options.slack_l2))
+                parts.append(ca.blockcat([[Hx, Z1, Hxv], [Z1.T, Hs, ca.MX(1, n)],
+                                          [Hxv.T, ca.MX(n, 1), Hv]]))
+                i += 2
+            else:  # terminal stage: dx_N s_N
+                parts.append(ca.diagcat(Hx, ca.MX(ca.DM(self.options.slack_l2))))
+                i += 1
+        return ca.diagcat(*parts)
+
+    def _assemble_constraints(self, A_dm, B_dm, U, JU, S, JS, S_N, JS_N):
+        """Rows per k = 0..N-1: [torque u_k (n) | dynamics k -> k+1 (4n) | soft upper, soft
+        lower at k+1 (2 n_soft)]; columns as the variables ``[dv_0 | dx_1 s_1 dv_1 | ...]``."""
+        n, N, ns = self.n, self.horizon, self.n_soft
+        nx = 4 * n
+        # column offsets of the variable blocks
+        col_v = [0] + [n + (k - 1) * (nx + 1 + n) + nx + 1 for k in range(1, N)]
+        col_x = [None] + [n + (k - 1) * (nx + 1 + n) for k in range(1, N + 1)]
+        n_var = n + (N - 1) * (nx + 1 + n) + nx + 1
+        rows, lba, uba = [], [], []
+        for k in range(N):
+            Ju = JU[:, (5 * n) * k:(5 * n) * (k + 1)]
+            r_u = ca.MX(n, n_var)
+            if k > 0:
+                r_u[:, col_x[k]:col_x[k] + nx] = Ju[:, :nx]
+            r_u[:, col_v[k]:col_v[k] + n] = Ju[:, nx:]
+            rows.append(r_u)
+            lba.append(-self.u_max - U[:, k])
+            uba.append(self.u_max - U[:, k])
+            r_d = ca.MX(nx, n_var)
+            r_d[:, col_x[k + 1]:col_x[k + 1] + nx] = ca.MX(ca.DM.eye(nx))
+            if k > 0:
+                r_d[:, col_x[k]:col_x[k] + nx] = ca.MX(-A_dm)
+            r_d[:, col_v[k]:col_v[k] + n] = ca.MX(-B_dm)
+            rows.append(r_d)
+            lba.append(ca.MX(nx, 1))
+            uba.append(ca.MX(nx, 1))
+            if ns:
+                if k + 1 < N:
+                    Js, s = JS[:, nx * (k + 1):nx * (k + 2)], S[:, k + 1]
+                else:
+                    Js, s = JS_N, S_N
+                sc = col_x[k + 1] + nx  # slack column
+                r_s = ca.MX(2 * ns, n_var)
+                r_s[:, col_x[k + 1]:col_x[k + 1] + nx] = ca.vertcat(Js, Js)
+                r_s[:, sc] = ca.MX(ca.DM(np.concatenate([-np.ones(ns), np.ones(ns)])))
+                rows.append(r_s)
+                lba.append(ca.vertcat(-np.inf * ca.DM.ones(ns), -1 - s))
+                uba.append(ca.vertcat(1 - s, np.inf * ca.DM.ones(ns)))
+        self._col_v, self._col_x = col_v, col_x
+        return ca.vertcat(*rows), ca.vertcat(*lba), ca.vertcat(*uba)
+
+    def _build_update(self):
+        """``(xhat, vbar, dz, lam_x, lam_a) -> (u, vbar_next, lam_x_next, lam_a_next)``: the
+        torque of the new plan at the measured state, and the plan and multipliers shifted by
+        one sample as the next warm start (the last stage repeated)."""
+        n, N = self.n, self.horizon
+        nx = 4 * n
+        dz = ca.MX.sym("dz", self.n_var)
+        lam_x = ca.MX.sym("lam_x", self.n_var)
+        lam_a = ca.MX.sym("lam_a", self.n_con)
+        xhat = ca.MX.sym("xhat", nx)
+        vb = ca.MX.sym("vbar", n, N)
+        V = ca.horzcat(*[vb[:, k] + dz[self._col_v[k]:self._col_v[k] + n] for k in range(N)])
+        u = self.torque(xhat, V[:, 0])
+        v_next = ca.horzcat(V[:, 1:], V[:, N - 1])
+        # index maps for the shift of the multipliers: variable/row of stage k+1 -> stage k
+        perm_x = np.arange(self.n_var)
+        cv, cx = self._col_v, self._col_x
+        for k in range(N - 1):
+            perm_x[cv[k]:cv[k] + n] = np.arange(cv[k + 1], cv[k + 1] + n)
+        for k in range(1, N):
+            perm_x[cx[k]:cx[k] + nx + 1] = np.arange(cx[k + 1], cx[k + 1] + nx + 1)
+        rows_per = self.n_con // N
+        perm_a = np.concatenate([np.arange(rows_per, self.n_con),
+                                 np.arange(self.n_con - rows_per, self.n_con)])
+        self.update = ca.Function(
+            "mpc_update", [xhat, vb, dz, lam_x, lam_a],
+            [u, v_next, lam_x[perm_x.tolist()], lam_a[perm_a.tolist()]],
+            ["xhat", "vbar", "dz", "lam_x", "lam_a"], ["u", "vbar_next", "lam_x_next", "lam_a_next"])
+
+    # -- helpers --------------------------------------------------------------------------
+    def clip_reference(self, q_ref: np.ndarray):
+        """``(clipped window, was_clipped)`` for a window of shape (horizon+1, n)."""
+        clipped = np.clip(q_ref, self.q_lower, self.q_upper)
+        return clipped, bool(np.any(clipped != q_ref))
+
+    def check_window(self, q_ref) -> np.ndarray:
+        q_ref = np.asarray(q_ref, dtype=float)
+        if q_ref.shape != (self.horizon + 1, self.n):
+            raise ValueError(f"q_ref must have shape (horizon + 1, n) = ({self.horizon + 1}, {self.n}), "
+                             f"got {q_ref.shape}")
+        return q_ref
+
+    def check_measurement(self, y) -> np.ndarray:
+        y = np.asarray(y, dtype=float).reshape(-1)
+        if y.shape != (4 * self.n,):
+            raise ValueError(f"measurement must have 4n = {4 * self.n} entries [q, dq, theta, dtheta], "
+                             f"got {y.shape}")
+        return y
+
+
+# --------------------------------------------------------------------------------------------
+# The Python controller
+# --------------------------------------------------------------------------------------------
+
+
+class MPCController:
+    """The real-time-iteration controller in Python (CasADi virtual machine), step by step the
+    same as the exported C ``step``.
+
+    >>> ctrl = MPCController(TrackingMPC(robot, sea))            # doctest: +SKIP
+    >>> u, status = ctrl.step(measurement, q_ref_window)          # doctest: +SKIP
+    """
+
+    def __init__(self, mpc: TrackingMPC):
+        self.mpc = mpc
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the warm start and the last valid measurement."""
+        m = self.mpc
+        self.vbar = np.zeros((m.n, m.horizon))
+        self.lam_x = np.zeros(m.n_var)
+        self.lam_a = np.zeros(m.n_con)
+        self.q_last = None
+        self.status = MPCStatus.OK
+        self.qp_iterations = 0
+
+    def _fallback(self, q, dtheta) -> np.ndarray:
+        return np.array(self.mpc.fallback(q, dtheta)).reshape(-1)
+
+    def step(self, measurement, q_ref):
+        """One control step: ``(u, status)`` for the measurement ``[q, dq, theta, dtheta]`` (4n)
+        and the reference window ``q_ref`` (horizon+1, n) at ``t, t + dt, ...``."""
+        m = self.mpc
+        y = m.check_measurement(measurement)
+        q_ref = m.check_window(q_ref)
+        n = m.n
+        self.qp_iterations = 0
+        if not np.all(np.isfinite(y)):
+            u = self._fallback(self.q_last, np.zeros(n)) if self.q_last is not None else np.zeros(n)
+            return self._done(u, MPCStatus.BAD_MEASUREMENT)
+        xhat = np.array(m.flat_state(y[:n], y[n:2 * n], y[2 * n:3 * n], y[3 * n:])).reshape(-1)
+        if not np.all(np.isfinite(xhat)):
+            u = self._fallback(self.q_last, np.zeros(n)) if self.q_last is not None else np.zeros(n)
+            return self._done(u, MPCStatus.BAD_MEASUREMENT)
+        self.q_last = y[:n].copy()
+        if not np.all(np.isfinite(q_ref)):
+            return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.BAD_REFERENCE)
+        q_ref, clipped = m.clip_reference(q_ref)
+        H, g, A, lba, uba = m.qp_data(xhat, self.vbar, q_ref.T)
+        sol = m.qp(h=H, g=g, a=A, lba=lba, uba=uba, lbx=m.lbx, ubx=m.ubx,
+                   lam_x0=self.lam_x, lam_a0=self.lam_a)
+        stats = m.qp.stats()
+        self.qp_iterations = int(stats.get("iter_count", 0))
+        dz = np.array(sol["x"]).reshape(-1)
+        if not stats["success"] or not np.all(np.isfinite(dz)):
+            self.vbar[:] = 0.0
+            self.lam_x[:] = 0.0
+            self.lam_a[:] = 0.0
+            return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.QP_FAILED)
+        u, vnext, lx, la = m.update(xhat, self.vbar, dz, sol["lam_x"], sol["lam_a"])
+        self.vbar = np.array(vnext)
+        self.lam_x = np.array(lx).reshape(-1)
+        self.lam_a = np.array(la).reshape(-1)
+        u = np.array(u).reshape(-1)
+        if not np.all(np.isfinite(u)):
+            self.vbar[:] = 0.0
+            self.lam_x[:] = 0.0
+            self.lam_a[:] = 0.0
+            return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.QP_FAILED)
+        return self._done(u, MPCStatus.REFERENCE_CLIPPED if clipped else MPCStatus.OK)
+
+    def _done(self, u, status):
+        self.status = MPCStatus(status)
+        return np.clip(u, -self.mpc.u_max, self.mpc.u_max), self.status
+
+
+# --------------------------------------------------------------------------------------------
+# C export
+# --------------------------------------------------------------------------------------------
+
+_QP_ITER_PATTERN = "d_qp.iter_count = d.iter;"
+
+
+def _c_array(values) -> str:
+    def one(v: float) -> str:
+        if np.isposinf(v):
+            return "INFINITY"
+        if np.isneginf(v):
+            return "-INFINITY"
+        return repr(float(v))
+    return ", ".join(one(v) for v in np.asarray(values, dtype=float).reshape(-1))
+
+
+def _renamed(f: ca.Function, name: str) -> ca.Function:
+    """``f`` under another name (a thin wrapper, so that exported symbols carry a prefix)."""
+    args = f.sx_in() if f.is_a("SXFunction") else f.mx_in()
+    return ca.Function(name, args, f.call(args), f.name_in(), f.name_out())
+
+
+def export_mpc(mpc: TrackingMPC, directory: Union[str, os.PathLike], name: str = "mpc") -> dict:
+    """Write the controller as ``<directory>/<name>.c`` and ``<name>.h``: plain C99, no heap,
+    linked only with libm (see the header for the API: ``<name>_init``, ``<name>_step``,
+    ``<name>_status``, ``<name>_qp_iterations``). Returns ``{"c": path, "h": path}``.
+
+    The C file holds the generated CasADi Functions (state conversion, QP data, the ``qrqp``
+    QP solver, update, fallback; the inverse dynamics they need is inlined in them) and the
+    driver ``ocp/mpc_c/driver.c``. All work memory is in the fixed-size ``<name>_memory``.
+    """
+    if not isinstance(mpc, TrackingMPC):
+        raise TypeError(f"mpc must be an ocp.mpc.TrackingMPC, got {type(mpc).__name__}")
+    if not (name.isidentifier() and name.isascii()):
+        raise ValueError(f"name must be a C identifier, got {name!r}")
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    functions = [_renamed(f, f"{name}_{f.name()}") for f in
+                 (mpc.flat_state, mpc.qp_data, mpc.qp, mpc.update, mpc.fallback)]
+    # the QP function keeps its original name "mpc_qp" inside the conic; export it as name_mpc_qp
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "prefix": f"{name}_"}) \
+        if False else ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    for f in functions:
+        cg.add(f)
+    code = cg.dump()
+    if code.count(_QP_ITER_PATTERN) != 1:
+        raise RuntimeError("the generated qrqp code changed: cannot find where it stores its "
+                           f"iteration count ({_QP_ITER_PATTERN!r}); update ocp.mpc.export_mpc")
+    code = code.replace(_QP_ITER_PATTERN, f"{_QP_ITER_PATTERN} {name}_qp_iter = d.iter;")
+    sizes = {k: max(getattr(f, k)() for f in functions) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
+    H_sp, A_sp = mpc.qp.sparsity_in("h"), mpc.qp.sparsity_in("a")
+    subs = {
+        "@NAME@": name, "@UNAME@": name.upper(), "@GUARD@": f"{name.upper()}_H",
+        "@ROBOT@": mpc.robot.name, "@NJ@": str(mpc.n), "@NH@": str(mpc.horizon),
+        "@DT@": repr(float(mpc.dt)), "@NVAR@": str(mpc.n_var), "@NCON@": str(mpc.n_con),
+        "@NNZH@": str(H_sp.nnz()), "@NNZA@": str(A_sp.nnz()),
+        "@SZARG@": str(sizes["sz_arg"]), "@SZRES@": str(sizes["sz_res"]),
+        "@SZIW@": str(max(sizes["sz_iw"], 1)), "@SZW@": str(max(sizes["sz_w"], 1)),
+        "@LBX@": _c_array(mpc.lbx), "@UBX@": _c_array(mpc.ubx),
+        "@QLO@": _c_array(mpc.q_lower), "@QHI@": _c_array(mpc.q_upper),
+        "@UMAX@": _c_array(mpc.u_max),
+    }
+
+    def fill(text: str) -> str:
+        for key, value in subs.items():
+            text = text.replace(key, value)
+        return text
+
+    header = fill((_C_DIR / "mpc.h.in").read_text())
+    driver = fill((_C_DIR / "driver.c").read_text())
+    source = (
+        f"/* {name}.c: embedded tracking MPC generated by ocp.mpc.export_mpc (pga-casadi).\n"
+        f" * CasADi {ca.__version__} generated functions followed by the driver; see {name}.h. */\n"
+        f'#include "{name}.h"\n'
+        "/* generated code: unused parameters are part of CasADi's calling convention */\n"
+        "#pragma GCC diagnostic push\n"
+        '#pragma GCC diagnostic ignored "-Wunused-parameter"\n'
+        f"#define CODEGEN_PREFIX {name}_\n"
+        f"static long long int {name}_qp_iter = 0;\n"
+        f"{code}\n{driver}"
+    )
+    c_path, h_path = directory / f"{name}.c", directory / f"{name}.h"
+    c_path.write_text(source)
+    h_path.write_text(header)
+    return {"c": c_path, "h": h_path}
+
+
+def compile_mpc(c_path: Union[str, os.PathLike], output: Optional[Union[str, os.PathLike]] = None,
+                cc: Optional[str] = None, extra_flags: Sequence[str] = ()) -> Path:
+    """Compile an exported controller into a shared library with
+    ``cc -std=c99 -Wall -Wextra -Werror -O2 -fPIC -shared ... -lm``. Raises ``RuntimeError``
+    with the compiler's output if it fails."""
+    c_path = Path(c_path)
+    output = Path(output) if output is not None else c_path.with_suffix(".so")
+    compiler = cc or os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        raise RuntimeError("no C compiler found (set CC or install cc)")
+    cmd = [compiler, *CFLAGS, *extra_flags, "-fPIC", "-shared", str(c_path), "-o", str(output), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compiling {c_path} failed ({' '.join(cmd)}):\n{proc.stderr}")
+    return output
+
+
+class CompiledMPC:
+    """The exported C controller loaded with ``ctypes``: ``step(measurement, q_ref) -> (u,
+    status)`` as :meth:`MPCController.step`, on the C code."""
+
+    def __init__(self, library: Union[str, os.PathLike], name: str, n: int, horizon: int):
+        self.lib = ctypes.CDLL(str(library))
+        self.name, self.n, self.horizon = name, int(n), int(horizon)
+        dbl = ctypes.POINTER(ctypes.c_double)
+        self._step = getattr(self.lib, f"{name}_step")
+        self._step.argtypes = [ctypes.c_void_p, dbl, dbl, dbl]
+        self._step.restype = ctypes.c_int
+        self._iters = getattr(self.lib, f"{name}_qp_iterations")
+        self._iters.argtypes = [ctypes.c_void_p]
+        self._iters.restype = ctypes.c_int
+        size_fn = getattr(self.lib, f"{name}_memory_size")
+        size_fn.restype = ctypes.c_ulong
+        self.memory_bytes = int(size_fn())
+        self._mem = ctypes.create_string_buffer(self.memory_bytes)
+        self._init = getattr(self.lib, f"{name}_init")
+        self._init.argtypes = [ctypes.c_void_p]
+        self.reset()
+
+    @classmethod
+    def build(cls, mpc: TrackingMPC, directory: Optional[Union[str, os.PathLike]] = None,
+              name: str = "mpc") -> "CompiledMPC":
+        """Export ``mpc``, compile it and load it (into a temporary directory by default)."""
+        directory = Path(directory) if directory is not None else Path(tempfile.mkdtemp(prefix="mpc_"))
+        paths = export_mpc(mpc, directory, name)
+        return cls(compile_mpc(paths["c"]), name, mpc.n, mpc.horizon)
+
+    def reset(self) -> None:
+        self._init(self._mem)
+        self.qp_iterations = 0
+
+    def step(self, measurement, q_ref):
+        y = np.ascontiguousarray(measurement, dtype=float).reshape(-1)
+        r = np.ascontiguousarray(q_ref, dtype=float)
+        if y.shape != (4 * self.n,):
+            raise ValueError(f"measurement must have 4n = {4 * self.n} entries, got {y.shape}")
+        if r.shape != (self.horizon + 1, self.n):
+            raise ValueError(f"q_ref must have shape ({self.horizon + 1}, {self.n}), got {r.shape}")
+        u = np.zeros(self.n)
+        dbl = ctypes.POINTER(ctypes.c_double)
+        status = self._step(self._mem, y.ctypes.data_as(dbl), r.ctypes.data_as(dbl), u.ctypes.data_as(dbl))
+        self.qp_iterations = int(self._iters(self._mem))
+        return u, MPCStatus(status)

@@ -1,0 +1,178 @@
+/* ---- driver: input checks, the sequence of generated functions, fallback (ocp/mpc_c/driver.c).
+ * The Python controller ocp.mpc.MPCController.step is the same sequence, statement by statement.
+ */
+#pragma GCC diagnostic pop
+
+static const double @NAME@_lbx[@NVAR@] = {@LBX@};
+static const double @NAME@_ubx[@NVAR@] = {@UBX@};
+static const double @NAME@_q_lower[@NJ@] = {@QLO@};
+static const double @NAME@_q_upper[@NJ@] = {@QHI@};
+static const double @NAME@_u_max[@NJ@] = {@UMAX@};
+
+static int @NAME@_finite(const double* x, int n) {
+  int i;
+  for (i = 0; i < n; ++i) {
+    if (!isfinite(x[i])) return 0;
+  }
+  return 1;
+}
+
+static void @NAME@_reset_warm_start(@NAME@_memory* m) {
+  int i;
+  for (i = 0; i < @NH@ * @NJ@; ++i) m->vbar[i] = 0.0;
+  for (i = 0; i < @NVAR@; ++i) m->lam_x[i] = 0.0;
+  for (i = 0; i < @NCON@; ++i) m->lam_a[i] = 0.0;
+}
+
+int @NAME@_init(@NAME@_memory* m) {
+  int i;
+  @NAME@_reset_warm_start(m);
+  for (i = 0; i < @NJ@; ++i) m->q_last[i] = 0.0;
+  m->have_q = 0;
+  m->status = @UNAME@_OK;
+  m->qp_iterations = 0;
+  m->qp_flag = 0;
+  return 0;
+}
+
+/* u = clip(g(q) - D_fb dtheta); dtheta = NULL means 0 */
+static void @NAME@_fallback_torque(@NAME@_memory* m, const double* q, const double* dtheta,
+                                   double* u) {
+  static const double zero[@NJ@] = {0};
+  m->arg[0] = q;
+  m->arg[1] = dtheta ? dtheta : zero;
+  m->res[0] = u;
+  if (@NAME@_mpc_fallback(m->arg, m->res, m->iw, m->w, 0) != 0 || !@NAME@_finite(u, @NJ@)) {
+    int i;
+    for (i = 0; i < @NJ@; ++i) u[i] = 0.0;
+  }
+}
+
+static int @NAME@_finish(@NAME@_memory* m, int status, double* u) {
+  int i;
+  for (i = 0; i < @NJ@; ++i) {
+    double v = m->u[i];
+    if (v > @NAME@_u_max[i]) v = @NAME@_u_max[i];
+    if (v < -@NAME@_u_max[i]) v = -@NAME@_u_max[i];
+    u[i] = v;
+  }
+  m->status = status;
+  return status;
+}
+
+int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* u) {
+  const int n = @NJ@;
+  int i, clipped = 0, flag;
+  m->qp_iterations = 0;
+  m->qp_flag = 0;
+  /* 1. measurement -> flat state */
+  if (!@NAME@_finite(y, 4 * n)) {
+    if (m->have_q) {
+      @NAME@_fallback_torque(m, m->q_last, 0, m->u);
+    } else {
+      for (i = 0; i < n; ++i) m->u[i] = 0.0;
+    }
+    return @NAME@_finish(m, @UNAME@_BAD_MEASUREMENT, u);
+  }
+  m->arg[0] = y;
+  m->arg[1] = y + n;
+  m->arg[2] = y + 2 * n;
+  m->arg[3] = y + 3 * n;
+  m->res[0] = m->xhat;
+  flag = @NAME@_mpc_flat_state(m->arg, m->res, m->iw, m->w, 0);
+  if (flag != 0 || !@NAME@_finite(m->xhat, 4 * n)) {
+    if (m->have_q) {
+      @NAME@_fallback_torque(m, m->q_last, 0, m->u);
+    } else {
+      for (i = 0; i < n; ++i) m->u[i] = 0.0;
+    }
+    return @NAME@_finish(m, @UNAME@_BAD_MEASUREMENT, u);
+  }
+  for (i = 0; i < n; ++i) m->q_last[i] = y[i];
+  m->have_q = 1;
+  /* 2. reference window: finite, clipped into the joint range */
+  if (!@NAME@_finite(q_ref, (@NH@ + 1) * n)) {
+    @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
+    return @NAME@_finish(m, @UNAME@_BAD_REFERENCE, u);
+  }
+  for (i = 0; i < (@NH@ + 1) * n; ++i) {
+    double v = q_ref[i];
+    const int j = i % n;
+    if (v < @NAME@_q_lower[j]) { v = @NAME@_q_lower[j]; clipped = 1; }
+    if (v > @NAME@_q_upper[j]) { v = @NAME@_q_upper[j]; clipped = 1; }
+    m->qref[i] = v;
+  }
+  /* 3. QP data at the shifted guess, rolled out from the measured flat state */
+  m->arg[0] = m->xhat;
+  m->arg[1] = m->vbar;
+  m->arg[2] = m->qref;
+  m->res[0] = m->h;
+  m->res[1] = m->g;
+  m->res[2] = m->a;
+  m->res[3] = m->lba;
+  m->res[4] = m->uba;
+  flag = @NAME@_mpc_qp_data(m->arg, m->res, m->iw, m->w, 0);
+  /* 4. one QP (qrqp, warm-started with the shifted multipliers) */
+  if (flag == 0) {
+    m->arg[0] = m->h;
+    m->arg[1] = m->g;
+    m->arg[2] = m->a;
+    m->arg[3] = m->lba;
+    m->arg[4] = m->uba;
+    m->arg[5] = @NAME@_lbx;
+    m->arg[6] = @NAME@_ubx;
+    m->arg[7] = 0;
+    m->arg[8] = m->lam_x;
+    m->arg[9] = m->lam_a;
+    m->arg[10] = 0;
+    m->arg[11] = 0;
+    m->res[0] = m->dz;
+    m->res[1] = &m->cost;
+    m->res[2] = m->lam_a_new;
+    m->res[3] = m->lam_x_new;
+    @NAME@_qp_iter = 0;
+    flag = @NAME@_mpc_qp(m->arg, m->res, m->iw, m->w, 0);
+    m->qp_iterations = (int) @NAME@_qp_iter;
+    m->qp_flag = flag;
+  }
+  if (flag != 0 || !@NAME@_finite(m->dz, @NVAR@)) {
+    @NAME@_reset_warm_start(m);
+    @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
+    return @NAME@_finish(m, @UNAME@_QP_FAILED, u);
+  }
+  /* 5. torque of the new plan at the measured state; shift plan and multipliers */
+  m->arg[0] = m->xhat;
+  m->arg[1] = m->vbar;
+  m->arg[2] = m->dz;
+  m->arg[3] = m->lam_x_new;
+  m->arg[4] = m->lam_a_new;
+  m->res[0] = m->u;
+  m->res[1] = m->vbar_new;
+  m->res[2] = m->lam_x;
+  m->res[3] = m->lam_a;
+  flag = @NAME@_mpc_update(m->arg, m->res, m->iw, m->w, 0);
+  for (i = 0; i < @NH@ * n; ++i) m->vbar[i] = m->vbar_new[i];
+  if (flag != 0 || !@NAME@_finite(m->u, n)) {
+    @NAME@_reset_warm_start(m);
+    @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
+    return @NAME@_finish(m, @UNAME@_QP_FAILED, u);
+  }
+  return @NAME@_finish(m, clipped ? @UNAME@_REFERENCE_CLIPPED : @UNAME@_OK, u);
+}
+
+int @NAME@_status(const @NAME@_memory* m) { return m->status; }
+
+int @NAME@_qp_iterations(const @NAME@_memory* m) { return m->qp_iterations; }
+
+const char* @NAME@_status_string(int status) {
+  switch (status) {
+    case @UNAME@_OK: return "ok";
+    case @UNAME@_REFERENCE_CLIPPED: return "reference clipped into the joint limits";
+    case @UNAME@_BAD_MEASUREMENT: return "bad measurement (NaN/Inf): gravity torque at last valid q";
+    case @UNAME@_BAD_REFERENCE: return "bad reference (NaN/Inf): gravity compensation with damping";
+    case @UNAME@_QP_FAILED: return "QP failed: gravity compensation with damping";
+    default: return "unknown status";
+  }
+}
+
+unsigned long @NAME@_memory_size(void) { return (unsigned long) sizeof(@NAME@_memory); }
