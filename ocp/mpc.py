@@ -248,12 +248,12 @@ class MPCOptions:
 
     horizon: int = 20
     dt: float = 0.01
-    weight_q: Union[float, Sequence[float]] = 1e6
-    weight_dq: Union[float, Sequence[float]] = 1e2
-    weight_d4q: Union[float, Sequence[float]] = 1e-6
-    weight_u: Union[float, Sequence[float]] = 1e-2
-    slack_l1: float = 1e4
-    slack_l2: float = 1e4
+    weight_q: Union[float, Sequence[float]] = 1.0
+    weight_dq: Union[float, Sequence[float]] = 1e-4
+    weight_d4q: Union[float, Sequence[float]] = 1e-12
+    weight_u: Union[float, Sequence[float]] = 1e-8
+    slack_l1: float = 1e-2
+    slack_l2: float = 1e-2
     joint_margin: float = 0.0
     qp_max_iter: int = 50
     qp_tol: float = 1e-8
@@ -396,7 +396,15 @@ class TrackingMPC:
         wq = _weights(opt.weight_q, n, "weight_q")
         wdq = _weights(opt.weight_dq, n, "weight_dq")
         wv = _weights(opt.weight_d4q, n, "weight_d4q")
-        wu = _weights(opt.weight_u, n, "weight_u") / self.u_max**2
+        wu = _weights(opt.weight_u, n, "weight_u")  # on u / u_max
+        # Scaling (the QP is ill-conditioned in physical units: B has entries h^4/24 ~ 4e-10):
+        # the QP variables are x~ = [q, h q', h^2 q'', h^3 q^(3)] and v~ = h^4 v, for which the
+        # chain is A~ = S^-1 A S, B~ = S^-1 B / h^4 with O(1) entries; u rows are u / u_max.
+        sx = np.concatenate([np.full(n, dt**-j) for j in range(4)])  # x = diag(sx) x~
+        sv = dt**-4  # v = sv v~
+        self._scale_v = sv
+        A_s = ca.DM(np.diag(1 / sx) @ A @ np.diag(sx))
+        B_dm_s = ca.DM(np.diag(1 / sx) @ B * sv)
 
         xhat = ca.MX.sym("xhat", 4 * n)
         vbar = ca.MX.sym("vbar", n, N)
@@ -409,19 +417,24 @@ class TrackingMPC:
         stage = self.stage.map(N)
         U, JU, S, JS = stage(Xm, vbar)
         S_N, JS_N = self.terminal(X[N])
+        iu = ca.DM(1 / self.u_max)
+        U = iu * U  # broadcasts over the columns (stages)
+        JU = ca.mtimes(ca.diag(iu), ca.mtimes(JU, ca.DM(np.kron(np.eye(N), np.diag(np.append(sx, np.full(n, sv)))))))
+        JS = ca.mtimes(JS, ca.DM(np.kron(np.eye(N), np.diag(sx))))
+        JS_N = ca.mtimes(JS_N, ca.DM(np.diag(sx)))
         # reference velocity by differences of the window (central inside, one-sided at ends)
         dqref = [None] * (N + 1)
         for k in range(N + 1):
             lo, hi = max(k - 1, 0), min(k + 1, N)
             dqref[k] = (qref[:, hi] - qref[:, lo]) / ((hi - lo) * dt)
 
-        Dq = ca.DM(np.diag(np.concatenate([wq, wdq, np.zeros(2 * n)])))
+        Dq = ca.DM(np.diag(np.concatenate([wq, wdq / dt**2, np.zeros(2 * n)])))
         hblocks, gblocks, lbx, ubx = [], [], [], []
         # variables: [dv_0 | dx_1 s_1 dv_1 | ... | dx_N s_N]
         for k in range(N + 1):
             if k > 0:  # dx_k, s_k
                 xk = X[k]
-                err = ca.vertcat(wq * (xk[:n] - qref[:, k]), wdq * (xk[n:2 * n] - dqref[k]),
+                err = ca.vertcat(wq * (xk[:n] - qref[:, k]), wdq / dt * (xk[n:2 * n] - dqref[k]),
                                  ca.DM.zeros(2 * n))
                 Hx, gx = Dq, err
                 if k < N:
@@ -438,8 +451,8 @@ class TrackingMPC:
             if k < N:  # dv_k
                 Ju = JU[:, (5 * n) * k:(5 * n) * (k + 1)]
                 Juv = Ju[:, 4 * n:]
-                Hv = ca.DM(np.diag(wv)) + ca.mtimes(Juv.T, ca.DM(wu) * Juv)
-                gv = wv * vbar[:, k] + ca.mtimes((ca.DM(wu) * Juv).T, U[:, k])
+                Hv = ca.DM(np.diag(wv * sv**2)) + ca.mtimes(Juv.T, ca.DM(wu) * Juv)
+                gv = sv * wv * vbar[:, k] + ca.mtimes((ca.DM(wu) * Juv).T, U[:, k])
                 hblocks.append(("v", Hv, Hxv if k > 0 else None))
                 gblocks.append(gv)
                 lbx += [-np.inf] * n
@@ -447,7 +460,7 @@ class TrackingMPC:
 
         H = self._assemble_hessian(hblocks)
         g = ca.vertcat(*gblocks)
-        Amat, lba, uba = self._assemble_constraints(A_dm, B_dm, U, JU, S, JS, S_N, JS_N)
+        Amat, lba, uba = self._assemble_constraints(A_s, B_dm_s, U, JU, S, JS, S_N, JS_N)
         self.n_var = H.shape[0]
         self.n_con = Amat.shape[0]
         self.qp_data = ca.Function(
@@ -508,8 +521,8 @@ class TrackingMPC:
                 r_u[:, col_x[k]:col_x[k] + nx] = Ju[:, :nx]
             r_u[:, col_v[k]:col_v[k] + n] = Ju[:, nx:]
             rows.append(r_u)
-            lba.append(-self.u_max - U[:, k])
-            uba.append(self.u_max - U[:, k])
+            lba.append(-1 - U[:, k])
+            uba.append(1 - U[:, k])
             r_d = ca.MX(nx, n_var)
             r_d[:, col_x[k + 1]:col_x[k + 1] + nx] = ca.MX(ca.DM.eye(nx))
             if k > 0:
@@ -544,7 +557,8 @@ class TrackingMPC:
         lam_a = ca.MX.sym("lam_a", self.n_con)
         xhat = ca.MX.sym("xhat", nx)
         vb = ca.MX.sym("vbar", n, N)
-        V = ca.horzcat(*[vb[:, k] + dz[self._col_v[k]:self._col_v[k] + n] for k in range(N)])
+        V = ca.horzcat(*[vb[:, k] + self._scale_v * dz[self._col_v[k]:self._col_v[k] + n]
+                         for k in range(N)])
         u = self.torque(xhat, V[:, 0])
         v_next = ca.horzcat(V[:, 1:], V[:, N - 1])
         # index maps for the shift of the multipliers: variable/row of stage k+1 -> stage k
@@ -559,8 +573,9 @@ class TrackingMPC:
                                  np.arange(self.n_con - rows_per, self.n_con)])
         self.update = ca.Function(
             "mpc_update", [xhat, vb, dz, lam_x, lam_a],
-            [u, v_next, lam_x[perm_x.tolist()], lam_a[perm_a.tolist()]],
-            ["xhat", "vbar", "dz", "lam_x", "lam_a"], ["u", "vbar_next", "lam_x_next", "lam_a_next"])
+            [u, v_next, lam_x[perm_x.tolist()], lam_a[perm_a.tolist()], V[:, 0]],
+            ["xhat", "vbar", "dz", "lam_x", "lam_a"],
+            ["u", "vbar_next", "lam_x_next", "lam_a_next", "v0"])
 
     # -- helpers --------------------------------------------------------------------------
     def clip_reference(self, q_ref: np.ndarray):
@@ -607,6 +622,7 @@ class MPCController:
         self.lam_x = np.zeros(m.n_var)
         self.lam_a = np.zeros(m.n_con)
         self.q_last = None
+        self.v0 = None  # q'''' of the current plan's first sample (None: no valid plan)
         self.status = MPCStatus.OK
         self.qp_iterations = 0
 
@@ -643,7 +659,8 @@ class MPCController:
             self.lam_x[:] = 0.0
             self.lam_a[:] = 0.0
             return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.QP_FAILED)
-        u, vnext, lx, la = m.update(xhat, self.vbar, dz, sol["lam_x"], sol["lam_a"])
+        u, vnext, lx, la, v0 = m.update(xhat, self.vbar, dz, sol["lam_x"], sol["lam_a"])
+        self.v0 = np.array(v0).reshape(-1)
         self.vbar = np.array(vnext)
         self.lam_x = np.array(lx).reshape(-1)
         self.lam_a = np.array(la).reshape(-1)
@@ -655,7 +672,28 @@ class MPCController:
             return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.QP_FAILED)
         return self._done(u, MPCStatus.REFERENCE_CLIPPED if clipped else MPCStatus.OK)
 
+    def torque(self, measurement) -> np.ndarray:
+        """Inner-loop torque between MPC samples: ``u = u(x(y), v_0)``, the flat map at the
+        current measurement with the plan's first q'''' held (exact feedback linearisation of
+        the model, so the prediction of the MPC holds within the sample). Falls back as
+        :meth:`step` does (gravity torque) when there is no valid plan or the measurement is
+        not finite; does not change the status of the last step."""
+        m, n = self.mpc, self.mpc.n
+        y = m.check_measurement(measurement)
+        if not np.all(np.isfinite(y)):
+            u = self._fallback(self.q_last, np.zeros(n)) if self.q_last is not None else np.zeros(n)
+        elif self.v0 is None:
+            u = self._fallback(y[:n], y[3 * n:])
+        else:
+            xhat = np.array(m.flat_state(y[:n], y[n:2 * n], y[2 * n:3 * n], y[3 * n:])).reshape(-1)
+            u = np.array(m.torque(xhat, self.v0)).reshape(-1)
+            if not np.all(np.isfinite(u)):
+                u = self._fallback(y[:n], y[3 * n:])
+        return np.clip(u, -m.u_max, m.u_max)
+
     def _done(self, u, status):
+        if status not in (MPCStatus.OK, MPCStatus.REFERENCE_CLIPPED):
+            self.v0 = None
         self.status = MPCStatus(status)
         return np.clip(u, -self.mpc.u_max, self.mpc.u_max), self.status
 
@@ -811,3 +849,107 @@ class CompiledMPC:
         status = self._step(self._mem, y.ctypes.data_as(dbl), r.ctypes.data_as(dbl), u.ctypes.data_as(dbl))
         self.qp_iterations = int(self._iters(self._mem))
         return u, MPCStatus(status)
+
+
+# --------------------------------------------------------------------------------------------
+# Closed loop with an independently simulated plant
+# --------------------------------------------------------------------------------------------
+
+
+def rest_state(plant, q) -> np.ndarray:
+    """The plant's static equilibrium at q: ``theta = q + K^-1 g(q)`` with the plant's own
+    (Pinocchio) gravity torque, zero velocities; ``[q, 0, theta, 0]``."""
+    import pinocchio as pin
+
+    q = np.asarray(q, dtype=float)
+    g = pin.computeGeneralizedGravity(plant.model, plant.data, plant.robot.pinocchio_configuration(q))
+    z = np.zeros_like(q)
+    return np.concatenate([q, z, q + g / plant.sea.stiffness, z])
+
+
+def closed_loop(controller, plant, reference: Reference, t_final: float, dt: float,
+                x0: Optional[np.ndarray] = None, substeps: int = 10, inner_loop: bool = True,
+                shadow=None) -> dict:
+    """Run ``controller`` (``step(y, q_ref) -> (u, status)``, e.g. :class:`MPCController` or
+    :class:`CompiledMPC`) against ``plant`` (:class:`ocp.ElasticJointPlant`, Pinocchio ABA, which
+    may differ from the controller's model) for ``t_final`` seconds: one MPC step per sample of
+    length ``dt``; with ``inner_loop`` the torque is recomputed ``substeps`` times per sample
+    by ``controller.torque(y)`` (the flat map with the plan's q'''' held, as an embedded 1 kHz
+    torque loop would) and held in between, else the MPC torque is held over the sample. The
+    plant is integrated with RK45 (rtol 1e-9) between torque updates.
+
+    ``shadow`` is a second controller stepped on the very same inputs (its u is not applied):
+    the result records ``max |u - u_shadow|`` and whether the statuses agree.
+
+    Returns a dict: ``t`` (samples), ``y`` (measurements), ``u``, ``status``, ``qp_iterations``,
+    ``windows`` (the reference windows given), ``t_fine``/``x_fine`` (the plant state at
+    ``substeps`` points per sample), ``q_ref_fine``, and ``shadow_max_du``/``shadow_status_equal``.
+    """
+    from scipy.integrate import solve_ivp
+
+    horizon = controller.horizon if hasattr(controller, "horizon") else controller.mpc.horizon
+    x = rest_state(plant, reference.q[0]) if x0 is None else np.asarray(x0, dtype=float).copy()
+    steps = int(round(t_final / dt))
+    rec = {k: [] for k in ("t", "y", "u", "status", "qp_iterations", "windows")}
+    t_fine, x_fine = [0.0], [x.copy()]
+    max_du, same_status = 0.0, True
+    rec_u_inner = []
+    for k in range(steps):
+        t = k * dt
+        window = reference.window(t, horizon, dt)
+        u, status = controller.step(x, window)
+        if shadow is not None:
+            u2, status2 = shadow.step(x, window)
+            max_du = max(max_du, float(np.max(np.abs(u - u2))))
+            same_status &= int(status) == int(status2)
+        for key, value in (("t", t), ("y", x.copy()), ("u", u.copy()), ("status", int(status)),
+                           ("qp_iterations", controller.qp_iterations), ("windows", window)):
+            rec[key].append(value)
+        u_applied = u
+        for j in range(substeps):
+            if inner_loop and j > 0:
+                u_applied = controller.torque(x)
+                if shadow is not None:
+                    max_du = max(max_du, float(np.max(np.abs(u_applied - shadow.torque(x)))))
+                rec_u_inner.append(u_applied.copy())
+            ta, tb = t + j * dt / substeps, t + (j + 1) * dt / substeps
+            sol = solve_ivp(lambda _t, s, ua=u_applied: plant.rhs(s, ua), (ta, tb), x,
+                            method="RK45", rtol=1e-9, atol=1e-11)
+            if not sol.success:
+                raise RuntimeError(f"plant simulation failed at t = {ta:.4f} s: {sol.message}")
+            x = sol.y[:, -1].copy()
+            t_fine.append(tb)
+            x_fine.append(x.copy())
+    out = {k: np.array(v) for k, v in rec.items()}
+    out["t_fine"], out["x_fine"] = np.array(t_fine), np.array(x_fine)
+    out["q_ref_fine"] = reference.sample(out["t_fine"])
+    out["shadow_max_du"], out["shadow_status_equal"] = max_du, same_status
+    out["u_inner"] = np.array(rec_u_inner).reshape(-1, plant.n)
+    return out
+
+
+def limit_report(mpc: TrackingMPC, plant, result: dict) -> dict:
+    """Worst use of every limit over a :func:`closed_loop` result, as a fraction of the limit
+    (<= 1 means kept), from the simulated plant states (true stiffness) and applied torques,
+    and the tracking error ``q - q_ref`` (RMS and max over all joints and fine samples)."""
+    n = mpc.n
+    X = result["x_fine"]
+    q, dq, th, dth = X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:]
+    u_all = np.vstack([result["u"], result.get("u_inner", np.zeros((0, n)))])
+    out = {"u": float(np.max(np.abs(u_all) / mpc.u_max))}
+    sea = mpc.sea
+    if sea.motor_velocity_limit is not None:
+        out["dtheta"] = float(np.max(np.abs(dth) / sea.motor_velocity_limit))
+    spring = np.abs(plant.sea.stiffness * (th - q))
+    if sea.spring_torque_limit is not None:
+        out["spring_torque"] = float(np.max(spring / sea.spring_torque_limit))
+    if sea.deflection_limit is not None:
+        out["deflection"] = float(np.max(np.abs(th - q) / sea.deflection_limit))
+    lo, hi = np.asarray(mpc.robot.lower), np.asarray(mpc.robot.upper)
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    out["q"] = float(np.max(np.abs(q - mid) / half))
+    out["dq"] = float(np.max(np.abs(dq) / np.asarray(mpc.robot.velocity_limit)))
+    err = q - result["q_ref_fine"]
+    return {"limits": out, "worst_limit_violation": max(0.0, max(out.values()) - 1.0),
+            "tracking_rms_rad": float(np.sqrt(np.mean(err**2))),
+            "tracking_max_rad": float(np.max(np.abs(err)))}
