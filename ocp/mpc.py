@@ -737,7 +737,7 @@ def export_mpc(mpc: TrackingMPC, directory: Union[str, os.PathLike], name: str =
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     functions = [_renamed(f, f"{name}_{f.name()}") for f in
-                 (mpc.flat_state, mpc.qp_data, mpc.qp, mpc.update, mpc.fallback)]
+                 (mpc.flat_state, mpc.qp_data, mpc.qp, mpc.update, mpc.fallback, mpc.torque)]
     # the QP function keeps its original name "mpc_qp" inside the conic; export it as name_mpc_qp
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "prefix": f"{name}_"}) \
         if False else ca.CodeGenerator(f"{name}.c", {"with_header": False})
@@ -814,6 +814,9 @@ class CompiledMPC:
         self._step = getattr(self.lib, f"{name}_step")
         self._step.argtypes = [ctypes.c_void_p, dbl, dbl, dbl]
         self._step.restype = ctypes.c_int
+        self._torque = getattr(self.lib, f"{name}_torque")
+        self._torque.argtypes = [ctypes.c_void_p, dbl, dbl]
+        self._torque.restype = None
         self._iters = getattr(self.lib, f"{name}_qp_iterations")
         self._iters.argtypes = [ctypes.c_void_p]
         self._iters.restype = ctypes.c_int
@@ -836,6 +839,14 @@ class CompiledMPC:
     def reset(self) -> None:
         self._init(self._mem)
         self.qp_iterations = 0
+
+    def torque(self, measurement) -> np.ndarray:
+        """The C inner-loop torque (see :meth:`MPCController.torque`)."""
+        y = np.ascontiguousarray(measurement, dtype=float).reshape(-1)
+        u = np.zeros(self.n)
+        dbl = ctypes.POINTER(ctypes.c_double)
+        self._torque(self._mem, y.ctypes.data_as(dbl), u.ctypes.data_as(dbl))
+        return u
 
     def step(self, measurement, q_ref):
         y = np.ascontiguousarray(measurement, dtype=float).reshape(-1)

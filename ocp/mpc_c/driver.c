@@ -29,6 +29,7 @@ int @NAME@_init(@NAME@_memory* m) {
   @NAME@_reset_warm_start(m);
   for (i = 0; i < @NJ@; ++i) m->q_last[i] = 0.0;
   m->have_q = 0;
+  m->have_plan = 0;
   m->status = @UNAME@_OK;
   m->qp_iterations = 0;
   m->qp_flag = 0;
@@ -50,6 +51,7 @@ static void @NAME@_fallback_torque(@NAME@_memory* m, const double* q, const doub
 
 static int @NAME@_finish(@NAME@_memory* m, int status, double* u) {
   int i;
+  if (status != @UNAME@_OK && status != @UNAME@_REFERENCE_CLIPPED) m->have_plan = 0;
   for (i = 0; i < @NJ@; ++i) {
     double v = m->u[i];
     if (v > @NAME@_u_max[i]) v = @NAME@_u_max[i];
@@ -150,6 +152,8 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   m->res[1] = m->vbar_new;
   m->res[2] = m->lam_x;
   m->res[3] = m->lam_a;
+  m->res[4] = m->v0;
+  m->have_plan = 1;
   flag = @NAME@_mpc_update(m->arg, m->res, m->iw, m->w, 0);
   for (i = 0; i < @NH@ * n; ++i) m->vbar[i] = m->vbar_new[i];
   if (flag != 0 || !@NAME@_finite(m->u, n)) {
@@ -158,6 +162,39 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
     return @NAME@_finish(m, @UNAME@_QP_FAILED, u);
   }
   return @NAME@_finish(m, clipped ? @UNAME@_REFERENCE_CLIPPED : @UNAME@_OK, u);
+}
+
+void @NAME@_torque(@NAME@_memory* m, const double* y, double* u) {
+  const int n = @NJ@;
+  int i, ok = 0;
+  if (!@NAME@_finite(y, 4 * n)) {
+    if (m->have_q) {
+      @NAME@_fallback_torque(m, m->q_last, 0, m->u);
+    } else {
+      for (i = 0; i < n; ++i) m->u[i] = 0.0;
+    }
+  } else if (!m->have_plan) {
+    @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
+  } else {
+    m->arg[0] = y;
+    m->arg[1] = y + n;
+    m->arg[2] = y + 2 * n;
+    m->arg[3] = y + 3 * n;
+    m->res[0] = m->xhat;
+    if (@NAME@_mpc_flat_state(m->arg, m->res, m->iw, m->w, 0) == 0) {
+      m->arg[0] = m->xhat;
+      m->arg[1] = m->v0;
+      m->res[0] = m->u;
+      ok = @NAME@_mpc_torque(m->arg, m->res, m->iw, m->w, 0) == 0 && @NAME@_finite(m->u, n);
+    }
+    if (!ok) @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
+  }
+  for (i = 0; i < n; ++i) {
+    double v = m->u[i];
+    if (v > @NAME@_u_max[i]) v = @NAME@_u_max[i];
+    if (v < -@NAME@_u_max[i]) v = -@NAME@_u_max[i];
+    u[i] = v;
+  }
 }
 
 int @NAME@_status(const @NAME@_memory* m) { return m->status; }
