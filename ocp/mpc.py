@@ -249,11 +249,10 @@ class MPCOptions:
     horizon: int = 20
     dt: float = 0.01
     weight_q: Union[float, Sequence[float]] = 1.0
-    weight_dq: Union[float, Sequence[float]] = 1e-4
-    weight_d4q: Union[float, Sequence[float]] = 1e-12
-    weight_u: Union[float, Sequence[float]] = 1e-8
-    slack_l1: float = 1e-2
-    slack_l2: float = 1e-2
+    weight_dq: Union[float, Sequence[float]] = 1e-2
+    weight_d4q: Union[float, Sequence[float]] = 1e-8
+    weight_u: Union[float, Sequence[float]] = 1e-6
+    slack_weight: float = 1e2
     joint_margin: float = 0.0
     qp_max_iter: int = 50
     qp_tol: float = 1e-8
@@ -268,7 +267,7 @@ class MPCOptions:
             raise ValueError(f"dt must be a positive sample time in seconds, got {self.dt!r}")
         if not (isinstance(self.qp_max_iter, (int, np.integer)) and self.qp_max_iter >= 1):
             raise ValueError(f"qp_max_iter must be a positive integer, got {self.qp_max_iter!r}")
-        for name in ("slack_l1", "slack_l2", "joint_margin"):
+        for name in ("slack_weight", "joint_margin"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)!r}")
 
@@ -397,11 +396,13 @@ class TrackingMPC:
         wdq = _weights(opt.weight_dq, n, "weight_dq")
         wv = _weights(opt.weight_d4q, n, "weight_d4q")
         wu = _weights(opt.weight_u, n, "weight_u")  # on u / u_max
-        # Scaling (the QP is ill-conditioned in physical units: B has entries h^4/24 ~ 4e-10):
-        # the QP variables are x~ = [q, h q', h^2 q'', h^3 q^(3)] and v~ = h^4 v, for which the
-        # chain is A~ = S^-1 A S, B~ = S^-1 B / h^4 with O(1) entries; u rows are u / u_max.
-        sx = np.concatenate([np.full(n, dt**-j) for j in range(4)])  # x = diag(sx) x~
-        sv = dt**-4  # v = sv v~
+        # Scaling: in physical units the QP is badly conditioned (B has entries h^4/24 ~ 4e-10,
+        # snap is ~1e3 while q is ~1). The QP variables are the derivatives in units of the
+        # horizon T = N h: x~ = [q, T q', T^2 q'', T^3 q^(3)], v~ = T^4 v, all of the size of
+        # the motion; the chain becomes A~ = S^-1 A S, B~ = S^-1 B T^-4; u rows are u / u_max.
+        T = N * dt
+        sx = np.concatenate([np.full(n, T**-j) for j in range(4)])  # x = diag(sx) x~
+        sv = T**-4  # v = sv v~
         self._scale_v = sv
         A_s = ca.DM(np.diag(1 / sx) @ A @ np.diag(sx))
         B_dm_s = ca.DM(np.diag(1 / sx) @ B * sv)
@@ -428,15 +429,24 @@ class TrackingMPC:
             lo, hi = max(k - 1, 0), min(k + 1, N)
             dqref[k] = (qref[:, hi] - qref[:, lo]) / ((hi - lo) * dt)
 
-        Dq = ca.DM(np.diag(np.concatenate([wq, wdq / dt**2, np.zeros(2 * n)])))
+        # the reference's acceleration and jerk at the end of the window (backward differences)
+        ddq_end = (qref[:, N] - 2 * qref[:, N - 1] + qref[:, N - 2]) / dt**2
+        d3q_end = (qref[:, N] - 3 * qref[:, N - 1] + 3 * qref[:, N - 2] - qref[:, N - 3]) / dt**3 \
+            if N >= 3 else ca.DM.zeros(n)
+        P_N = ca.DM(self._terminal_weight(A, B, sx, sv, wq, wdq, wv))
+        Dq = ca.DM(np.diag(np.concatenate([wq, wdq, np.zeros(2 * n)])))
         hblocks, gblocks, lbx, ubx = [], [], [], []
         # variables: [dv_0 | dx_1 s_1 dv_1 | ... | dx_N s_N]
         for k in range(N + 1):
             if k > 0:  # dx_k, s_k
                 xk = X[k]
-                err = ca.vertcat(wq * (xk[:n] - qref[:, k]), wdq / dt * (xk[n:2 * n] - dqref[k]),
+                err = ca.vertcat(wq * (xk[:n] - qref[:, k]), wdq * T * (xk[n:2 * n] - dqref[k]),
                                  ca.DM.zeros(2 * n))
                 Hx, gx = Dq, err
+                if k == N:  # LQR cost-to-go of the scaled chain about the reference's end
+                    xr = ca.vertcat(qref[:, N], T * dqref[N], T**2 * ddq_end, T**3 * d3q_end)
+                    Hx = Hx + P_N
+                    gx = gx + ca.mtimes(P_N, X[N] / ca.DM(sx) - xr)
                 if k < N:
                     Ju = JU[:, (5 * n) * k:(5 * n) * (k + 1)]
                     Jux, Juv = Ju[:, :4 * n], Ju[:, 4 * n:]
@@ -445,14 +455,14 @@ class TrackingMPC:
                     Hxv = ca.mtimes(Jux.T, WJv)
                     gx = gx + ca.mtimes(WJx.T, U[:, k])
                 hblocks.append(("x", Hx))
-                gblocks += [gx, ca.DM(opt.slack_l1)]
-                lbx += [-np.inf] * (4 * n) + [0.0]
-                ubx += [np.inf] * (4 * n + 1)
+                gblocks += [gx, ca.DM.zeros(ns)]
+                lbx += [-np.inf] * (4 * n + ns)
+                ubx += [np.inf] * (4 * n + ns)
             if k < N:  # dv_k
                 Ju = JU[:, (5 * n) * k:(5 * n) * (k + 1)]
                 Juv = Ju[:, 4 * n:]
-                Hv = ca.DM(np.diag(wv * sv**2)) + ca.mtimes(Juv.T, ca.DM(wu) * Juv)
-                gv = sv * wv * vbar[:, k] + ca.mtimes((ca.DM(wu) * Juv).T, U[:, k])
+                Hv = ca.DM(np.diag(wv)) + ca.mtimes(Juv.T, ca.DM(wu) * Juv)
+                gv = wv * T**4 * vbar[:, k] + ca.mtimes((ca.DM(wu) * Juv).T, U[:, k])
                 hblocks.append(("v", Hv, Hxv if k > 0 else None))
                 gblocks.append(gv)
                 lbx += [-np.inf] * n
@@ -479,10 +489,30 @@ class TrackingMPC:
                 if f.name_out(i) not in ("h", "a") and not f.sparsity_out(i).is_dense():
                     raise AssertionError(f"{f.name()} output {f.name_out(i)} is not dense")
 
+    def _terminal_weight(self, A, B, sx, sv, wq, wdq, wv) -> np.ndarray:
+        """Terminal weight P (4n x 4n, on the scaled x~): per joint the solution of the discrete
+        algebraic Riccati equation of the scaled chain with the stage weights diag(wq, wdq, 0, 0)
+        and wv (the infinite-horizon cost-to-go of the unconstrained tracking problem, which
+        makes the short horizon stabilising; joints decouple in the chain)."""
+        from scipy.linalg import solve_discrete_are
+
+        n = self.n
+        idx = lambda j: [j, n + j, 2 * n + j, 3 * n + j]  # noqa: E731
+        As = np.diag(1 / sx) @ A @ np.diag(sx)
+        Bs = np.diag(1 / sx) @ B * sv
+        P = np.zeros((4 * n, 4 * n))
+        for j in range(n):
+            i = idx(j)
+            Q = np.diag([wq[j], wdq[j], 0.0, 0.0])
+            Pj = solve_discrete_are(As[np.ix_(i, i)], Bs[i, j:j + 1], Q, np.array([[max(wv[j], 1e-12)]]))
+            P[np.ix_(i, i)] = 0.5 * (Pj + Pj.T)
+        return P
+
     def _assemble_hessian(self, blocks) -> ca.MX:
         """Block-diagonal GN Hessian: per stage [dx_k s_k dv_k], with the u-cost coupling
         ``Hxv`` between dx_k and dv_k."""
-        n, ns_slack = self.n, 1
+        n, ns = self.n, self.n_soft
+        Hs = ca.MX(ca.DM(self.options.slack_weight * np.eye(ns)))
         parts = []
         i = 0
         while i < len(blocks):
@@ -494,13 +524,12 @@ class TrackingMPC:
             Hx = b[1]
             if i + 1 < len(blocks) and blocks[i + 1][0] == "v":
                 Hv, Hxv = blocks[i + 1][1], blocks[i + 1][2]
-                Z1 = ca.MX(4 * n, ns_slack)
-                Hs = ca.MX(ca.DM(self.options.slack_l2))
-                parts.append(ca.blockcat([[Hx, Z1, Hxv], [Z1.T, Hs, ca.MX(1, n)],
-                                          [Hxv.T, ca.MX(n, 1), Hv]]))
+                Z1 = ca.MX(4 * n, ns)
+                parts.append(ca.blockcat([[Hx, Z1, Hxv], [Z1.T, Hs, ca.MX(ns, n)],
+                                          [Hxv.T, ca.MX(n, ns), Hv]]))
                 i += 2
             else:  # terminal stage: dx_N s_N
-                parts.append(ca.diagcat(Hx, ca.MX(ca.DM(self.options.slack_l2))))
+                parts.append(ca.diagcat(Hx, Hs))
                 i += 1
         return ca.diagcat(*parts)
 
@@ -510,9 +539,9 @@ class TrackingMPC:
         n, N, ns = self.n, self.horizon, self.n_soft
         nx = 4 * n
         # column offsets of the variable blocks
-        col_v = [0] + [n + (k - 1) * (nx + 1 + n) + nx + 1 for k in range(1, N)]
-        col_x = [None] + [n + (k - 1) * (nx + 1 + n) for k in range(1, N + 1)]
-        n_var = n + (N - 1) * (nx + 1 + n) + nx + 1
+        col_v = [0] + [n + (k - 1) * (nx + ns + n) + nx + ns for k in range(1, N)]
+        col_x = [None] + [n + (k - 1) * (nx + ns + n) for k in range(1, N + 1)]
+        n_var = n + (N - 1) * (nx + ns + n) + nx + ns
         rows, lba, uba = [], [], []
         for k in range(N):
             Ju = JU[:, (5 * n) * k:(5 * n) * (k + 1)]
@@ -536,13 +565,13 @@ class TrackingMPC:
                     Js, s = JS[:, nx * (k + 1):nx * (k + 2)], S[:, k + 1]
                 else:
                     Js, s = JS_N, S_N
-                sc = col_x[k + 1] + nx  # slack column
-                r_s = ca.MX(2 * ns, n_var)
-                r_s[:, col_x[k + 1]:col_x[k + 1] + nx] = ca.vertcat(Js, Js)
-                r_s[:, sc] = ca.MX(ca.DM(np.concatenate([-np.ones(ns), np.ones(ns)])))
+                sc = col_x[k + 1] + nx  # slack columns: one slack per soft row
+                r_s = ca.MX(ns, n_var)
+                r_s[:, col_x[k + 1]:col_x[k + 1] + nx] = Js
+                r_s[:, sc:sc + ns] = ca.MX(ca.DM(-np.eye(ns)))
                 rows.append(r_s)
-                lba.append(ca.vertcat(-np.inf * ca.DM.ones(ns), -1 - s))
-                uba.append(ca.vertcat(1 - s, np.inf * ca.DM.ones(ns)))
+                lba.append(-1 - s)
+                uba.append(1 - s)
         self._col_v, self._col_x = col_v, col_x
         return ca.vertcat(*rows), ca.vertcat(*lba), ca.vertcat(*uba)
 
@@ -551,7 +580,7 @@ class TrackingMPC:
         torque of the new plan at the measured state, and the plan and multipliers shifted by
         one sample as the next warm start (the last stage repeated)."""
         n, N = self.n, self.horizon
-        nx = 4 * n
+        nx, ns = 4 * n, self.n_soft
         dz = ca.MX.sym("dz", self.n_var)
         lam_x = ca.MX.sym("lam_x", self.n_var)
         lam_a = ca.MX.sym("lam_a", self.n_con)
@@ -567,7 +596,7 @@ class TrackingMPC:
         for k in range(N - 1):
             perm_x[cv[k]:cv[k] + n] = np.arange(cv[k + 1], cv[k + 1] + n)
         for k in range(1, N):
-            perm_x[cx[k]:cx[k] + nx + 1] = np.arange(cx[k + 1], cx[k + 1] + nx + 1)
+            perm_x[cx[k]:cx[k] + nx + ns] = np.arange(cx[k + 1], cx[k + 1] + nx + ns)
         rows_per = self.n_con // N
         perm_a = np.concatenate([np.arange(rows_per, self.n_con),
                                  np.arange(self.n_con - rows_per, self.n_con)])
