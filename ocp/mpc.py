@@ -120,9 +120,11 @@ def cholesky_solve(L: list, b: ca.SX) -> ca.SX:
 
 
 def flat_state_expressions(robot: pc.RobotModel, sea: SEAParameters, q, dq, theta, dtheta,
-                           inverse_dynamics_1: Optional[ca.Function] = None):
+                           inverse_dynamics_1: Optional[ca.Function] = None, disturbance=None):
     """``(ddq, d3q)`` (SX) of the measured state (module docstring, "State conversion").
 
+    ``disturbance`` is a constant joint torque d acting on the links with the spring,
+    ``M q'' + c + g + d = K (theta - q)`` (the estimate of the model error; None for 0).
     ``inverse_dynamics_1`` may pass a prebuilt ``pc.inverse_dynamics(robot, order=1)``."""
     n = robot.n
     f1 = inverse_dynamics_1 if inverse_dynamics_1 is not None else pc.inverse_dynamics(robot, order=1)
@@ -133,21 +135,23 @@ def flat_state_expressions(robot: pc.RobotModel, sea: SEAParameters, q, dq, thet
     M = ca.jacobian(tau_a, a)  # tau is affine in q'': the exact mass matrix, a function of q
     L = cholesky(0.5 * (M + M.T))  # symmetric by construction; average the two halves' rounding
     h, _ = f1(q, dq, zero, zero)
-    ddq = cholesky_solve(L, K * (theta - q) - h)
+    spring = K * (theta - q) if disturbance is None else K * (theta - q) - disturbance
+    ddq = cholesky_solve(L, spring - h)
     _, r = f1(q, dq, ddq, zero)  # tau' = M q''' + r(q, q', q'')
     d3q = cholesky_solve(L, K * (dtheta - dq) - r)
     return ddq, d3q
 
 
 def flat_state_function(robot: pc.RobotModel, sea: SEAParameters) -> ca.Function:
-    """``casadi.Function`` ``(q, dq, theta, dtheta) -> x``: the measured state of the
+    """``casadi.Function`` ``(q, dq, theta, dtheta, d) -> x``: the measured state of the
     elastic-joint robot to the flat state ``x = [q; q'; q''; q''']`` (4n; module docstring,
-    "State conversion")."""
+    "State conversion"), with a constant disturbance torque d (0 for the plain model)."""
     _check_sea(robot, sea)
     y = [ca.SX.sym(name, robot.n) for name in MEASUREMENT_NAMES]
-    ddq, d3q = flat_state_expressions(robot, sea, *y)
+    d = ca.SX.sym("d", robot.n)
+    ddq, d3q = flat_state_expressions(robot, sea, *y, disturbance=d)
     x = ca.cse(ca.vertcat(y[0], y[1], ddq, d3q))
-    return ca.Function("mpc_flat_state", y, [x], MEASUREMENT_NAMES, ["x"])
+    return ca.Function("mpc_flat_state", [*y, d], [x], [*MEASUREMENT_NAMES, "d"], ["x"])
 
 
 def _check_sea(robot: pc.RobotModel, sea: SEAParameters) -> None:
@@ -257,6 +261,7 @@ class MPCOptions:
     qp_max_iter: int = 50
     qp_tol: float = 1e-8
     fallback_damping: Optional[Union[float, Sequence[float]]] = None
+    disturbance_gain: float = 0.2
 
     def __post_init__(self):
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)) \
@@ -267,6 +272,8 @@ class MPCOptions:
             raise ValueError(f"dt must be a positive sample time in seconds, got {self.dt!r}")
         if not (isinstance(self.qp_max_iter, (int, np.integer)) and self.qp_max_iter >= 1):
             raise ValueError(f"qp_max_iter must be a positive integer, got {self.qp_max_iter!r}")
+        if not (0.0 <= self.disturbance_gain <= 1.0):
+            raise ValueError(f"disturbance_gain must be in [0, 1], got {self.disturbance_gain!r}")
         for name in ("slack_weight", "joint_margin"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)!r}")
@@ -310,6 +317,7 @@ class TrackingMPC:
         n, N, dt = robot.n, opt.horizon, opt.dt
         self.n, self.horizon, self.dt = n, N, dt
         self._limits()
+        self.disturbance_gain = float(opt.disturbance_gain)
         self.fallback_damping = (sea.motor_inertia / 0.05 if opt.fallback_damping is None
                                  else _weights(opt.fallback_damping, n, "fallback_damping"))
         self.flat_state = flat_state_function(robot, sea)
@@ -364,27 +372,37 @@ class TrackingMPC:
         f2 = pc.inverse_dynamics(robot, order=2)
         q, dq, ddq, d3q, d4q = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq", "d3q", "d4q"))
         x = ca.vertcat(q, dq, ddq, d3q)
+        d = ca.SX.sym("d", n)  # constant disturbance torque: spring torque and u shift by d
         e = flat_map_expressions(robot, sea, q, dq, ddq, d3q, d4q, inverse_dynamics=f2)
-        values = {"dtheta": e["dtheta"], "tau": e["tau"], "q": q, "dq": dq}
+        values = {"dtheta": e["dtheta"], "tau": e["tau"] + d, "q": q, "dq": dq}
         soft = self._soft_values(values)
-        u = e["u"]
+        u = e["u"] + d
         # stage k: u_k(x_k, v_k) for the torque constraint/cost, soft(x_k) for the state limits
         Ju = ca.jacobian(u, ca.vertcat(x, d4q))
         Js = ca.jacobian(soft, x)
-        self.stage = ca.Function("mpc_stage", [x, d4q], ca.cse([u, Ju, soft, Js]),
-                                 ["x", "v"], ["u", "Ju", "soft", "Js"])
+        self.stage = ca.Function("mpc_stage", [x, d4q, d], ca.cse([u, Ju, soft, Js]),
+                                 ["x", "v", "d"], ["u", "Ju", "soft", "Js"])
         xs = ca.SX.sym("x", 4 * n)
         f1 = pc.inverse_dynamics(robot, order=1)
         tau, dtau = f1(xs[:n], xs[n:2 * n], xs[2 * n:3 * n], xs[3 * n:])
         soft_N = self._soft_values({"dtheta": xs[n:2 * n] + ca.DM(1 / sea.stiffness) * dtau,
-                                    "tau": tau, "q": xs[:n], "dq": xs[n:2 * n]})
-        self.terminal = ca.Function("mpc_terminal", [xs], ca.cse([soft_N, ca.jacobian(soft_N, xs)]),
-                                    ["x"], ["soft", "Js"])
-        self.torque = ca.Function("mpc_torque", [x, d4q], ca.cse([u]), ["x", "v"], ["u"])
-        g = pc.inverse_dynamics(robot, order=0)(q, ca.DM.zeros(n), ca.DM.zeros(n))
+                                    "tau": tau + d, "q": xs[:n], "dq": xs[n:2 * n]})
+        self.terminal = ca.Function("mpc_terminal", [xs, d],
+                                    ca.cse([soft_N, ca.jacobian(soft_N, xs)]), ["x", "d"],
+                                    ["soft", "Js"])
+        self.torque = ca.Function("mpc_torque", [x, d4q, d], ca.cse([u]), ["x", "v", "d"], ["u"])
+        f0 = pc.inverse_dynamics(robot, order=0)
+        g = f0(q, ca.DM.zeros(n), ca.DM.zeros(n))
         dth = ca.SX.sym("dtheta", n)
-        u_fb = ca.fmin(ca.fmax(g - ca.DM(self.fallback_damping) * dth, -self.u_max), self.u_max)
-        self.fallback = ca.Function("mpc_fallback", [q, dth], ca.cse([u_fb]), ["q", "dtheta"], ["u"])
+        u_fb = ca.fmin(ca.fmax(g + d - ca.DM(self.fallback_damping) * dth, -self.u_max), self.u_max)
+        self.fallback = ca.Function("mpc_fallback", [q, dth, d], ca.cse([u_fb]),
+                                    ["q", "dtheta", "d"], ["u"])
+        # disturbance residual: spring torque minus the model's torque at the acceleration
+        # measured by the difference of two joint-velocity samples dt apart
+        th, dq_prev = ca.SX.sym("theta", n), ca.SX.sym("dq_prev", n)
+        resid = ca.DM(sea.stiffness) * (th - q) - f0(q, dq, (dq - dq_prev) / self.dt)
+        self.residual = ca.Function("mpc_residual", [q, dq, th, dq_prev], ca.cse([resid]),
+                                    ["q", "dq", "theta", "dq_prev"], ["r"])
 
     # -- the QP ---------------------------------------------------------------------------
     def _build_qp(self):
@@ -410,14 +428,15 @@ class TrackingMPC:
         xhat = ca.MX.sym("xhat", 4 * n)
         vbar = ca.MX.sym("vbar", n, N)
         qref = ca.MX.sym("qref", n, N + 1)
+        dist = ca.MX.sym("d", n)
         # guess: roll the shifted inputs out from the measured flat state (dx_0 = 0 then)
         X = [xhat]
         for k in range(N):
             X.append(ca.mtimes(A_dm, X[k]) + ca.mtimes(B_dm, vbar[:, k]))
         Xm = ca.horzcat(*X[:N])
         stage = self.stage.map(N)
-        U, JU, S, JS = stage(Xm, vbar)
-        S_N, JS_N = self.terminal(X[N])
+        U, JU, S, JS = stage(Xm, vbar, ca.repmat(dist, 1, N))
+        S_N, JS_N = self.terminal(X[N], dist)
         iu = ca.DM(1 / self.u_max)
         U = iu * U  # broadcasts over the columns (stages)
         JU = ca.mtimes(ca.diag(iu), ca.mtimes(JU, ca.DM(np.kron(np.eye(N), np.diag(np.append(sx, np.full(n, sv)))))))
@@ -474,9 +493,9 @@ class TrackingMPC:
         self.n_var = H.shape[0]
         self.n_con = Amat.shape[0]
         self.qp_data = ca.Function(
-            "mpc_qp_data", [xhat, vbar, qref],
+            "mpc_qp_data", [xhat, vbar, qref, dist],
             [H, ca.densify(g), Amat, ca.densify(lba), ca.densify(uba)],  # C reads vectors dense
-            ["xhat", "vbar", "qref"], ["h", "g", "a", "lba", "uba"])
+            ["xhat", "vbar", "qref", "d"], ["h", "g", "a", "lba", "uba"])
         self.lbx = np.array(lbx)
         self.ubx = np.array(ubx)
         self.qp = ca.conic("mpc_qp", "qrqp", {"h": H.sparsity(), "a": Amat.sparsity()}, {
@@ -586,9 +605,10 @@ class TrackingMPC:
         lam_a = ca.MX.sym("lam_a", self.n_con)
         xhat = ca.MX.sym("xhat", nx)
         vb = ca.MX.sym("vbar", n, N)
+        dist = ca.MX.sym("d", n)
         V = ca.horzcat(*[vb[:, k] + self._scale_v * dz[self._col_v[k]:self._col_v[k] + n]
                          for k in range(N)])
-        u = self.torque(xhat, V[:, 0])
+        u = self.torque(xhat, V[:, 0], dist)
         v_next = ca.horzcat(V[:, 1:], V[:, N - 1])
         # index maps for the shift of the multipliers: variable/row of stage k+1 -> stage k
         perm_x = np.arange(self.n_var)
@@ -601,9 +621,9 @@ class TrackingMPC:
         perm_a = np.concatenate([np.arange(rows_per, self.n_con),
                                  np.arange(self.n_con - rows_per, self.n_con)])
         self.update = ca.Function(
-            "mpc_update", [xhat, vb, dz, lam_x, lam_a],
+            "mpc_update", [xhat, vb, dz, lam_x, lam_a, dist],
             [u, v_next, lam_x[perm_x.tolist()], lam_a[perm_a.tolist()], V[:, 0]],
-            ["xhat", "vbar", "dz", "lam_x", "lam_a"],
+            ["xhat", "vbar", "dz", "lam_x", "lam_a", "d"],
             ["u", "vbar_next", "lam_x_next", "lam_a_next", "v0"])
 
     # -- helpers --------------------------------------------------------------------------
@@ -634,7 +654,13 @@ class TrackingMPC:
 
 class MPCController:
     """The real-time-iteration controller in Python (CasADi virtual machine), step by step the
-    same as the exported C ``step``.
+    same as the exported C ``step`` (``ocp/mpc_c/driver.c``).
+
+    Each :meth:`step` (called every ``dt``): check the measurement; update the disturbance
+    estimate ``d <- d + gamma (r - d)`` from the residual r of the link dynamics (spring torque
+    minus the model torque at the acceleration differenced from the last two joint velocity
+    samples; ``gamma = options.disturbance_gain``); flat state; check and clip the reference;
+    QP data at the shifted guess; one warm-started QP; torque of the new plan.
 
     >>> ctrl = MPCController(TrackingMPC(robot, sea))            # doctest: +SKIP
     >>> u, status = ctrl.step(measurement, q_ref_window)          # doctest: +SKIP
@@ -642,21 +668,36 @@ class MPCController:
 
     def __init__(self, mpc: TrackingMPC):
         self.mpc = mpc
+        self.horizon = mpc.horizon
         self.reset()
 
     def reset(self) -> None:
-        """Forget the warm start and the last valid measurement."""
+        """Forget the warm start, the disturbance estimate and the last valid measurement."""
         m = self.mpc
         self.vbar = np.zeros((m.n, m.horizon))
         self.lam_x = np.zeros(m.n_var)
         self.lam_a = np.zeros(m.n_con)
         self.q_last = None
-        self.v0 = None  # q'''' of the current plan's first sample (None: no valid plan)
+        self.dq_prev = None
+        self.d = np.zeros(m.n)
+        self.v0 = None  # d4q of the current plan's first sample (None: no valid plan)
         self.status = MPCStatus.OK
         self.qp_iterations = 0
 
+    def _reset_warm_start(self) -> None:
+        self.vbar[:] = 0.0
+        self.lam_x[:] = 0.0
+        self.lam_a[:] = 0.0
+
     def _fallback(self, q, dtheta) -> np.ndarray:
-        return np.array(self.mpc.fallback(q, dtheta)).reshape(-1)
+        if q is None:
+            return np.zeros(self.mpc.n)
+        return np.array(self.mpc.fallback(q, dtheta, self.d)).reshape(-1)
+
+    def _flat(self, y) -> np.ndarray:
+        n = self.mpc.n
+        return np.array(self.mpc.flat_state(y[:n], y[n:2 * n], y[2 * n:3 * n], y[3 * n:],
+                                            self.d)).reshape(-1)
 
     def step(self, measurement, q_ref):
         """One control step: ``(u, status)`` for the measurement ``[q, dq, theta, dtheta]`` (4n)
@@ -667,55 +708,57 @@ class MPCController:
         n = m.n
         self.qp_iterations = 0
         if not np.all(np.isfinite(y)):
-            u = self._fallback(self.q_last, np.zeros(n)) if self.q_last is not None else np.zeros(n)
-            return self._done(u, MPCStatus.BAD_MEASUREMENT)
-        xhat = np.array(m.flat_state(y[:n], y[n:2 * n], y[2 * n:3 * n], y[3 * n:])).reshape(-1)
+            self.dq_prev = None
+            return self._done(self._fallback(self.q_last, np.zeros(n)), MPCStatus.BAD_MEASUREMENT)
+        if m.disturbance_gain > 0:
+            # first sample (or after a bad one): assume zero acceleration and take the residual
+            first = self.dq_prev is None
+            dq_prev = y[n:2 * n] if first else self.dq_prev
+            r = np.array(m.residual(y[:n], y[n:2 * n], y[2 * n:3 * n], dq_prev)).reshape(-1)
+            if np.all(np.isfinite(r)):
+                self.d = r if first else self.d + m.disturbance_gain * (r - self.d)
+        self.dq_prev = y[n:2 * n].copy()
+        xhat = self._flat(y)
         if not np.all(np.isfinite(xhat)):
-            u = self._fallback(self.q_last, np.zeros(n)) if self.q_last is not None else np.zeros(n)
-            return self._done(u, MPCStatus.BAD_MEASUREMENT)
+            return self._done(self._fallback(self.q_last, np.zeros(n)), MPCStatus.BAD_MEASUREMENT)
         self.q_last = y[:n].copy()
         if not np.all(np.isfinite(q_ref)):
             return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.BAD_REFERENCE)
         q_ref, clipped = m.clip_reference(q_ref)
-        H, g, A, lba, uba = m.qp_data(xhat, self.vbar, q_ref.T)
+        H, g, A, lba, uba = m.qp_data(xhat, self.vbar, q_ref.T, self.d)
         sol = m.qp(h=H, g=g, a=A, lba=lba, uba=uba, lbx=m.lbx, ubx=m.ubx,
                    lam_x0=self.lam_x, lam_a0=self.lam_a)
         stats = m.qp.stats()
         self.qp_iterations = int(stats.get("iter_count", 0))
         dz = np.array(sol["x"]).reshape(-1)
         if not stats["success"] or not np.all(np.isfinite(dz)):
-            self.vbar[:] = 0.0
-            self.lam_x[:] = 0.0
-            self.lam_a[:] = 0.0
+            self._reset_warm_start()
             return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.QP_FAILED)
-        u, vnext, lx, la, v0 = m.update(xhat, self.vbar, dz, sol["lam_x"], sol["lam_a"])
-        self.v0 = np.array(v0).reshape(-1)
+        u, vnext, lx, la, v0 = m.update(xhat, self.vbar, dz, sol["lam_x"], sol["lam_a"], self.d)
         self.vbar = np.array(vnext)
         self.lam_x = np.array(lx).reshape(-1)
         self.lam_a = np.array(la).reshape(-1)
+        self.v0 = np.array(v0).reshape(-1)
         u = np.array(u).reshape(-1)
         if not np.all(np.isfinite(u)):
-            self.vbar[:] = 0.0
-            self.lam_x[:] = 0.0
-            self.lam_a[:] = 0.0
+            self._reset_warm_start()
             return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.QP_FAILED)
         return self._done(u, MPCStatus.REFERENCE_CLIPPED if clipped else MPCStatus.OK)
 
     def torque(self, measurement) -> np.ndarray:
-        """Inner-loop torque between MPC samples: ``u = u(x(y), v_0)``, the flat map at the
-        current measurement with the plan's first q'''' held (exact feedback linearisation of
-        the model, so the prediction of the MPC holds within the sample). Falls back as
-        :meth:`step` does (gravity torque) when there is no valid plan or the measurement is
-        not finite; does not change the status of the last step."""
+        """Inner-loop torque between MPC samples: ``u = u(x(y), v_0, d)``, the flat map at the
+        current measurement with the plan's first snap held (the model's exact feedback
+        linearisation, so that the MPC's prediction holds within the sample, as an embedded
+        1 kHz torque loop would run it). Falls back as :meth:`step` does when there is no valid
+        plan or the measurement is not finite; changes neither status nor estimates."""
         m, n = self.mpc, self.mpc.n
         y = m.check_measurement(measurement)
         if not np.all(np.isfinite(y)):
-            u = self._fallback(self.q_last, np.zeros(n)) if self.q_last is not None else np.zeros(n)
+            u = self._fallback(self.q_last, np.zeros(n))
         elif self.v0 is None:
             u = self._fallback(y[:n], y[3 * n:])
         else:
-            xhat = np.array(m.flat_state(y[:n], y[n:2 * n], y[2 * n:3 * n], y[3 * n:])).reshape(-1)
-            u = np.array(m.torque(xhat, self.v0)).reshape(-1)
+            u = np.array(m.torque(self._flat(y), self.v0, self.d)).reshape(-1)
             if not np.all(np.isfinite(u)):
                 u = self._fallback(y[:n], y[3 * n:])
         return np.clip(u, -m.u_max, m.u_max)
@@ -766,7 +809,8 @@ def export_mpc(mpc: TrackingMPC, directory: Union[str, os.PathLike], name: str =
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     functions = [_renamed(f, f"{name}_{f.name()}") for f in
-                 (mpc.flat_state, mpc.qp_data, mpc.qp, mpc.update, mpc.fallback, mpc.torque)]
+                 (mpc.flat_state, mpc.qp_data, mpc.qp, mpc.update, mpc.fallback, mpc.torque,
+                  mpc.residual)]
     # the QP function keeps its original name "mpc_qp" inside the conic; export it as name_mpc_qp
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "prefix": f"{name}_"}) \
         if False else ca.CodeGenerator(f"{name}.c", {"with_header": False})
@@ -788,7 +832,7 @@ def export_mpc(mpc: TrackingMPC, directory: Union[str, os.PathLike], name: str =
         "@SZIW@": str(max(sizes["sz_iw"], 1)), "@SZW@": str(max(sizes["sz_w"], 1)),
         "@LBX@": _c_array(mpc.lbx), "@UBX@": _c_array(mpc.ubx),
         "@QLO@": _c_array(mpc.q_lower), "@QHI@": _c_array(mpc.q_upper),
-        "@UMAX@": _c_array(mpc.u_max),
+        "@UMAX@": _c_array(mpc.u_max), "@GAIN@": repr(float(mpc.disturbance_gain)),
     }
 
     def fill(text: str) -> str:

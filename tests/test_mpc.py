@@ -47,7 +47,7 @@ def test_state_conversion_round_trip_panda(panda):
     for _ in range(5):
         q, dq, ddq, d3q, d4q = (rng.uniform(-1, 1, 7) * s for s in (1.5, 1.0, 3.0, 20.0, 100.0))
         theta, dtheta = (np.array(v).reshape(-1) for v in F(q, dq, ddq, d3q, d4q)[:2])
-        x = np.array(conv(q, dq, theta, dtheta)).reshape(-1)
+        x = np.array(conv(q, dq, theta, dtheta, np.zeros(7))).reshape(-1)
         np.testing.assert_allclose(x, np.concatenate([q, dq, ddq, d3q]), rtol=0, atol=1e-9)
         # q'' independently: Pinocchio's ABA under the spring torque
         ddq_pin = pin.aba(panda.pinocchio_model, panda.pinocchio_model.createData(),
@@ -124,10 +124,20 @@ def test_robustness_statuses(small, compiled, kind):
     assert st == MPCStatus.BAD_REFERENCE
     np.testing.assert_allclose(u, np.clip(g - mpc.fallback_damping * y2[6:], -mpc.u_max, mpc.u_max),
                                atol=1e-9)
-    far = window.copy()
+    # a reference beyond the joint range, near the limit: clipped, the MPC still runs
+    ctrl.reset()
+    q_far = np.array([robot.upper[0] - 0.02, -0.2])
+    g_far = pin.computeGeneralizedGravity(model, data, robot.pinocchio_configuration(q_far))
+    y_far = np.concatenate([q_far, np.zeros(2), q_far + g_far / sea.stiffness, np.zeros(2)])
+    far = np.tile(q_far, (mpc.horizon + 1, 1))
     far[:, 0] = robot.upper[0] + 1.0
-    u, st = ctrl.step(y, far)
+    u, st = ctrl.step(y_far, far)
     assert st == MPCStatus.REFERENCE_CLIPPED and np.all(np.abs(u) <= mpc.u_max)
+    # the torque is the MPC's for the clipped window
+    fresh = MPCController(mpc)
+    u_clip, st_clip = fresh.step(y_far, np.clip(far, mpc.q_lower, mpc.q_upper))
+    assert st_clip == MPCStatus.OK
+    np.testing.assert_allclose(u, u_clip, atol=1e-8)
 
 
 def test_failing_qp_falls_back(small):

@@ -8,6 +8,7 @@ static const double @NAME@_ubx[@NVAR@] = {@UBX@};
 static const double @NAME@_q_lower[@NJ@] = {@QLO@};
 static const double @NAME@_q_upper[@NJ@] = {@QHI@};
 static const double @NAME@_u_max[@NJ@] = {@UMAX@};
+static const double @NAME@_disturbance_gain = @GAIN@;
 
 static int @NAME@_finite(const double* x, int n) {
   int i;
@@ -30,6 +31,8 @@ int @NAME@_init(@NAME@_memory* m) {
   for (i = 0; i < @NJ@; ++i) m->q_last[i] = 0.0;
   m->have_q = 0;
   m->have_plan = 0;
+  m->have_dq_prev = 0;
+  for (i = 0; i < @NJ@; ++i) m->d[i] = 0.0;
   m->status = @UNAME@_OK;
   m->qp_iterations = 0;
   m->qp_flag = 0;
@@ -42,6 +45,7 @@ static void @NAME@_fallback_torque(@NAME@_memory* m, const double* q, const doub
   static const double zero[@NJ@] = {0};
   m->arg[0] = q;
   m->arg[1] = dtheta ? dtheta : zero;
+  m->arg[2] = m->d;
   m->res[0] = u;
   if (@NAME@_mpc_fallback(m->arg, m->res, m->iw, m->w, 0) != 0 || !@NAME@_finite(u, @NJ@)) {
     int i;
@@ -67,8 +71,9 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   int i, clipped = 0, flag;
   m->qp_iterations = 0;
   m->qp_flag = 0;
-  /* 1. measurement -> flat state */
+  /* 1. measurement -> disturbance estimate -> flat state */
   if (!@NAME@_finite(y, 4 * n)) {
+    m->have_dq_prev = 0;
     if (m->have_q) {
       @NAME@_fallback_torque(m, m->q_last, 0, m->u);
     } else {
@@ -76,10 +81,27 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
     }
     return @NAME@_finish(m, @UNAME@_BAD_MEASUREMENT, u);
   }
+  if (@NAME@_disturbance_gain > 0) {
+    /* first sample (or after a bad one): zero acceleration assumed, the residual is taken */
+    const int first = !m->have_dq_prev;
+    m->arg[0] = y;
+    m->arg[1] = y + n;
+    m->arg[2] = y + 2 * n;
+    m->arg[3] = first ? y + n : m->dq_prev;
+    m->res[0] = m->r;
+    if (@NAME@_mpc_residual(m->arg, m->res, m->iw, m->w, 0) == 0 && @NAME@_finite(m->r, n)) {
+      for (i = 0; i < n; ++i) {
+        m->d[i] = first ? m->r[i] : m->d[i] + @NAME@_disturbance_gain * (m->r[i] - m->d[i]);
+      }
+    }
+  }
+  for (i = 0; i < n; ++i) m->dq_prev[i] = y[n + i];
+  m->have_dq_prev = 1;
   m->arg[0] = y;
   m->arg[1] = y + n;
   m->arg[2] = y + 2 * n;
   m->arg[3] = y + 3 * n;
+  m->arg[4] = m->d;
   m->res[0] = m->xhat;
   flag = @NAME@_mpc_flat_state(m->arg, m->res, m->iw, m->w, 0);
   if (flag != 0 || !@NAME@_finite(m->xhat, 4 * n)) {
@@ -108,6 +130,7 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   m->arg[0] = m->xhat;
   m->arg[1] = m->vbar;
   m->arg[2] = m->qref;
+  m->arg[3] = m->d;
   m->res[0] = m->h;
   m->res[1] = m->g;
   m->res[2] = m->a;
@@ -148,6 +171,7 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   m->arg[2] = m->dz;
   m->arg[3] = m->lam_x_new;
   m->arg[4] = m->lam_a_new;
+  m->arg[5] = m->d;
   m->res[0] = m->u;
   m->res[1] = m->vbar_new;
   m->res[2] = m->lam_x;
@@ -180,10 +204,12 @@ void @NAME@_torque(@NAME@_memory* m, const double* y, double* u) {
     m->arg[1] = y + n;
     m->arg[2] = y + 2 * n;
     m->arg[3] = y + 3 * n;
+    m->arg[4] = m->d;
     m->res[0] = m->xhat;
     if (@NAME@_mpc_flat_state(m->arg, m->res, m->iw, m->w, 0) == 0) {
       m->arg[0] = m->xhat;
       m->arg[1] = m->v0;
+      m->arg[2] = m->d;
       m->res[0] = m->u;
       ok = @NAME@_mpc_torque(m->arg, m->res, m->iw, m->w, 0) == 0 && @NAME@_finite(m->u, n);
     }
