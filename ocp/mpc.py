@@ -63,9 +63,9 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence, Union
 
 import casadi as ca
 import numpy as np
@@ -120,14 +120,16 @@ def cholesky_solve(L: list, b: ca.SX) -> ca.SX:
 
 
 def flat_state_expressions(robot: pc.RobotModel, sea: SEAParameters, q, dq, theta, dtheta,
-                           inverse_dynamics_1: Optional[ca.Function] = None, disturbance=None):
+                           inverse_dynamics_1: ca.Function | None = None, disturbance=None):
     """``(ddq, d3q)`` (SX) of the measured state (module docstring, "State conversion").
 
     ``disturbance`` is a constant joint torque d acting on the links with the spring,
     ``M q'' + c + g + d = K (theta - q)`` (the estimate of the model error; None for 0).
     ``inverse_dynamics_1`` may pass a prebuilt ``pc.inverse_dynamics(robot, order=1)``."""
     n = robot.n
-    f1 = inverse_dynamics_1 if inverse_dynamics_1 is not None else pc.inverse_dynamics(robot, order=1)
+    f1 = inverse_dynamics_1
+    if f1 is None:
+        f1 = pc.inverse_dynamics(robot, order=1)
     K = ca.DM(sea.stiffness)
     zero = ca.SX.zeros(n)
     a = ca.SX.sym("a", n)
@@ -158,7 +160,8 @@ def _check_sea(robot: pc.RobotModel, sea: SEAParameters) -> None:
     if not isinstance(sea, SEAParameters):
         raise TypeError(f"sea must be ocp.SEAParameters, got {type(sea).__name__}")
     if sea.n != robot.n:
-        raise ValueError(f"SEAParameters are for {sea.n} joints, the robot '{robot.name}' has {robot.n}")
+        raise ValueError(f"SEAParameters are for {sea.n} joints, "
+                         f"the robot '{robot.name}' has {robot.n}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -172,15 +175,16 @@ class Reference:
 
     t: np.ndarray
     q: np.ndarray
-    dq: Optional[np.ndarray] = None
-    ddq: Optional[np.ndarray] = None
-    d3q: Optional[np.ndarray] = None
+    dq: np.ndarray | None = None
+    ddq: np.ndarray | None = None
+    d3q: np.ndarray | None = None
 
     def __post_init__(self):
         self.t = np.asarray(self.t, dtype=float).reshape(-1)
         self.q = np.atleast_2d(np.asarray(self.q, dtype=float))
         if self.q.shape[0] != self.t.size:
-            raise ValueError(f"q must have one row per time sample ({self.t.size}), got {self.q.shape}")
+            raise ValueError(f"q must have one row per time sample ({self.t.size}), "
+                             f"got {self.q.shape}")
         if self.t.size < 2 or np.any(np.diff(self.t) <= 0):
             raise ValueError("t must be strictly increasing with at least 2 samples")
         for name in ("dq", "ddq", "d3q"):
@@ -198,16 +202,16 @@ class Reference:
         return float(self.t[-1] - self.t[0])
 
     def sample(self, times) -> np.ndarray:
-        """q at ``times`` (linear interpolation, held constant outside ``[t0, t_end]``), (len, n)."""
+        """q at ``times``, shape (len, n): linear interpolation, held outside ``[t0, t_end]``."""
         times = np.asarray(times, dtype=float).reshape(-1)
         return np.column_stack([np.interp(times, self.t, self.q[:, j]) for j in range(self.n)])
 
     def window(self, t: float, horizon: int, dt: float) -> np.ndarray:
-        """The MPC reference window: q at ``t, t + dt, ..., t + horizon dt``, shape (horizon+1, n)."""
+        """The MPC reference window: q at ``t, t + dt, ..., t + horizon dt``, (horizon+1, n)."""
         return self.sample(t + dt * np.arange(horizon + 1))
 
 
-def load_reference(path: Union[str, os.PathLike]) -> Reference:
+def load_reference(path: str | os.PathLike) -> Reference:
     """A :class:`Reference` from an ``.npz`` with keys ``t``, ``q`` and optionally ``dq``,
     ``ddq``, ``d3q`` (the layout of ``results/panda_min_time/solution.npz``)."""
     with np.load(path) as data:
@@ -224,7 +228,8 @@ def rest_to_rest(q_start, q_goal, duration: float, samples: int = 1001,
     q0 = np.asarray(q_start, dtype=float).reshape(-1)
     q1 = np.asarray(q_goal, dtype=float).reshape(-1)
     if q0.shape != q1.shape:
-        raise ValueError(f"q_start and q_goal must have the same shape, got {q0.shape} and {q1.shape}")
+        raise ValueError(f"q_start and q_goal must have the same shape, "
+                         f"got {q0.shape} and {q1.shape}")
     if not duration > 0:
         raise ValueError(f"duration must be positive, got {duration}")
     c = np.array([0, 0, 0, 0, 0, 126, -420, 540, -315, 70], dtype=float)
@@ -252,15 +257,15 @@ class MPCOptions:
 
     horizon: int = 20
     dt: float = 0.01
-    weight_q: Union[float, Sequence[float]] = 1.0
-    weight_dq: Union[float, Sequence[float]] = 1e-2
-    weight_d4q: Union[float, Sequence[float]] = 1e-8
-    weight_u: Union[float, Sequence[float]] = 1e-6
+    weight_q: float | Sequence[float] = 1.0
+    weight_dq: float | Sequence[float] = 1e-2
+    weight_d4q: float | Sequence[float] = 1e-8
+    weight_u: float | Sequence[float] = 1e-6
     slack_weight: float = 1e2
     joint_margin: float = 0.0
     qp_max_iter: int = 50
     qp_tol: float = 1e-8
-    fallback_damping: Optional[Union[float, Sequence[float]]] = None
+    fallback_damping: float | Sequence[float] | None = None
     disturbance_gain: float = 0.2
 
     def __post_init__(self):
@@ -284,14 +289,16 @@ def _weights(value, n: int, name: str) -> np.ndarray:
     if arr.size == 1:
         arr = np.full(n, arr[0])
     if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ValueError(f"{name} must be a non-negative scalar or {n} values (one per joint), got {value!r}")
+        raise ValueError(f"{name} must be a non-negative scalar or {n} values (one per joint), "
+                         f"got {value!r}")
     return arr
 
 
 def chain_matrices(n: int, dt: float):
     """Exact zero-order-hold discretisation ``(A, B)`` of ``x' = (q', q'', q''', v)`` for the
     flat state ``x = (q, q', q'', q''')`` stacked joint-block-wise (4n) and ``v = q''''`` (n)."""
-    A1 = np.array([[1, dt, dt**2 / 2, dt**3 / 6], [0, 1, dt, dt**2 / 2], [0, 0, 1, dt], [0, 0, 0, 1]])
+    A1 = np.array([[1, dt, dt**2 / 2, dt**3 / 6], [0, 1, dt, dt**2 / 2], [0, 0, 1, dt],
+                   [0, 0, 0, 1]])
     b1 = np.array([[dt**4 / 24], [dt**3 / 6], [dt**2 / 2], [dt]])
     return np.kron(A1, np.eye(n)), np.kron(b1, np.eye(n))
 
@@ -310,7 +317,7 @@ class TrackingMPC:
     """
 
     def __init__(self, robot: pc.RobotModel, sea: SEAParameters,
-                 options: Optional[MPCOptions] = None):
+                 options: MPCOptions | None = None):
         _check_sea(robot, sea)
         self.robot, self.sea = robot, sea
         self.options = opt = options if options is not None else MPCOptions()
@@ -339,7 +346,9 @@ class TrackingMPC:
             spring = np.minimum(spring, sea.spring_torque_limit)
         if sea.deflection_limit is not None:
             spring = np.minimum(spring, sea.stiffness * sea.deflection_limit)
-        dtheta = sea.motor_velocity_limit if sea.motor_velocity_limit is not None else np.full(n, np.inf)
+        dtheta = sea.motor_velocity_limit
+        if dtheta is None:
+            dtheta = np.full(n, np.inf)
         margin = self.options.joint_margin
         lower = np.asarray(robot.lower, dtype=float) + margin
         upper = np.asarray(robot.upper, dtype=float) - margin
@@ -439,7 +448,8 @@ class TrackingMPC:
         S_N, JS_N = self.terminal(X[N], dist)
         iu = ca.DM(1 / self.u_max)
         U = iu * U  # broadcasts over the columns (stages)
-        JU = ca.mtimes(ca.diag(iu), ca.mtimes(JU, ca.DM(np.kron(np.eye(N), np.diag(np.append(sx, np.full(n, sv)))))))
+        scale_xv = ca.DM(np.kron(np.eye(N), np.diag(np.append(sx, np.full(n, sv)))))
+        JU = ca.mtimes(ca.diag(iu), ca.mtimes(JU, scale_xv))
         JS = ca.mtimes(JS, ca.DM(np.kron(np.eye(N), np.diag(sx))))
         JS_N = ca.mtimes(JS_N, ca.DM(np.diag(sx)))
         # reference velocity by differences of the window (central inside, one-sided at ends)
@@ -523,7 +533,8 @@ class TrackingMPC:
         for j in range(n):
             i = idx(j)
             Q = np.diag([wq[j], wdq[j], 0.0, 0.0])
-            Pj = solve_discrete_are(As[np.ix_(i, i)], Bs[i, j:j + 1], Q, np.array([[max(wv[j], 1e-12)]]))
+            R = np.array([[max(wv[j], 1e-12)]])
+            Pj = solve_discrete_are(As[np.ix_(i, i)], Bs[i, j:j + 1], Q, R)
             P[np.ix_(i, i)] = 0.5 * (Pj + Pj.T)
         return P
 
@@ -635,14 +646,16 @@ class TrackingMPC:
     def check_window(self, q_ref) -> np.ndarray:
         q_ref = np.asarray(q_ref, dtype=float)
         if q_ref.shape != (self.horizon + 1, self.n):
-            raise ValueError(f"q_ref must have shape (horizon + 1, n) = ({self.horizon + 1}, {self.n}), "
+            raise ValueError("q_ref must have shape (horizon + 1, n) = "
+                             f"({self.horizon + 1}, {self.n}), "
                              f"got {q_ref.shape}")
         return q_ref
 
     def check_measurement(self, y) -> np.ndarray:
         y = np.asarray(y, dtype=float).reshape(-1)
         if y.shape != (4 * self.n,):
-            raise ValueError(f"measurement must have 4n = {4 * self.n} entries [q, dq, theta, dtheta], "
+            raise ValueError(f"measurement must have 4n = {4 * self.n} entries "
+                             "[q, dq, theta, dtheta], "
                              f"got {y.shape}")
         return y
 
@@ -793,7 +806,7 @@ def _renamed(f: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, args, f.call(args), f.name_in(), f.name_out())
 
 
-def export_mpc(mpc: TrackingMPC, directory: Union[str, os.PathLike], name: str = "mpc") -> dict:
+def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc") -> dict:
     """Write the controller as ``<directory>/<name>.c`` and ``<name>.h``: plain C99, no heap,
     linked only with libm (see the header for the API: ``<name>_init``, ``<name>_step``,
     ``<name>_status``, ``<name>_qp_iterations``). Returns ``{"c": path, "h": path}``.
@@ -821,7 +834,8 @@ def export_mpc(mpc: TrackingMPC, directory: Union[str, os.PathLike], name: str =
         raise RuntimeError("the generated qrqp code changed: cannot find where it stores its "
                            f"iteration count ({_QP_ITER_PATTERN!r}); update ocp.mpc.export_mpc")
     code = code.replace(_QP_ITER_PATTERN, f"{_QP_ITER_PATTERN} {name}_qp_iter = d.iter;")
-    sizes = {k: max(getattr(f, k)() for f in functions) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
+    sizes = {k: max(getattr(f, k)() for f in functions)
+             for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
     H_sp, A_sp = mpc.qp.sparsity_in("h"), mpc.qp.sparsity_in("a")
     subs = {
         "@NAME@": name, "@UNAME@": name.upper(), "@GUARD@": f"{name.upper()}_H",
@@ -859,8 +873,8 @@ def export_mpc(mpc: TrackingMPC, directory: Union[str, os.PathLike], name: str =
     return {"c": c_path, "h": h_path}
 
 
-def compile_mpc(c_path: Union[str, os.PathLike], output: Optional[Union[str, os.PathLike]] = None,
-                cc: Optional[str] = None, extra_flags: Sequence[str] = ()) -> Path:
+def compile_mpc(c_path: str | os.PathLike, output: str | os.PathLike | None = None,
+                cc: str | None = None, extra_flags: Sequence[str] = ()) -> Path:
     """Compile an exported controller into a shared library with
     ``cc -std=c99 -Wall -Wextra -Werror -O2 -fPIC -shared ... -lm``. Raises ``RuntimeError``
     with the compiler's output if it fails."""
@@ -869,7 +883,8 @@ def compile_mpc(c_path: Union[str, os.PathLike], output: Optional[Union[str, os.
     compiler = cc or os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         raise RuntimeError("no C compiler found (set CC or install cc)")
-    cmd = [compiler, *CFLAGS, *extra_flags, "-fPIC", "-shared", str(c_path), "-o", str(output), "-lm"]
+    cmd = [compiler, *CFLAGS, *extra_flags, "-fPIC", "-shared", str(c_path), "-o", str(output),
+           "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"compiling {c_path} failed ({' '.join(cmd)}):\n{proc.stderr}")
@@ -880,7 +895,7 @@ class CompiledMPC:
     """The exported C controller loaded with ``ctypes``: ``step(measurement, q_ref) -> (u,
     status)`` as :meth:`MPCController.step`, on the C code."""
 
-    def __init__(self, library: Union[str, os.PathLike], name: str, n: int, horizon: int):
+    def __init__(self, library: str | os.PathLike, name: str, n: int, horizon: int):
         self.lib = ctypes.CDLL(str(library))
         self.name, self.n, self.horizon = name, int(n), int(horizon)
         dbl = ctypes.POINTER(ctypes.c_double)
@@ -902,10 +917,12 @@ class CompiledMPC:
         self.reset()
 
     @classmethod
-    def build(cls, mpc: TrackingMPC, directory: Optional[Union[str, os.PathLike]] = None,
-              name: str = "mpc") -> "CompiledMPC":
+    def build(cls, mpc: TrackingMPC, directory: str | os.PathLike | None = None,
+              name: str = "mpc") -> CompiledMPC:
         """Export ``mpc``, compile it and load it (into a temporary directory by default)."""
-        directory = Path(directory) if directory is not None else Path(tempfile.mkdtemp(prefix="mpc_"))
+        if directory is None:
+            directory = tempfile.mkdtemp(prefix="mpc_")
+        directory = Path(directory)
         paths = export_mpc(mpc, directory, name)
         return cls(compile_mpc(paths["c"]), name, mpc.n, mpc.horizon)
 
@@ -930,7 +947,8 @@ class CompiledMPC:
             raise ValueError(f"q_ref must have shape ({self.horizon + 1}, {self.n}), got {r.shape}")
         u = np.zeros(self.n)
         dbl = ctypes.POINTER(ctypes.c_double)
-        status = self._step(self._mem, y.ctypes.data_as(dbl), r.ctypes.data_as(dbl), u.ctypes.data_as(dbl))
+        status = self._step(self._mem, y.ctypes.data_as(dbl), r.ctypes.data_as(dbl),
+                            u.ctypes.data_as(dbl))
         self.qp_iterations = int(self._iters(self._mem))
         return u, MPCStatus(status)
 
@@ -946,13 +964,14 @@ def rest_state(plant, q) -> np.ndarray:
     import pinocchio as pin
 
     q = np.asarray(q, dtype=float)
-    g = pin.computeGeneralizedGravity(plant.model, plant.data, plant.robot.pinocchio_configuration(q))
+    g = pin.computeGeneralizedGravity(plant.model, plant.data,
+                                      plant.robot.pinocchio_configuration(q))
     z = np.zeros_like(q)
     return np.concatenate([q, z, q + g / plant.sea.stiffness, z])
 
 
 def closed_loop(controller, plant, reference: Reference, t_final: float, dt: float,
-                x0: Optional[np.ndarray] = None, substeps: int = 10, inner_loop: bool = True,
+                x0: np.ndarray | None = None, substeps: int = 10, inner_loop: bool = True,
                 shadow=None) -> dict:
     """Run ``controller`` (``step(y, q_ref) -> (u, status)``, e.g. :class:`MPCController` or
     :class:`CompiledMPC`) against ``plant`` (:class:`ocp.ElasticJointPlant`, Pinocchio ABA, which

@@ -12,8 +12,17 @@ import pytest
 
 import ocp
 import pga_casadi as pc
-from ocp.mpc import (CompiledMPC, MPCController, MPCOptions, MPCStatus, TrackingMPC,
-                     closed_loop, flat_state_function, limit_report, rest_to_rest)
+from ocp.mpc import (
+    CompiledMPC,
+    MPCController,
+    MPCOptions,
+    MPCStatus,
+    TrackingMPC,
+    closed_loop,
+    flat_state_function,
+    limit_report,
+    rest_to_rest,
+)
 from pga_casadi.chains import random_chain
 
 

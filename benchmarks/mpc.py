@@ -1,0 +1,175 @@
+"""Benchmark of the exported embedded MPC (ocp.mpc) on the Panda, default horizon and sample.
+
+1. Export the controller as C and compile it (-O2, the flags of the C export).
+2. Closed loop with the compiled controller (ctypes) against the independently simulated plant
+   with model mismatch (examples/panda_mpc.py: unmodelled flange payload, stiffness error); the
+   measurements and reference windows given to the controller are recorded.
+3. Replay of the recorded inputs in a C loop (benchmarks/mpc_replay.c, clock_gettime around
+   each step, from a fresh init: the controller sees exactly the closed-loop sequence); several
+   runs, per-step minimum over runs; median and worst step over the run.
+4. Side by side: the Python controller (CasADi virtual machine + CasADi's C++ qrqp) on the same
+   inputs, and the QP solvers CasADi can code-generate (qrqp, ipqp) on the recorded QPs.
+
+Writes benchmarks/results/mpc.json and prints it.
+
+    PYTHONPATH=. python benchmarks/mpc.py [--payload 1.0] [--stiffness-error -0.1]
+        [--duration 1.3] [--runs 3] [--no-inner-loop]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "examples"))
+
+from panda_mpc import Q_GOAL, Q_START, mismatched_plant, panda_setup  # noqa: E402
+
+from ocp.mpc import (  # noqa: E402
+    CFLAGS,
+    CompiledMPC,
+    MPCController,
+    closed_loop,
+    compile_mpc,
+    export_mpc,
+    limit_report,
+    rest_to_rest,
+)
+
+
+def replay_in_c(build: Path, name: str, Y: np.ndarray, W: np.ndarray, runs: int):
+    """Per-step times [us], QP iterations and torques of the C controller on recorded inputs."""
+    exe = build / "mpc_replay"
+    src = ROOT / "benchmarks" / "mpc_replay.c"
+    cmd = ["cc", *CFLAGS, f"-DMPC_HEADER=\"{name}.h\"", f"-DPREFIX={name}",
+           f"-DUPREFIX={name.upper()}", f"-I{build}",
+           str(src), str(build / f"{name}.c"), "-o", str(exe), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compiling the replay loop failed: {' '.join(cmd)}\n{proc.stderr}")
+    inp, outp = build / "replay_in.bin", build / "replay_out.bin"
+    steps, ny = Y.shape
+    data = np.concatenate([Y.reshape(steps, -1), W.reshape(steps, -1)], axis=1)
+    data.astype(np.float64).tofile(inp)
+    proc = subprocess.run([str(exe), str(inp), str(outp), str(steps), str(runs)],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"replay failed: {proc.stderr}")
+    n = Y.shape[1] // 4
+    raw = np.fromfile(outp, dtype=np.float64).reshape(runs, steps, 2 + n)
+    return raw[:, :, 0] * 1e6, raw[0, :, 1], raw[0, :, 2:]
+
+
+def qp_solver_comparison(mpc, Y, W, count: int = 20) -> dict:
+    """qrqp vs ipqp (the QP solvers CasADi code-generates) on the first recorded QPs, each from
+    the warm start of the closed loop (qrqp, as the controller does) and cold."""
+    ctrl = MPCController(mpc)
+    out = {"qrqp": {"solved": 0, "time_ms": [], "iterations": []},
+           "ipqp": {"solved": 0, "time_ms": [], "iterations": []}}
+    solvers = {name: ca.conic("cmp_" + name, name, {"h": mpc.qp.sparsity_in("h"),
+                                                    "a": mpc.qp.sparsity_in("a")},
+                              {"print_iter": False, "print_header": False, "print_info": False,
+                               "error_on_fail": False, "max_iter": 200})
+               for name in ("qrqp", "ipqp")}
+    n = mpc.n
+    for k in range(min(count, len(Y))):
+        y = Y[k]
+        xhat = ctrl._flat(y)
+        data = mpc.qp_data(xhat, ctrl.vbar, np.clip(W[k], mpc.q_lower, mpc.q_upper).T, ctrl.d)
+        kw = dict(zip(("h", "g", "a", "lba", "uba"), data, strict=True), lbx=mpc.lbx, ubx=mpc.ubx)
+        for name, s in solvers.items():
+            t0 = time.perf_counter()
+            s(**kw)
+            dt = time.perf_counter() - t0
+            st = s.stats()
+            out[name]["solved"] += int(st["success"])
+            out[name]["time_ms"].append(1e3 * dt)
+            out[name]["iterations"].append(int(st.get("iter_count", -1)))
+        ctrl.step(y, W[k])  # advance the warm start and the disturbance estimate
+    for name in out:
+        t = out[name].pop("time_ms")
+        it = out[name].pop("iterations")
+        out[name].update(qps=min(count, len(Y)), median_time_ms=float(np.median(t)),
+                         median_iterations=float(np.median(it)), code_generated=True)
+    del n
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--payload", type=float, default=1.0)
+    ap.add_argument("--stiffness-error", type=float, default=-0.1)
+    ap.add_argument("--duration", type=float, default=1.3)
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--no-inner-loop", action="store_true",
+                    help="hold the MPC torque over the sample (no 1 kHz inner torque loop)")
+    ap.add_argument("--build", type=str, default=str(ROOT / "build" / "mpc_bench"))
+    args = ap.parse_args()
+    build = Path(args.build)
+    robot, sea, mpc = panda_setup()
+    name = "panda_mpc"
+    t0 = time.perf_counter()
+    paths = export_mpc(mpc, build, name)
+    ctrl = CompiledMPC(compile_mpc(paths["c"]), name, mpc.n, mpc.horizon)
+    t_build = time.perf_counter() - t0
+    plant = mismatched_plant(robot, sea, args.payload, args.stiffness_error)
+    ref = rest_to_rest(Q_START, Q_GOAL, 1.0, t_start=0.1)
+    res = closed_loop(ctrl, plant, ref, args.duration, mpc.dt, inner_loop=not args.no_inner_loop)
+    report = limit_report(mpc, plant, res)
+    Y, W = res["y"], res["windows"]
+    times, iters, u_c = replay_in_c(build, name, Y, W, args.runs)
+    if not np.allclose(u_c, res["u"], rtol=0, atol=1e-12):
+        raise RuntimeError("the C replay did not reproduce the closed-loop torques")
+    per_step = times.min(axis=0)
+    # the Python controller on the same inputs
+    py = MPCController(mpc)
+    t_py, du = [], 0.0
+    for k in range(len(Y)):
+        t1 = time.perf_counter()
+        u, _ = py.step(Y[k], W[k])
+        t_py.append(time.perf_counter() - t1)
+        du = max(du, float(np.max(np.abs(u - res["u"][k]))))
+    result = {
+        "robot": "panda", "horizon": mpc.horizon, "sample_time_s": mpc.dt,
+        "qp_solver": "qrqp (CasADi, code-generated)",
+        "n_qp_variables": mpc.n_var, "n_qp_constraints": mpc.n_con,
+        "mismatch": {"payload_kg": args.payload, "payload_offset_m": [0, 0, 0.107],
+                     "stiffness_error": args.stiffness_error},
+        "inner_torque_loop": not args.no_inner_loop,
+        "steps": int(len(Y)),
+        "median_step_us": float(np.median(per_step)),
+        "worst_step_us": float(np.max(per_step)),
+        "qp_iterations_median": float(np.median(iters)),
+        "qp_iterations_max": int(np.max(iters)),
+        "statuses_ok_clipped_badmeas_badref_qpfail":
+            np.bincount(res["status"], minlength=5).tolist(),
+        "peak_work_memory_bytes": ctrl.memory_bytes,
+        "python_median_step_us": float(1e6 * np.median(t_py)),
+        "python_over_c_median": float(np.median(t_py) * 1e6 / np.median(per_step)),
+        "c_vs_python_max_du": du,
+        "tracking_rms_rad": report["tracking_rms_rad"],
+        "tracking_max_rad": report["tracking_max_rad"],
+        "worst_limit_violation": report["worst_limit_violation"],
+        "limit_use": report["limits"],
+        "qp_solver_comparison": qp_solver_comparison(mpc, Y, W),
+        "export_and_compile_s": t_build,
+        "machine": platform.processor() or platform.machine(),
+        "command": "PYTHONPATH=. python benchmarks/mpc.py " + " ".join(sys.argv[1:]),
+    }
+    out = ROOT / "benchmarks" / "results" / "mpc.json"
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
