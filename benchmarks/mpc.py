@@ -13,7 +13,7 @@
 Writes benchmarks/results/mpc.json and prints it.
 
     PYTHONPATH=. python benchmarks/mpc.py [--payload 1.0] [--stiffness-error -0.1]
-        [--duration 1.3] [--runs 3] [--no-inner-loop]
+        [--motion-time 2.0] [--duration 2.3] [--runs 3] [--no-inner-loop] [--reuse-build]
 """
 
 from __future__ import annotations
@@ -52,8 +52,8 @@ def replay_in_c(build: Path, name: str, Y: np.ndarray, W: np.ndarray, runs: int)
     exe = build / "mpc_replay"
     src = ROOT / "benchmarks" / "mpc_replay.c"
     cmd = ["cc", *CFLAGS, f"-DMPC_HEADER=\"{name}.h\"", f"-DPREFIX={name}",
-           f"-DUPREFIX={name.upper()}", f"-I{build}",
-           str(src), str(build / f"{name}.c"), "-o", str(exe), "-lm"]
+           f"-DUPREFIX={name.upper()}", f"-I{build}", str(src), str(build / f"{name}.so"),
+           f"-Wl,-rpath,{build}", "-o", str(exe), "-lm"]  # the same -O2 build as in the loop
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"compiling the replay loop failed: {' '.join(cmd)}\n{proc.stderr}")
@@ -109,21 +109,31 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--payload", type=float, default=1.0)
     ap.add_argument("--stiffness-error", type=float, default=-0.1)
-    ap.add_argument("--duration", type=float, default=1.3)
+    ap.add_argument("--motion-time", type=float, default=2.0, help="rest-to-rest time [s]")
+    ap.add_argument("--duration", type=float, default=2.3, help="closed-loop time [s]")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--no-inner-loop", action="store_true",
                     help="hold the MPC torque over the sample (no 1 kHz inner torque loop)")
     ap.add_argument("--build", type=str, default=str(ROOT / "build" / "mpc_bench"))
+    ap.add_argument("--reuse-build", action="store_true",
+                    help="load build/<name>.so of an earlier run instead of exporting again")
     args = ap.parse_args()
     build = Path(args.build)
     robot, sea, mpc = panda_setup()
     name = "panda_mpc"
     t0 = time.perf_counter()
-    paths = export_mpc(mpc, build, name)
-    ctrl = CompiledMPC(compile_mpc(paths["c"]), name, mpc.n, mpc.horizon)
-    t_build = time.perf_counter() - t0
+    lib = build / f"{name}.so"
+    if args.reuse_build and lib.exists():
+        t_build = None  # a previous export of the same (default) controller
+    else:
+        paths = export_mpc(mpc, build, name)
+        lib = compile_mpc(paths["c"])
+        t_build = time.perf_counter() - t0
+    ctrl = CompiledMPC(lib, name, mpc.n, mpc.horizon)
+    if ctrl.memory_bytes <= 0 or int(ctrl.lib.panda_mpc_memory_size()) != ctrl.memory_bytes:
+        raise RuntimeError("unexpected controller library")
     plant = mismatched_plant(robot, sea, args.payload, args.stiffness_error)
-    ref = rest_to_rest(Q_START, Q_GOAL, 1.0, t_start=0.1)
+    ref = rest_to_rest(Q_START, Q_GOAL, args.motion_time, t_start=0.1)
     res = closed_loop(ctrl, plant, ref, args.duration, mpc.dt, inner_loop=not args.no_inner_loop)
     report = limit_report(mpc, plant, res)
     Y, W = res["y"], res["windows"]
@@ -143,6 +153,7 @@ def main():
         "robot": "panda", "horizon": mpc.horizon, "sample_time_s": mpc.dt,
         "qp_solver": "qrqp (CasADi, code-generated)",
         "n_qp_variables": mpc.n_var, "n_qp_constraints": mpc.n_con,
+        "reference": f"rest_to_rest over {args.motion_time} s (examples/panda_mpc.py)",
         "mismatch": {"payload_kg": args.payload, "payload_offset_m": [0, 0, 0.107],
                      "stiffness_error": args.stiffness_error},
         "inner_torque_loop": not args.no_inner_loop,

@@ -10,7 +10,7 @@ Reference: a smooth rest-to-rest motion (9th-order polynomial), or the minimum-t
 when ``--reference results/panda_min_time/solution.npz`` is given (keys t, q, dq, ddq, d3q).
 
     PYTHONPATH=. python examples/panda_mpc.py [--payload 1.0] [--stiffness-error -0.1]
-        [--duration 1.3] [--no-shadow] [--out docs/figures]
+        [--motion-time 2.0] [--duration 2.3] [--no-shadow] [--out docs/figures] [--reuse-build]
 
 Stiffness: 3000 Nm/rad on every joint (a soft SEA, see the Panda reference notes); motor
 inertias are the FR3 reflected rotor inertias; limits are the Panda's (torque 87/12 Nm, joint
@@ -96,22 +96,28 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--payload", type=float, default=1.0, help="unmodelled flange mass [kg]")
     ap.add_argument("--stiffness-error", type=float, default=-0.1, help="relative, plant vs model")
-    ap.add_argument("--duration", type=float, default=1.3, help="closed-loop time [s]")
+    ap.add_argument("--motion-time", type=float, default=2.0, help="rest-to-rest time [s]")
+    ap.add_argument("--duration", type=float, default=2.3, help="closed-loop time [s]")
     ap.add_argument("--reference", type=str, default=None, help=".npz with t, q (dq, ddq, d3q)")
     ap.add_argument("--no-shadow", action="store_true", help="skip the Python controller")
     ap.add_argument("--build", type=str, default="build/panda_mpc", help="C output directory")
     ap.add_argument("--out", type=str, default="docs/figures", help="figure directory")
+    ap.add_argument("--reuse-build", action="store_true", help="load <build>/panda_mpc.so")
     args = ap.parse_args()
 
     robot, sea, mpc = panda_setup()
     t0 = time.perf_counter()
-    ctrl = CompiledMPC.build(mpc, args.build, name="panda_mpc")
-    print(f"exported and compiled in {time.perf_counter() - t0:.0f} s, "
-          f"{ctrl.memory_bytes} bytes of controller memory")
+    lib = Path(args.build) / "panda_mpc.so"
+    if args.reuse_build and lib.exists():
+        ctrl = CompiledMPC(lib, "panda_mpc", mpc.n, mpc.horizon)
+    else:
+        ctrl = CompiledMPC.build(mpc, args.build, name="panda_mpc")
+        print(f"exported and compiled in {time.perf_counter() - t0:.0f} s")
+    print(f"{ctrl.memory_bytes} bytes of controller memory")
     if args.reference:
         ref = load_reference(args.reference)
     else:
-        ref = rest_to_rest(Q_START, Q_GOAL, 1.0, t_start=0.1)
+        ref = rest_to_rest(Q_START, Q_GOAL, args.motion_time, t_start=0.1)
     plant = mismatched_plant(robot, sea, args.payload, args.stiffness_error)
     shadow = None if args.no_shadow else MPCController(mpc)
     result = closed_loop(ctrl, plant, ref, args.duration, mpc.dt, shadow=shadow)
