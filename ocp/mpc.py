@@ -25,18 +25,22 @@ State conversion (:func:`flat_state_function`)
 Real-time iteration (:class:`MPCController`)
     One QP per sample, in deviations ``dz`` from a guess: the previous solution's ``v`` shifted
     by one sample and rolled out from the measured flat state (so the guess satisfies the
-    dynamics and ``dx_0 = 0``). The QP is the Gauss-Newton model of
+    dynamics and ``dx_0 = 0``). With the horizon length ``T = N h`` as time unit (the QP
+    variables are ``x~ = [q, T q', T^2 q'', T^3 q^(3)]`` and ``v~ = T^4 v``, which makes the QP
+    well scaled), the QP is the Gauss-Newton model of
 
-        sum_k  |W_q (q_k - q_ref,k)|^2 + |W_dq (q'_k - q'_ref,k)|^2 + |W_v v_k|^2
-             + |W_u u_k / u_max|^2 + rho_1 s_k + rho_2 s_k^2
+        sum_k  w_q |q_k - q_ref,k|^2 + w_dq |T (q'_k - q'_ref,k)|^2 + w_d4q |T^4 v_k|^2
+             + w_u |u_k / u_max|^2 + w_s |s_k|^2   +   LQR cost-to-go of the chain at k = N
 
     subject to the exact dynamics, hard motor-torque limits ``|u_k| <= u_max`` (k = 0..N-1) and
-    soft limits (one slack ``s_k >= 0`` per stage, in units of the limit) on ``theta'_k``, the
-    spring torque ``tau_k`` (deflection limits are spring-torque limits ``K * deflection``),
-    ``q_k`` and ``q'_k`` (k = 1..N). ``q'_ref`` is the central difference of the reference
-    window. The torque limit at stage 0 is exact: with x_0 fixed, u_0 is affine in v_0
-    (``tau''`` is ``M(q) q'''' +`` terms in x). The states are soft so that the QP stays
-    feasible when model mismatch or noise puts the measured state at a limit.
+    soft limits (one slack per row, in units of the limit) on ``theta'_k``, the spring torque
+    ``tau_k + d`` (deflection limits are spring-torque limits ``K * deflection``), ``q_k`` and
+    ``q'_k`` (k = 1..N). ``q'_ref`` is the central difference of the reference window. The
+    torque limit at stage 0 is exact: with x_0 fixed, u_0 is affine in v_0 (``tau''`` is
+    ``M(q) v +`` terms in x). The states are soft so that the QP stays feasible when model
+    mismatch or noise puts the measured state at a limit. A constant disturbance torque d on
+    the links (estimated from the residual of the link dynamics, see :class:`MPCController`)
+    shifts the spring torque and u.
 
 C export (:func:`export_mpc`)
     The conversion, the QP data, the QP solver (CasADi's ``qrqp``, an active-set method that
