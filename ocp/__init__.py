@@ -2,6 +2,21 @@
 
 from .errors import InfeasibleLimits, OCPFailed
 from .guess import Guess, RuckigTrajectory, linear_guess, ruckig_guess
+from .mpc import (
+    CompiledMPC,
+    MPCController,
+    MPCOptions,
+    MPCStatus,
+    Reference,
+    TrackingMPC,
+    closed_loop,
+    compile_mpc,
+    export_mpc,
+    flat_state_function,
+    limit_report,
+    load_reference,
+    rest_to_rest,
+)
 from .plant import ElasticJointPlant, with_payload
 from .problem import PointToPoint
 from .sea import SEAParameters, flat_map_expressions, flat_maps
@@ -12,4 +27,7 @@ __all__ = [
     "SEAParameters", "flat_maps", "flat_map_expressions", "ElasticJointPlant", "with_payload",
     "PointToPoint", "Solution", "Guess", "RuckigTrajectory", "ruckig_guess", "linear_guess",
     "simulate", "SimulationResult", "OCPFailed", "InfeasibleLimits",
+    "TrackingMPC", "MPCController", "MPCOptions", "MPCStatus", "CompiledMPC", "Reference",
+    "export_mpc", "compile_mpc", "flat_state_function", "closed_loop", "limit_report",
+    "load_reference", "rest_to_rest",
 ]
