@@ -105,7 +105,9 @@ def _export_row(label: str, target, build: Path, optimizations, name: str,
                    split=split)
     row = {
         "model": label,
-        "instructions": sum(f.n_instructions() for f in gen.functions),
+        # a split Function is an MX graph of calls: count the SX instructions of what it calls
+        "instructions": sum(sum(g.n_instructions() for g in f.find_functions()) if split
+                            else f.n_instructions() for f in gen.functions),
         "source_kB": round(gen.source.stat().st_size / 1024, 1),
         "codegen_s": round(gen.codegen_seconds, 3),
     }
