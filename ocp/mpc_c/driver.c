@@ -25,6 +25,19 @@ static void @NAME@_reset_warm_start(@NAME@_memory* m) {
   for (i = 0; i < @NCON@; ++i) m->lam_a[i] = 0.0;
 }
 
+/* Flat state (q, dq, ddq, d3q) of the measurement y = [q, dq, theta, dtheta] into m->xhat,
+ * with the current disturbance estimate m->d; returns the generated function's flag. */
+static int @NAME@_flat_state(@NAME@_memory* m, const double* y) {
+  const int n = @NJ@;
+  m->arg[0] = y;
+  m->arg[1] = y + n;
+  m->arg[2] = y + 2 * n;
+  m->arg[3] = y + 3 * n;
+  m->arg[4] = m->d;
+  m->res[0] = m->xhat;
+  return @NAME@_mpc_flat_state(m->arg, m->res, m->iw, m->w, 0);
+}
+
 int @NAME@_init(@NAME@_memory* m) {
   int i;
   @NAME@_reset_warm_start(m);
@@ -97,13 +110,7 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   }
   for (i = 0; i < n; ++i) m->dq_prev[i] = y[n + i];
   m->have_dq_prev = 1;
-  m->arg[0] = y;
-  m->arg[1] = y + n;
-  m->arg[2] = y + 2 * n;
-  m->arg[3] = y + 3 * n;
-  m->arg[4] = m->d;
-  m->res[0] = m->xhat;
-  flag = @NAME@_mpc_flat_state(m->arg, m->res, m->iw, m->w, 0);
+  flag = @NAME@_flat_state(m, y);
   if (flag != 0 || !@NAME@_finite(m->xhat, 4 * n)) {
     if (m->have_q) {
       @NAME@_fallback_torque(m, m->q_last, 0, m->u);
@@ -200,13 +207,7 @@ void @NAME@_torque(@NAME@_memory* m, const double* y, double* u) {
   } else if (!m->have_plan) {
     @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
   } else {
-    m->arg[0] = y;
-    m->arg[1] = y + n;
-    m->arg[2] = y + 2 * n;
-    m->arg[3] = y + 3 * n;
-    m->arg[4] = m->d;
-    m->res[0] = m->xhat;
-    if (@NAME@_mpc_flat_state(m->arg, m->res, m->iw, m->w, 0) == 0) {
+    if (@NAME@_flat_state(m, y) == 0) {
       m->arg[0] = m->xhat;
       m->arg[1] = m->v0;
       m->arg[2] = m->d;
