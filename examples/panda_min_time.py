@@ -16,13 +16,13 @@ solution.json and check.json under --out.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import ocp
 from ocp import franka
 from ocp.plots import plot_solution
+from ocp.solution import write_results
 
 
 def main(argv=None) -> dict:
@@ -49,15 +49,12 @@ def main(argv=None) -> dict:
           f"residual after T = {sim.residual:.2e} rad")
     title = f"elastic Panda, minimum time T = {solution.T:.3f} s"
     paths = plot_solution(solution, out, title=title)
-    npz, js = solution.save(out / "solution")
     check = {"T": solution.T, "iterations": solution.iterations,
              "solve_time_s": solution.solve_time_s, "build_time_s": problem.build_time_s,
              "ruckig_T": guess.T, "verify": worst, "worst_verify": worst[name],
              "simulate_deviation": sim.deviation, "simulate_deviation_theta": sim.deviation_theta,
              "simulate_residual": sim.residual, "wall_time_s": time.perf_counter() - t0}
-    (out / "check.json").write_text(json.dumps(check, indent=2) + "\n")
-    for p in [*paths, npz, js, out / "check.json"]:
-        print(f"wrote {p}")
+    write_results(solution, out, check, paths)
     return check
 
 

@@ -16,7 +16,6 @@ solution.json and check.json under --out.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +23,7 @@ import numpy as np
 import ocp
 import pga_casadi as pc
 from ocp.plots import plot_solution
+from ocp.solution import write_results
 
 STIFFNESS = [2000.0, 2000.0, 2000.0, 800.0, 800.0, 800.0]
 MOTOR_INERTIA = [0.3, 0.3, 0.3, 0.05, 0.05, 0.05]
@@ -65,14 +65,11 @@ def main(argv=None) -> dict:
     sim = ocp.simulate(solution, hold=0.3)
     print(f"open-loop simulation: max |q - q_plan| = {sim.deviation:.2e} rad")
     paths = plot_solution(solution, out, title=f"elastic UR5, minimum energy, T = {solution.T} s")
-    npz, js = solution.save(out / "solution")
     check = {"energy": solution.objective, "ruckig_energy": guess_energy, "T": solution.T,
              "iterations": solution.iterations, "solve_time_s": solution.solve_time_s,
              "verify": worst, "simulate_deviation": sim.deviation,
              "simulate_residual": sim.residual}
-    (out / "check.json").write_text(json.dumps(check, indent=2) + "\n")
-    for p in [*paths, npz, js, out / "check.json"]:
-        print(f"wrote {p}")
+    write_results(solution, out, check, paths)
     return check
 
 

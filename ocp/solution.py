@@ -201,3 +201,16 @@ class Solution:
                                if name in limits})
         return cls(robot, sea, limits, info["T"], nodes, data["d4q"], info["status"],
                    info["success"], info["objective"], info["iterations"], info["solve_time_s"])
+
+
+def write_results(solution: Solution, out_dir, check: dict, plots=()) -> list:
+    """What an example leaves behind: ``solution.npz``/``solution.json`` and ``check.json``
+    (the example's own figures, ``check``) in ``out_dir``; prints and returns every path
+    written, ``plots`` first."""
+    out = Path(out_dir)
+    npz, js = solution.save(out / "solution")
+    (out / "check.json").write_text(json.dumps(check, indent=2) + "\n")
+    paths = [*plots, npz, js, out / "check.json"]
+    for p in paths:
+        print(f"wrote {p}")
+    return paths

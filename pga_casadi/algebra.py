@@ -184,6 +184,7 @@ def joint_motor(q, L: ArrayLike, prismatic: bool = False) -> Casadi:
 # Taylor coefficients in x = theta^2 of sin(t)/t and (t cos t - sin t)/t^3 (both even in t).
 _SINC_SERIES = [(-1) ** k / float(np.prod(np.arange(1, 2 * k + 2))) for k in range(10)]
 _G_SERIES = [(-1) ** (k + 1) * 2 * (k + 1) / float(np.prod(np.arange(1, 2 * k + 4))) for k in range(10)]
+_COS_SERIES = [(-1) ** k / float(np.prod(np.arange(1, 2 * k + 1))) for k in range(10)]
 _SERIES_BOUND = 0.25  # use the series for theta^2 below this; both forms agree to ~1e-16 there
 
 
@@ -226,19 +227,8 @@ def exp_bivector(B: ArrayLike) -> Casadi:
     x = ca.dot(a, a)
     h = ca.dot(a, b)
     sinc = _sinc(x)
-    cos = ca.cos(ca.sqrt(ca.fmax(x, 0)))  # cos is even and smooth in sqrt(x); see _even_function
-    cos = ca.if_else(x < _SERIES_BOUND, _cos_series(x), cos)
+    cos = _even_function(x, _COS_SERIES, lambda xs: ca.cos(ca.sqrt(xs)))
     return _motor(cos, sinc * a, sinc * b + h * _g(x) * a, h * sinc)
-
-
-_COS_SERIES = [(-1) ** k / float(np.prod(np.arange(1, 2 * k + 1))) for k in range(10)]
-
-
-def _cos_series(x):
-    out = 0
-    for c in reversed(_COS_SERIES):
-        out = out * x + c
-    return out
 
 
 # --- planes, points: meet and join ------------------------------------------------------------

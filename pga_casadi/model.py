@@ -220,7 +220,7 @@ class RobotModel:
             R0, t0 = algebra.motor_rotation_translation(self.home_motors[i])
             R0, t0 = np.array(R0, dtype=float), np.array(t0, dtype=float).reshape(3)
             motors.append(_motor_of(_se3_matrix(R0 @ R, R0 @ point + t0)))
-            mass, com, I_c = _mass_properties(self.inertias[i])
+            mass, com, I_c = mass_properties(self.inertias[i])
             inertias.append(spatial_inertia(mass, R.T @ (com - point), R.T @ I_c @ R))
         return RobotModel(
             self.joint_names, self.joint_types, self.lines, motors, inertias, gravity=self.gravity,
@@ -454,8 +454,6 @@ def mass_properties(N) -> tuple:
         com, I_c = np.zeros(3), N[3:6, 0:3]
     return mass, com, I_c
 
-
-_mass_properties = mass_properties
 
 
 def _dm(x) -> np.ndarray:
