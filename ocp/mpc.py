@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import ctypes
 import enum
+import math
 import os
 import shutil
 import subprocess
@@ -266,11 +267,13 @@ class MPCOptions:
     weight_d4q: float | Sequence[float] = 1e-8
     weight_u: float | Sequence[float] = 1e-6
     slack_weight: float = 1e2
+    slack_linear_weight: float = 1e2
     joint_margin: float = 0.0
     qp_max_iter: int = 50
     qp_tol: float = 1e-8
     fallback_damping: float | Sequence[float] | None = None
-    disturbance_gain: float = 0.2
+    disturbance_gain: float = 1.0
+    inner_bandwidth: float = 200.0
 
     def __post_init__(self):
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)) \
@@ -283,7 +286,12 @@ class MPCOptions:
             raise ValueError(f"qp_max_iter must be a positive integer, got {self.qp_max_iter!r}")
         if not (0.0 <= self.disturbance_gain <= 1.0):
             raise ValueError(f"disturbance_gain must be in [0, 1], got {self.disturbance_gain!r}")
-        for name in ("slack_weight", "joint_margin"):
+        if not (np.isfinite(self.inner_bandwidth) and self.inner_bandwidth >= 0):
+            raise ValueError("inner_bandwidth must be finite and >= 0 [rad/s], "
+                             f"got {self.inner_bandwidth!r}")
+        if not (np.isfinite(self.slack_weight) and self.slack_weight > 0):
+            raise ValueError(f"slack_weight must be finite and > 0, got {self.slack_weight!r}")
+        for name in ("slack_linear_weight", "joint_margin"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)!r}")
 
@@ -403,7 +411,22 @@ class TrackingMPC:
         self.terminal = ca.Function("mpc_terminal", [xs, d],
                                     ca.cse([soft_N, ca.jacobian(soft_N, xs)]), ["x", "d"],
                                     ["soft", "Js"])
-        self.torque = ca.Function("mpc_torque", [x, d4q, d], ca.cse([u]), ["x", "v", "d"], ["u"])
+        # inner-loop torque: the flat map at the measured flat state x with the snap of the plan
+        # plus a linear feedback on the flat error to the plan's state at time t in the sample,
+        # x_plan(t) = A(t) x0 + B(t) v0 (the exact chain); the gains place the poles of every
+        # joint's error chain at -omega (4 fold). Nominally x = x_plan and v = v0; with model
+        # errors the feedback is what keeps the spring modes (far above the MPC's Nyquist rate)
+        # stable (module docstring, "Inner loop").
+        x0, t = ca.SX.sym("x0", 4 * n), ca.SX.sym("t")
+        qs = [x0[m * n:(m + 1) * n] for m in range(4)] + [d4q]
+        x_plan = [sum(qs[m + i] * t**i / math.factorial(i) for i in range(5 - m))
+                  for m in range(4)]
+        w = float(self.options.inner_bandwidth)
+        gains = [w**4, 4 * w**3, 6 * w**2, 4 * w]
+        v = d4q + sum(gains[m] * (x_plan[m] - x[m * n:(m + 1) * n]) for m in range(4))
+        u_fb = ca.substitute(u, d4q, v)
+        self.torque = ca.Function("mpc_torque", [x, x0, d4q, t, d], ca.cse([u_fb]),
+                                  ["x", "x0", "v", "t", "d"], ["u"])
         f0 = pc.inverse_dynamics(robot, order=0)
         g = f0(q, ca.DM.zeros(n), ca.DM.zeros(n))
         dth = ca.SX.sym("dtheta", n)
@@ -417,12 +440,18 @@ class TrackingMPC:
         self.residual = ca.Function("mpc_residual", [q, dq, th, dq_prev], ca.cse([resid]),
                                     ["q", "dq", "theta", "dq_prev"], ["r"])
 
-    # -- the QP ---------------------------------------------------------------------------
+    # -- the condensed QP -----------------------------------------------------------------
     def _build_qp(self):
+        """The condensed QP of one real-time iteration (module docstring, "Condensed QP").
+
+        Variables ``z = [dv~_0 .. dv~_(N-1), s_1 .. s_N]`` (nN scaled snaps, then one slack per
+        stage); rows ``[torque rows of stage 0..N-1 | soft rows of stage 1..N | s_k >= 0]``,
+        each ``lo <= a' z <= hi``, a soft row of stage k relaxed by its stage's slack:
+        ``lo - s_k <= a' z <= hi + s_k``."""
         n, N, dt, opt = self.n, self.horizon, self.dt, self.options
         ns = self.n_soft
+        nv, nz = n * N, n * N + N
         A, B = chain_matrices(n, dt)
-        A_dm, B_dm = ca.DM(A), ca.DM(B)
         wq = _weights(opt.weight_q, n, "weight_q")
         wdq = _weights(opt.weight_dq, n, "weight_dq")
         wv = _weights(opt.weight_d4q, n, "weight_d4q")
@@ -435,92 +464,127 @@ class TrackingMPC:
         sx = np.concatenate([np.full(n, T**-j) for j in range(4)])  # x = diag(sx) x~
         sv = T**-4  # v = sv v~
         self._scale_v = sv
-        A_s = ca.DM(np.diag(1 / sx) @ A @ np.diag(sx))
-        B_dm_s = ca.DM(np.diag(1 / sx) @ B * sv)
+        As = np.diag(1 / sx) @ A @ np.diag(sx)
+        Bs = np.diag(1 / sx) @ B * sv
+        # condensing: x~_k = x~guess_k + G_k dv~, G_0 = 0, G_(k+1) = A~ G_k + B~ at block k
+        G = [np.zeros((4 * n, nv))]
+        for k in range(N):
+            Gk = As @ G[k]
+            Gk[:, k * n:(k + 1) * n] += Bs
+            G.append(Gk)
+        D = np.diag(np.concatenate([wq, wdq, np.zeros(2 * n)]))
+        P_N = self._terminal_weight(A, B, sx, sv, wq, wdq, wv)
+        # Hessian: the exact Hessian of the tracking, snap and slack cost (constant: the chain
+        # is linear); the Gauss-Newton term of the small torque cost is left out so that H and
+        # its inverse factor are computed once here, its gradient is kept (module docstring)
+        Hv = np.diag(np.tile(wv, N)) + G[N].T @ P_N @ G[N]
+        for k in range(1, N + 1):
+            Hv += G[k].T @ D @ G[k]
+        H = np.zeros((nz, nz))
+        H[:nv, :nv] = 0.5 * (Hv + Hv.T)
+        H[nv:, nv:] = opt.slack_weight * np.eye(N)
+        self.hessian = H
+        L = np.linalg.cholesky(H)
+        self.hessian_inverse_factor = np.linalg.solve(L, np.eye(nz)).T  # J0: H^-1 = J0 J0^T
 
         xhat = ca.MX.sym("xhat", 4 * n)
         vbar = ca.MX.sym("vbar", n, N)
         qref = ca.MX.sym("qref", n, N + 1)
         dist = ca.MX.sym("d", n)
         # guess: roll the shifted inputs out from the measured flat state (dx_0 = 0 then)
+        A_dm, B_dm = ca.DM(A), ca.DM(B)
         X = [xhat]
         for k in range(N):
             X.append(ca.mtimes(A_dm, X[k]) + ca.mtimes(B_dm, vbar[:, k]))
-        Xm = ca.horzcat(*X[:N])
-        stage = self.stage.map(N)
-        U, JU, S, JS = stage(Xm, vbar, ca.repmat(dist, 1, N))
+        U, JU, S, JS = self.stage.map(N)(ca.horzcat(*X[:N]), vbar, ca.repmat(dist, 1, N))
         S_N, JS_N = self.terminal(X[N], dist)
         iu = ca.DM(1 / self.u_max)
         U = iu * U  # broadcasts over the columns (stages)
-        scale_xv = ca.DM(np.kron(np.eye(N), np.diag(np.append(sx, np.full(n, sv)))))
-        JU = ca.mtimes(ca.diag(iu), ca.mtimes(JU, scale_xv))
-        JS = ca.mtimes(JS, ca.DM(np.kron(np.eye(N), np.diag(sx))))
-        JS_N = ca.mtimes(JS_N, ca.DM(np.diag(sx)))
+        Sx, Sv = ca.DM(np.diag(sx)), ca.DM(np.diag(np.full(n, sv)))
         # reference velocity by differences of the window (central inside, one-sided at ends)
         dqref = [None] * (N + 1)
         for k in range(N + 1):
             lo, hi = max(k - 1, 0), min(k + 1, N)
             dqref[k] = (qref[:, hi] - qref[:, lo]) / ((hi - lo) * dt)
-
         # the reference's acceleration and jerk at the end of the window (backward differences)
         ddq_end = (qref[:, N] - 2 * qref[:, N - 1] + qref[:, N - 2]) / dt**2
         d3q_end = (qref[:, N] - 3 * qref[:, N - 1] + 3 * qref[:, N - 2] - qref[:, N - 3]) / dt**3 \
             if N >= 3 else ca.DM.zeros(n)
-        P_N = ca.DM(self._terminal_weight(A, B, sx, sv, wq, wdq, wv))
-        Dq = ca.DM(np.diag(np.concatenate([wq, wdq, np.zeros(2 * n)])))
-        hblocks, gblocks, lbx, ubx = [], [], [], []
-        # variables: [dv_0 | dx_1 s_1 dv_1 | ... | dx_N s_N]
-        for k in range(N + 1):
-            if k > 0:  # dx_k, s_k
-                xk = X[k]
-                err = ca.vertcat(wq * (xk[:n] - qref[:, k]), wdq * T * (xk[n:2 * n] - dqref[k]),
-                                 ca.DM.zeros(2 * n))
-                Hx, gx = Dq, err
-                if k == N:  # LQR cost-to-go of the scaled chain about the reference's end
-                    xr = ca.vertcat(qref[:, N], T * dqref[N], T**2 * ddq_end, T**3 * d3q_end)
-                    Hx = Hx + P_N
-                    gx = gx + ca.mtimes(P_N, X[N] / ca.DM(sx) - xr)
-                if k < N:
-                    Ju = JU[:, (5 * n) * k:(5 * n) * (k + 1)]
-                    Jux, Juv = Ju[:, :4 * n], Ju[:, 4 * n:]
-                    WJx, WJv = ca.DM(wu) * Jux, ca.DM(wu) * Juv
-                    Hx = Hx + ca.mtimes(Jux.T, WJx)
-                    Hxv = ca.mtimes(Jux.T, WJv)
-                    gx = gx + ca.mtimes(WJx.T, U[:, k])
-                hblocks.append(("x", Hx))
-                gblocks += [gx, ca.DM.zeros(ns)]
-                lbx += [-np.inf] * (4 * n + ns)
-                ubx += [np.inf] * (4 * n + ns)
-            if k < N:  # dv_k
-                Ju = JU[:, (5 * n) * k:(5 * n) * (k + 1)]
-                Juv = Ju[:, 4 * n:]
-                Hv = ca.DM(np.diag(wv)) + ca.mtimes(Juv.T, ca.DM(wu) * Juv)
-                gv = wv * T**4 * vbar[:, k] + ca.mtimes((ca.DM(wu) * Juv).T, U[:, k])
-                hblocks.append(("v", Hv, Hxv if k > 0 else None))
-                gblocks.append(gv)
-                lbx += [-np.inf] * n
-                ubx += [np.inf] * n
 
-        H = self._assemble_hessian(hblocks)
-        g = ca.vertcat(*gblocks)
-        Amat, lba, uba = self._assemble_constraints(A_s, B_dm_s, U, JU, S, JS, S_N, JS_N)
-        self.n_var = H.shape[0]
-        self.n_con = Amat.shape[0]
+        zeros = lambda r, c: ca.MX(r, c)  # noqa: E731  (structural zeros)
+        torque_rows, soft_rows, lo, hi = [], [], [], []
+        grad = ca.DM(np.tile(wv, N)) * (ca.vec(vbar) / sv)  # snap cost at the guess
+        for k in range(N):  # torque of stage k: u_k(x_k, v_k), x_k moved by dv_0..dv_(k-1)
+            Ju = iu * JU[:, 5 * n * k:5 * n * (k + 1)]
+            Jux, Juv = ca.mtimes(Ju[:, :4 * n], Sx), ca.mtimes(Ju[:, 4 * n:], Sv)
+            blocks = [ca.mtimes(Jux, ca.DM(G[k][:, :k * n]))] if k else []
+            blocks += [Juv, zeros(n, nv - (k + 1) * n)]
+            torque_rows.append(ca.horzcat(*blocks))
+            lo.append(-1 - U[:, k])
+            hi.append(1 - U[:, k])
+        Cu = ca.vertcat(*torque_rows)
+        grad = grad + ca.mtimes(Cu.T, ca.vec(ca.DM(wu) * U))  # torque cost at the guess
+        for k in range(1, N + 1):  # tracking, soft state limits of stage k
+            xk = X[k]
+            err = ca.vertcat(wq * (xk[:n] - qref[:, k]), wdq * T * (xk[n:2 * n] - dqref[k]),
+                             ca.DM.zeros(2 * n))
+            if k == N:  # LQR cost-to-go of the scaled chain about the reference's end
+                xr = ca.vertcat(qref[:, N], T * dqref[N], T**2 * ddq_end, T**3 * d3q_end)
+                err = err + ca.mtimes(ca.DM(P_N), xk / ca.DM(sx) - xr)
+            grad = grad + ca.mtimes(ca.DM(G[k].T), err)
+            if ns:
+                Js, s = (JS[:, 4 * n * k:4 * n * (k + 1)], S[:, k]) if k < N else (JS_N, S_N)
+                rows = ca.mtimes(ca.mtimes(Js, Sx), ca.DM(G[k][:, :k * n]))
+                soft_rows.append(ca.horzcat(rows, zeros(ns, nv - k * n)))
+                lo.append(-1 - s)
+                hi.append(1 - s)
+        Av = ca.vertcat(Cu, *soft_rows)
+        m_hard, m_soft = nv, ns * N
+        Amat = ca.blockcat([[Av, zeros(m_hard + m_soft, N)],
+                            [zeros(N, nv), ca.MX(ca.DM.eye(N))]])
+        lo.append(ca.DM.zeros(N))
+        hi.append(ca.DM.inf(N))
+        g = ca.vertcat(grad, ca.DM.ones(N) * opt.slack_linear_weight)
+        self.n_var, self.n_con = nz, m_hard + m_soft + N
+        # the slack of each row (-1: a hard row): soft rows of stage k use s_k = z[nv + k - 1]
+        self.row_slack = np.concatenate([np.full(m_hard, -1),
+                                         np.repeat(nv + np.arange(N), ns), np.full(N, -1)])
+        self.n_torque_rows, self.n_soft_rows = m_hard, m_soft
         self.qp_data = ca.Function(
             "mpc_qp_data", [xhat, vbar, qref, dist],
-            [H, ca.densify(g), Amat, ca.densify(lba), ca.densify(uba)],  # C reads vectors dense
-            ["xhat", "vbar", "qref", "d"], ["h", "g", "a", "lba", "uba"])
-        self.lbx = np.array(lbx)
-        self.ubx = np.array(ubx)
-        self.qp = ca.conic("mpc_qp", "qrqp", {"h": H.sparsity(), "a": Amat.sparsity()}, {
-            "max_iter": int(opt.qp_max_iter), "constr_viol_tol": opt.qp_tol,
-            "dual_inf_tol": opt.qp_tol, "print_iter": False, "print_header": False,
-            "print_info": False, "error_on_fail": False})
+            [ca.densify(g), Amat.T, ca.densify(ca.vertcat(*lo)), ca.densify(ca.vertcat(*hi))],
+            ["xhat", "vbar", "qref", "d"], ["g", "at", "lo", "hi"])
+        self._build_reference_qp()
         self._build_update()
-        for f in (self.qp_data, self.update):  # the C driver reads every vector output dense
-            for i in range(f.n_out()):
-                if f.name_out(i) not in ("h", "a") and not f.sparsity_out(i).is_dense():
-                    raise AssertionError(f"{f.name()} output {f.name_out(i)} is not dense")
+
+    def _build_reference_qp(self):
+        """The same QP for a general QP solver (the Python controller's): each soft row
+        as two one-sided rows with its slack, ``a'z + s_k >= lo`` and ``a'z - s_k <= hi``,
+        and the slacks' ``s >= 0`` as variable bounds."""
+        nz, N, nv = self.n_var, self.horizon, self.n * self.horizon
+        at = ca.MX.sym("at", self.qp_data.sparsity_out("at"))
+        lo, hi = ca.MX.sym("lo", self.n_con), ca.MX.sym("hi", self.n_con)
+        A = at.T
+        m_hard, m_soft = self.n_torque_rows, self.n_soft_rows
+        soft = slice(m_hard, m_hard + m_soft)
+        E = np.zeros((m_soft, nz))
+        E[np.arange(m_soft), self.row_slack[soft]] = 1.0
+        E = ca.DM(ca.sparsify(ca.DM(E)))
+        Aq = ca.vertcat(A[:m_hard, :], A[soft, :] + E, A[soft, :] - E)
+        inf = ca.DM.inf(m_soft)
+        lba = ca.vertcat(lo[:m_hard], lo[soft], -inf)
+        uba = ca.vertcat(hi[:m_hard], inf, hi[soft])
+        self.reference_qp_data = ca.Function("mpc_qrqp_data", [at, lo, hi], [Aq, lba, uba],
+                                             ["at", "lo", "hi"], ["a", "lba", "uba"])
+        self.lbx = np.concatenate([np.full(nv, -np.inf), np.zeros(N)])
+        self.ubx = np.full(nz, np.inf)
+        # DAQP (Arnstrom et al. 2022), a dual active-set method like the C solver but written
+        # independently: the Python controller is a check of the exported one
+        self.qp = ca.conic("mpc_qp", "daqp", {"h": ca.DM(self.hessian).sparsity(),
+                                              "a": Aq.sparsity()},
+                           {"error_on_fail": False,
+                            "daqp": {"primal_tol": 1e-10, "dual_tol": 1e-12,
+                                     "iter_limit": int(self.options.qp_max_iter)}})
 
     def _terminal_weight(self, A, B, sx, sv, wq, wdq, wv) -> np.ndarray:
         """Terminal weight P (4n x 4n, on the scaled x~): per joint the solution of the discrete
@@ -542,104 +606,20 @@ class TrackingMPC:
             P[np.ix_(i, i)] = 0.5 * (Pj + Pj.T)
         return P
 
-    def _assemble_hessian(self, blocks) -> ca.MX:
-        """Block-diagonal GN Hessian: per stage [dx_k s_k dv_k], with the u-cost coupling
-        ``Hxv`` between dx_k and dv_k."""
-        n, ns = self.n, self.n_soft
-        Hs = ca.MX(ca.DM(self.options.slack_weight * np.eye(ns)))
-        parts = []
-        i = 0
-        while i < len(blocks):
-            b = blocks[i]
-            if b[0] == "v" and b[2] is None:  # stage 0: dv_0 alone
-                parts.append(b[1])
-                i += 1
-                continue
-            Hx = b[1]
-            if i + 1 < len(blocks) and blocks[i + 1][0] == "v":
-                Hv, Hxv = blocks[i + 1][1], blocks[i + 1][2]
-                Z1 = ca.MX(4 * n, ns)
-                parts.append(ca.blockcat([[Hx, Z1, Hxv], [Z1.T, Hs, ca.MX(ns, n)],
-                                          [Hxv.T, ca.MX(n, ns), Hv]]))
-                i += 2
-            else:  # terminal stage: dx_N s_N
-                parts.append(ca.diagcat(Hx, Hs))
-                i += 1
-        return ca.diagcat(*parts)
-
-    def _assemble_constraints(self, A_dm, B_dm, U, JU, S, JS, S_N, JS_N):
-        """Rows per k = 0..N-1: [torque u_k (n) | dynamics k -> k+1 (4n) | soft upper, soft
-        lower at k+1 (2 n_soft)]; columns as the variables ``[dv_0 | dx_1 s_1 dv_1 | ...]``."""
-        n, N, ns = self.n, self.horizon, self.n_soft
-        nx = 4 * n
-        # column offsets of the variable blocks
-        col_v = [0] + [n + (k - 1) * (nx + ns + n) + nx + ns for k in range(1, N)]
-        col_x = [None] + [n + (k - 1) * (nx + ns + n) for k in range(1, N + 1)]
-        n_var = n + (N - 1) * (nx + ns + n) + nx + ns
-        rows, lba, uba = [], [], []
-        for k in range(N):
-            Ju = JU[:, (5 * n) * k:(5 * n) * (k + 1)]
-            r_u = ca.MX(n, n_var)
-            if k > 0:
-                r_u[:, col_x[k]:col_x[k] + nx] = Ju[:, :nx]
-            r_u[:, col_v[k]:col_v[k] + n] = Ju[:, nx:]
-            rows.append(r_u)
-            lba.append(-1 - U[:, k])
-            uba.append(1 - U[:, k])
-            r_d = ca.MX(nx, n_var)
-            r_d[:, col_x[k + 1]:col_x[k + 1] + nx] = ca.MX(ca.DM.eye(nx))
-            if k > 0:
-                r_d[:, col_x[k]:col_x[k] + nx] = ca.MX(-A_dm)
-            r_d[:, col_v[k]:col_v[k] + n] = ca.MX(-B_dm)
-            rows.append(r_d)
-            lba.append(ca.MX(nx, 1))
-            uba.append(ca.MX(nx, 1))
-            if ns:
-                if k + 1 < N:
-                    Js, s = JS[:, nx * (k + 1):nx * (k + 2)], S[:, k + 1]
-                else:
-                    Js, s = JS_N, S_N
-                sc = col_x[k + 1] + nx  # slack columns: one slack per soft row
-                r_s = ca.MX(ns, n_var)
-                r_s[:, col_x[k + 1]:col_x[k + 1] + nx] = Js
-                r_s[:, sc:sc + ns] = ca.MX(ca.DM(-np.eye(ns)))
-                rows.append(r_s)
-                lba.append(-1 - s)
-                uba.append(1 - s)
-        self._col_v, self._col_x = col_v, col_x
-        return ca.vertcat(*rows), ca.vertcat(*lba), ca.vertcat(*uba)
-
     def _build_update(self):
-        """``(xhat, vbar, dz, lam_x, lam_a) -> (u, vbar_next, lam_x_next, lam_a_next)``: the
-        torque of the new plan at the measured state, and the plan and multipliers shifted by
-        one sample as the next warm start (the last stage repeated)."""
+        """``(xhat, vbar, dz, d) -> (u, vbar_next, v0)``: the torque of the new plan at the
+        measured state, the plan shifted by one sample as the next guess (the last stage
+        repeated), and the plan's first snap."""
         n, N = self.n, self.horizon
-        nx, ns = 4 * n, self.n_soft
         dz = ca.MX.sym("dz", self.n_var)
-        lam_x = ca.MX.sym("lam_x", self.n_var)
-        lam_a = ca.MX.sym("lam_a", self.n_con)
-        xhat = ca.MX.sym("xhat", nx)
+        xhat = ca.MX.sym("xhat", 4 * n)
         vb = ca.MX.sym("vbar", n, N)
         dist = ca.MX.sym("d", n)
-        V = ca.horzcat(*[vb[:, k] + self._scale_v * dz[self._col_v[k]:self._col_v[k] + n]
-                         for k in range(N)])
-        u = self.torque(xhat, V[:, 0], dist)
+        V = vb + self._scale_v * ca.reshape(dz[:n * N], n, N)
+        u = self.torque(xhat, xhat, V[:, 0], 0.0, dist)
         v_next = ca.horzcat(V[:, 1:], V[:, N - 1])
-        # index maps for the shift of the multipliers: variable/row of stage k+1 -> stage k
-        perm_x = np.arange(self.n_var)
-        cv, cx = self._col_v, self._col_x
-        for k in range(N - 1):
-            perm_x[cv[k]:cv[k] + n] = np.arange(cv[k + 1], cv[k + 1] + n)
-        for k in range(1, N):
-            perm_x[cx[k]:cx[k] + nx + ns] = np.arange(cx[k + 1], cx[k + 1] + nx + ns)
-        rows_per = self.n_con // N
-        perm_a = np.concatenate([np.arange(rows_per, self.n_con),
-                                 np.arange(self.n_con - rows_per, self.n_con)])
-        self.update = ca.Function(
-            "mpc_update", [xhat, vb, dz, lam_x, lam_a, dist],
-            [u, v_next, lam_x[perm_x.tolist()], lam_a[perm_a.tolist()], V[:, 0]],
-            ["xhat", "vbar", "dz", "lam_x", "lam_a", "d"],
-            ["u", "vbar_next", "lam_x_next", "lam_a_next", "v0"])
+        self.update = ca.Function("mpc_update", [xhat, vb, dz, dist], [u, v_next, V[:, 0]],
+                                  ["xhat", "vbar", "dz", "d"], ["u", "vbar_next", "v0"])
 
     # -- helpers --------------------------------------------------------------------------
     def clip_reference(self, q_ref: np.ndarray):
@@ -693,11 +673,12 @@ class MPCController:
         m = self.mpc
         self.vbar = np.zeros((m.n, m.horizon))
         self.lam_x = np.zeros(m.n_var)
-        self.lam_a = np.zeros(m.n_con)
+        self.lam_a = np.zeros(m.qp.size1_in("lam_a0"))
         self.q_last = None
         self.dq_prev = None
-        self.d = np.zeros(m.n)
         self.v0 = None  # d4q of the current plan's first sample (None: no valid plan)
+        self.x0 = None  # the flat state the plan starts from
+        self.d = np.zeros(m.n)
         self.status = MPCStatus.OK
         self.qp_iterations = 0
 
@@ -742,40 +723,47 @@ class MPCController:
         if not np.all(np.isfinite(q_ref)):
             return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.BAD_REFERENCE)
         q_ref, clipped = m.clip_reference(q_ref)
-        H, g, A, lba, uba = m.qp_data(xhat, self.vbar, q_ref.T, self.d)
-        sol = m.qp(h=H, g=g, a=A, lba=lba, uba=uba, lbx=m.lbx, ubx=m.ubx,
+        g, at, lo, hi = m.qp_data(xhat, self.vbar, q_ref.T, self.d)
+        a, lba, uba = m.reference_qp_data(at, lo, hi)
+        sol = m.qp(h=m.hessian, g=g, a=a, lba=lba, uba=uba, lbx=m.lbx, ubx=m.ubx,
                    lam_x0=self.lam_x, lam_a0=self.lam_a)
         stats = m.qp.stats()
-        self.qp_iterations = int(stats.get("iter_count", 0))
+        self.qp_iterations = int(stats.get("iter_count", -1))  # DAQP does not report it: -1
         dz = np.array(sol["x"]).reshape(-1)
         if not stats["success"] or not np.all(np.isfinite(dz)):
             self._reset_warm_start()
             return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.QP_FAILED)
-        u, vnext, lx, la, v0 = m.update(xhat, self.vbar, dz, sol["lam_x"], sol["lam_a"], self.d)
+        # the QP's active set as the next warm start (the QP is re-solved to optimality, the
+        # warm start only saves qrqp iterations)
+        self.lam_x = np.array(sol["lam_x"]).reshape(-1)
+        self.lam_a = np.array(sol["lam_a"]).reshape(-1)
+        u, vnext, v0 = m.update(xhat, self.vbar, dz, self.d)
         self.vbar = np.array(vnext)
-        self.lam_x = np.array(lx).reshape(-1)
-        self.lam_a = np.array(la).reshape(-1)
         self.v0 = np.array(v0).reshape(-1)
+        self.x0 = xhat
         u = np.array(u).reshape(-1)
         if not np.all(np.isfinite(u)):
             self._reset_warm_start()
             return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.QP_FAILED)
         return self._done(u, MPCStatus.REFERENCE_CLIPPED if clipped else MPCStatus.OK)
 
-    def torque(self, measurement) -> np.ndarray:
-        """Inner-loop torque between MPC samples: ``u = u(x(y), v_0, d)``, the flat map at the
-        current measurement with the plan's first snap held (the model's exact feedback
-        linearisation, so that the MPC's prediction holds within the sample, as an embedded
-        1 kHz torque loop would run it). Falls back as :meth:`step` does when there is no valid
-        plan or the measurement is not finite; changes neither status nor estimates."""
+    def torque(self, measurement, t: float) -> np.ndarray:
+        """Inner-loop torque ``t`` seconds after the last :meth:`step` (``0 <= t < dt``, e.g.
+        every ms): the flat map at the measured flat state with the plan's first snap plus the
+        flat-error feedback to the plan (module docstring, "Inner loop"), the model's feedback
+        linearisation as an embedded 1 kHz torque loop would run it. Falls back as :meth:`step`
+        does when there is no valid plan or the measurement is not finite; changes neither
+        status nor estimates."""
         m, n = self.mpc, self.mpc.n
         y = m.check_measurement(measurement)
+        if not np.isfinite(t):
+            raise ValueError(f"t must be the finite time since the last step, got {t!r}")
         if not np.all(np.isfinite(y)):
             u = self._fallback(self.q_last, np.zeros(n))
         elif self.v0 is None:
             u = self._fallback(y[:n], y[3 * n:])
         else:
-            u = np.array(m.torque(self._flat(y), self.v0, self.d)).reshape(-1)
+            u = np.array(m.torque(self._flat(y), self.x0, self.v0, t, self.d)).reshape(-1)
             if not np.all(np.isfinite(u)):
                 u = self._fallback(y[:n], y[3 * n:])
         return np.clip(u, -m.u_max, m.u_max)
@@ -791,7 +779,6 @@ class MPCController:
 # C export
 # --------------------------------------------------------------------------------------------
 
-_QP_ITER_PATTERN = "d_qp.iter_count = d.iter;"
 
 
 def _c_array(values) -> str:
@@ -815,9 +802,11 @@ def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc"
     linked only with libm (see the header for the API: ``<name>_init``, ``<name>_step``,
     ``<name>_status``, ``<name>_qp_iterations``). Returns ``{"c": path, "h": path}``.
 
-    The C file holds the generated CasADi Functions (state conversion, QP data, the ``qrqp``
-    QP solver, update, fallback; the inverse dynamics they need is inlined in them) and the
-    driver ``ocp/mpc_c/driver.c``. All work memory is in the fixed-size ``<name>_memory``.
+    The C file holds the generated CasADi Functions (state conversion, condensed QP data,
+    update, torque, fallback, residual; the inverse dynamics they need is inlined in them), the
+    dual active-set QP solver ``ocp/mpc_c/dualqp.c`` with the constant inverse Hessian factor,
+    and the driver ``ocp/mpc_c/driver.c``. All work memory is in the fixed-size
+    ``<name>_memory``.
     """
     if not isinstance(mpc, TrackingMPC):
         raise TypeError(f"mpc must be an ocp.mpc.TrackingMPC, got {type(mpc).__name__}")
@@ -826,29 +815,30 @@ def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc"
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     functions = [_renamed(f, f"{name}_{f.name()}") for f in
-                 (mpc.flat_state, mpc.qp_data, mpc.qp, mpc.update, mpc.fallback, mpc.torque,
+                 (mpc.flat_state, mpc.qp_data, mpc.update, mpc.fallback, mpc.torque,
                   mpc.residual)]
-    # the QP function keeps its original name "mpc_qp" inside the conic; export it as name_mpc_qp
-    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "prefix": f"{name}_"}) \
-        if False else ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     for f in functions:
         cg.add(f)
     code = cg.dump()
-    if code.count(_QP_ITER_PATTERN) != 1:
-        raise RuntimeError("the generated qrqp code changed: cannot find where it stores its "
-                           f"iteration count ({_QP_ITER_PATTERN!r}); update ocp.mpc.export_mpc")
-    code = code.replace(_QP_ITER_PATTERN, f"{_QP_ITER_PATTERN} {name}_qp_iter = d.iter;")
     sizes = {k: max(getattr(f, k)() for f in functions)
              for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
-    H_sp, A_sp = mpc.qp.sparsity_in("h"), mpc.qp.sparsity_in("a")
+    at = mpc.qp_data.sparsity_out("at")
+    qp_w, qp_iw = dualqp_work_sizes(mpc.n_var, mpc.n_con)
     subs = {
         "@NAME@": name, "@UNAME@": name.upper(), "@GUARD@": f"{name.upper()}_H",
         "@ROBOT@": mpc.robot.name, "@NJ@": str(mpc.n), "@NH@": str(mpc.horizon),
         "@DT@": repr(float(mpc.dt)), "@NVAR@": str(mpc.n_var), "@NCON@": str(mpc.n_con),
-        "@NNZH@": str(H_sp.nnz()), "@NNZA@": str(A_sp.nnz()),
+        "@NNZA@": str(at.nnz()),
         "@SZARG@": str(sizes["sz_arg"]), "@SZRES@": str(sizes["sz_res"]),
         "@SZIW@": str(max(sizes["sz_iw"], 1)), "@SZW@": str(max(sizes["sz_w"], 1)),
-        "@LBX@": _c_array(mpc.lbx), "@UBX@": _c_array(mpc.ubx),
+        "@QPSZW@": str(qp_w), "@QPSZIW@": str(qp_iw),
+        "@QPMAXITER@": str(int(mpc.options.qp_max_iter)),
+        "@QPTOL@": repr(float(mpc.options.qp_tol)),
+        "@J0@": _c_array(mpc.hessian_inverse_factor.T),  # column-major
+        "@ATCOLIND@": ", ".join(map(str, at.colind())),
+        "@ATROW@": ", ".join(map(str, at.row())),
+        "@ROWSLACK@": ", ".join(map(str, mpc.row_slack.tolist())),
         "@QLO@": _c_array(mpc.q_lower), "@QHI@": _c_array(mpc.q_upper),
         "@UMAX@": _c_array(mpc.u_max), "@GAIN@": repr(float(mpc.disturbance_gain)),
     }
@@ -868,8 +858,10 @@ def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc"
         "#pragma GCC diagnostic push\n"
         '#pragma GCC diagnostic ignored "-Wunused-parameter"\n'
         f"#define CODEGEN_PREFIX {name}_\n"
-        f"static long long int {name}_qp_iter = 0;\n"
-        f"{code}\n{driver}"
+        f"{code}\n"
+        "#pragma GCC diagnostic pop\n"
+        "#define DUALQP_API static\n"
+        f"{(_C_DIR / 'dualqp.c').read_text()}\n{driver}"
     )
     c_path, h_path = directory / f"{name}.c", directory / f"{name}.h"
     c_path.write_text(source)
@@ -907,7 +899,7 @@ class CompiledMPC:
         self._step.argtypes = [ctypes.c_void_p, dbl, dbl, dbl]
         self._step.restype = ctypes.c_int
         self._torque = getattr(self.lib, f"{name}_torque")
-        self._torque.argtypes = [ctypes.c_void_p, dbl, dbl]
+        self._torque.argtypes = [ctypes.c_void_p, dbl, ctypes.c_double, dbl]
         self._torque.restype = None
         self._iters = getattr(self.lib, f"{name}_qp_iterations")
         self._iters.argtypes = [ctypes.c_void_p]
@@ -934,12 +926,12 @@ class CompiledMPC:
         self._init(self._mem)
         self.qp_iterations = 0
 
-    def torque(self, measurement) -> np.ndarray:
+    def torque(self, measurement, t: float) -> np.ndarray:
         """The C inner-loop torque (see :meth:`MPCController.torque`)."""
         y = np.ascontiguousarray(measurement, dtype=float).reshape(-1)
         u = np.zeros(self.n)
         dbl = ctypes.POINTER(ctypes.c_double)
-        self._torque(self._mem, y.ctypes.data_as(dbl), u.ctypes.data_as(dbl))
+        self._torque(self._mem, y.ctypes.data_as(dbl), float(t), u.ctypes.data_as(dbl))
         return u
 
     def step(self, measurement, q_ref):
@@ -1015,9 +1007,10 @@ def closed_loop(controller, plant, reference: Reference, t_final: float, dt: flo
         u_applied = u
         for j in range(substeps):
             if inner_loop and j > 0:
-                u_applied = controller.torque(x)
+                u_applied = controller.torque(x, j * dt / substeps)
                 if shadow is not None:
-                    max_du = max(max_du, float(np.max(np.abs(u_applied - shadow.torque(x)))))
+                    u_shadow = shadow.torque(x, j * dt / substeps)
+                    max_du = max(max_du, float(np.max(np.abs(u_applied - u_shadow))))
                 rec_u_inner.append(u_applied.copy())
             ta, tb = t + j * dt / substeps, t + (j + 1) * dt / substeps
             sol = solve_ivp(lambda _t, s, ua=u_applied: plant.rhs(s, ua), (ta, tb), x,

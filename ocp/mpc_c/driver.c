@@ -1,10 +1,13 @@
 /* ---- driver: input checks, the sequence of generated functions, fallback (ocp/mpc_c/driver.c).
  * The Python controller ocp.mpc.MPCController.step is the same sequence, statement by statement.
  */
-#pragma GCC diagnostic pop
 
-static const double @NAME@_lbx[@NVAR@] = {@LBX@};
-static const double @NAME@_ubx[@NVAR@] = {@UBX@};
+/* the QP's constants: H^-1 = J0 J0^T (column-major), the sparsity of the rows (the columns of
+ * A^T in compressed-column form) and the slack variable of each row (-1: a hard row) */
+static const double @NAME@_hessian_inverse_factor[@NVAR@ * @NVAR@] = {@J0@};
+static const int @NAME@_at_colind[@NCON@ + 1] = {@ATCOLIND@};
+static const int @NAME@_at_row[@NNZA@] = {@ATROW@};
+static const int @NAME@_row_slack[@NCON@] = {@ROWSLACK@};
 static const double @NAME@_q_lower[@NJ@] = {@QLO@};
 static const double @NAME@_q_upper[@NJ@] = {@QHI@};
 static const double @NAME@_u_max[@NJ@] = {@UMAX@};
@@ -21,8 +24,6 @@ static int @NAME@_finite(const double* x, int n) {
 static void @NAME@_reset_warm_start(@NAME@_memory* m) {
   int i;
   for (i = 0; i < @NH@ * @NJ@; ++i) m->vbar[i] = 0.0;
-  for (i = 0; i < @NVAR@; ++i) m->lam_x[i] = 0.0;
-  for (i = 0; i < @NCON@; ++i) m->lam_a[i] = 0.0;
 }
 
 /* Flat state (q, dq, ddq, d3q) of the measurement y = [q, dq, theta, dtheta] into m->xhat,
@@ -133,38 +134,21 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
     if (v > @NAME@_q_upper[j]) { v = @NAME@_q_upper[j]; clipped = 1; }
     m->qref[i] = v;
   }
-  /* 3. QP data at the shifted guess, rolled out from the measured flat state */
+  /* 3. condensed QP data at the shifted guess, rolled out from the measured flat state */
   m->arg[0] = m->xhat;
   m->arg[1] = m->vbar;
   m->arg[2] = m->qref;
   m->arg[3] = m->d;
-  m->res[0] = m->h;
-  m->res[1] = m->g;
-  m->res[2] = m->a;
-  m->res[3] = m->lba;
-  m->res[4] = m->uba;
+  m->res[0] = m->g;
+  m->res[1] = m->at;
+  m->res[2] = m->lo;
+  m->res[3] = m->hi;
   flag = @NAME@_mpc_qp_data(m->arg, m->res, m->iw, m->w, 0);
-  /* 4. one QP (qrqp, warm-started with the shifted multipliers) */
+  /* 4. one QP: the dual active-set solver with the constant inverse Hessian factor */
   if (flag == 0) {
-    m->arg[0] = m->h;
-    m->arg[1] = m->g;
-    m->arg[2] = m->a;
-    m->arg[3] = m->lba;
-    m->arg[4] = m->uba;
-    m->arg[5] = @NAME@_lbx;
-    m->arg[6] = @NAME@_ubx;
-    m->arg[7] = 0;
-    m->arg[8] = m->lam_x;
-    m->arg[9] = m->lam_a;
-    m->arg[10] = 0;
-    m->arg[11] = 0;
-    m->res[0] = m->dz;
-    m->res[1] = &m->cost;
-    m->res[2] = m->lam_a_new;
-    m->res[3] = m->lam_x_new;
-    @NAME@_qp_iter = 0;
-    flag = @NAME@_mpc_qp(m->arg, m->res, m->iw, m->w, 0);
-    m->qp_iterations = (int) @NAME@_qp_iter;
+    flag = dualqp_solve(@NVAR@, @NCON@, @NAME@_hessian_inverse_factor, m->g, @NAME@_at_colind,
+                        @NAME@_at_row, m->at, m->lo, m->hi, @NAME@_row_slack, @QPMAXITER@,
+                        @QPTOL@, m->dz, m->lam, &m->qp_iterations, &m->cost, m->qp_w, m->qp_iw);
     m->qp_flag = flag;
   }
   if (flag != 0 || !@NAME@_finite(m->dz, @NVAR@)) {
@@ -172,18 +156,14 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
     @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
     return @NAME@_finish(m, @UNAME@_QP_FAILED, u);
   }
-  /* 5. torque of the new plan at the measured state; shift plan and multipliers */
+  /* 5. torque of the new plan at the measured state; shift the plan */
   m->arg[0] = m->xhat;
   m->arg[1] = m->vbar;
   m->arg[2] = m->dz;
-  m->arg[3] = m->lam_x_new;
-  m->arg[4] = m->lam_a_new;
-  m->arg[5] = m->d;
+  m->arg[3] = m->d;
   m->res[0] = m->u;
   m->res[1] = m->vbar_new;
-  m->res[2] = m->lam_x;
-  m->res[3] = m->lam_a;
-  m->res[4] = m->v0;
+  m->res[2] = m->v0;
   m->have_plan = 1;
   flag = @NAME@_mpc_update(m->arg, m->res, m->iw, m->w, 0);
   for (i = 0; i < @NH@ * n; ++i) m->vbar[i] = m->vbar_new[i];
@@ -234,7 +214,8 @@ const char* @NAME@_status_string(int status) {
     case @UNAME@_REFERENCE_CLIPPED: return "reference clipped into the joint limits";
     case @UNAME@_BAD_MEASUREMENT: return "bad measurement (NaN/Inf): gravity torque at last valid q";
     case @UNAME@_BAD_REFERENCE: return "bad reference (NaN/Inf): gravity compensation with damping";
-    case @UNAME@_QP_FAILED: return "QP failed: gravity compensation with damping";
+    case @UNAME@_QP_FAILED: return "QP failed (iteration limit or non-finite data): gravity "
+                                   "compensation with damping";
     default: return "unknown status";
   }
 }
