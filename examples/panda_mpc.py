@@ -6,15 +6,17 @@ on the very same inputs as a shadow and the largest difference of their torques 
 plant is simulated independently (Pinocchio ABA + motor dynamics, ocp.ElasticJointPlant) with
 an unmodelled payload at the flange and a stiffness off by a given fraction.
 
-Reference: a smooth rest-to-rest motion (9th-order polynomial), or the minimum-time OCP solution
-when ``--reference results/panda_min_time/solution.npz`` is given (keys t, q, dq, ddq, d3q).
+Reference: the minimum-time motion of ``examples/panda_min_time.py`` (read from
+``results/panda_min_time/solution.npz``, solved and written there first if it is missing),
+started after 0.1 s of rest and held at its goal; ``--rest-to-rest`` tracks a smooth 9th-order
+polynomial motion instead.
 
     PYTHONPATH=. python examples/panda_mpc.py [--payload 1.0] [--stiffness-error -0.1]
-        [--motion-time 2.0] [--duration 2.3] [--no-shadow] [--out docs/figures] [--reuse-build]
+        [--duration 1.2] [--no-shadow] [--out docs/figures] [--reuse-build]
 
-Stiffness: 3000 Nm/rad on every joint (a soft SEA, see the Panda reference notes); motor
-inertias are the FR3 reflected rotor inertias; limits are the Panda's (torque 87/12 Nm, joint
-velocity 2.175/2.61 rad/s as motor-velocity limit, spring torque = torque limit).
+The elastic Panda of ``ocp.franka`` (the OCP example's): K = 3000/1000 Nm/rad, FR3 reflected
+rotor inertias, |u| <= 87/12 Nm, |theta'| <= the joint velocity limit, |theta - q| <= 0.05 rad,
+the URDF joint range and joint velocity limits.
 """
 
 from __future__ import annotations
@@ -27,11 +29,12 @@ from pathlib import Path
 import numpy as np
 
 import ocp
-import pga_casadi as pc
+from ocp import franka
 from ocp.mpc import (
     CompiledMPC,
     MPCController,
     MPCOptions,
+    Reference,
     TrackingMPC,
     closed_loop,
     limit_report,
@@ -39,19 +42,27 @@ from ocp.mpc import (
     rest_to_rest,
 )
 
-# FR3 reflected rotor inertias as published with Drake's Franka description [kg m^2]
-MOTOR_INERTIA = [0.6057, 0.6057, 0.4625, 0.4625, 0.2055, 0.2055, 0.2055]
-STIFFNESS = 3000.0  # Nm/rad, our choice (no published value for an elastic Panda)
-Q_START = np.array([0.0, -0.6, 0.0, -2.2, 0.0, 1.6, 0.8])
-Q_GOAL = Q_START + np.array([0.6, 0.4, -0.5, 0.5, 0.6, -0.4, 0.8])
+REFERENCE = Path("results/panda_min_time/solution.npz")
+T_REST = 0.1  # s of rest before the motion starts
 
 
 def panda_setup(horizon: int = 20, dt: float = 0.01):
-    robot = pc.RobotModel.from_example_robot_data("panda")
-    sea = ocp.SEAParameters(robot.n, STIFFNESS, MOTOR_INERTIA, torque_limit=robot.effort_limit,
-                            motor_velocity_limit=robot.velocity_limit,
-                            spring_torque_limit=robot.effort_limit)
+    """The elastic Panda of ``ocp.franka`` and its tracking MPC (default options)."""
+    robot = franka.panda_robot()
+    sea = franka.panda_sea()
     return robot, sea, TrackingMPC(robot, sea, MPCOptions(horizon=horizon, dt=dt))
+
+
+def minimum_time_reference(path: Path = REFERENCE) -> Reference:
+    """The minimum-time plan of ``examples/panda_min_time.py`` as an exact reference (solved
+    and saved to ``path`` first when the file is missing)."""
+    if not path.exists():
+        from ocp.solution import write_results
+
+        problem = franka.panda_point_to_point()
+        solution = problem.solve(problem.ruckig_guess())
+        write_results(solution, path.parent, {"T": solution.T})
+    return load_reference(path, t_start=T_REST)
 
 
 def mismatched_plant(robot, sea, payload: float, stiffness_error: float):
@@ -96,9 +107,11 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--payload", type=float, default=1.0, help="unmodelled flange mass [kg]")
     ap.add_argument("--stiffness-error", type=float, default=-0.1, help="relative, plant vs model")
-    ap.add_argument("--motion-time", type=float, default=2.0, help="rest-to-rest time [s]")
-    ap.add_argument("--duration", type=float, default=2.3, help="closed-loop time [s]")
-    ap.add_argument("--reference", type=str, default=None, help=".npz with t, q (dq, ddq, d3q)")
+    ap.add_argument("--duration", type=float, default=1.2, help="closed-loop time [s]")
+    ap.add_argument("--reference", type=str, default=str(REFERENCE),
+                    help=".npz with t, q (dq, ddq, d3q, d4q); default: the minimum-time plan")
+    ap.add_argument("--rest-to-rest", type=float, default=None, metavar="T",
+                    help="track a smooth rest-to-rest motion of T seconds instead")
     ap.add_argument("--no-shadow", action="store_true", help="skip the Python controller")
     ap.add_argument("--build", type=str, default="build/panda_mpc", help="C output directory")
     ap.add_argument("--out", type=str, default="docs/figures", help="figure directory")
@@ -114,10 +127,10 @@ def main():
         ctrl = CompiledMPC.build(mpc, args.build, name="panda_mpc")
         print(f"exported and compiled in {time.perf_counter() - t0:.0f} s")
     print(f"{ctrl.memory_bytes} bytes of controller memory")
-    if args.reference:
-        ref = load_reference(args.reference)
+    if args.rest_to_rest is not None:
+        ref = rest_to_rest(franka.Q_START, franka.Q_GOAL, args.rest_to_rest, t_start=T_REST)
     else:
-        ref = rest_to_rest(Q_START, Q_GOAL, args.motion_time, t_start=0.1)
+        ref = minimum_time_reference(Path(args.reference))
     plant = mismatched_plant(robot, sea, args.payload, args.stiffness_error)
     shadow = None if args.no_shadow else MPCController(mpc)
     result = closed_loop(ctrl, plant, ref, args.duration, mpc.dt, shadow=shadow)

@@ -176,13 +176,17 @@ def _check_sea(robot: pc.RobotModel, sea: SEAParameters) -> None:
 
 @dataclass
 class Reference:
-    """A joint reference ``q(t)`` with derivatives, sampled at times ``t`` (shape (T,), (T, n))."""
+    """A joint reference ``q(t)`` sampled at times ``t`` (shape (T,), (T, n)), optionally with
+    its derivatives at the samples and the snap ``d4q`` on each interval ((T-1, n)): with all
+    of ``dq, ddq, d3q, d4q`` the reference is the exact piecewise-quartic of the flat chain
+    (an OCP solution of :mod:`ocp.problem`), else q is interpolated linearly."""
 
     t: np.ndarray
     q: np.ndarray
     dq: np.ndarray | None = None
     ddq: np.ndarray | None = None
     d3q: np.ndarray | None = None
+    d4q: np.ndarray | None = None
 
     def __post_init__(self):
         self.t = np.asarray(self.t, dtype=float).reshape(-1)
@@ -197,6 +201,8 @@ class Reference:
             if value is not None:
                 value = np.asarray(value, dtype=float).reshape(self.q.shape)
                 setattr(self, name, value)
+        if self.d4q is not None:
+            self.d4q = np.asarray(self.d4q, dtype=float).reshape(self.t.size - 1, self.n)
 
     @property
     def n(self) -> int:
@@ -206,23 +212,39 @@ class Reference:
     def duration(self) -> float:
         return float(self.t[-1] - self.t[0])
 
+    @property
+    def exact(self) -> bool:
+        """True when q(t) is the piecewise quartic of the samples' derivatives and snaps."""
+        return all(getattr(self, k) is not None for k in ("dq", "ddq", "d3q", "d4q"))
+
     def sample(self, times) -> np.ndarray:
-        """q at ``times``, shape (len, n): linear interpolation, held outside ``[t0, t_end]``."""
+        """q at ``times``, shape (len, n), held outside ``[t0, t_end]``: the Taylor polynomial
+        of the sample before each time when :attr:`exact`, linear interpolation otherwise."""
         times = np.asarray(times, dtype=float).reshape(-1)
-        return np.column_stack([np.interp(times, self.t, self.q[:, j]) for j in range(self.n)])
+        if not self.exact:
+            return np.column_stack([np.interp(times, self.t, self.q[:, j])
+                                    for j in range(self.n)])
+        tc = np.clip(times, self.t[0], self.t[-1])
+        k = np.clip(np.searchsorted(self.t, tc, side="right") - 1, 0, self.t.size - 2)
+        s = (tc - self.t[k])[:, None]
+        return (self.q[k] + s * self.dq[k] + s**2 / 2 * self.ddq[k] + s**3 / 6 * self.d3q[k]
+                + s**4 / 24 * self.d4q[k])
 
     def window(self, t: float, horizon: int, dt: float) -> np.ndarray:
         """The MPC reference window: q at ``t, t + dt, ..., t + horizon dt``, (horizon+1, n)."""
         return self.sample(t + dt * np.arange(horizon + 1))
 
 
-def load_reference(path: str | os.PathLike) -> Reference:
+def load_reference(path: str | os.PathLike, t_start: float = 0.0) -> Reference:
     """A :class:`Reference` from an ``.npz`` with keys ``t``, ``q`` and optionally ``dq``,
-    ``ddq``, ``d3q`` (the layout of ``results/panda_min_time/solution.npz``)."""
+    ``ddq``, ``d3q``, ``d4q`` (the layout of ``results/panda_min_time/solution.npz``, which
+    makes it exact), its time shifted to start at ``t_start``."""
     with np.load(path) as data:
         if "t" not in data or "q" not in data:
             raise ValueError(f"{path} must hold arrays 't' and 'q', it has {sorted(data.files)}")
-        return Reference(**{k: data[k] for k in ("t", "q", "dq", "ddq", "d3q") if k in data})
+        values = {k: data[k] for k in ("t", "q", "dq", "ddq", "d3q", "d4q") if k in data}
+    values["t"] = values["t"] - values["t"][0] + t_start
+    return Reference(**values)
 
 
 def rest_to_rest(q_start, q_goal, duration: float, samples: int = 1001,
@@ -264,12 +286,13 @@ class MPCOptions:
     dt: float = 0.01
     weight_q: float | Sequence[float] = 1.0
     weight_dq: float | Sequence[float] = 1e-2
-    weight_d4q: float | Sequence[float] = 1e-8
+    weight_d4q: float | Sequence[float] = 1e-7
     weight_u: float | Sequence[float] = 1e-6
     slack_weight: float = 1e2
     slack_linear_weight: float = 1e2
     joint_margin: float = 0.0
-    qp_max_iter: int = 50
+    limit_margin: float = 0.05
+    qp_max_iter: int = 200
     qp_tol: float = 1e-8
     fallback_damping: float | Sequence[float] | None = None
     disturbance_gain: float = 1.0
@@ -291,6 +314,8 @@ class MPCOptions:
                              f"got {self.inner_bandwidth!r}")
         if not (np.isfinite(self.slack_weight) and self.slack_weight > 0):
             raise ValueError(f"slack_weight must be finite and > 0, got {self.slack_weight!r}")
+        if not (0.0 <= self.limit_margin < 1.0):
+            raise ValueError(f"limit_margin must be in [0, 1), got {self.limit_margin!r}")
         for name in ("slack_linear_weight", "joint_margin"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)!r}")
@@ -370,8 +395,10 @@ class TrackingMPC:
         self.q_lower, self.q_upper = lower, upper
         dq_max = np.asarray(robot.velocity_limit, dtype=float)
         # soft constraint groups on the state: (name, lower, upper) per joint, x -> value
-        groups = [("dtheta", -dtheta, dtheta), ("tau", -spring, spring), ("q", lower, upper),
-                  ("dq", -dq_max, dq_max)]
+        # the rate limits are enforced at the samples: a margin keeps them between samples too
+        c = 1.0 - self.options.limit_margin
+        groups = [("dtheta", -c * dtheta, c * dtheta), ("tau", -c * spring, c * spring),
+                  ("q", lower, upper), ("dq", -c * dq_max, c * dq_max)]
         self.soft_groups = []
         for name, lo, hi in groups:
             keep = np.flatnonzero(np.isfinite(lo) & np.isfinite(hi))
@@ -513,7 +540,18 @@ class TrackingMPC:
 
         zeros = lambda r, c: ca.MX(r, c)  # noqa: E731  (structural zeros)
         torque_rows, soft_rows, lo, hi = [], [], [], []
-        grad = ca.DM(np.tile(wv, N)) * (ca.vec(vbar) / sv)  # snap cost at the guess
+        # snap cost at the guess, about the reference's snap (fourth differences of the window,
+        # the five samples centred on the stage where the window allows)
+        if N >= 4:
+            vref = []
+            for k in range(N):
+                j = min(max(k - 2, 0), N - 4)
+                vref.append((qref[:, j] - 4 * qref[:, j + 1] + 6 * qref[:, j + 2]
+                             - 4 * qref[:, j + 3] + qref[:, j + 4]) / dt**4)
+            vref = ca.horzcat(*vref)
+        else:
+            vref = ca.DM.zeros(n, N)
+        grad = ca.DM(np.tile(wv, N)) * (ca.vec(vbar - vref) / sv)
         for k in range(N):  # torque of stage k: u_k(x_k, v_k), x_k moved by dv_0..dv_(k-1)
             Ju = iu * JU[:, 5 * n * k:5 * n * (k + 1)]
             Jux, Juv = ca.mtimes(Ju[:, :4 * n], Sx), ca.mtimes(Ju[:, 4 * n:], Sv)
