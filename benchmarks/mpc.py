@@ -2,18 +2,20 @@
 
 1. Export the controller as C and compile it (-O2, the flags of the C export).
 2. Closed loop with the compiled controller (ctypes) against the independently simulated plant
-   with model mismatch (examples/panda_mpc.py: unmodelled flange payload, stiffness error); the
-   measurements and reference windows given to the controller are recorded.
+   with model mismatch (examples/panda_mpc.py: unmodelled flange payload, stiffness error),
+   tracking the minimum-time plan of examples/panda_min_time.py; the measurements and reference
+   windows given to the controller are recorded.
 3. Replay of the recorded inputs in a C loop (benchmarks/mpc_replay.c, clock_gettime around
    each step, from a fresh init: the controller sees exactly the closed-loop sequence); several
    runs, per-step minimum over runs; median and worst step over the run.
-4. Side by side: the Python controller (CasADi virtual machine + CasADi's C++ qrqp) on the same
-   inputs, and the QP solvers CasADi can code-generate (qrqp, ipqp) on the recorded QPs.
+4. Side by side on the same inputs: the Python controller (CasADi virtual machine + DAQP), and
+   the QP solvers on the recorded condensed QPs: DAQP (CasADi plugin, a compiled library), and
+   qrqp (CasADi's active-set solver that CasADi code-generates as plain C) on a few of them.
 
 Writes benchmarks/results/mpc.json and prints it.
 
     PYTHONPATH=. python benchmarks/mpc.py [--payload 1.0] [--stiffness-error -0.1]
-        [--motion-time 2.0] [--duration 2.3] [--runs 3] [--no-inner-loop] [--reuse-build]
+        [--duration 1.2] [--runs 3] [--qrqp-qps 2] [--reuse-build]
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "examples"))
 
-from panda_mpc import Q_GOAL, Q_START, mismatched_plant, panda_setup  # noqa: E402
+from panda_mpc import minimum_time_reference, mismatched_plant, panda_setup  # noqa: E402
 
 from ocp.mpc import (  # noqa: E402
     CFLAGS,
@@ -43,7 +45,6 @@ from ocp.mpc import (  # noqa: E402
     compile_mpc,
     export_mpc,
     limit_report,
-    rest_to_rest,
 )
 
 
@@ -70,48 +71,48 @@ def replay_in_c(build: Path, name: str, Y: np.ndarray, W: np.ndarray, runs: int)
     return raw[:, :, 0] * 1e6, raw[0, :, 1], raw[0, :, 2:]
 
 
-def qp_solver_comparison(mpc, Y, W, count: int = 20) -> dict:
-    """qrqp vs ipqp (the QP solvers CasADi code-generates) on the first recorded QPs, each from
-    the warm start of the closed loop (qrqp, as the controller does) and cold."""
+def qp_solver_comparison(mpc, Y, W, qrqp_qps: int) -> dict:
+    """DAQP on every recorded QP and qrqp on the first ``qrqp_qps`` (seconds per iteration on
+    the condensed QP), each QP rebuilt by the Python controller on the recorded inputs."""
     ctrl = MPCController(mpc)
-    out = {"qrqp": {"solved": 0, "time_ms": [], "iterations": []},
-           "ipqp": {"solved": 0, "time_ms": [], "iterations": []}}
-    solvers = {name: ca.conic("cmp_" + name, name, {"h": mpc.qp.sparsity_in("h"),
-                                                    "a": mpc.qp.sparsity_in("a")},
-                              {"print_iter": False, "print_header": False, "print_info": False,
-                               "error_on_fail": False, "max_iter": 200})
-               for name in ("qrqp", "ipqp")}
-    n = mpc.n
-    for k in range(min(count, len(Y))):
-        y = Y[k]
-        xhat = ctrl._flat(y)
-        data = mpc.qp_data(xhat, ctrl.vbar, np.clip(W[k], mpc.q_lower, mpc.q_upper).T, ctrl.d)
-        kw = dict(zip(("h", "g", "a", "lba", "uba"), data, strict=True), lbx=mpc.lbx, ubx=mpc.ubx)
-        for name, s in solvers.items():
+    qrqp = ca.conic("cmp_qrqp", "qrqp", {"h": mpc.qp.sparsity_in("h"),
+                                         "a": mpc.qp.sparsity_in("a")},
+                    {"print_iter": False, "print_header": False, "print_info": False,
+                     "error_on_fail": False, "max_iter": 1000})
+    out = {"daqp": {"time_ms": [], "solved": 0}, "qrqp": {"time_ms": [], "iterations": [],
+                                                         "solved": 0}}
+    for k in range(len(Y)):
+        ctrl.step(Y[k], W[k])  # advances the plan and the estimates as in the closed loop
+        kw = ctrl.last_qp
+        t0 = time.perf_counter()
+        mpc.qp(**kw)
+        out["daqp"]["time_ms"].append(1e3 * (time.perf_counter() - t0))
+        out["daqp"]["solved"] += int(mpc.qp.stats()["success"])
+        if k < qrqp_qps:
             t0 = time.perf_counter()
-            s(**kw)
-            dt = time.perf_counter() - t0
-            st = s.stats()
-            out[name]["solved"] += int(st["success"])
-            out[name]["time_ms"].append(1e3 * dt)
-            out[name]["iterations"].append(int(st.get("iter_count", -1)))
-        ctrl.step(y, W[k])  # advance the warm start and the disturbance estimate
-    for name in out:
-        t = out[name].pop("time_ms")
-        it = out[name].pop("iterations")
-        out[name].update(qps=min(count, len(Y)), median_time_ms=float(np.median(t)),
-                         median_iterations=float(np.median(it)), code_generated=True)
-    del n
-    return out
+            qrqp(**kw)
+            out["qrqp"]["time_ms"].append(1e3 * (time.perf_counter() - t0))
+            st = qrqp.stats()
+            out["qrqp"]["iterations"].append(int(st.get("iter_count", -1)))
+            out["qrqp"]["solved"] += int(st["success"])
+    res = {}
+    for name, v in out.items():
+        res[name] = {"qps": len(v["time_ms"]), "solved": v["solved"],
+                     "median_time_ms": float(np.median(v["time_ms"])) if v["time_ms"] else None,
+                     "code_generated_plain_c": name == "qrqp"}
+        if "iterations" in v:
+            res[name]["median_iterations"] = float(np.median(v["iterations"]))
+    return res
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--payload", type=float, default=1.0)
     ap.add_argument("--stiffness-error", type=float, default=-0.1)
-    ap.add_argument("--motion-time", type=float, default=2.0, help="rest-to-rest time [s]")
-    ap.add_argument("--duration", type=float, default=2.3, help="closed-loop time [s]")
+    ap.add_argument("--duration", type=float, default=1.2, help="closed-loop time [s]")
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--qrqp-qps", type=int, default=2,
+                    help="recorded QPs also solved by qrqp (seconds each)")
     ap.add_argument("--no-inner-loop", action="store_true",
                     help="hold the MPC torque over the sample (no 1 kHz inner torque loop)")
     ap.add_argument("--build", type=str, default=str(ROOT / "build" / "mpc_bench"))
@@ -133,7 +134,7 @@ def main():
     if ctrl.memory_bytes <= 0 or int(ctrl.lib.panda_mpc_memory_size()) != ctrl.memory_bytes:
         raise RuntimeError("unexpected controller library")
     plant = mismatched_plant(robot, sea, args.payload, args.stiffness_error)
-    ref = rest_to_rest(Q_START, Q_GOAL, args.motion_time, t_start=0.1)
+    ref = minimum_time_reference()
     res = closed_loop(ctrl, plant, ref, args.duration, mpc.dt, inner_loop=not args.no_inner_loop)
     report = limit_report(mpc, plant, res)
     Y, W = res["y"], res["windows"]
@@ -151,9 +152,11 @@ def main():
         du = max(du, float(np.max(np.abs(u - res["u"][k]))))
     result = {
         "robot": "panda", "horizon": mpc.horizon, "sample_time_s": mpc.dt,
-        "qp_solver": "qrqp (CasADi, code-generated)",
+        "qp_solver": "dualqp (ocp/mpc_c/dualqp.c: Goldfarb-Idnani dual active set, constant "
+                     "inverse Hessian factor)",
         "n_qp_variables": mpc.n_var, "n_qp_constraints": mpc.n_con,
-        "reference": f"rest_to_rest over {args.motion_time} s (examples/panda_mpc.py)",
+        "reference": f"minimum-time plan of examples/panda_min_time.py, T = {ref.duration:.4f} s, "
+                     "after 0.1 s of rest",
         "mismatch": {"payload_kg": args.payload, "payload_offset_m": [0, 0, 0.107],
                      "stiffness_error": args.stiffness_error},
         "inner_torque_loop": not args.no_inner_loop,
@@ -172,7 +175,7 @@ def main():
         "tracking_max_rad": report["tracking_max_rad"],
         "worst_limit_violation": report["worst_limit_violation"],
         "limit_use": report["limits"],
-        "qp_solver_comparison": qp_solver_comparison(mpc, Y, W),
+        "qp_solver_comparison": qp_solver_comparison(mpc, Y, W, args.qrqp_qps),
         "export_and_compile_s": t_build,
         "machine": platform.processor() or platform.machine(),
         "command": "PYTHONPATH=. python benchmarks/mpc.py " + " ".join(sys.argv[1:]),

@@ -289,7 +289,7 @@ class MPCOptions:
     weight_d4q: float | Sequence[float] = 1e-7
     weight_u: float | Sequence[float] = 1e-6
     slack_weight: float = 1e2
-    slack_linear_weight: float = 1e2
+    slack_linear_weight: float = 0.0
     joint_margin: float = 0.0
     limit_margin: float = 0.05
     qp_max_iter: int = 200
@@ -425,19 +425,21 @@ class TrackingMPC:
         values = {"dtheta": e["dtheta"], "tau": e["tau"] + d, "q": q, "dq": dq}
         soft = self._soft_values(values)
         u = e["u"] + d
-        # stage k: u_k(x_k, v_k) for the torque constraint/cost, soft(x_k) for the state limits
-        Ju = ca.jacobian(u, ca.vertcat(x, d4q))
-        Js = ca.jacobian(soft, x)
-        self.stage = ca.Function("mpc_stage", [x, d4q, d], ca.cse([u, Ju, soft, Js]),
-                                 ["x", "v", "d"], ["u", "Ju", "soft", "Js"])
+        # stage k: u_k(x_k, v_k) / u_max for the torque constraint/cost, soft(x_k) for the state
+        # limits, and their Jacobians transposed (the QP takes its rows as columns of A^T)
+        un = u / ca.DM(self.u_max)
+        JuT = ca.jacobian(un, ca.vertcat(x, d4q)).T
+        JsT = ca.jacobian(soft, x).T
+        self.stage = ca.Function("mpc_stage", [x, d4q, d], ca.cse([un, JuT, soft, JsT]),
+                                 ["x", "v", "d"], ["u", "JuT", "soft", "JsT"])
         xs = ca.SX.sym("x", 4 * n)
         f1 = pc.inverse_dynamics(robot, order=1)
         tau, dtau = f1(xs[:n], xs[n:2 * n], xs[2 * n:3 * n], xs[3 * n:])
         soft_N = self._soft_values({"dtheta": xs[n:2 * n] + ca.DM(1 / sea.stiffness) * dtau,
                                     "tau": tau + d, "q": xs[:n], "dq": xs[n:2 * n]})
         self.terminal = ca.Function("mpc_terminal", [xs, d],
-                                    ca.cse([soft_N, ca.jacobian(soft_N, xs)]), ["x", "d"],
-                                    ["soft", "Js"])
+                                    ca.cse([soft_N, ca.jacobian(soft_N, xs).T]), ["x", "d"],
+                                    ["soft", "JsT"])
         # inner-loop torque: the flat map at the measured flat state x with the snap of the plan
         # plus a linear feedback on the flat error to the plan's state at time t in the sample,
         # x_plan(t) = A(t) x0 + B(t) v0 (the exact chain); the gains place the poles of every
@@ -525,9 +527,10 @@ class TrackingMPC:
             X.append(ca.mtimes(A_dm, X[k]) + ca.mtimes(B_dm, vbar[:, k]))
         U, JU, S, JS = self.stage.map(N)(ca.horzcat(*X[:N]), vbar, ca.repmat(dist, 1, N))
         S_N, JS_N = self.terminal(X[N], dist)
-        iu = ca.DM(1 / self.u_max)
-        U = iu * U  # broadcasts over the columns (stages)
-        Sx, Sv = ca.DM(np.diag(sx)), ca.DM(np.diag(np.full(n, sv)))
+        # the condensing matrices from x~ to physical x, sparse (kron(., I_n) blocks): the
+        # generated code then multiplies only the structural nonzeros
+        GxT = [ca.sparsify(ca.DM((np.diag(sx) @ G[k][:, :k * n]).T)) for k in range(N + 1)]
+        GT = [ca.sparsify(ca.DM(G[k].T)) for k in range(N + 1)]
         # reference velocity by differences of the window (central inside, one-sided at ends)
         dqref = [None] * (N + 1)
         for k in range(N + 1):
@@ -539,7 +542,7 @@ class TrackingMPC:
             if N >= 3 else ca.DM.zeros(n)
 
         zeros = lambda r, c: ca.MX(r, c)  # noqa: E731  (structural zeros)
-        torque_rows, soft_rows, lo, hi = [], [], [], []
+        torque_cols, soft_cols, lo, hi = [], [], [], []
         # snap cost at the guess, about the reference's snap (fourth differences of the window,
         # the five samples centred on the stage where the window allows)
         if N >= 4:
@@ -553,15 +556,14 @@ class TrackingMPC:
             vref = ca.DM.zeros(n, N)
         grad = ca.DM(np.tile(wv, N)) * (ca.vec(vbar - vref) / sv)
         for k in range(N):  # torque of stage k: u_k(x_k, v_k), x_k moved by dv_0..dv_(k-1)
-            Ju = iu * JU[:, 5 * n * k:5 * n * (k + 1)]
-            Jux, Juv = ca.mtimes(Ju[:, :4 * n], Sx), ca.mtimes(Ju[:, 4 * n:], Sv)
-            blocks = [ca.mtimes(Jux, ca.DM(G[k][:, :k * n]))] if k else []
-            blocks += [Juv, zeros(n, nv - (k + 1) * n)]
-            torque_rows.append(ca.horzcat(*blocks))
+            JuT = JU[:, n * k:n * (k + 1)]
+            blocks = [ca.mtimes(GxT[k], JuT[:4 * n, :])] if k else []
+            blocks += [sv * JuT[4 * n:, :], zeros(nz - (k + 1) * n, n)]
+            torque_cols.append(ca.vertcat(*blocks))
             lo.append(-1 - U[:, k])
             hi.append(1 - U[:, k])
-        Cu = ca.vertcat(*torque_rows)
-        grad = grad + ca.mtimes(Cu.T, ca.vec(ca.DM(wu) * U))  # torque cost at the guess
+        ATu = ca.horzcat(*torque_cols)
+        grad = grad + ca.mtimes(ATu[:nv, :], ca.vec(ca.DM(wu) * U))  # torque cost at the guess
         for k in range(1, N + 1):  # tracking, soft state limits of stage k
             xk = X[k]
             err = ca.vertcat(wq * (xk[:n] - qref[:, k]), wdq * T * (xk[n:2 * n] - dqref[k]),
@@ -569,17 +571,15 @@ class TrackingMPC:
             if k == N:  # LQR cost-to-go of the scaled chain about the reference's end
                 xr = ca.vertcat(qref[:, N], T * dqref[N], T**2 * ddq_end, T**3 * d3q_end)
                 err = err + ca.mtimes(ca.DM(P_N), xk / ca.DM(sx) - xr)
-            grad = grad + ca.mtimes(ca.DM(G[k].T), err)
+            grad = grad + ca.mtimes(GT[k], err)
             if ns:
-                Js, s = (JS[:, 4 * n * k:4 * n * (k + 1)], S[:, k]) if k < N else (JS_N, S_N)
-                rows = ca.mtimes(ca.mtimes(Js, Sx), ca.DM(G[k][:, :k * n]))
-                soft_rows.append(ca.horzcat(rows, zeros(ns, nv - k * n)))
+                JsT, s = (JS[:, ns * k:ns * (k + 1)], S[:, k]) if k < N else (JS_N, S_N)
+                soft_cols.append(ca.vertcat(ca.mtimes(GxT[k], JsT), zeros(nz - k * n, ns)))
                 lo.append(-1 - s)
                 hi.append(1 - s)
-        Av = ca.vertcat(Cu, *soft_rows)
         m_hard, m_soft = nv, ns * N
-        Amat = ca.blockcat([[Av, zeros(m_hard + m_soft, N)],
-                            [zeros(N, nv), ca.MX(ca.DM.eye(N))]])
+        slack_cols = ca.vertcat(zeros(nv, N), ca.MX(ca.DM.eye(N)))
+        AT = ca.horzcat(ATu, *soft_cols, slack_cols)
         lo.append(ca.DM.zeros(N))
         hi.append(ca.DM.inf(N))
         g = ca.vertcat(grad, ca.DM.ones(N) * opt.slack_linear_weight)
@@ -590,7 +590,7 @@ class TrackingMPC:
         self.n_torque_rows, self.n_soft_rows = m_hard, m_soft
         self.qp_data = ca.Function(
             "mpc_qp_data", [xhat, vbar, qref, dist],
-            [ca.densify(g), Amat.T, ca.densify(ca.vertcat(*lo)), ca.densify(ca.vertcat(*hi))],
+            [ca.densify(g), AT, ca.densify(ca.vertcat(*lo)), ca.densify(ca.vertcat(*hi))],
             ["xhat", "vbar", "qref", "d"], ["g", "at", "lo", "hi"])
         self._build_reference_qp()
         self._build_update()
@@ -717,6 +717,7 @@ class MPCController:
         self.v0 = None  # d4q of the current plan's first sample (None: no valid plan)
         self.x0 = None  # the flat state the plan starts from
         self.d = np.zeros(m.n)
+        self.last_qp = None  # the arguments of the last QP (for inspection and benchmarks)
         self.status = MPCStatus.OK
         self.qp_iterations = 0
 
@@ -763,8 +764,8 @@ class MPCController:
         q_ref, clipped = m.clip_reference(q_ref)
         g, at, lo, hi = m.qp_data(xhat, self.vbar, q_ref.T, self.d)
         a, lba, uba = m.reference_qp_data(at, lo, hi)
-        sol = m.qp(h=m.hessian, g=g, a=a, lba=lba, uba=uba, lbx=m.lbx, ubx=m.ubx,
-                   lam_x0=self.lam_x, lam_a0=self.lam_a)
+        self.last_qp = dict(h=m.hessian, g=g, a=a, lba=lba, uba=uba, lbx=m.lbx, ubx=m.ubx)
+        sol = m.qp(**self.last_qp, lam_x0=self.lam_x, lam_a0=self.lam_a)
         stats = m.qp.stats()
         self.qp_iterations = int(stats.get("iter_count", -1))  # DAQP does not report it: -1
         dz = np.array(sol["x"]).reshape(-1)
@@ -827,6 +828,13 @@ def _c_array(values) -> str:
             return "-INFINITY"
         return repr(float(v))
     return ", ".join(one(v) for v in np.asarray(values, dtype=float).reshape(-1))
+
+
+def dualqp_work_sizes(n_var: int, n_con: int) -> tuple[int, int]:
+    """Doubles and ints of work memory ``ocp/mpc_c/dualqp.c`` needs for a QP of ``n_var``
+    variables and ``n_con`` rows (its ``dualqp_work_size`` and ``dualqp_iwork_size``; the
+    exported ``init`` checks that they agree)."""
+    return 2 * n_var**2 + 5 * n_var + 2 + 3 * n_con, n_var + 1 + n_con
 
 
 def _renamed(f: ca.Function, name: str) -> ca.Function:

@@ -41,6 +41,10 @@ static int @NAME@_flat_state(@NAME@_memory* m, const double* y) {
 
 int @NAME@_init(@NAME@_memory* m) {
   int i;
+  /* the work memory in @NAME@_memory is sized by ocp.mpc.dualqp_work_sizes */
+  if (dualqp_work_size(@NVAR@, @NCON@) > @QPSZW@ || dualqp_iwork_size(@NVAR@, @NCON@) > @QPSZIW@) {
+    return -1;
+  }
   @NAME@_reset_warm_start(m);
   for (i = 0; i < @NJ@; ++i) m->q_last[i] = 0.0;
   m->have_q = 0;
@@ -167,6 +171,7 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   m->have_plan = 1;
   flag = @NAME@_mpc_update(m->arg, m->res, m->iw, m->w, 0);
   for (i = 0; i < @NH@ * n; ++i) m->vbar[i] = m->vbar_new[i];
+  for (i = 0; i < 4 * n; ++i) m->x0[i] = m->xhat[i];
   if (flag != 0 || !@NAME@_finite(m->u, n)) {
     @NAME@_reset_warm_start(m);
     @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
@@ -175,7 +180,7 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   return @NAME@_finish(m, clipped ? @UNAME@_REFERENCE_CLIPPED : @UNAME@_OK, u);
 }
 
-void @NAME@_torque(@NAME@_memory* m, const double* y, double* u) {
+void @NAME@_torque(@NAME@_memory* m, const double* y, double t, double* u) {
   const int n = @NJ@;
   int i, ok = 0;
   if (!@NAME@_finite(y, 4 * n)) {
@@ -184,13 +189,15 @@ void @NAME@_torque(@NAME@_memory* m, const double* y, double* u) {
     } else {
       for (i = 0; i < n; ++i) m->u[i] = 0.0;
     }
-  } else if (!m->have_plan) {
+  } else if (!m->have_plan || !isfinite(t)) {
     @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
   } else {
     if (@NAME@_flat_state(m, y) == 0) {
       m->arg[0] = m->xhat;
-      m->arg[1] = m->v0;
-      m->arg[2] = m->d;
+      m->arg[1] = m->x0;
+      m->arg[2] = m->v0;
+      m->arg[3] = &t;
+      m->arg[4] = m->d;
       m->res[0] = m->u;
       ok = @NAME@_mpc_torque(m->arg, m->res, m->iw, m->w, 0) == 0 && @NAME@_finite(m->u, n);
     }
