@@ -1,0 +1,235 @@
+"""Benchmark: the C dual active-set QP solver (``ocp/mpc_c/dualqp.c``) against CasADi ``qrqp``.
+
+Random QPs of the embedded MPC's size (nv = 160 variables, m = 700 sparse two-sided rows, a few
+of them active at the solution). Both solvers get the same QP; each QP's solutions are compared
+before any time is recorded. The C solver is timed through ctypes (a few us of call overhead are
+included), qrqp through its CasADi Function call.
+
+    PYTHONPATH=. /work/venv/bin/python benchmarks/dualqp.py
+
+writes ``benchmarks/results/dualqp.json``. The helpers :func:`random_qp` and :func:`solve_qrqp`
+are also the oracle and problem generator of ``tests/test_dualqp.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ocp.dualqp import DualQP
+
+RESULTS = Path(__file__).resolve().parent / "results" / "dualqp.json"
+
+
+@dataclass
+class QP:
+    """min 1/2 z'Hz + g'z s.t. lo - s_sigma <= A z <= hi + s_sigma (dense A for the oracles)."""
+
+    H: np.ndarray
+    J0: np.ndarray
+    g: np.ndarray
+    A: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    slack: np.ndarray  # (m,) slack variable index or -1
+    z_star: np.ndarray | None = None  # planted solution, when known
+
+
+def inverse_factor(H: np.ndarray) -> np.ndarray:
+    """J0 = L^{-T} for H = L L', so that H^{-1} = J0 J0'."""
+    L = np.linalg.cholesky(H)
+    return np.linalg.inv(L).T
+
+
+def random_spd(nv: int, rng: np.random.Generator, cond: float = 1e3) -> np.ndarray:
+    Q, _ = np.linalg.qr(rng.standard_normal((nv, nv)))
+    return (Q * np.logspace(0, np.log10(cond), nv)) @ Q.T
+
+
+def sparse_rows(m: int, nv: int, rng: np.random.Generator, nnz_range=(1, 8), cols=None) -> np.ndarray:
+    cols = np.arange(nv) if cols is None else np.asarray(cols)
+    A = np.zeros((m, nv))
+    for i in range(m):
+        k = rng.integers(nnz_range[0], nnz_range[1] + 1)
+        A[i, rng.choice(cols, size=min(k, len(cols)), replace=False)] = rng.standard_normal(k)
+    return A
+
+
+def random_qp(nv: int, m: int, seed: int, n_active: int = 5, n_slack: int = 0, soft_fraction: float = 0.3,
+              one_sided: float = 0.2, equality: float = 0.0, duplicates: int = 0, dependent: int = 0,
+              zero_rows: int = 0, gap: tuple[float, float] = (0.05, 1.0)) -> QP:
+    """A QP with a planted optimum z*: sides are made active at z* with multipliers > 0 and
+    g = -H z* + sum lam n, every other side strictly satisfied (by a gap drawn from ``gap``).
+
+    The last ``n_slack`` variables are slacks (>= 0 rows appended, active where s* = 0); a
+    ``soft_fraction`` of the other rows get a random slack. ``duplicates`` rows are copies of
+    active rows, ``dependent`` rows sums of two active rows (tight at z*: degenerate),
+    ``zero_rows`` are empty rows with lo <= 0 <= hi, ``equality`` a fraction of lo == hi rows.
+    """
+    rng = np.random.default_rng(seed)
+    H = random_spd(nv, rng)
+    nx = nv - n_slack
+    A = sparse_rows(m, nv, rng, cols=np.arange(nx))
+    slack = -np.ones(m, dtype=int)
+    if n_slack:
+        soft = rng.random(m) < soft_fraction
+        slack[soft] = nx + rng.integers(0, n_slack, soft.sum())
+    z = rng.standard_normal(nv)
+    if n_slack:
+        z[nx:] = np.where(rng.random(n_slack) < 0.5, 0.0, rng.uniform(0.1, 1.0, n_slack))
+    sval = np.where(slack >= 0, z[np.maximum(slack, 0)], 0.0)
+    az = A @ z
+    lo = az + sval - rng.uniform(*gap, m)
+    hi = az - sval + rng.uniform(*gap, m)
+    lo[rng.random(m) < one_sided / 2] = -np.inf
+    hi[rng.random(m) < one_sided / 2] = np.inf
+    lam = np.zeros(m)
+    act = rng.choice(m, size=n_active, replace=False)
+    for i in act:
+        if rng.random() < 0.5:
+            lo[i] = az[i] + sval[i]
+            lam[i] = rng.uniform(0.5, 2.0)
+        else:
+            hi[i] = az[i] - sval[i]
+            lam[i] = -rng.uniform(0.5, 2.0)
+    eq = np.flatnonzero((rng.random(m) < equality) & (slack < 0))
+    for i in eq:  # hard equality rows, active at z* with a multiplier of either sign
+        lo[i] = hi[i] = az[i]
+        lam[i] = rng.uniform(-2.0, 2.0)
+    extra_A, extra = [], []
+    for _ in range(duplicates):
+        i = rng.choice(act)
+        extra_A.append(A[i])
+        extra.append((lo[i], hi[i], slack[i], 0.0))
+    for _ in range(dependent):
+        i, j = rng.choice(act, 2, replace=False)
+        a = A[i] + A[j]
+        v = a @ z
+        side = rng.random() < 0.5
+        extra_A.append(a)
+        extra.append((v, np.inf, -1, 0.0) if side else (-np.inf, v, -1, 0.0))
+    for _ in range(zero_rows):
+        extra_A.append(np.zeros(nv))
+        extra.append((-rng.uniform(0.0, 1.0), rng.uniform(0.0, 1.0), -1, 0.0))
+    for k in range(n_slack):  # s_k >= 0
+        e = np.zeros(nv)
+        e[nx + k] = 1.0
+        extra_A.append(e)
+        extra.append((0.0, np.inf, -1, rng.uniform(0.1, 1.0) if z[nx + k] == 0.0 else 0.0))
+    if extra_A:
+        A = np.vstack([A, np.array(extra_A)])
+        ex = np.array(extra, dtype=float)
+        lo = np.concatenate([lo, ex[:, 0]])
+        hi = np.concatenate([hi, ex[:, 1]])
+        slack = np.concatenate([slack, ex[:, 2].astype(int)])
+        lam = np.concatenate([lam, ex[:, 3]])
+    # stationarity at z*: H z + g = sum_i lam_i a_i + |lam_i| e_sigma(i)
+    grad = A.T @ lam
+    for i in np.flatnonzero((slack >= 0) & (lam != 0)):
+        grad[slack[i]] += abs(lam[i])
+    g = grad - H @ z
+    return QP(H, inverse_factor(H), g, A, lo, hi, slack, z)
+
+
+def free_qp(nv: int, m: int, seed: int, g_scale: float = 3.0) -> QP:
+    """A QP without planted solution: random g, rows around a feasible point (0), two-sided."""
+    rng = np.random.default_rng(seed)
+    H = random_spd(nv, rng)
+    A = sparse_rows(m, nv, rng)
+    lo = -rng.uniform(0.2, 2.0, m)
+    hi = rng.uniform(0.2, 2.0, m)
+    g = g_scale * rng.standard_normal(nv)
+    return QP(H, inverse_factor(H), g, A, lo, hi, -np.ones(m, dtype=int))
+
+
+def qrqp_rows(qp: QP):
+    """The QP in conic form lba <= C z <= uba: a soft row i gives the two rows
+    (a_i + e_sigma)' z >= lo_i and (a_i - e_sigma)' z <= hi_i."""
+    rows, lba, uba = [], [], []
+    for i, a in enumerate(qp.A):
+        s = qp.slack[i]
+        if s < 0:
+            rows.append(a)
+            lba.append(qp.lo[i])
+            uba.append(qp.hi[i])
+            continue
+        e = np.zeros_like(a)
+        e[s] = 1.0
+        rows += [a + e, a - e]
+        lba += [qp.lo[i], -np.inf]
+        uba += [np.inf, qp.hi[i]]
+    return np.array(rows), np.array(lba), np.array(uba)
+
+
+def qrqp_solver(qp: QP, C: np.ndarray) -> ca.Function:
+    opts = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False,
+            "max_iter": 5000, "constr_viol_tol": 1e-12, "dual_inf_tol": 1e-12}
+    return ca.conic("qp", "qrqp", {"h": ca.DM(qp.H).sparsity(), "a": ca.DM(C).sparsity()}, opts)
+
+
+def solve_qrqp(qp: QP) -> tuple[np.ndarray, dict]:
+    """CasADi qrqp's solution z and stats (raises RuntimeError if qrqp does not succeed)."""
+    C, lba, uba = qrqp_rows(qp)
+    S = qrqp_solver(qp, C)
+    sol = S(h=qp.H, g=qp.g, a=C, lba=lba, uba=uba)
+    st = S.stats()
+    if not st["success"]:
+        raise RuntimeError(f"qrqp failed: {st['return_status']}")
+    return np.array(sol["x"]).ravel(), st
+
+
+def _median_us(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times) * 1e6)
+
+
+def main(n_problems: int = 5, nv: int = 160, m: int = 700, n_active: int = 8, repeats: int = 20) -> dict:
+    rows = []
+    for seed in range(n_problems):
+        qp = random_qp(nv, m, seed, n_active=n_active, n_slack=20, soft_fraction=0.3)
+        solver, val = DualQP.from_dense(qp.A, qp.slack)
+        res = solver.solve(qp.J0, qp.g, val, qp.lo, qp.hi)
+        if res.status != 0:
+            raise RuntimeError(f"dualqp: {res.message}")
+        C, lba, uba = qrqp_rows(qp)
+        S = qrqp_solver(qp, C)
+        args = {"h": ca.DM(qp.H), "g": ca.DM(qp.g), "a": ca.DM(C), "lba": ca.DM(lba), "uba": ca.DM(uba)}
+        z_qr = np.array(S(**args)["x"]).ravel()
+        st = S.stats()
+        err = float(np.max(np.abs(res.z - z_qr)) / max(1.0, np.max(np.abs(z_qr))))
+        if not st["success"] or err > 1e-6:
+            raise RuntimeError(f"solutions differ (qrqp {st['return_status']}, rel. error {err:.2e})")
+        t_c = _median_us(lambda: solver.solve(qp.J0, qp.g, val, qp.lo, qp.hi), repeats)
+        t_q = _median_us(lambda: S(**args), max(3, repeats // 10))
+        rows.append({"seed": seed, "nv": nv, "m": m, "n_active": int(np.sum(res.lam != 0)),
+                     "dualqp_us": t_c, "qrqp_us": t_q, "ratio_qrqp_over_dualqp": t_q / t_c,
+                     "dualqp_iterations": res.iterations, "qrqp_iterations": int(st["iter_count"]),
+                     "max_rel_diff_z": err})
+    print(f"{'seed':>4} {'active':>6} {'dualqp us':>10} {'qrqp us':>10} {'ratio':>7} {'it C':>5} {'it qrqp':>7}")
+    for r in rows:
+        print(f"{r['seed']:4d} {r['n_active']:6d} {r['dualqp_us']:10.1f} {r['qrqp_us']:10.1f} "
+              f"{r['ratio_qrqp_over_dualqp']:7.1f} {r['dualqp_iterations']:5d} {r['qrqp_iterations']:7d}")
+    summary = {"problems": rows,
+               "median_dualqp_us": float(np.median([r["dualqp_us"] for r in rows])),
+               "median_qrqp_us": float(np.median([r["qrqp_us"] for r in rows])),
+               "note": "C solver timed through ctypes (call overhead included); qrqp through its CasADi "
+                       "Function call; medians over repeated solves of the same QP, cold start"}
+    summary["median_ratio"] = summary["median_qrqp_us"] / summary["median_dualqp_us"]
+    print(f"median: dualqp {summary['median_dualqp_us']:.1f} us, qrqp {summary['median_qrqp_us']:.1f} us, "
+          f"ratio {summary['median_ratio']:.1f}")
+    RESULTS.parent.mkdir(exist_ok=True)
+    RESULTS.write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,132 @@
+"""ctypes binding of ``ocp/mpc_c/dualqp.c``, the dense dual active-set QP solver of the embedded MPC.
+
+The C solver (Goldfarb & Idnani 1983) solves
+
+    min 1/2 z' H z + g' z   s.t.   lo_i - s_sigma(i) <= a_i' z <= hi_i + s_sigma(i),
+
+with H given by J0 (H^{-1} = J0 J0') and the rows a_i as the columns of a CCS matrix A'. This
+module compiles it (``cc -std=c99 -O2 -shared``, only libm) and calls it with numpy arrays; the
+embedded controller includes the same C file directly. The sign convention of the multipliers
+(stationarity H z + g - sum_i (lam_i a_i + |lam_i| e_sigma(i)) = 0) is stated in the C file.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+SOURCE = Path(__file__).resolve().parent / "mpc_c" / "dualqp.c"
+CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-fPIC", "-shared")
+STATUS = {0: "optimal", 1: "infeasible", 2: "max_iter reached", 3: "bad input"}
+
+_dptr = ctypes.POINTER(ctypes.c_double)
+_iptr = ctypes.POINTER(ctypes.c_int)
+
+
+def build_library(directory: str | os.PathLike | None = None) -> Path:
+    """Compile ``dualqp.c`` into a shared library in ``directory`` (a temporary one by default).
+
+    The file name carries a hash of the source so a changed solver is never loaded stale.
+    Raises ``RuntimeError`` with the compiler's message if compilation fails.
+    """
+    src = SOURCE.read_bytes()
+    tag = hashlib.sha1(src).hexdigest()[:12]
+    directory = Path(directory) if directory is not None else Path(tempfile.mkdtemp(prefix="dualqp_"))
+    directory.mkdir(parents=True, exist_ok=True)
+    lib = directory / f"libdualqp_{tag}.so"
+    if not lib.exists():
+        cc = os.environ.get("CC", "cc")
+        out = subprocess.run([cc, *CFLAGS, "-o", str(lib), str(SOURCE), "-lm"], capture_output=True, text=True)
+        if out.returncode != 0:
+            raise RuntimeError(f"compiling {SOURCE} failed ({out.returncode}):\n{out.stderr}")
+    return lib
+
+
+@dataclass
+class DualQPResult:
+    """Solver output: ``status`` (0 optimal, 1 infeasible, 2 max_iter, 3 bad input), the primal
+    ``z`` (nv), signed row multipliers ``lam`` (m), ``iterations`` and ``cost`` = 1/2 z'Hz + g'z."""
+
+    status: int
+    z: np.ndarray
+    lam: np.ndarray
+    iterations: int
+    cost: float
+
+    @property
+    def message(self) -> str:
+        return STATUS.get(self.status, f"unknown status {self.status}")
+
+
+class DualQP:
+    """A loaded solver for one fixed row sparsity (``colind``, ``row`` of A' in CCS) and ``slack``.
+
+    The work arrays are allocated once here; :meth:`solve` allocates only its outputs.
+    """
+
+    def __init__(self, nv: int, colind: np.ndarray, row: np.ndarray, slack: np.ndarray,
+                 library: str | os.PathLike | None = None) -> None:
+        self.nv = int(nv)
+        self.colind = np.ascontiguousarray(colind, dtype=np.intc)
+        self.row = np.ascontiguousarray(row, dtype=np.intc)
+        self.m = len(self.colind) - 1
+        self.slack = np.ascontiguousarray(slack, dtype=np.intc)
+        if self.slack.shape != (self.m,):
+            raise ValueError(f"slack must have shape ({self.m},), got {self.slack.shape}")
+        self._lib = ctypes.CDLL(str(library if library is not None else build_library()))
+        f = self._lib.dualqp_solve
+        f.restype = ctypes.c_int
+        f.argtypes = [ctypes.c_int, ctypes.c_int, _dptr, _dptr, _iptr, _iptr, _dptr, _dptr, _dptr, _iptr,
+                      ctypes.c_int, ctypes.c_double, _dptr, _dptr, _iptr, _dptr, _dptr, _iptr]
+        for name in ("dualqp_work_size", "dualqp_iwork_size"):
+            getattr(self._lib, name).restype = ctypes.c_long
+            getattr(self._lib, name).argtypes = [ctypes.c_int, ctypes.c_int]
+        self._w = np.zeros(self._lib.dualqp_work_size(self.nv, self.m))
+        self._iw = np.zeros(self._lib.dualqp_iwork_size(self.nv, self.m), dtype=np.intc)
+
+    @classmethod
+    def from_dense(cls, A: np.ndarray, slack: np.ndarray | None = None, **kw) -> tuple[DualQP, np.ndarray]:
+        """Solver for the rows of dense ``A`` (m x nv) keeping its structural nonzeros; returns the
+        solver and the matching ``val`` array (column-major order of A' = row-major of A)."""
+        A = np.asarray(A, dtype=float)
+        m, nv = A.shape
+        mask = A != 0.0
+        colind = np.concatenate([[0], np.cumsum(mask.sum(axis=1))])
+        rows, cols = np.nonzero(mask)  # row-major: rows of A in order, columns sorted within
+        slack = -np.ones(m, dtype=int) if slack is None else slack
+        return cls(nv, colind, cols, slack, **kw), A[rows, cols]
+
+    def solve(self, J0: np.ndarray, g: np.ndarray, val: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+              max_iter: int = 1000, tol: float = 1e-9) -> DualQPResult:
+        """Solve one QP; ``J0`` (nv x nv) with H^{-1} = J0 J0', ``val`` the row values of the CCS."""
+        nv, m = self.nv, self.m
+        J0 = np.asfortranarray(J0, dtype=float)
+        if J0.shape != (nv, nv):
+            raise ValueError(f"J0 must have shape ({nv}, {nv}), got {J0.shape}")
+        arrays = {"g": (g, nv), "val": (val, len(self.row)), "lo": (lo, m), "hi": (hi, m)}
+        c = {}
+        for name, (a, n) in arrays.items():
+            c[name] = np.ascontiguousarray(a, dtype=float)
+            if c[name].shape != (n,):
+                raise ValueError(f"{name} must have shape ({n},), got {c[name].shape}")
+        z, lam = np.zeros(nv), np.zeros(m)
+        it, cost = ctypes.c_int(0), ctypes.c_double(0.0)
+
+        def d(a):
+            return a.ctypes.data_as(_dptr)
+
+        def i(a):
+            return a.ctypes.data_as(_iptr)
+
+        status = self._lib.dualqp_solve(nv, m, d(J0), d(c["g"]), i(self.colind), i(self.row), d(c["val"]),
+                                        d(c["lo"]), d(c["hi"]), i(self.slack), int(max_iter), float(tol),
+                                        d(z), d(lam), ctypes.byref(it), ctypes.byref(cost),
+                                        d(self._w), i(self._iw))
+        return DualQPResult(int(status), z, lam, int(it.value), float(cost.value))
