@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import casadi as ca
@@ -55,14 +56,14 @@ def sparse_rows(m: int, nv: int, rng: np.random.Generator, nnz_range=(1, 8), col
     cols = np.arange(nv) if cols is None else np.asarray(cols)
     A = np.zeros((m, nv))
     for i in range(m):
-        k = rng.integers(nnz_range[0], nnz_range[1] + 1)
-        A[i, rng.choice(cols, size=min(k, len(cols)), replace=False)] = rng.standard_normal(k)
+        k = min(int(rng.integers(nnz_range[0], nnz_range[1] + 1)), len(cols))
+        A[i, rng.choice(cols, size=k, replace=False)] = rng.standard_normal(k)
     return A
 
 
 def random_qp(nv: int, m: int, seed: int, n_active: int = 5, n_slack: int = 0, soft_fraction: float = 0.3,
               one_sided: float = 0.2, equality: float = 0.0, duplicates: int = 0, dependent: int = 0,
-              zero_rows: int = 0, gap: tuple[float, float] = (0.05, 1.0)) -> QP:
+              zero_rows: int = 0, gap: tuple[float, float] = (0.05, 1.0), z_scale: float = 1.0) -> QP:
     """A QP with a planted optimum z*: sides are made active at z* with multipliers > 0 and
     g = -H z* + sum lam n, every other side strictly satisfied (by a gap drawn from ``gap``).
 
@@ -70,6 +71,8 @@ def random_qp(nv: int, m: int, seed: int, n_active: int = 5, n_slack: int = 0, s
     ``soft_fraction`` of the other rows get a random slack. ``duplicates`` rows are copies of
     active rows, ``dependent`` rows sums of two active rows (tight at z*: degenerate),
     ``zero_rows`` are empty rows with lo <= 0 <= hi, ``equality`` a fraction of lo == hi rows.
+    z* ~ ``z_scale`` N(0, I): a small z* with wide gaps keeps z = 0 feasible, as in an MPC step
+    (qrqp, which starts from z = 0, cycles on QPs whose feasible set is far from its start).
     """
     rng = np.random.default_rng(seed)
     H = random_spd(nv, rng)
@@ -79,7 +82,7 @@ def random_qp(nv: int, m: int, seed: int, n_active: int = 5, n_slack: int = 0, s
     if n_slack:
         soft = rng.random(m) < soft_fraction
         slack[soft] = nx + rng.integers(0, n_slack, soft.sum())
-    z = rng.standard_normal(nv)
+    z = z_scale * rng.standard_normal(nv)
     if n_slack:
         z[nx:] = np.where(rng.random(n_slack) < 0.5, 0.0, rng.uniform(0.1, 1.0, n_slack))
     sval = np.where(slack >= 0, z[np.maximum(slack, 0)], 0.0)
@@ -168,15 +171,16 @@ def qrqp_rows(qp: QP):
 
 def qrqp_solver(qp: QP, C: np.ndarray) -> ca.Function:
     opts = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False,
-            "max_iter": 5000, "constr_viol_tol": 1e-12, "dual_inf_tol": 1e-12}
-    return ca.conic("qp", "qrqp", {"h": ca.DM(qp.H).sparsity(), "a": ca.DM(C).sparsity()}, opts)
+            "max_iter": 2000, "constr_viol_tol": 1e-10, "dual_inf_tol": 1e-10}
+    sp = {"h": ca.sparsify(ca.DM(qp.H)).sparsity(), "a": ca.sparsify(ca.DM(C)).sparsity()}
+    return ca.conic("qp", "qrqp", sp, opts)
 
 
 def solve_qrqp(qp: QP) -> tuple[np.ndarray, dict]:
     """CasADi qrqp's solution z and stats (raises RuntimeError if qrqp does not succeed)."""
     C, lba, uba = qrqp_rows(qp)
     S = qrqp_solver(qp, C)
-    sol = S(h=qp.H, g=qp.g, a=C, lba=lba, uba=uba)
+    sol = S(h=ca.sparsify(ca.DM(qp.H)), g=qp.g, a=ca.sparsify(ca.DM(C)), lba=lba, uba=uba)
     st = S.stats()
     if not st["success"]:
         raise RuntimeError(f"qrqp failed: {st['return_status']}")
@@ -192,29 +196,38 @@ def _median_us(fn, repeats: int) -> float:
     return float(np.median(times) * 1e6)
 
 
-def main(n_problems: int = 5, nv: int = 160, m: int = 700, n_active: int = 8, repeats: int = 20) -> dict:
+def bench_one(qp: QP, repeats: int) -> dict:
+    """Solve ``qp`` with both solvers, check they agree, then time each (median us per solve)."""
+    solver, val = DualQP.from_dense(qp.A, qp.slack)
+    res = solver.solve(qp.J0, qp.g, val, qp.lo, qp.hi)
+    if res.status != 0:
+        raise RuntimeError(f"dualqp: {res.message}")
+    C, lba, uba = qrqp_rows(qp)
+    S = qrqp_solver(qp, C)
+    args = {"h": ca.sparsify(ca.DM(qp.H)), "g": ca.DM(qp.g), "a": ca.sparsify(ca.DM(C)),
+            "lba": ca.DM(lba), "uba": ca.DM(uba)}
+    z_qr = np.array(S(**args)["x"]).ravel()
+    st = S.stats()
+    err = float(np.max(np.abs(res.z - z_qr)) / max(1.0, np.max(np.abs(z_qr))))
+    if not st["success"] or err > 1e-6:
+        raise RuntimeError(f"solutions differ (qrqp {st['return_status']}, rel. error {err:.2e})")
+    t_c = _median_us(partial(solver.solve, qp.J0, qp.g, val, qp.lo, qp.hi), repeats)
+    t_q = _median_us(partial(S, **args), max(3, repeats // 10))
+    return {"nv": qp.A.shape[1], "m": qp.A.shape[0], "n_active": int(np.sum(res.lam != 0)),
+            "dualqp_us": t_c, "qrqp_us": t_q, "ratio_qrqp_over_dualqp": t_q / t_c,
+            "dualqp_iterations": res.iterations, "qrqp_iterations": int(st["iter_count"]),
+            "max_rel_diff_z": err}
+
+
+def main(n_problems: int = 5, nv: int = 160, m: int = 700, n_active: int = 8, repeats: int = 50) -> dict:
+    """MPC-size QPs: 20 of the 160 variables are slacks of 30 % of the rows, z = 0 feasible."""
     rows = []
     for seed in range(n_problems):
-        qp = random_qp(nv, m, seed, n_active=n_active, n_slack=20, soft_fraction=0.3)
-        solver, val = DualQP.from_dense(qp.A, qp.slack)
-        res = solver.solve(qp.J0, qp.g, val, qp.lo, qp.hi)
-        if res.status != 0:
-            raise RuntimeError(f"dualqp: {res.message}")
-        C, lba, uba = qrqp_rows(qp)
-        S = qrqp_solver(qp, C)
-        args = {"h": ca.DM(qp.H), "g": ca.DM(qp.g), "a": ca.DM(C), "lba": ca.DM(lba), "uba": ca.DM(uba)}
-        z_qr = np.array(S(**args)["x"]).ravel()
-        st = S.stats()
-        err = float(np.max(np.abs(res.z - z_qr)) / max(1.0, np.max(np.abs(z_qr))))
-        if not st["success"] or err > 1e-6:
-            raise RuntimeError(f"solutions differ (qrqp {st['return_status']}, rel. error {err:.2e})")
-        t_c = _median_us(lambda: solver.solve(qp.J0, qp.g, val, qp.lo, qp.hi), repeats)
-        t_q = _median_us(lambda: S(**args), max(3, repeats // 10))
-        rows.append({"seed": seed, "nv": nv, "m": m, "n_active": int(np.sum(res.lam != 0)),
-                     "dualqp_us": t_c, "qrqp_us": t_q, "ratio_qrqp_over_dualqp": t_q / t_c,
-                     "dualqp_iterations": res.iterations, "qrqp_iterations": int(st["iter_count"]),
-                     "max_rel_diff_z": err})
-    print(f"{'seed':>4} {'active':>6} {'dualqp us':>10} {'qrqp us':>10} {'ratio':>7} {'it C':>5} {'it qrqp':>7}")
+        qp = random_qp(nv, m, seed, n_active=n_active, n_slack=20, soft_fraction=0.3, z_scale=0.1,
+                       gap=(0.5, 2.0))
+        rows.append({"seed": seed, **bench_one(qp, repeats)})
+    header = ("seed", "active", "dualqp us", "qrqp us", "ratio", "it C", "it qrqp")
+    print("{:>4} {:>6} {:>10} {:>10} {:>7} {:>5} {:>7}".format(*header))
     for r in rows:
         print(f"{r['seed']:4d} {r['n_active']:6d} {r['dualqp_us']:10.1f} {r['qrqp_us']:10.1f} "
               f"{r['ratio_qrqp_over_dualqp']:7.1f} {r['dualqp_iterations']:5d} {r['qrqp_iterations']:7d}")

@@ -43,7 +43,8 @@ def build_library(directory: str | os.PathLike | None = None) -> Path:
     lib = directory / f"libdualqp_{tag}.so"
     if not lib.exists():
         cc = os.environ.get("CC", "cc")
-        out = subprocess.run([cc, *CFLAGS, "-o", str(lib), str(SOURCE), "-lm"], capture_output=True, text=True)
+        cmd = [cc, *CFLAGS, "-o", str(lib), str(SOURCE), "-lm"]
+        out = subprocess.run(cmd, capture_output=True, text=True)
         if out.returncode != 0:
             raise RuntimeError(f"compiling {SOURCE} failed ({out.returncode}):\n{out.stderr}")
     return lib

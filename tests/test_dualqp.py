@@ -1,0 +1,254 @@
+"""The C dual active-set QP solver ``ocp/mpc_c/dualqp.c`` against independent oracles.
+
+Oracles: (1) a planted optimum z* (the QP is built around z* and multipliers > 0, so z* is known
+exactly and unique by strict convexity); (2) the KKT conditions evaluated here from H (never
+given to the solver, which sees only J0 with H^{-1} = J0 J0') and the returned z, lam; (3) CasADi
+``qrqp`` on the same QP written in conic form.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from benchmarks.dualqp import QP, free_qp, inverse_factor, random_qp, random_spd, solve_qrqp
+from ocp.dualqp import CFLAGS, SOURCE, DualQP, build_library
+
+TOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory):
+    return build_library(tmp_path_factory.mktemp("dualqp"))
+
+
+def run(qp: QP, lib, **kw):
+    solver, val = DualQP.from_dense(qp.A, qp.slack, library=lib)
+    return solver.solve(qp.J0, qp.g, val, qp.lo, qp.hi, **kw)
+
+
+def check_kkt(qp: QP, z: np.ndarray, lam: np.ndarray, tol: float = 1e-9) -> None:
+    """Stationarity H z + g - sum_i (lam_i a_i + |lam_i| e_sigma(i)) = 0, primal feasibility,
+    dual sign (lam_i > 0 only on a finite lower side, < 0 on a finite upper side) and
+    complementarity, all relative to the problem's scale."""
+    H, A, slack = qp.H, qp.A, qp.slack
+    grad = H @ z + qp.g
+    res = grad - A.T @ lam
+    for i in np.flatnonzero((slack >= 0) & (lam != 0)):
+        res[slack[i]] -= abs(lam[i])
+    scale = 1.0 + np.abs(H @ z).max() + np.abs(qp.g).max()
+    assert np.abs(res).max() <= tol * scale, f"stationarity residual {np.abs(res).max():.3e}"
+    s = np.where(slack >= 0, z[np.maximum(slack, 0)], 0.0)
+    az = A @ z
+    zs = 1.0 + np.abs(z).max()
+    lower_gap = az + s - qp.lo  # >= 0
+    upper_gap = qp.hi + s - az  # >= 0
+    assert np.all(lower_gap >= -tol * zs * (1 + np.abs(A).sum(axis=1)))
+    assert np.all(upper_gap >= -tol * zs * (1 + np.abs(A).sum(axis=1)))
+    assert np.all(np.isfinite(qp.lo[lam > 0])) and np.all(np.isfinite(qp.hi[lam < 0]))
+    lscale = 1.0 + np.abs(lam).max()
+    comp = np.zeros_like(lam)
+    comp[lam > 0] = lam[lam > 0] * lower_gap[lam > 0]
+    comp[lam < 0] = -lam[lam < 0] * upper_gap[lam < 0]
+    assert np.abs(comp).max() <= tol * zs * lscale * 10, f"complementarity {np.abs(comp).max():.3e}"
+
+
+def assert_planted(qp: QP, res) -> None:
+    assert res.status == 0, res.message
+    err = np.abs(res.z - qp.z_star).max() / (1.0 + np.abs(qp.z_star).max())
+    assert err < 1e-9, f"z differs from the planted optimum by {err:.3e}"
+    check_kkt(qp, res.z, res.lam)
+    cost = 0.5 * res.z @ qp.H @ res.z + qp.g @ res.z
+    assert abs(res.cost - cost) <= 1e-9 * (1.0 + abs(cost))
+
+
+PLANTED = {
+    "tiny": dict(nv=5, m=8, n_active=2),
+    "small_two_sided": dict(nv=20, m=60, n_active=8, one_sided=0.0),
+    "one_sided": dict(nv=30, m=90, n_active=10, one_sided=1.0),
+    "slack_rows": dict(nv=40, m=150, n_active=15, n_slack=6, soft_fraction=0.5),
+    "shared_slack": dict(nv=30, m=120, n_active=12, n_slack=1, soft_fraction=0.6),
+    "duplicated_rows": dict(nv=30, m=80, n_active=10, duplicates=10),
+    "dependent_active": dict(nv=30, m=80, n_active=12, dependent=10, duplicates=4),
+    "equality_rows": dict(nv=30, m=80, n_active=6, equality=0.2),
+    "zero_rows": dict(nv=20, m=40, n_active=5, zero_rows=5),
+    "many_active": dict(nv=60, m=200, n_active=55),
+    "fully_active": dict(nv=40, m=100, n_active=40, dependent=5),
+    "mpc_size": dict(nv=160, m=700, n_active=8, n_slack=20),
+    "mpc_size_many_active": dict(nv=160, m=700, n_active=60, n_slack=20, dependent=5),
+}
+
+
+@pytest.mark.parametrize("name", list(PLANTED))
+@pytest.mark.parametrize("seed", [0, 1])
+def test_planted_optimum_and_kkt(lib, name, seed):
+    qp = random_qp(seed=seed, **PLANTED[name])
+    assert_planted(qp, run(qp, lib))
+
+
+QRQP = {
+    "small": dict(nv=15, m=40, n_active=5),
+    "slack": dict(nv=50, m=180, n_active=10, n_slack=8),
+    "medium": dict(nv=100, m=400, n_active=15, n_slack=10),
+}
+
+
+@pytest.mark.parametrize("name", list(QRQP))
+def test_same_solution_as_qrqp(lib, name):
+    qp = random_qp(seed=3, z_scale=0.1, gap=(0.5, 2.0), **QRQP[name])
+    res = run(qp, lib)
+    assert res.status == 0, res.message
+    z_ref, _ = solve_qrqp(qp)
+    assert np.abs(res.z - z_ref).max() <= 1e-8 * (1.0 + np.abs(z_ref).max())
+    check_kkt(qp, res.z, res.lam)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_unplanted_qp_satisfies_kkt_and_matches_qrqp(lib, seed):
+    qp = free_qp(40, 120, seed, g_scale=1.0)
+    res = run(qp, lib)
+    assert res.status == 0, res.message
+    assert np.count_nonzero(res.lam) > 0  # the test exercises active rows
+    check_kkt(qp, res.z, res.lam)
+    z_ref, _ = solve_qrqp(qp)
+    assert np.abs(res.z - z_ref).max() <= 1e-8 * (1.0 + np.abs(z_ref).max())
+
+
+def test_values_change_with_fixed_sparsity(lib):
+    """One solver object (fixed CCS pattern) reused with new row values, bounds and g; the new
+    bounds are drawn around a new point z1 (so the QP stays feasible) and g is random."""
+    qp0 = random_qp(30, 90, seed=5, n_active=8, n_slack=4)
+    solver, _ = DualQP.from_dense(qp0.A, qp0.slack, library=lib)
+    rng = np.random.default_rng(7)
+    mask = qp0.A != 0
+    for _ in range(3):
+        A = np.where(mask, rng.standard_normal(qp0.A.shape), 0.0)
+        z1 = rng.standard_normal(30)
+        z1[26:] = 0.0  # the slacks
+        lo = np.where(np.isfinite(qp0.lo), A @ z1 - rng.uniform(0.1, 1.0, len(qp0.lo)), -np.inf)
+        hi = np.where(np.isfinite(qp0.hi), A @ z1 + rng.uniform(0.1, 1.0, len(qp0.lo)), np.inf)
+        qp = QP(qp0.H, qp0.J0, 3.0 * rng.standard_normal(30), A, lo, hi, qp0.slack)
+        res = solver.solve(qp.J0, qp.g, A[mask], qp.lo, qp.hi)
+        assert res.status == 0, res.message
+        assert np.count_nonzero(res.lam) > 0
+        check_kkt(qp, res.z, res.lam)
+
+
+def _box_qp(nv, A, lo, hi, slack=None, seed=0):
+    rng = np.random.default_rng(seed)
+    H = random_spd(nv, rng, cond=10.0)
+    m = len(lo)
+    return QP(H, inverse_factor(H), rng.standard_normal(nv), np.asarray(A, float), np.asarray(lo, float),
+              np.asarray(hi, float), -np.ones(m, dtype=int) if slack is None else np.asarray(slack))
+
+
+@pytest.mark.parametrize("case", ["crossed_bounds", "contradicting_rows", "sum_too_large", "zero_row"])
+def test_infeasible_is_status_1(lib, case):
+    inf = np.inf
+    A, lo, hi = {
+        "crossed_bounds": ([[1.0, 1.0, 0.0]], [1.0], [0.0]),
+        "contradicting_rows": ([[1.0, -1.0, 0.0], [-2.0, 2.0, 0.0]], [1.0, 0.0], [inf, inf]),
+        "sum_too_large": ([[1.0, 1.0, 1.0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], [4, -inf, -inf, -inf],
+                          [inf, 1, 1, 1]),
+        "zero_row": ([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], [0.5, -1.0], [inf, 1.0]),
+    }[case]
+    res = run(_box_qp(3, A, lo, hi), lib)
+    assert res.status == 1, res.message
+
+
+def test_soft_rows_make_the_infeasible_problem_feasible(lib):
+    """The 'sum_too_large' rows softened by one shared slack z[3] >= 0 penalised by g_3 = 10."""
+    inf = np.inf
+    A = [[1.0, 1.0, 1.0, 0], [1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    qp = _box_qp(4, A, [4, -inf, -inf, -inf, 0], [inf, 1, 1, 1, inf], slack=[3, -1, -1, -1, -1])
+    qp.g[3] = 10.0
+    res = run(qp, lib)
+    assert res.status == 0, res.message
+    assert res.z[3] > 0.5  # the slack is needed: the sum can reach at most 3 < 4
+    check_kkt(qp, res.z, res.lam)
+    z_ref, _ = solve_qrqp(qp)
+    assert np.abs(res.z - z_ref).max() <= 1e-8 * (1.0 + np.abs(z_ref).max())
+
+
+def test_max_iter_is_status_2(lib):
+    qp = random_qp(40, 100, seed=2, n_active=30)
+    res = run(qp, lib, max_iter=3)
+    assert res.status == 2 and res.iterations == 3
+
+
+def test_bad_input_is_status_3(lib):
+    qp = random_qp(10, 20, seed=0, n_active=3)
+    solver, val = DualQP.from_dense(qp.A, qp.slack, library=lib)
+    g = qp.g.copy()
+    g[4] = np.nan
+    assert solver.solve(qp.J0, g, val, qp.lo, qp.hi).status == 3
+    bad = val.copy()
+    bad[0] = np.nan
+    assert solver.solve(qp.J0, qp.g, bad, qp.lo, qp.hi).status == 3
+    J0 = qp.J0.copy()
+    J0[1, 2] = np.inf
+    assert solver.solve(J0, qp.g, val, qp.lo, qp.hi).status == 3
+    lo = qp.lo.copy()
+    lo[3] = np.nan
+    assert solver.solve(qp.J0, qp.g, val, lo, qp.hi).status == 3
+    assert solver.solve(qp.J0, qp.g, val, qp.lo, qp.hi, tol=0.0).status == 3
+    bad_slack = DualQP(10, solver.colind, solver.row, np.full(solver.m, 10), library=lib)
+    assert bad_slack.solve(qp.J0, qp.g, val, qp.lo, qp.hi).status == 3
+
+
+def _c_array(name, ctype, a):
+    body = ", ".join(f"{float(x):.17g}" if ctype == "double" else str(int(x)) for x in np.ravel(a))
+    return f"static const {ctype} {name}[] = {{{body}}};\n"
+
+
+def test_static_include_build_is_warning_free_and_valgrind_clean(tmp_path):
+    """A C driver includes dualqp.c with DUALQP_API static (as the controller does), solves a
+    planted QP with slack rows on stack memory and prints z; valgrind memcheck must be clean."""
+    qp = random_qp(8, 14, seed=4, n_active=4, n_slack=2, soft_fraction=0.5, duplicates=1, dependent=1)
+    solver, val = DualQP.from_dense(qp.A, qp.slack)
+    nv, m = qp.A.shape[1], qp.A.shape[0]
+    big = 1e300
+    src = (f'#define DUALQP_API static\n#include "{SOURCE}"\n#include <stdio.h>\n'
+           + _c_array("J0", "double", qp.J0.T) + _c_array("g", "double", qp.g)
+           + _c_array("colind", "int", solver.colind) + _c_array("row", "int", solver.row)
+           + _c_array("val", "double", val)
+           + _c_array("lo0", "double", np.where(np.isfinite(qp.lo), qp.lo, -big))
+           + _c_array("hi0", "double", np.where(np.isfinite(qp.hi), qp.hi, big))
+           + _c_array("slack", "int", qp.slack)
+           + f"""
+int main(void) {{
+    double lo[{m}], hi[{m}], z[{nv}], lam[{m}], cost, w[2 * {nv} * {nv} + 5 * {nv} + 2 + 3 * {m}];
+    int iw[{nv} + 1 + {m}], it, i, st;
+    if (dualqp_work_size({nv}, {m}) > (long)(sizeof w / sizeof w[0])) return 10;
+    if (dualqp_iwork_size({nv}, {m}) > (long)(sizeof iw / sizeof iw[0])) return 11;
+    for (i = 0; i < {m}; ++i) {{
+        lo[i] = lo0[i] <= -{big} ? -INFINITY : lo0[i];
+        hi[i] = hi0[i] >= {big} ? INFINITY : hi0[i];
+    }}
+    st = dualqp_solve({nv}, {m}, J0, g, colind, row, val, lo, hi, slack, 100, 1e-9,
+                      z, lam, &it, &cost, w, iw);
+    printf("%d\\n", st);
+    for (i = 0; i < {nv}; ++i) printf("%.17g\\n", z[i]);
+    return 0;
+}}
+""")
+    (tmp_path / "driver.c").write_text(src)
+    exe = tmp_path / "driver"
+    flags = [f for f in CFLAGS if f not in ("-fPIC", "-shared")]
+    out = subprocess.run(["cc", *flags, "-g", "-o", str(exe), str(tmp_path / "driver.c"), "-lm"],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    run_ = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert run_.returncode == 0
+    vals = [float(x) for x in run_.stdout.split()]
+    assert vals[0] == 0
+    assert np.abs(np.array(vals[1:]) - qp.z_star).max() < 1e-9 * (1 + np.abs(qp.z_star).max())
+    if shutil.which("valgrind") is None:
+        pytest.skip("valgrind not installed: memcheck not run (the driver itself passed)")
+    vg = subprocess.run(["valgrind", "--error-exitcode=9", "--leak-check=full", "--track-origins=yes",
+                         str(exe)], capture_output=True, text=True)
+    assert vg.returncode == 0, vg.stderr[-3000:]
+    assert "ERROR SUMMARY: 0 errors" in vg.stderr
