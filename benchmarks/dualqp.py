@@ -5,7 +5,7 @@ of them active at the solution). Both solvers get the same QP; each QP's solutio
 before any time is recorded. The C solver is timed through ctypes (a few us of call overhead are
 included), qrqp through its CasADi Function call.
 
-    PYTHONPATH=. /work/venv/bin/python benchmarks/dualqp.py
+    /work/venv/bin/python -m benchmarks.dualqp
 
 writes ``benchmarks/results/dualqp.json``. The helpers :func:`random_qp` and :func:`solve_qrqp`
 are also the oracle and problem generator of ``tests/test_dualqp.py``.
