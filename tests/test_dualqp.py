@@ -252,3 +252,20 @@ int main(void) {{
                          str(exe)], capture_output=True, text=True)
     assert vg.returncode == 0, vg.stderr[-3000:]
     assert "ERROR SUMMARY: 0 errors" in vg.stderr
+
+
+def test_soft_equality_with_both_sides_active(lib):
+    """A soft equality z0 + z1 = 1 (slack z2 >= 0, heavy penalty): at the optimum s = 0 and both
+    sides and s >= 0 are active (three dependent normals). z matches qrqp; stationarity holds in
+    every component but the slack's, whose term lam alone cannot express (documented)."""
+    inf = np.inf
+    A = [[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    qp = _box_qp(3, A, [1.0, 0.0], [1.0, inf], slack=[2, -1])
+    qp.g[:] = [-5.0, -3.0, 100.0]
+    res = run(qp, lib)
+    assert res.status == 0, res.message
+    z_ref, _ = solve_qrqp(qp)
+    assert np.abs(res.z - z_ref).max() <= 1e-8 * (1.0 + np.abs(z_ref).max())
+    assert abs(res.z[2]) < 1e-12 and abs(res.z[0] + res.z[1] - 1.0) < 1e-12
+    r = qp.H @ res.z + qp.g - qp.A.T @ res.lam
+    assert np.abs(r[:2]).max() < 1e-9 * (1.0 + np.abs(qp.g).max())
