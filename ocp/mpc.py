@@ -227,8 +227,10 @@ class Reference:
         tc = np.clip(times, self.t[0], self.t[-1])
         k = np.clip(np.searchsorted(self.t, tc, side="right") - 1, 0, self.t.size - 2)
         s = (tc - self.t[k])[:, None]
-        return (self.q[k] + s * self.dq[k] + s**2 / 2 * self.ddq[k] + s**3 / 6 * self.d3q[k]
-                + s**4 / 24 * self.d4q[k])
+        q = (self.q[k] + s * self.dq[k] + s**2 / 2 * self.ddq[k] + s**3 / 6 * self.d3q[k]
+             + s**4 / 24 * self.d4q[k])
+        q[tc >= self.t[-1]] = self.q[-1]
+        return q
 
     def window(self, t: float, horizon: int, dt: float) -> np.ndarray:
         """The MPC reference window: q at ``t, t + dt, ..., t + horizon dt``, (horizon+1, n)."""

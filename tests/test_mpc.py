@@ -6,6 +6,8 @@ closed loop. The closed loop uses a 2-joint chain with a short horizon to stay f
 with the default horizon runs in examples/panda_mpc.py and benchmarks/mpc.py.
 """
 
+import math
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -92,17 +94,81 @@ def test_c_and_python_agree_in_closed_loop(small, compiled):
 
 
 def test_closed_loop_nominal_keeps_limits_and_tracks(small):
-    """1 s closed loop, exact model (the flat chain is exact with the inner torque loop): every
-    limit kept and the error stays within 5 mrad, i.e. below 1 % of the 0.5 rad motion (the
-    residual comes from holding the inner torque over 1 ms, the sample of the inner loop)."""
+    """1 s closed loop, exact model: every limit kept and the error below 0.5 mrad, 0.1 % of the
+    0.5 rad motion (the flat chain is exact; what remains is the 1 ms hold of the inner loop's
+    torque, which its flat-error feedback corrects)."""
     robot, sea, mpc = small
     plant = ocp.ElasticJointPlant(robot, sea)
     ref = rest_to_rest(np.zeros(2), 0.5 * np.ones(2), 0.8, t_start=0.1)
     res = closed_loop(MPCController(mpc), plant, ref, 1.0, mpc.dt)
     rep = limit_report(mpc, plant, res)
     assert rep["worst_limit_violation"] == 0.0, rep
-    assert rep["tracking_max_rad"] < 5e-3, rep
+    assert rep["tracking_max_rad"] < 5e-4, rep
     assert np.all(res["status"] == MPCStatus.OK)
+
+
+@pytest.fixture(scope="module")
+def velocity_limited(small, tmp_path_factory):
+    """The small chain with a motor-velocity limit of 1.2 rad/s: the reference below needs
+    1.54 rad/s, so the MPC must leave it to keep the limit. Compiled C controller."""
+    robot, _, _ = small
+    sea = ocp.SEAParameters(2, 500.0, 0.05, torque_limit=robot.effort_limit,
+                            motor_velocity_limit=[1.2, 1.2], spring_torque_limit=robot.effort_limit)
+    mpc = TrackingMPC(robot, sea, MPCOptions(horizon=8))
+    return sea, mpc, CompiledMPC.build(mpc, tmp_path_factory.mktemp("mpc_v"), name="vlim_mpc")
+
+
+def test_closed_loop_c_with_mismatch_keeps_limits(small, velocity_limited):
+    """The compiled controller in the loop with an unmodelled 0.5 kg payload at the last link and
+    a stiffness 10 % below the model's, on a reference faster than the motor-velocity limit.
+    Every limit holds on the simulated plant; the motion falls behind the reference by at most
+    the velocity deficit times the motion time ((1.54 - 1.2) rad/s * 0.8 s = 0.27 rad); after
+    the motion the goal is reached to 1 mrad (the disturbance estimate removes the payload's
+    static torque)."""
+    robot, _, _ = small
+    sea, mpc, ctrl = velocity_limited
+    true_sea = ocp.SEAParameters(2, 0.9 * sea.stiffness, sea.motor_inertia)
+    plant = ocp.ElasticJointPlant(robot, true_sea,
+                                  ocp.with_payload(robot.pinocchio_model, 0.5, (0.0, 0.0, 0.05)))
+    ref = rest_to_rest(np.zeros(2), 0.5 * np.ones(2), 0.8, t_start=0.1)
+    assert np.max(np.abs(ref.dq)) > 1.5  # the reference itself breaks the limit
+    ctrl.reset()
+    res = closed_loop(ctrl, plant, ref, 1.2, mpc.dt)
+    rep = limit_report(mpc, plant, res)
+    assert np.all(res["status"] == MPCStatus.OK)
+    assert rep["worst_limit_violation"] == 0.0, rep
+    assert rep["limits"]["dtheta"] > 0.9, rep  # the limit is what shapes the motion
+    assert rep["tracking_max_rad"] < (1.54 - 1.2) * 0.8, rep
+    final = res["x_fine"][-1, :2]
+    np.testing.assert_allclose(final, 0.5 * np.ones(2), atol=1e-3)
+
+
+def test_inner_loop_torque_on_the_plan_is_the_flat_map(small, compiled):
+    """On the plan's own trajectory x_plan(t) = A(t) x0 + B(t) v0 the inner-loop feedback
+    vanishes: the torque at the measurement made from x_plan(t) by the flat maps is the flat
+    map's motor torque u(x_plan(t), v0) (references: ocp.flat_maps, the chain in closed form)."""
+    robot, sea, mpc = small
+    F = ocp.flat_maps(robot, sea)
+    q = np.array([0.3, -0.2])
+    g = pin.computeGeneralizedGravity(robot.pinocchio_model, robot.pinocchio_model.createData(),
+                                      robot.pinocchio_configuration(q))
+    y = np.concatenate([q, np.zeros(2), q + g / sea.stiffness, np.zeros(2)])
+    window = np.tile(q + 0.05, (mpc.horizon + 1, 1))
+    python = MPCController(mpc)
+    python.step(y, window)  # a plan from rest; d = the (zero) model error
+    v0 = python.v0  # the C plan's is the same (test_c_and_python_agree_in_closed_loop)
+    assert np.max(np.abs(v0)) > 1.0  # the plan moves
+    compiled.reset()
+    compiled.step(y, window)
+    for ctrl in (python, compiled):
+        for t in (0.002, 0.005, 0.009):
+            xs = [q, np.zeros(2), np.zeros(2), np.zeros(2)]  # the flat state at rest
+            x_t = [sum(xs[m + i] * t**i / math.factorial(i) for i in range(4 - m))
+                   + v0 * t**(4 - m) / math.factorial(4 - m) for m in range(4)]
+            theta, dtheta, _, u, *_ = (np.array(a).reshape(-1) for a in F(*x_t, v0))
+            meas = np.concatenate([x_t[0], x_t[1], theta, dtheta])
+            np.testing.assert_allclose(ctrl.torque(meas, t), np.clip(u, -mpc.u_max, mpc.u_max),
+                                       rtol=0, atol=1e-8)
 
 
 @pytest.mark.parametrize("kind", ["python", "c"])
@@ -149,18 +215,55 @@ def test_robustness_statuses(small, compiled, kind):
     np.testing.assert_allclose(u, u_clip, atol=1e-8)
 
 
-def test_failing_qp_falls_back(small):
+@pytest.mark.parametrize("kind", ["python", "c"])
+def test_failing_qp_falls_back(small, tmp_path, kind):
+    """A QP that needs more iterations than allowed (a cold plan towards a far window, one
+    iteration allowed) returns QP_FAILED with the motor-side gravity torque g(q)."""
     robot, sea, _ = small
     mpc = TrackingMPC(robot, sea, MPCOptions(horizon=4, qp_max_iter=1))
-    ctrl = MPCController(mpc)
+    ctrl = MPCController(mpc) if kind == "python" else CompiledMPC.build(mpc, tmp_path, "fail")
     q = np.array([0.3, -0.2])
     g = pin.computeGeneralizedGravity(robot.pinocchio_model, robot.pinocchio_model.createData(),
                                       robot.pinocchio_configuration(q))
     y = np.concatenate([q, np.zeros(2), q + g / sea.stiffness, np.zeros(2)])
-    window = np.tile(q + 0.3, (5, 1))  # a cold QP needs more than one active-set iteration
+    window = np.tile(q + 2.0, (5, 1))  # the torque limit binds on several stages
     u, st = ctrl.step(y, window)
     assert st == MPCStatus.QP_FAILED
     np.testing.assert_allclose(u, g, atol=1e-9)
+    # with enough iterations the same QP is solved
+    ok = TrackingMPC(robot, sea, MPCOptions(horizon=4))
+    assert MPCController(ok).step(y, window)[1] == MPCStatus.OK
+
+
+def test_qp_work_sizes_match_the_solver(tmp_path):
+    from ocp.dualqp import build_library
+    from ocp.mpc import dualqp_work_sizes
+
+    lib = __import__("ctypes").CDLL(str(build_library(tmp_path)))
+    for nv, m in ((1, 0), (12, 40), (160, 720)):
+        assert dualqp_work_sizes(nv, m) == (lib.dualqp_work_size(nv, m),
+                                            lib.dualqp_iwork_size(nv, m))
+
+
+def test_exact_reference_is_the_taylor_polynomial_of_the_plan():
+    """Reference with derivatives and snaps: q(t) inside an interval is the quartic of its left
+    sample. Checked on a smooth motion whose fifth derivative bounds the remainder:
+    |q - quartic| <= h^5 / 120 max|q^(5)| (the rest-to-rest polynomial, h = 10 ms)."""
+    fine = rest_to_rest(np.zeros(2), np.array([0.5, -0.3]), 0.4, samples=10001)
+    coarse_t = np.linspace(0.0, 0.4, 41)
+    idx = np.searchsorted(fine.t, coarse_t)
+    # snap at the left sample of each interval: differences of the fine d3q
+    d3 = np.array([np.interp(coarse_t, fine.t, fine.d3q[:, j]) for j in range(2)]).T
+    d4 = np.diff(d3, axis=0) / 0.01  # mean snap over each interval
+    ref = ocp.mpc.Reference(coarse_t, fine.q[idx], fine.dq[idx], fine.ddq[idx], fine.d3q[idx], d4)
+    assert ref.exact
+    t = np.linspace(-0.05, 0.45, 777)
+    got = ref.sample(t)
+    want = fine.sample(t)
+    # q^(5) of 126 r^5 - ... scaled by 1/T^5: at most 15120 |dq| / T^5 for this polynomial
+    bound = 0.01**5 / 120 * 15120 * 0.5 / 0.4**5 + 0.01**4 / 24 * 0.01 * 15120 * 0.5 / 0.4**5
+    assert np.max(np.abs(got - want)) < bound + 1e-6
+    np.testing.assert_allclose(ref.sample([1.0]), fine.q[[-1]], atol=1e-12)  # held at the end
 
 
 def test_bad_arguments(small):
@@ -172,3 +275,11 @@ def test_bad_arguments(small):
         ctrl.step(np.zeros(5), np.zeros((mpc.horizon + 1, 2)))
     with pytest.raises(ValueError, match="horizon"):
         MPCOptions(horizon=1)
+    with pytest.raises(ValueError, match="limit_margin"):
+        MPCOptions(limit_margin=1.0)
+    with pytest.raises(ValueError, match="inner_bandwidth"):
+        MPCOptions(inner_bandwidth=-1.0)
+    with pytest.raises(ValueError, match="slack_weight"):
+        MPCOptions(slack_weight=0.0)
+    with pytest.raises(ValueError, match="t must be"):
+        ctrl.torque(np.zeros(8), float("nan"))
