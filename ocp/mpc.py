@@ -531,7 +531,9 @@ class TrackingMPC:
         S_N, JS_N = self.terminal(X[N], dist)
         # the condensing matrices from x~ to physical x, sparse (kron(., I_n) blocks): the
         # generated code then multiplies only the structural nonzeros
-        GxT = [ca.sparsify(ca.DM((np.diag(sx) @ G[k][:, :k * n]).T)) for k in range(N + 1)]
+        # (padded to all nz rows, so that each block of columns of A^T is one product)
+        GxT = [np.vstack([(np.diag(sx) @ G[k][:, :k * n]).T, np.zeros((nz - k * n, 4 * n))])
+               for k in range(N + 1)]
         GT = [ca.sparsify(ca.DM(G[k].T)) for k in range(N + 1)]
         # reference velocity by differences of the window (central inside, one-sided at ends)
         dqref = [None] * (N + 1)
@@ -558,10 +560,9 @@ class TrackingMPC:
             vref = ca.DM.zeros(n, N)
         grad = ca.DM(np.tile(wv, N)) * (ca.vec(vbar - vref) / sv)
         for k in range(N):  # torque of stage k: u_k(x_k, v_k), x_k moved by dv_0..dv_(k-1)
-            JuT = JU[:, n * k:n * (k + 1)]
-            blocks = [ca.mtimes(GxT[k], JuT[:4 * n, :])] if k else []
-            blocks += [sv * JuT[4 * n:, :], zeros(nz - (k + 1) * n, n)]
-            torque_cols.append(ca.vertcat(*blocks))
+            Pk = np.hstack([GxT[k], np.zeros((nz, n))])
+            Pk[k * n:(k + 1) * n, 4 * n:] = sv * np.eye(n)  # the stage's own snap
+            torque_cols.append(ca.mtimes(ca.sparsify(ca.DM(Pk)), JU[:, n * k:n * (k + 1)]))
             lo.append(-1 - U[:, k])
             hi.append(1 - U[:, k])
         ATu = ca.horzcat(*torque_cols)
@@ -576,7 +577,7 @@ class TrackingMPC:
             grad = grad + ca.mtimes(GT[k], err)
             if ns:
                 JsT, s = (JS[:, ns * k:ns * (k + 1)], S[:, k]) if k < N else (JS_N, S_N)
-                soft_cols.append(ca.vertcat(ca.mtimes(GxT[k], JsT), zeros(nz - k * n, ns)))
+                soft_cols.append(ca.mtimes(ca.sparsify(ca.DM(GxT[k])), JsT))
                 lo.append(-1 - s)
                 hi.append(1 - s)
         m_hard, m_soft = nv, ns * N
