@@ -142,6 +142,7 @@ def main():
     if not np.allclose(u_c, res["u"], rtol=0, atol=1e-12):
         raise RuntimeError("the C replay did not reproduce the closed-loop torques")
     per_step = times.min(axis=0)
+    moving = np.array([np.ptp(w, axis=0).max() > 1e-9 for w in W])
     # the Python controller on the same inputs
     py = MPCController(mpc)
     t_py, du = [], 0.0
@@ -163,6 +164,8 @@ def main():
         "steps": int(len(Y)),
         "median_step_us": float(np.median(per_step)),
         "worst_step_us": float(np.max(per_step)),
+        # the steps whose reference window moves (the motion itself, not the rest around it)
+        "median_step_us_while_moving": float(np.median(per_step[moving])),
         "qp_iterations_median": float(np.median(iters)),
         "qp_iterations_max": int(np.max(iters)),
         "statuses_ok_clipped_badmeas_badref_qpfail":

@@ -100,6 +100,25 @@ def plot(result, mpc, out: Path, tag: str):
     ax.legend(ncol=4, fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "panda_mpc_torque.png", dpi=120)
+    # every limit over time (worst joint), from the simulated plant at the fine samples
+    X, sea = result["x_fine"], mpc.sea
+    q, dq, th, dth = X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:]
+    lo, hi = np.asarray(mpc.robot.lower), np.asarray(mpc.robot.upper)
+    uses = {"motor velocity |theta'|": np.abs(dth) / sea.motor_velocity_limit,
+            "deflection |theta - q|": np.abs(th - q) / sea.deflection_limit,
+            "joint velocity |q'|": np.abs(dq) / np.asarray(mpc.robot.velocity_limit),
+            "joint range": np.abs(q - 0.5 * (lo + hi)) / (0.5 * (hi - lo))}
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for label, use in uses.items():
+        ax.plot(t, use.max(axis=1), label=label)
+    u_all = np.abs(result["u"]) / mpc.u_max
+    ax.step(result["t"], u_all.max(axis=1), where="post", label="motor torque |u|")
+    ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    ax.set(xlabel="t [s]", ylabel="fraction of the limit (worst joint)",
+           title=f"Limits on the simulated plant ({tag})")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out / "panda_mpc_limits.png", dpi=120)
     plt.close("all")
 
 
@@ -116,6 +135,8 @@ def main():
     ap.add_argument("--build", type=str, default="build/panda_mpc", help="C output directory")
     ap.add_argument("--out", type=str, default="docs/figures", help="figure directory")
     ap.add_argument("--reuse-build", action="store_true", help="load <build>/panda_mpc.so")
+    ap.add_argument("--export-only", action="store_true",
+                    help="write and compile <build>/panda_mpc.{c,h,so}, then stop")
     args = ap.parse_args()
 
     robot, sea, mpc = panda_setup()
@@ -125,8 +146,11 @@ def main():
         ctrl = CompiledMPC(lib, "panda_mpc", mpc.n, mpc.horizon)
     else:
         ctrl = CompiledMPC.build(mpc, args.build, name="panda_mpc")
-        print(f"exported and compiled in {time.perf_counter() - t0:.0f} s")
+        print(f"exported and compiled in {time.perf_counter() - t0:.0f} s: "
+              f"{Path(args.build) / 'panda_mpc.c'} and panda_mpc.h")
     print(f"{ctrl.memory_bytes} bytes of controller memory")
+    if args.export_only:
+        return
     if args.rest_to_rest is not None:
         ref = rest_to_rest(franka.Q_START, franka.Q_GOAL, args.rest_to_rest, t_start=T_REST)
     else:

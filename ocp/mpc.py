@@ -22,41 +22,77 @@ State conversion (:func:`flat_state_function`)
     dynamics (tau is affine in q''), both systems are solved with one explicit Cholesky
     factorisation ``M = L L^T`` written in CasADi (n^3/6 multiplications, no symbolic inverse).
 
-Real-time iteration (:class:`MPCController`)
-    One QP per sample, in deviations ``dz`` from a guess: the previous solution's ``v`` shifted
+Real-time iteration (:class:`TrackingMPC`, :class:`MPCController`)
+    One QP per sample, in deviations ``dv`` from a guess: the previous solution's ``v`` shifted
     by one sample and rolled out from the measured flat state (so the guess satisfies the
     dynamics and ``dx_0 = 0``). With the horizon length ``T = N h`` as time unit (the QP
     variables are ``x~ = [q, T q', T^2 q'', T^3 q^(3)]`` and ``v~ = T^4 v``, which makes the QP
-    well scaled), the QP is the Gauss-Newton model of
+    well scaled), the QP is the model at the guess of
 
-        sum_k  w_q |q_k - q_ref,k|^2 + w_dq |T (q'_k - q'_ref,k)|^2 + w_d4q |T^4 v_k|^2
-             + w_u |u_k / u_max|^2 + w_s |s_k|^2   +   LQR cost-to-go of the chain at k = N
+        sum_k  w_q |q_k - q_ref,k|^2 + w_dq |T (q'_k - q'_ref,k)|^2
+             + w_d4q |T^4 (v_k - v_ref,k)|^2 + w_u |u_k / u_max|^2
+             + w_s |s_k|^2 + w_s1 s_k     +   LQR cost-to-go of the chain at k = N
 
-    subject to the exact dynamics, hard motor-torque limits ``|u_k| <= u_max`` (k = 0..N-1) and
-    soft limits (one slack per row, in units of the limit) on ``theta'_k``, the spring torque
-    ``tau_k + d`` (deflection limits are spring-torque limits ``K * deflection``), ``q_k`` and
-    ``q'_k`` (k = 1..N). ``q'_ref`` is the central difference of the reference window. The
-    torque limit at stage 0 is exact: with x_0 fixed, u_0 is affine in v_0 (``tau''`` is
-    ``M(q) v +`` terms in x). The states are soft so that the QP stays feasible when model
-    mismatch or noise puts the measured state at a limit. A constant disturbance torque d on
-    the links (estimated from the residual of the link dynamics, see :class:`MPCController`)
-    shifts the spring torque and u.
+    subject to hard motor-torque limits ``|u_k| <= u_max`` (k = 0..N-1) and soft limits on
+    ``theta'_k``, the spring torque ``tau_k + d`` (deflection limits are spring-torque limits
+    ``K * deflection``), ``q_k`` and ``q'_k`` (k = 1..N), all rows of stage k relaxed by one
+    slack ``s_k >= 0`` in units of the limit. The rate limits (theta', spring torque, q') are
+    tightened by ``limit_margin`` (5 %) because they are imposed at the samples only. ``q'_ref``
+    and the reference snap ``v_ref`` are differences of the reference window. The torque limit
+    at stage 0 is exact: with x_0 fixed, u_0 is affine in v_0 (``tau''`` is ``M(q) v +`` terms
+    in x). The states are soft so that the QP stays feasible when model mismatch or noise puts
+    the measured state at a limit; every QP is feasible (each stage's snap moves its torque
+    through the invertible ``B K^-1 M(q)``).
+
+Condensed QP
+    The chain is linear, so ``x~_k = x~guess_k + G_k dv~`` with constant G_k, and the QP is
+    written in ``z = [dv~ (nN), s (N)]`` alone (:meth:`TrackingMPC._build_qp`): the Hessian
+    ``sum G_k' D G_k + w_d4q I + G_N' P_N G_N`` (and ``w_s I`` for the slacks) is constant, and
+    so is its inverse Cholesky factor J0 (``H^-1 = J0 J0'``), computed once. The Gauss-Newton
+    term of the torque cost (``w_u = 1e-6``) is left out of H and kept in the gradient, so
+    fixed points of the iteration are still stationary points of the cost above. The rows
+    are the Jacobians of u, theta', tau at the guess times G_k, built as the columns of A' in
+    compressed-column form. Only a few of the rows are active at a time: a dual active-set
+    method (``ocp/mpc_c/dualqp.c``, Goldfarb and Idnani 1983) starts from the unconstrained
+    minimum ``-J0 J0' g`` and works only with them; CasADi's code-generated ``qrqp`` factorises
+    the whole KKT matrix at every iteration (see ``benchmarks/mpc.py``).
+
+Inner loop (:meth:`MPCController.torque`)
+    Between samples (e.g. every ms) the torque is the flat map at the measured flat state with
+    the plan's snap plus a feedback on the flat error to the plan's own state at that time,
+    ``v = v_0 + sum_m k_m (x_plan^(m)(t) - x^(m))`` with ``x_plan(t)`` the chain from the plan's
+    initial state and gains ``k = (w^4, 4 w^3, 6 w^2, 4 w)`` (four poles at ``-w``,
+    ``w = inner_bandwidth``, 200 rad/s). Nominally the feedback vanishes. It is what keeps the
+    spring modes stable under model errors: with the model stiffer than the robot by ``dK``
+    the deflection of a joint of link inertia m and motor inertia B obeys
+    ``delta'' = dK (1/m + 1/B) delta + (m/K) v``, a positive feedback (unstable, 150 1/s on the
+    Panda's last joint for dK = 10 %) that the q'' gain ``6 w^2`` must exceed.
+
+Disturbance estimate
+    ``d <- d + gamma (r - d)`` with the residual ``r = K (theta - q) - tau(q, q', dq/dt)`` of
+    the link dynamics (the acceleration differenced from the joint velocities of the last two
+    samples). With ``gamma = disturbance_gain = 1`` d is the residual of each sample: it holds
+    the payload's torque and the stiffness error, and the flat state computed with it has the
+    measured acceleration. A filter (gamma < 1) lags, and the lag closes a loop through the
+    flat state: gamma = 0.2 made the Panda with the 1 kg payload oscillate at 12 Hz.
 
 C export (:func:`export_mpc`)
-    The conversion, the QP data, the QP solver (CasADi's ``qrqp``, an active-set method that
-    CasADi code-generates) and the update are CasADi Functions; one generated C file holds them
-    with a small hand-written driver (``ocp/mpc_c/driver.c``) that checks the inputs, calls them
-    in order and falls back to a safe torque; the Python controller drives the very same
-    Functions in the CasADi virtual machine, so both agree to rounding.
+    The conversion, the QP data, the update, the inner-loop torque and the fallback are CasADi
+    Functions; one generated C file holds them with the QP solver and a small hand-written
+    driver (``ocp/mpc_c/driver.c``) that checks the inputs, calls them in order and falls back
+    to a safe torque. The Python controller drives the very same Functions in the CasADi
+    virtual machine with DAQP (Arnstrom et al. 2022, through CasADi) as its QP solver, an
+    independent dual active-set implementation: both give the same torques to 1e-10.
 
 Statuses and fallback (:class:`MPCStatus`)
     ``OK``; ``REFERENCE_CLIPPED`` (the reference window left the joint limits and was clipped
     into them; u is the MPC solution for the clipped window); ``BAD_MEASUREMENT`` (a NaN or Inf
     in the measurement, or a flat state that is not finite: u is the gravity torque ``g(q)`` at
     the last valid measured q, 0 if there was none); ``BAD_REFERENCE`` (NaN or Inf in the
-    reference) and ``QP_FAILED`` (the QP solver failed or returned a non-finite step; the warm
-    start is reset): u is the motor-side gravity compensation with damping
-    ``u = g(q) - D_fb theta'`` at the measurement. Every returned u is clipped to ``|u| <= u_max``.
+    reference) and ``QP_FAILED`` (the QP solver failed, e.g. ``qp_max_iter`` reached, or
+    returned a non-finite step; the plan is reset): u is the motor-side gravity compensation
+    with damping ``u = g(q) - D_fb theta'`` at the measurement. Every returned u is clipped to
+    ``|u| <= u_max``.
 """
 
 from __future__ import annotations
@@ -351,8 +387,12 @@ class TrackingMPC:
     ``options.joint_margin``, joint velocity ``robot.velocity_limit``; each optional one is
     left out where absent or infinite.
 
-    Attributes: ``flat_state``, ``qp_data``, ``qp``, ``update``, ``fallback`` (casadi
-    Functions that :func:`export_mpc` writes as C), ``n``, ``horizon``, ``dt``.
+    Attributes: ``flat_state``, ``qp_data``, ``update``, ``torque``, ``fallback``,
+    ``residual`` (casadi Functions that :func:`export_mpc` writes as C); the condensed QP's
+    constants ``hessian``, ``hessian_inverse_factor`` (J0, ``H^-1 = J0 J0^T``) and
+    ``row_slack`` (the slack variable of each row, -1 for a hard row); ``qp`` (DAQP through
+    CasADi, the Python controller's solver) with ``reference_qp_data`` (the rows in its
+    one-sided form); ``n``, ``horizon``, ``dt``, ``n_var``, ``n_con``.
     """
 
     def __init__(self, robot: pc.RobotModel, sea: SEAParameters,
@@ -615,7 +655,7 @@ class TrackingMPC:
         inf = ca.DM.inf(m_soft)
         lba = ca.vertcat(lo[:m_hard], lo[soft], -inf)
         uba = ca.vertcat(hi[:m_hard], inf, hi[soft])
-        self.reference_qp_data = ca.Function("mpc_qrqp_data", [at, lo, hi], [Aq, lba, uba],
+        self.reference_qp_data = ca.Function("mpc_reference_qp_data", [at, lo, hi], [Aq, lba, uba],
                                              ["at", "lo", "hi"], ["a", "lba", "uba"])
         self.lbx = np.concatenate([np.full(nv, -np.inf), np.zeros(N)])
         self.ubx = np.full(nz, np.inf)
@@ -776,7 +816,7 @@ class MPCController:
             self._reset_warm_start()
             return self._done(self._fallback(y[:n], y[3 * n:]), MPCStatus.QP_FAILED)
         # the QP's active set as the next warm start (the QP is re-solved to optimality, the
-        # warm start only saves qrqp iterations)
+        # warm start only saves iterations)
         self.lam_x = np.array(sol["lam_x"]).reshape(-1)
         self.lam_a = np.array(sol["lam_a"]).reshape(-1)
         u, vnext, v0 = m.update(xhat, self.vbar, dz, self.d)
