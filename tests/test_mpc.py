@@ -8,6 +8,7 @@ with the default horizon runs in examples/panda_mpc.py and benchmarks/mpc.py.
 
 import math
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -283,3 +284,58 @@ def test_bad_arguments(small):
         MPCOptions(slack_weight=0.0)
     with pytest.raises(ValueError, match="t must be"):
         ctrl.torque(np.zeros(8), float("nan"))
+
+
+def test_condensed_rows_are_the_derivatives_of_the_constraints(small):
+    """Each row of the condensed QP is the derivative of its constraint along the snaps: rolled
+    out through the chain in closed form (numpy) and evaluated by the independent flat maps of
+    ocp.flat_maps, the torque, motor-velocity, spring-torque, q and q' of every stage move by
+    A dz to first order (central differences), and the bounds are the limits minus the values
+    at the guess."""
+    robot, sea, mpc = small
+    n, N, dt = mpc.n, mpc.horizon, mpc.dt
+    F = ocp.flat_maps(robot, sea)
+    rng = np.random.default_rng(7)
+    xhat = np.concatenate([rng.uniform(-1, 1, n), rng.uniform(-1, 1, n),
+                           rng.uniform(-5, 5, n), rng.uniform(-50, 50, n)])
+    vbar = rng.uniform(-300, 300, (n, N))
+    qref = rng.uniform(-0.5, 0.5, (n, N + 1))
+    d = rng.uniform(-0.5, 0.5, n)
+    _, at, lo, hi = (np.array(ca.DM(a)) for a in mpc.qp_data(xhat, vbar, qref, d))
+    lo, hi = lo.ravel(), hi.ravel()
+    A = at.T
+
+    def values(dv):
+        """Normalised constraint values [u rows | soft rows] along the plan vbar + dv."""
+        V = vbar + dv
+        x = [xhat[m * n:(m + 1) * n] for m in range(4)]
+        torque, soft = [], []
+        for k in range(N + 1):
+            q, dq, ddq, d3q = x
+            v = V[:, min(k, N - 1)]
+            theta, dtheta, _, u, tau, *_ = (np.array(a).reshape(-1) for a in
+                                            F(q, dq, ddq, d3q, v))
+            if k < N:
+                torque.append((u + d) / mpc.u_max)
+            if k > 0:
+                quantity = {"dtheta": dtheta, "tau": tau + d, "q": q, "dq": dq}
+                for name, keep, lo_g, hi_g in mpc.soft_groups:
+                    mid, half = 0.5 * (lo_g + hi_g), 0.5 * (hi_g - lo_g)
+                    soft.append((quantity[name][keep] - mid) / half)
+            if k < N:  # the chain over one sample in closed form
+                h = dt
+                x = [sum(x[m + i] * h**i / math.factorial(i) for i in range(4 - m))
+                     + v * h**(4 - m) / math.factorial(4 - m) for m in range(4)]
+        return np.concatenate(torque + soft)
+
+    c0 = values(np.zeros((n, N)))
+    m_rows = n * N + mpc.n_soft * N
+    np.testing.assert_allclose(-1 - lo[:m_rows], c0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(1 - hi[:m_rows], c0, rtol=0, atol=1e-9)
+    for _ in range(3):
+        dz = rng.normal(size=mpc.n_var)
+        dz[n * N:] = 0.0  # slacks do not enter the constraint values
+        dv = mpc._scale_v * dz[:n * N].reshape(N, n).T
+        eps = 1e-4
+        fd = (values(eps * dv) - values(-eps * dv)) / (2 * eps)
+        np.testing.assert_allclose((A @ dz)[:m_rows], fd, rtol=1e-6, atol=1e-7)
