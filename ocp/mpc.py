@@ -407,6 +407,8 @@ class TrackingMPC:
         self.fallback_damping = (sea.motor_inertia / 0.05 if opt.fallback_damping is None
                                  else _weights(opt.fallback_damping, n, "fallback_damping"))
         self.flat_state = flat_state_function(robot, sea)
+        # scaling of the QP variables (see _build_qp): v = sv v~ with the horizon T = N dt
+        self._scale_v = (N * dt)**-4
         self._build_stage_functions()
         self._build_qp()
 
@@ -457,6 +459,17 @@ class TrackingMPC:
             rows.append((values[name][keep.tolist()] - ca.DM(mid)) / ca.DM(half))
         return ca.vertcat(*rows)
 
+    def _lag_blocks(self, JT: ca.SX, lags: int) -> list:
+        """The rows of the condensed QP that a stage's transposed Jacobian ``JT`` (4n x c,
+        w.r.t. the physical flat state) gives, one block per lag i = 0..lags-1: a snap change
+        ``dv~`` at stage j moves the state of stage k = j + 1 + i by ``A^i B sv dv~``
+        (``kron(beta_i, I_n)``, beta_i = A1^i b1 sv), so its column block is
+        ``sum_m beta_i[m] JT_m`` (n x c, JT_m the rows of state block m)."""
+        n, dt = self.n, self.dt
+        A1, b1 = chain_matrices(1, dt)
+        beta = [np.linalg.matrix_power(A1, i) @ b1[:, 0] * self._scale_v for i in range(lags)]
+        return [sum(float(b[m]) * JT[m * n:(m + 1) * n, :] for m in range(4)) for b in beta]
+
     def _build_stage_functions(self):
         robot, sea, n = self.robot, self.sea, self.n
         f2 = pc.inverse_dynamics(robot, order=2)
@@ -468,20 +481,26 @@ class TrackingMPC:
         soft = self._soft_values(values)
         u = e["u"] + d
         # stage k: u_k(x_k, v_k) / u_max for the torque constraint/cost, soft(x_k) for the state
-        # limits, and their Jacobians transposed (the QP takes its rows as columns of A^T)
+        # limits, and their rows of the condensed QP (see _lag_blocks), as one vector
         un = u / ca.DM(self.u_max)
         JuT = ca.jacobian(un, ca.vertcat(x, d4q)).T
         JsT = ca.jacobian(soft, x).T
-        self.stage = ca.Function("mpc_stage", [x, d4q, d], ca.cse([un, JuT, soft, JsT]),
-                                 ["x", "v", "d"], ["u", "JuT", "soft", "JsT"])
+        # (stage k < N needs lags up to k - 1 <= N - 2; the terminal stage up to N - 1)
+        lags = self.horizon - 1
+        blocks = {"u": self._lag_blocks(JuT[:4 * n, :], lags),
+                  "v": [self._scale_v * JuT[4 * n:, :]], "s": self._lag_blocks(JsT, lags)}
+        rows, self._stage_layout = _stack_nonzeros(blocks)
+        self.stage = ca.Function("mpc_stage", [x, d4q, d], ca.cse([un, soft, rows]),
+                                 ["x", "v", "d"], ["u", "soft", "rows"])
         xs = ca.SX.sym("x", 4 * n)
         f1 = pc.inverse_dynamics(robot, order=1)
         tau, dtau = f1(xs[:n], xs[n:2 * n], xs[2 * n:3 * n], xs[3 * n:])
         soft_N = self._soft_values({"dtheta": xs[n:2 * n] + ca.DM(1 / sea.stiffness) * dtau,
                                     "tau": tau + d, "q": xs[:n], "dq": xs[n:2 * n]})
-        self.terminal = ca.Function("mpc_terminal", [xs, d],
-                                    ca.cse([soft_N, ca.jacobian(soft_N, xs).T]), ["x", "d"],
-                                    ["soft", "JsT"])
+        rows_N, self._terminal_layout = _stack_nonzeros(
+            {"s": self._lag_blocks(ca.jacobian(soft_N, xs).T, self.horizon)})
+        self.terminal = ca.Function("mpc_terminal", [xs, d], ca.cse([soft_N, rows_N]),
+                                    ["x", "d"], ["soft", "rows"])
         # inner-loop torque: the flat map at the measured flat state x with the snap of the plan
         # plus a linear feedback on the flat error to the plan's state at time t in the sample,
         # x_plan(t) = A(t) x0 + B(t) v0 (the exact chain); the gains place the poles of every
@@ -567,13 +586,19 @@ class TrackingMPC:
         X = [xhat]
         for k in range(N):
             X.append(ca.mtimes(A_dm, X[k]) + ca.mtimes(B_dm, vbar[:, k]))
-        U, JU, S, JS = self.stage.map(N)(ca.horzcat(*X[:N]), vbar, ca.repmat(dist, 1, N))
-        S_N, JS_N = self.terminal(X[N], dist)
-        # the condensing matrices from x~ to physical x, sparse (kron(., I_n) blocks): the
-        # generated code then multiplies only the structural nonzeros
-        # (padded to all nz rows, so that each block of columns of A^T is one product)
-        GxT = [np.vstack([(np.diag(sx) @ G[k][:, :k * n]).T, np.zeros((nz - k * n, 4 * n))])
-               for k in range(N + 1)]
+        U, S, R = self.stage.map(N)(ca.horzcat(*X[:N]), vbar, ca.repmat(dist, 1, N))
+        S_N, R_N = self.terminal(X[N], dist)
+        at_sparsity, at_source = self._rows_layout()
+        # A^T: the stages' row blocks gathered into place; its nonzeros come in three runs,
+        # from the stages k < N, from the terminal stage, and the slack rows' ones
+        L = R.shape[0]
+        from_stages = at_source < L * N
+        from_terminal = (at_source >= L * N) & (at_source < L * N + R_N.shape[0])
+        n_ones = int(np.sum(at_source == L * N + R_N.shape[0]))
+        assert np.all(np.diff(from_stages.astype(int)) <= 0) and n_ones == N
+        AT = ca.sparsity_cast(ca.vertcat(R[at_source[from_stages].tolist()],
+                                         R_N[(at_source[from_terminal] - L * N).tolist()],
+                                         ca.DM.ones(n_ones)), at_sparsity)
         GT = [ca.sparsify(ca.DM(G[k].T)) for k in range(N + 1)]
         # reference velocity by differences of the window (central inside, one-sided at ends)
         dqref = [None] * (N + 1)
@@ -585,8 +610,7 @@ class TrackingMPC:
         d3q_end = (qref[:, N] - 3 * qref[:, N - 1] + 3 * qref[:, N - 2] - qref[:, N - 3]) / dt**3 \
             if N >= 3 else ca.DM.zeros(n)
 
-        zeros = lambda r, c: ca.MX(r, c)  # noqa: E731  (structural zeros)
-        torque_cols, soft_cols, lo, hi = [], [], [], []
+        lo, hi = [], []
         # snap cost at the guess, about the reference's snap (fourth differences of the window,
         # the five samples centred on the stage where the window allows)
         if N >= 4:
@@ -600,13 +624,10 @@ class TrackingMPC:
             vref = ca.DM.zeros(n, N)
         grad = ca.DM(np.tile(wv, N)) * (ca.vec(vbar - vref) / sv)
         for k in range(N):  # torque of stage k: u_k(x_k, v_k), x_k moved by dv_0..dv_(k-1)
-            Pk = np.hstack([GxT[k], np.zeros((nz, n))])
-            Pk[k * n:(k + 1) * n, 4 * n:] = sv * np.eye(n)  # the stage's own snap
-            torque_cols.append(ca.mtimes(ca.sparsify(ca.DM(Pk)), JU[:, n * k:n * (k + 1)]))
             lo.append(-1 - U[:, k])
             hi.append(1 - U[:, k])
-        ATu = ca.horzcat(*torque_cols)
-        grad = grad + ca.mtimes(ATu[:nv, :], ca.vec(ca.DM(wu) * U))  # torque cost at the guess
+        # torque cost at the guess: its rows (the first nN columns of A^T) times w_u u
+        grad = grad + ca.mtimes(AT[:nv, :nv], ca.vec(ca.DM(wu) * U))
         for k in range(1, N + 1):  # tracking, soft state limits of stage k
             xk = X[k]
             err = ca.vertcat(wq * (xk[:n] - qref[:, k]), wdq * T * (xk[n:2 * n] - dqref[k]),
@@ -616,13 +637,10 @@ class TrackingMPC:
                 err = err + ca.mtimes(ca.DM(P_N), xk / ca.DM(sx) - xr)
             grad = grad + ca.mtimes(GT[k], err)
             if ns:
-                JsT, s = (JS[:, ns * k:ns * (k + 1)], S[:, k]) if k < N else (JS_N, S_N)
-                soft_cols.append(ca.mtimes(ca.sparsify(ca.DM(GxT[k])), JsT))
+                s = S[:, k] if k < N else S_N
                 lo.append(-1 - s)
                 hi.append(1 - s)
         m_hard, m_soft = nv, ns * N
-        slack_cols = ca.vertcat(zeros(nv, N), ca.MX(ca.DM.eye(N)))
-        AT = ca.horzcat(ATu, *soft_cols, slack_cols)
         lo.append(ca.DM.zeros(N))
         hi.append(ca.DM.inf(N))
         g = ca.vertcat(grad, ca.DM.ones(N) * opt.slack_linear_weight)
@@ -637,6 +655,38 @@ class TrackingMPC:
             ["xhat", "vbar", "qref", "d"], ["g", "at", "lo", "hi"])
         self._build_reference_qp()
         self._build_update()
+
+    def _rows_layout(self):
+        """Sparsity of A^T (nz x m) and, for each of its nonzeros, its source in
+        ``[vec(stage rows, N stages), terminal rows, 1]``: the column of row c of stage k holds,
+        for each earlier stage j < k, the lag-(k-1-j) block of stage k (then, for a torque row,
+        stage k's own snap block); a slack row is the 1 at its slack."""
+        n, N, ns = self.n, self.horizon, self.n_soft
+        nv, nz = n * N, n * N + N
+        L = self.stage.numel_out(2)
+        L_N = self.terminal.numel_out(1)
+        colind, row, src = [0], [], []
+
+        def add(entries):
+            for r, p in entries:
+                row.append(r)
+                src.append(p)
+            colind.append(len(row))
+
+        u, v = self._stage_layout["u"], self._stage_layout["v"][0]
+        for k in range(N):  # torque rows of stage k
+            for c in range(n):
+                entries = [(j * n + r, L * k + p) for j in range(k)
+                           for r, p in u[k - 1 - j][c]]
+                add(entries + [(k * n + r, L * k + p) for r, p in v[c]])
+        for k in range(1, N + 1):  # soft rows of stage k
+            blocks, base = ((self._stage_layout["s"], L * k) if k < N
+                            else (self._terminal_layout["s"], L * N))
+            for c in range(ns):
+                add([(j * n + r, base + p) for j in range(k) for r, p in blocks[k - 1 - j][c]])
+        for k in range(N):  # s_k >= 0
+            add([(nv + k, L * N + L_N)])
+        return ca.Sparsity(nz, len(colind) - 1, colind, row), np.array(src)
 
     def _build_reference_qp(self):
         """The same QP for a general QP solver (the Python controller's): each soft row
@@ -871,6 +921,24 @@ def _c_array(values) -> str:
             return "-INFINITY"
         return repr(float(v))
     return ", ".join(one(v) for v in np.asarray(values, dtype=float).reshape(-1))
+
+
+def _stack_nonzeros(blocks: dict) -> tuple:
+    """One column of the nonzeros of the SX matrices in ``blocks`` (name -> list of matrices)
+    and where each entry went: ``layout[name][i][c]`` lists ``(row, position)`` of column c of
+    matrix i, rows increasing."""
+    parts, layout, pos = [], {}, 0
+    for name, mats in blocks.items():
+        layout[name] = []
+        for M in mats:
+            rows, cols = M.sparsity().get_triplet()
+            cols_of = [[] for _ in range(M.shape[1])]
+            for r, c in zip(rows, cols):  # CCS order: by column, rows increasing
+                cols_of[c].append((r, pos))
+                pos += 1
+            parts += M.nonzeros()
+            layout[name].append(cols_of)
+    return ca.vertcat(*parts), layout
 
 
 def dualqp_work_sizes(n_var: int, n_con: int) -> tuple[int, int]:
