@@ -323,7 +323,7 @@ class MPCOptions:
     horizon: int = 20
     dt: float = 0.01
     weight_q: float | Sequence[float] = 1.0
-    weight_dq: float | Sequence[float] = 1e-2
+    weight_dq: float | Sequence[float] = 1.0
     weight_d4q: float | Sequence[float] = 1e-7
     weight_u: float | Sequence[float] = 1e-6
     slack_weight: float = 1e2
