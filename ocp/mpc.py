@@ -315,9 +315,19 @@ def rest_to_rest(q_start, q_goal, duration: float, samples: int = 1001,
 class MPCOptions:
     """Horizon, weights and solver settings of the tracking MPC (module docstring for the cost).
 
-    Weights are per joint (scalar broadcast). ``joint_margin`` [rad or m] shrinks the joint
-    range used both for the soft constraints and for clipping the reference. ``fallback_damping``
-    is ``D_fb`` of the fallback torque, default ``motor_inertia / 0.05 s``.
+    * ``horizon`` samples of ``dt`` seconds (defaults: 20 of 10 ms).
+    * Weights are per joint (scalar broadcast): ``weight_q`` on q, ``weight_dq`` on T q',
+      ``weight_d4q`` on T^4 (q - q_ref), ``weight_u`` on u / u_max (T = horizon dt).
+    * ``slack_weight`` and ``slack_linear_weight``: quadratic and linear cost of the slacks of
+      the soft limits (in units of the limit).
+    * ``joint_margin`` [rad or m] shrinks the joint range used both for the soft constraints and
+      for clipping the reference; ``limit_margin`` (fraction) tightens the rate limits (motor
+      velocity, spring torque, joint velocity) that are imposed only at the samples.
+    * ``qp_max_iter``, ``qp_tol``: iteration limit and tolerance (distance to a violated row) of
+      the QP solver; reaching the limit gives ``QP_FAILED``.
+    * ``fallback_damping`` is ``D_fb`` of the fallback torque, default ``motor_inertia / 0.05 s``.
+    * ``disturbance_gain`` gamma of the disturbance estimate; ``inner_bandwidth`` [rad/s] the
+      poles of the inner loop's flat-error feedback (module docstring).
     """
 
     horizon: int = 20
