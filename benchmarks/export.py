@@ -4,7 +4,8 @@ Measured, for the Panda at order 2 (tau, tau', tau'') and a 30-joint generated c
 (``pga_casadi.chains.random_chain(30)``, every third joint prismatic) at order 2:
 
 * code generation time (``export_c`` without compiling: SX graph, cse, C source, header);
-  also for the Panda with ``jacobians=True`` (the function and its 15 Jacobian blocks);
+  also for the Panda with ``jacobians=True`` (the function and its 15 Jacobian blocks), as one
+  function and split per link (``split=True``);
 * compile time of ``lib<name>.so`` with ``cc -O3 -fPIC -shared`` and with ``-O0``;
 * ``.so`` size;
 * per-call time of the compiled order-2 Panda function called through the shared library in a
@@ -146,6 +147,10 @@ def main(argv=None) -> int:
         jac_opts = ("-O3", "-O0") if args.jacobians_o3 else ("-O0",)
         _, row = _export_row("Panda (7), order 2, with all Jacobians", panda, build, jac_opts,
                              "panda_o2_jac", jacobians=True)
+        rows.append(row)
+        _, row = _export_row("Panda (7), order 2, with all Jacobians, split per link", panda,
+                             build, ("-O3", "-O0"), "panda_o2_jac_split", jacobians=True,
+                             split=True)
         rows.append(row)
         chain_opts = ("-O0",) if args.skip_chain_o3 else ("-O3", "-O0")
         _, row = _export_row(f"chain ({args.chain}), order 2", chain, build, chain_opts,

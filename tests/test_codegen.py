@@ -151,10 +151,13 @@ def test_header_documents_signature_arguments_and_work_sizes(panda, panda_export
 # --- jacobians, other inputs ----------------------------------------------------------------
 
 
-def test_jacobians_match_ad_of_independent_rnea(tmp_path):
+@pytest.mark.parametrize("split", [False, True])
+def test_jacobians_match_ad_of_independent_rnea(tmp_path, split):
+    """With ``split=True`` the Jacobians are generated from the per-link functions (their
+    derivative functions stay separate C functions), which keeps -O3 builds short."""
     model = random_chain(3, seed=4)
     robot = pc.RobotModel.from_pinocchio(model)
-    result = export_c(robot, tmp_path, name="chain", order=1, jacobians=True)
+    result = export_c(robot, tmp_path, name="chain", order=1, jacobians=True, split=split)
     _run(["cc", *STRICT, "-c", result.source, "-o", tmp_path / "chain.o"])
     jac = ca.external("chain_jac", str(result.library))
     ref = ad_inverse_dynamics(model, order=1)  # (q, dq, ddq, d3q) -> (tau, dtau)
