@@ -417,7 +417,7 @@ class TrackingMPC:
         self.fallback_damping = (sea.motor_inertia / 0.05 if opt.fallback_damping is None
                                  else _weights(opt.fallback_damping, n, "fallback_damping"))
         self.flat_state = flat_state_function(robot, sea)
-        # scaling of the QP variables (see _build_qp): v = sv v~ with the horizon T = N dt
+        # scaling of the snaps in the QP (see _build_qp): v = sv v~, sv = T^-4, T = N dt
         self._scale_v = (N * dt)**-4
         self._build_stage_functions()
         self._build_qp()
@@ -562,8 +562,7 @@ class TrackingMPC:
         # the motion; the chain becomes A~ = S^-1 A S, B~ = S^-1 B T^-4; u rows are u / u_max.
         T = N * dt
         sx = np.concatenate([np.full(n, T**-j) for j in range(4)])  # x = diag(sx) x~
-        sv = T**-4  # v = sv v~
-        self._scale_v = sv
+        sv = self._scale_v  # v = sv v~, sv = T^-4
         As = np.diag(1 / sx) @ A @ np.diag(sx)
         Bs = np.diag(1 / sx) @ B * sv
         # condensing: x~_k = x~guess_k + G_k dv~, G_0 = 0, G_(k+1) = A~ G_k + B~ at block k
@@ -584,8 +583,8 @@ class TrackingMPC:
         H[:nv, :nv] = 0.5 * (Hv + Hv.T)
         H[nv:, nv:] = opt.slack_weight * np.eye(N)
         self.hessian = H
-        L = np.linalg.cholesky(H)
-        self.hessian_inverse_factor = np.linalg.solve(L, np.eye(nz)).T  # J0: H^-1 = J0 J0^T
+        chol = np.linalg.cholesky(H)
+        self.hessian_inverse_factor = np.linalg.solve(chol, np.eye(nz)).T  # J0: H^-1 = J0 J0^T
 
         xhat = ca.MX.sym("xhat", 4 * n)
         vbar = ca.MX.sym("vbar", n, N)
@@ -601,13 +600,14 @@ class TrackingMPC:
         at_sparsity, at_source = self._rows_layout()
         # A^T: the stages' row blocks gathered into place; its nonzeros come in three runs,
         # from the stages k < N, from the terminal stage, and the slack rows' ones
-        L = R.shape[0]
-        from_stages = at_source < L * N
-        from_terminal = (at_source >= L * N) & (at_source < L * N + R_N.shape[0])
-        n_ones = int(np.sum(at_source == L * N + R_N.shape[0]))
-        assert np.all(np.diff(from_stages.astype(int)) <= 0) and n_ones == N
+        end = R.shape[0] * N  # sources [0, end) are stage rows, then terminal rows, then the 1
+        from_stages = at_source < end
+        from_terminal = (at_source >= end) & (at_source < end + R_N.shape[0])
+        n_ones = int(np.sum(at_source == end + R_N.shape[0]))
+        if np.any(np.diff(from_stages.astype(int)) > 0) or n_ones != N:
+            raise RuntimeError("A^T layout: the stage rows must come first (ocp.mpc bug)")
         AT = ca.sparsity_cast(ca.vertcat(R[at_source[from_stages].tolist()],
-                                         R_N[(at_source[from_terminal] - L * N).tolist()],
+                                         R_N[(at_source[from_terminal] - end).tolist()],
                                          ca.DM.ones(n_ones)), at_sparsity)
         GT = [ca.sparsify(ca.DM(G[k].T)) for k in range(N + 1)]
         # reference velocity by differences of the window (central inside, one-sided at ends)
