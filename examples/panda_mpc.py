@@ -12,7 +12,8 @@ started after 0.1 s of rest and held at its goal; ``--rest-to-rest`` tracks a sm
 polynomial motion instead.
 
     PYTHONPATH=. python examples/panda_mpc.py [--payload 1.0] [--stiffness-error -0.1]
-        [--duration 1.2] [--no-shadow] [--out docs/figures] [--reuse-build]
+        [--duration 1.2] [--noise Q DQ THETA DTHETA] [--no-shadow] [--out docs/figures]
+        [--reuse-build] [--export-only]
 
 The elastic Panda of ``ocp.franka`` (the OCP example's): K = 3000/1000 Nm/rad, FR3 reflected
 rotor inertias, |u| <= 87/12 Nm, |theta'| <= the joint velocity limit, |theta - q| <= 0.05 rad,
@@ -131,6 +132,9 @@ def main():
                     help=".npz with t, q (dq, ddq, d3q, d4q); default: the minimum-time plan")
     ap.add_argument("--rest-to-rest", type=float, default=None, metavar="T",
                     help="track a smooth rest-to-rest motion of T seconds instead")
+    ap.add_argument("--noise", type=float, nargs=4, default=None,
+                    metavar=("Q", "DQ", "THETA", "DTHETA"),
+                    help="standard deviations of white measurement noise [rad, rad/s]")
     ap.add_argument("--no-shadow", action="store_true", help="skip the Python controller")
     ap.add_argument("--build", type=str, default="build/panda_mpc", help="C output directory")
     ap.add_argument("--out", type=str, default="docs/figures", help="figure directory")
@@ -157,7 +161,8 @@ def main():
         ref = minimum_time_reference(Path(args.reference))
     plant = mismatched_plant(robot, sea, args.payload, args.stiffness_error)
     shadow = None if args.no_shadow else MPCController(mpc)
-    result = closed_loop(ctrl, plant, ref, args.duration, mpc.dt, shadow=shadow)
+    result = closed_loop(ctrl, plant, ref, args.duration, mpc.dt, shadow=shadow,
+                         noise=args.noise)
     report = limit_report(mpc, plant, result)
     statuses = np.bincount(result["status"], minlength=5).tolist()
     summary = {"payload_kg": args.payload, "stiffness_error": args.stiffness_error,

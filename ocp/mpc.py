@@ -1135,14 +1135,18 @@ def rest_state(plant, q) -> np.ndarray:
 
 def closed_loop(controller, plant, reference: Reference, t_final: float, dt: float,
                 x0: np.ndarray | None = None, substeps: int = 10, inner_loop: bool = True,
-                shadow=None) -> dict:
+                shadow=None, noise=None, seed: int = 0) -> dict:
     """Run ``controller`` (``step(y, q_ref) -> (u, status)``, e.g. :class:`MPCController` or
     :class:`CompiledMPC`) against ``plant`` (:class:`ocp.ElasticJointPlant`, Pinocchio ABA, which
     may differ from the controller's model) for ``t_final`` seconds: one MPC step per sample of
     length ``dt``; with ``inner_loop`` the torque is recomputed ``substeps`` times per sample
-    by ``controller.torque(y)`` (the flat map with the plan's q'''' held, as an embedded 1 kHz
-    torque loop would) and held in between, else the MPC torque is held over the sample. The
-    plant is integrated with RK45 (rtol 1e-9) between torque updates.
+    by ``controller.torque(y, t)`` (module docstring, "Inner loop"; as an embedded 1 kHz torque
+    loop would) and held in between, else the MPC torque is held over the sample. The plant is
+    integrated with RK45 (rtol 1e-9) between torque updates.
+
+    ``noise`` = standard deviations ``(q, dq, theta, dtheta)`` (scalars or (n,) each) adds
+    white Gaussian noise (``numpy`` generator seeded with ``seed``) to every measurement the
+    controllers see; the plant and the recorded states are noise-free.
 
     ``shadow`` is a second controller stepped on the very same inputs (its u is not applied):
     the result records ``max |u - u_shadow|`` and whether the statuses agree.
@@ -1154,6 +1158,19 @@ def closed_loop(controller, plant, reference: Reference, t_final: float, dt: flo
     from scipy.integrate import solve_ivp
 
     horizon = controller.horizon if hasattr(controller, "horizon") else controller.mpc.horizon
+    n = plant.n
+    if noise is None:
+        def measure(state):
+            return state
+    else:
+        std = np.concatenate([np.broadcast_to(np.asarray(s, dtype=float), (n,)) for s in noise])
+        if std.shape != (4 * n,) or np.any(std < 0) or not np.all(np.isfinite(std)):
+            raise ValueError("noise must be 4 non-negative standard deviations (q, dq, theta, "
+                             f"dtheta), scalars or ({n},) each, got {noise!r}")
+        rng = np.random.default_rng(seed)
+
+        def measure(state):
+            return state + std * rng.standard_normal(4 * n)
     x = rest_state(plant, reference.q[0]) if x0 is None else np.asarray(x0, dtype=float).copy()
     steps = int(round(t_final / dt))
     rec = {k: [] for k in ("t", "y", "u", "status", "qp_iterations", "windows")}
@@ -1163,20 +1180,22 @@ def closed_loop(controller, plant, reference: Reference, t_final: float, dt: flo
     for k in range(steps):
         t = k * dt
         window = reference.window(t, horizon, dt)
-        u, status = controller.step(x, window)
+        y = measure(x)
+        u, status = controller.step(y, window)
         if shadow is not None:
-            u2, status2 = shadow.step(x, window)
+            u2, status2 = shadow.step(y, window)
             max_du = max(max_du, float(np.max(np.abs(u - u2))))
             same_status &= int(status) == int(status2)
-        for key, value in (("t", t), ("y", x.copy()), ("u", u.copy()), ("status", int(status)),
+        for key, value in (("t", t), ("y", y.copy()), ("u", u.copy()), ("status", int(status)),
                            ("qp_iterations", controller.qp_iterations), ("windows", window)):
             rec[key].append(value)
         u_applied = u
         for j in range(substeps):
             if inner_loop and j > 0:
-                u_applied = controller.torque(x, j * dt / substeps)
+                y = measure(x)
+                u_applied = controller.torque(y, j * dt / substeps)
                 if shadow is not None:
-                    u_shadow = shadow.torque(x, j * dt / substeps)
+                    u_shadow = shadow.torque(y, j * dt / substeps)
                     max_du = max(max_du, float(np.max(np.abs(u_applied - u_shadow))))
                 rec_u_inner.append(u_applied.copy())
             ta, tb = t + j * dt / substeps, t + (j + 1) * dt / substeps

@@ -339,3 +339,23 @@ def test_condensed_rows_are_the_derivatives_of_the_constraints(small):
         eps = 1e-4
         fd = (values(eps * dv) - values(-eps * dv)) / (2 * eps)
         np.testing.assert_allclose((A @ dz)[:m_rows], fd, rtol=1e-6, atol=1e-7)
+
+
+def test_closed_loop_measurement_noise(small, compiled):
+    """Noise reaches the controller, not the plant: the recorded measurements differ from the
+    simulated states by about the given deviation; with encoder-grade noise (1e-6 rad,
+    1e-4 rad/s) the loop still keeps every limit and tracks to 0.5 mrad."""
+    robot, sea, mpc = small
+    plant = ocp.ElasticJointPlant(robot, sea)
+    ref = rest_to_rest(np.zeros(2), 0.5 * np.ones(2), 0.8, t_start=0.1)
+    compiled.reset()
+    res = closed_loop(compiled, plant, ref, 1.0, mpc.dt, noise=(1e-6, 1e-4, 1e-6, 1e-4), seed=3)
+    states = res["x_fine"][::10][: len(res["y"])]  # the plant at the MPC samples
+    dev = np.std(res["y"] - states, axis=0)
+    np.testing.assert_allclose(dev[:2], 1e-6, rtol=0.3)
+    np.testing.assert_allclose(dev[2:4], 1e-4, rtol=0.3)
+    rep = limit_report(mpc, plant, res)
+    assert np.all(res["status"] == MPCStatus.OK)
+    assert rep["worst_limit_violation"] == 0.0 and rep["tracking_max_rad"] < 5e-4, rep
+    with pytest.raises(ValueError, match="noise"):
+        closed_loop(compiled, plant, ref, 0.02, mpc.dt, noise=(1e-6, -1.0, 0.0, 0.0))
