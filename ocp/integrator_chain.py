@@ -18,6 +18,14 @@ import numpy as np
 ORDER = 4  # q'''' is the control; the state holds q, q', q'', q'''
 
 
+def propagate_blocks(x: list, v, h) -> list:
+    """The same step on the derivative blocks ``x = [q, q', q'', q''']`` (any type with + * **,
+    e.g. CasADi symbols, so that a symbolic h gives the state inside a step):
+    ``x_i(h) = sum_{j >= i} x_j h^(j-i) / (j-i)! + v h^(4-i) / (4-i)!``."""
+    return [sum(x[j] * (h ** (j - i) / factorial(j - i)) for j in range(i, ORDER))
+            + v * (h ** (ORDER - i) / factorial(ORDER - i)) for i in range(ORDER)]
+
+
 def transition(h) -> tuple[np.ndarray, np.ndarray]:
     """``(Phi, Gamma)`` of one step of length ``h`` (scalar or array of shape S).
 

@@ -99,7 +99,6 @@ from __future__ import annotations
 
 import ctypes
 import enum
-import math
 import os
 import shutil
 import subprocess
@@ -113,6 +112,7 @@ import numpy as np
 
 import pga_casadi as pc
 
+from .integrator_chain import propagate_blocks, transition
 from .sea import SEAParameters, flat_map_expressions
 
 MEASUREMENT_NAMES = ["q", "dq", "theta", "dtheta"]
@@ -262,9 +262,8 @@ class Reference:
                                     for j in range(self.n)])
         tc = np.clip(times, self.t[0], self.t[-1])
         k = np.clip(np.searchsorted(self.t, tc, side="right") - 1, 0, self.t.size - 2)
-        s = (tc - self.t[k])[:, None]
-        q = (self.q[k] + s * self.dq[k] + s**2 / 2 * self.ddq[k] + s**3 / 6 * self.d3q[k]
-             + s**4 / 24 * self.d4q[k])
+        q = propagate_blocks([self.q[k], self.dq[k], self.ddq[k], self.d3q[k]], self.d4q[k],
+                             (tc - self.t[k])[:, None])[0]
         q[tc >= self.t[-1]] = self.q[-1]
         return q
 
@@ -381,11 +380,10 @@ def _weights(value, n: int, name: str) -> np.ndarray:
 
 def chain_matrices(n: int, dt: float):
     """Exact zero-order-hold discretisation ``(A, B)`` of ``x' = (q', q'', q''', v)`` for the
-    flat state ``x = (q, q', q'', q''')`` stacked joint-block-wise (4n) and ``v = q''''`` (n)."""
-    A1 = np.array([[1, dt, dt**2 / 2, dt**3 / 6], [0, 1, dt, dt**2 / 2], [0, 0, 1, dt],
-                   [0, 0, 0, 1]])
-    b1 = np.array([[dt**4 / 24], [dt**3 / 6], [dt**2 / 2], [dt]])
-    return np.kron(A1, np.eye(n)), np.kron(b1, np.eye(n))
+    flat state ``x = (q, q', q'', q''')`` stacked joint-block-wise (4n) and ``v = q''''`` (n):
+    the one-joint step of :func:`ocp.integrator_chain.transition` for every joint."""
+    Phi, Gamma = transition(dt)
+    return np.kron(Phi, np.eye(n)), np.kron(Gamma[:, None], np.eye(n))
 
 
 class TrackingMPC:
@@ -475,9 +473,9 @@ class TrackingMPC:
         ``dv~`` at stage j moves the state of stage k = j + 1 + i by ``A^i B sv dv~``
         (``kron(beta_i, I_n)``, beta_i = A1^i b1 sv), so its column block is
         ``sum_m beta_i[m] JT_m`` (n x c, JT_m the rows of state block m)."""
-        n, dt = self.n, self.dt
-        A1, b1 = chain_matrices(1, dt)
-        beta = [np.linalg.matrix_power(A1, i) @ b1[:, 0] * self._scale_v for i in range(lags)]
+        n = self.n
+        Phi, Gamma = transition(self.dt)
+        beta = [np.linalg.matrix_power(Phi, i) @ Gamma * self._scale_v for i in range(lags)]
         return [sum(float(b[m]) * JT[m * n:(m + 1) * n, :] for m in range(4)) for b in beta]
 
     def _build_stage_functions(self):
@@ -518,9 +516,7 @@ class TrackingMPC:
         # errors the feedback is what keeps the spring modes (far above the MPC's Nyquist rate)
         # stable (module docstring, "Inner loop").
         x0, t = ca.SX.sym("x0", 4 * n), ca.SX.sym("t")
-        qs = [x0[m * n:(m + 1) * n] for m in range(4)] + [d4q]
-        x_plan = [sum(qs[m + i] * t**i / math.factorial(i) for i in range(5 - m))
-                  for m in range(4)]
+        x_plan = propagate_blocks([x0[m * n:(m + 1) * n] for m in range(4)], d4q, t)
         w = float(self.options.inner_bandwidth)
         gains = [w**4, 4 * w**3, 6 * w**2, 4 * w]
         v = d4q + sum(gains[m] * (x_plan[m] - x[m * n:(m + 1) * n]) for m in range(4))
@@ -572,7 +568,7 @@ class TrackingMPC:
             Gk[:, k * n:(k + 1) * n] += Bs
             G.append(Gk)
         D = np.diag(np.concatenate([wq, wdq, np.zeros(2 * n)]))
-        P_N = self._terminal_weight(A, B, sx, sv, wq, wdq, wv)
+        P_N = self._terminal_weight(As, Bs, wq, wdq, wv)
         # Hessian: the exact Hessian of the tracking, snap and slack cost (constant: the chain
         # is linear); the Gauss-Newton term of the small torque cost is left out so that H and
         # its inverse factor are computed once here, its gradient is kept (module docstring)
@@ -727,7 +723,7 @@ class TrackingMPC:
                             "daqp": {"primal_tol": 1e-10, "dual_tol": 1e-12,
                                      "iter_limit": int(self.options.qp_max_iter)}})
 
-    def _terminal_weight(self, A, B, sx, sv, wq, wdq, wv) -> np.ndarray:
+    def _terminal_weight(self, As, Bs, wq, wdq, wv) -> np.ndarray:
         """Terminal weight P (4n x 4n, on the scaled x~): per joint the solution of the discrete
         algebraic Riccati equation of the scaled chain with the stage weights diag(wq, wdq, 0, 0)
         and wv (the infinite-horizon cost-to-go of the unconstrained tracking problem, which
@@ -736,8 +732,6 @@ class TrackingMPC:
 
         n = self.n
         idx = lambda j: [j, n + j, 2 * n + j, 3 * n + j]  # noqa: E731
-        As = np.diag(1 / sx) @ A @ np.diag(sx)
-        Bs = np.diag(1 / sx) @ B * sv
         P = np.zeros((4 * n, 4 * n))
         for j in range(n):
             i = idx(j)
