@@ -71,17 +71,39 @@ static void @NAME@_fallback_torque(@NAME@_memory* m, const double* q, const doub
   }
 }
 
-static int @NAME@_finish(@NAME@_memory* m, int status, double* u) {
+/* the measurement is unusable: the gravity torque at the last valid q, 0 if there is none */
+static void @NAME@_bad_measurement_torque(@NAME@_memory* m) {
   int i;
-  if (status != @UNAME@_OK && status != @UNAME@_REFERENCE_CLIPPED) m->have_plan = 0;
+  if (m->have_q) {
+    @NAME@_fallback_torque(m, m->q_last, 0, m->u);
+  } else {
+    for (i = 0; i < @NJ@; ++i) m->u[i] = 0.0;
+  }
+}
+
+/* u = m->u clipped to |u| <= u_max */
+static void @NAME@_clip_torque(const @NAME@_memory* m, double* u) {
+  int i;
   for (i = 0; i < @NJ@; ++i) {
     double v = m->u[i];
     if (v > @NAME@_u_max[i]) v = @NAME@_u_max[i];
     if (v < -@NAME@_u_max[i]) v = -@NAME@_u_max[i];
     u[i] = v;
   }
+}
+
+static int @NAME@_finish(@NAME@_memory* m, int status, double* u) {
+  if (status != @UNAME@_OK && status != @UNAME@_REFERENCE_CLIPPED) m->have_plan = 0;
+  @NAME@_clip_torque(m, u);
   m->status = status;
   return status;
+}
+
+/* the QP or the update failed: forget the plan, damped gravity compensation */
+static int @NAME@_qp_failed(@NAME@_memory* m, const double* y, double* u) {
+  @NAME@_reset_warm_start(m);
+  @NAME@_fallback_torque(m, y, y + 3 * @NJ@, m->u);
+  return @NAME@_finish(m, @UNAME@_QP_FAILED, u);
 }
 
 int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* u) {
@@ -92,11 +114,7 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   /* 1. measurement -> disturbance estimate -> flat state */
   if (!@NAME@_finite(y, 4 * n)) {
     m->have_dq_prev = 0;
-    if (m->have_q) {
-      @NAME@_fallback_torque(m, m->q_last, 0, m->u);
-    } else {
-      for (i = 0; i < n; ++i) m->u[i] = 0.0;
-    }
+    @NAME@_bad_measurement_torque(m);
     return @NAME@_finish(m, @UNAME@_BAD_MEASUREMENT, u);
   }
   if (@NAME@_disturbance_gain > 0) {
@@ -117,11 +135,7 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   m->have_dq_prev = 1;
   flag = @NAME@_flat_state(m, y);
   if (flag != 0 || !@NAME@_finite(m->xhat, 4 * n)) {
-    if (m->have_q) {
-      @NAME@_fallback_torque(m, m->q_last, 0, m->u);
-    } else {
-      for (i = 0; i < n; ++i) m->u[i] = 0.0;
-    }
+    @NAME@_bad_measurement_torque(m);
     return @NAME@_finish(m, @UNAME@_BAD_MEASUREMENT, u);
   }
   for (i = 0; i < n; ++i) m->q_last[i] = y[i];
@@ -156,9 +170,7 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
     m->qp_flag = flag;
   }
   if (flag != 0 || !@NAME@_finite(m->dz, @NVAR@)) {
-    @NAME@_reset_warm_start(m);
-    @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
-    return @NAME@_finish(m, @UNAME@_QP_FAILED, u);
+    return @NAME@_qp_failed(m, y, u);
   }
   /* 5. torque of the new plan at the measured state; shift the plan */
   m->arg[0] = m->xhat;
@@ -173,22 +185,16 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   for (i = 0; i < @NH@ * n; ++i) m->vbar[i] = m->vbar_new[i];
   for (i = 0; i < 4 * n; ++i) m->x0[i] = m->xhat[i];
   if (flag != 0 || !@NAME@_finite(m->u, n)) {
-    @NAME@_reset_warm_start(m);
-    @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
-    return @NAME@_finish(m, @UNAME@_QP_FAILED, u);
+    return @NAME@_qp_failed(m, y, u);
   }
   return @NAME@_finish(m, clipped ? @UNAME@_REFERENCE_CLIPPED : @UNAME@_OK, u);
 }
 
 void @NAME@_torque(@NAME@_memory* m, const double* y, double t, double* u) {
   const int n = @NJ@;
-  int i, ok = 0;
+  int ok = 0;
   if (!@NAME@_finite(y, 4 * n)) {
-    if (m->have_q) {
-      @NAME@_fallback_torque(m, m->q_last, 0, m->u);
-    } else {
-      for (i = 0; i < n; ++i) m->u[i] = 0.0;
-    }
+    @NAME@_bad_measurement_torque(m);
   } else if (!m->have_plan || !isfinite(t)) {
     @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
   } else {
@@ -203,12 +209,7 @@ void @NAME@_torque(@NAME@_memory* m, const double* y, double t, double* u) {
     }
     if (!ok) @NAME@_fallback_torque(m, y, y + 3 * n, m->u);
   }
-  for (i = 0; i < n; ++i) {
-    double v = m->u[i];
-    if (v > @NAME@_u_max[i]) v = @NAME@_u_max[i];
-    if (v < -@NAME@_u_max[i]) v = -@NAME@_u_max[i];
-    u[i] = v;
-  }
+  @NAME@_clip_torque(m, u);
 }
 
 int @NAME@_status(const @NAME@_memory* m) { return m->status; }
