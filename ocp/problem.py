@@ -614,8 +614,8 @@ class PointToPoint:
         kin = ca.Function("ocp_kinematic", [v], [r_kin, e_kin])
         kin_jac = ca.Function("ocp_kinematic_jac", [v], [r_kin, e_kin, ca.jacobian(r_kin, v),
                                                           ca.gradient(e_kin, v)])
-        kin_hess = ca.Function("ocp_kinematic_hess", [v, lam_k, sigma],
-                               [ca.hessian(ca.dot(lam_k, r_kin) + sigma * e_kin, v)[0]])
+        H_kin, g_kin = ca.hessian(ca.dot(lam_k, r_kin) + sigma * e_kin, v)
+        kin_hess = ca.Function("ocp_kinematic_hess", [v, lam_k, sigma], [H_kin, g_kin])
 
         # motor-side rows at the sample points: one point's function and its derivatives
         names = [name for name in MOTOR_SIDE if name in lim]
@@ -716,8 +716,11 @@ class PointToPoint:
             if energy > 0:  # mu T E(v): the explicit T times v
                 cross = ca.mtimes(D.T, mu * gE)
                 H = H + ca.mtimes(cross, eT.T) + ca.mtimes(eT, cross.T)
+            # the Lagrangian's gradient in y comes with the Hessian (forward over reverse
+            # computes it anyway): fatrop needs it, and without it that would cost a Jacobian
+            g = ca.mtimes(D.T, gv) + (mu * E * eT if energy > 0 else 0)
             jac = ca.Function("ocp_point_jac", [y], [R, ca.mtimes(Jv, D)], {"cse": True})
-            hess = ca.Function("ocp_point_hess", [y, lam_p, mu], [H], {"cse": True})
+            hess = ca.Function("ocp_point_hess", [y, lam_p, mu], [H, g], {"cse": True})
             return [point, jac, hess]
 
         def stage_functions(point, point_jac, point_hess) -> list:
@@ -727,13 +730,14 @@ class PointToPoint:
             jac = ca.Function("ocp_stage_jac", [vm], list(rows(vm, point, point_jac)), ["v"],
                               ["rows", "jac_rows"])
             lam, sig = ca.MX.sym("lam", n_r), ca.MX.sym("sigma")
-            H = kin_hess(vm, lam[:n_kin], sig)
+            H, G = kin_hess(vm, lam[:n_kin], sig)
             for j, (Sj, cj) in enumerate(zip(S, c)):
                 lam_j = lam[n_kin + j * n_p:n_kin + (j + 1) * n_p]
-                Hj = point_hess(ca.mtimes(Sj, vm) + cj, lam_j, sig * weights[j])
+                Hj, gj = point_hess(ca.mtimes(Sj, vm) + cj, lam_j, sig * weights[j])
                 H = H + ca.mtimes(Sj.T, ca.mtimes(Hj, Sj))
-            hess = ca.Function("ocp_stage_hess", [vm, lam, sig], [H], ["v", "lam", "sigma"],
-                               ["hess"])
+                G = G + ca.mtimes(Sj.T, gj)
+            hess = ca.Function("ocp_stage_hess", [vm, lam, sig], [H, G], ["v", "lam", "sigma"],
+                               ["hess", "grad"])
             return [evaluate, jac, hess]
 
         # the stage in plain SX (every point inlined): the rows of the tests' reference NLP,
@@ -945,8 +949,8 @@ class PointToPoint:
         Lam = ca.horzcat(*Lam)
         lam_start = lam_g[nx:nx + n_start]
         lam_goal = lam_g[g.shape[0] - goal.size1_out(0):]
-        Hs = ca.horzsplit(maps["hess"](XU, Lam, ca.repmat(lam_f, 1, N)),
-                          list(range(0, N * ns + 1, ns)))
+        H_stages, G_stages = maps["hess"](XU, Lam, ca.repmat(lam_f, 1, N))
+        Hs = ca.horzsplit(H_stages, list(range(0, N * ns + 1, ns)))
 
         def boundary_hess(fun, x, lam):
             xs, ls = ca.SX.sym("x", fun.size1_in(0)), ca.SX.sym("l", fun.size1_out(0))
@@ -965,7 +969,17 @@ class PointToPoint:
             # would generate from the cache, by name and signature: the gradient alone, the
             # Lagrangian's gradient with the full (symmetric) Hessian, and nlp_grad for the
             # multipliers at the end
-            grad_lag = lam_f * grad + ca.mtimes((Jg + shift).T, lam_g)
+            # the Lagrangian's gradient: the stages' rows and objective terms from the stage
+            # Hessian function (which computes it anyway), the linear gaps and the boundary
+            # rows from their Jacobian, the time term
+            rest = [ca.vertcat(A, ca.horzcat(start_jac(X[:, 0]), ca.MX(n_start, nu)),
+                               ca.MX(Sel[0].shape[0], ns))]
+            rest += [ca.vertcat(A, ca.MX(Sel[k].shape[0], ns)) for k in range(1, N)]
+            rest.append(goal_jac(xN))
+            time_term = self._time_term(X[:, 0])
+            grad_time = ca.gradient(time_term, V) if isinstance(time_term, ca.MX) else 0
+            grad_lag = (lam_f * grad_time + ca.vertcat(ca.vec(G_stages), ca.MX(nx, 1))
+                        + ca.mtimes((ca.diagcat(*rest) + shift).T, lam_g))
             extra["cache"] = {
                 "nlp_grad_f": ca.Function("nlp_grad_f", [V, p], [grad]),
                 "nlp_jac_g": jac_g,

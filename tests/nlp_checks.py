@@ -13,31 +13,52 @@ DERIVATIVE_CASES = {
 }
 
 
+def _close(u, v) -> None:
+    u, v = np.asarray(u), np.asarray(v)
+    assert np.count_nonzero(v) > 0
+    np.testing.assert_allclose(u, v, atol=1e-12 * (1 + np.abs(v).max()))
+
+
 def assert_stage_derivatives_equal_ad(make_problem) -> None:
-    """The hand-assembled Jacobian, Hessian and gradient of the stage-ordered NLP (per-point
-    derivatives, compiled, placed stage by stage) equal CasADi's AD of the whole expanded NLP,
-    at a perturbed guess, to 1e-12 relative.
+    """The hand-assembled derivatives of the stage-ordered NLP (per-point derivatives,
+    compiled, placed stage by stage) equal CasADi's AD of the whole expanded NLP, at a
+    perturbed guess, to 1e-12 relative: for IPOPT the constraint Jacobian, the (upper
+    triangle of the) Lagrangian Hessian and the objective gradient; for fatrop the functions
+    it is given instead, the Lagrangian's gradient ``lam_f grad f + J^T lam`` with the full
+    Hessian, and the objective gradient.
 
     Parameters
     ----------
     make_problem : callable
-        ``make_problem(solver_options) -> ocp.PointToPoint``; called with
-        ``{"structured_derivatives": True}`` and ``False``.
+        ``make_problem(solver, solver_options) -> ocp.PointToPoint``; called for IPOPT with
+        ``{"structured_derivatives": True}`` and ``False`` (the reference), and for fatrop
+        with ``{"structured_derivatives": True}``.
     """
     solvers = []
     for structured in (True, False):
-        problem = make_problem({"structured_derivatives": structured})
+        problem = make_problem("ipopt", {"structured_derivatives": structured})
         problem._build()
         solvers.append(problem._solver)
+    structured, reference = solvers
     x0 = np.clip(problem._initial_point(problem.linear_guess()), problem._lbx, problem._ubx)
     rng = np.random.default_rng(0)
     x = x0 + 0.05 * rng.normal(size=x0.size)
-    lam = rng.normal(size=solvers[0].get_function("nlp_jac_g").size1_out(0))
-    for name, args in (("nlp_jac_g", [x, []]), ("nlp_hess_l", [x, [], 0.8, lam]),
+    lam = rng.normal(size=reference.get_function("nlp_jac_g").size1_out(0))
+    lam_f = 0.8
+    for name, args in (("nlp_jac_g", [x, []]), ("nlp_hess_l", [x, [], lam_f, lam]),
                        ("nlp_grad_f", [x, []])):
-        a, b = (s.get_function(name)(*args) for s in solvers)
+        a, b = (s.get_function(name)(*args) for s in (structured, reference))
         a, b = (v if isinstance(v, (list, tuple)) else [v] for v in (a, b))
         for u, v in zip(a, b, strict=True):
-            assert u.sparsity().nnz() > 0
-            scale = 1 + np.abs(v.full()).max()
-            np.testing.assert_allclose(u.full(), v.full(), atol=1e-12 * scale)
+            _close(u.full(), v.full())
+
+    fatrop = make_problem("fatrop", {"structured_derivatives": True})
+    fatrop._build()
+    J = reference.get_function("nlp_jac_g")(x, [])[1].full()
+    grad = reference.get_function("nlp_grad_f")(x, [])[1].full().reshape(-1)
+    H = reference.get_function("nlp_hess_l")(x, [], lam_f, lam).full()
+    H = H + np.triu(H, 1).T
+    grad_lag, hess = fatrop._solver.get_function("nlp_hess_l")(x, [], lam_f, lam)
+    _close(grad_lag.full().reshape(-1), lam_f * grad + J.T @ lam)
+    _close(hess.full(), H)
+    _close(fatrop._solver.get_function("nlp_grad_f")(x, []).full().reshape(-1), grad)

@@ -129,7 +129,8 @@ def test_designed_plan_runs_on_the_designed_robot(designed):
 @pytest.mark.parametrize("case", ["free T", "fixed T"])
 def test_stage_derivatives_with_free_stiffness_equal_casadi_ad(robot, case, tmp_path):
     assert_stage_derivatives_equal_ad(
-        lambda options: ocp.PointToPoint(robot, sea(), START, GOAL, N=6, design=("stiffness",),
+        lambda solver, options: ocp.PointToPoint(robot, sea(), START, GOAL, N=6, solver=solver,
+                                                 design=("stiffness",),
                                          stiffness_bounds=([10.0, 20.0], [100.0, 200.0]),
                                          cache_dir=tmp_path, **LIMITS, **DERIVATIVE_CASES[case],
                                          solver_options=options))

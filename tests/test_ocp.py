@@ -333,7 +333,8 @@ def test_stage_derivatives_equal_casadi_ad_of_the_expanded_nlp(pendulum, case, t
     by stage) against CasADi's AD of the whole expanded NLP, at a perturbed guess."""
     robot, sea = pendulum
     assert_stage_derivatives_equal_ad(
-        lambda options: ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=6,
+        lambda solver, options: ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=6,
+                                                 solver=solver,
                                          inner_points=1, cache_dir=tmp_path, **LIMITS,
                                          **DERIVATIVE_CASES[case], solver_options=options))
 
