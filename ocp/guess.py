@@ -31,13 +31,17 @@ class Guess:
     d4q : numpy.ndarray, shape (N, n)
         ``d4q[k]`` is q'''' on interval k [rad/s^4].
     source : str
-        Where it came from (``"ruckig"``, ``"linear"``).
+        Where it came from (``"ruckig"``, ``"linear"``, ``"coarse"``).
+    solve_time_s : float
+        Solver time spent to obtain it [s] (the coarse grid's solve of
+        :meth:`ocp.PointToPoint.coarse_guess`; 0 for the others).
     """
 
     T: float
     x: np.ndarray
     d4q: np.ndarray
     source: str
+    solve_time_s: float = 0.0
 
     @property
     def N(self) -> int:

@@ -51,8 +51,10 @@ is left out, its Hessian included):
 
 from __future__ import annotations
 
+import copy
 import os
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from math import comb, factorial
@@ -76,7 +78,9 @@ KINEMATIC = ("q", "dq", "ddq", "d3q")  # limits on q^(r), r = 0..3: polynomials 
 MOTOR_SIDE = ("u", "dtheta", "spring_torque", "deflection")  # through the flat maps
 SOLVERS = ("ipopt", "fatrop")
 DESIGN = ("stiffness",)  # SEA constants that can be decision variables
-GUESSES = ("linear", "ruckig")
+GUESSES = ("linear", "ruckig", "coarse")
+#: the coarse grid of ``guess="coarse"`` has ``max(2, round(N / COARSE_FACTOR))`` intervals
+COARSE_FACTOR = 5
 
 # Solver defaults: exact Hessian, tight tolerances (rows are normalised, so 1e-9 is 1e-9 of a
 # limit), quiet. Any key can be overridden through ``solver_options``.
@@ -96,6 +100,12 @@ DEFAULT_SOLVER_OPTIONS = {
         "fatrop.print_level": 0,
         "fatrop.tol": 1e-9,  # its 1e-8 stops with T 1e-6 (relative) short of IPOPT's
         "fatrop.max_iter": 1000,
+        # A small initial barrier parameter and slacks pushed little off their bounds keep a
+        # good guess good (guess="coarse": 16 instead of 28 iterations on the Panda at N = 100)
+        # and cost nothing from a cold start (26 instead of 34): benchmarks/ocp.py.
+        "fatrop.mu_init": 1e-4,
+        "fatrop.bound_push": 1e-6,
+        "fatrop.bound_frac": 1e-6,
     },
 }
 
@@ -344,6 +354,7 @@ class PointToPoint:
         self._point = flat_maps(robot, sea, self._id)
         self._check_data()
         self._solver = None
+        self._coarse = {}  # the coarse-grid problems of coarse_guess, by N
         self.build_time_s, self.compiled = float("nan"), False
 
     # --- data ---------------------------------------------------------------------------------
@@ -1025,6 +1036,62 @@ class PointToPoint:
                              f"fastest motion under the kinematic limits ({guess.T:.6g} s)")
         return guess
 
+    def coarse_guess(self, N: int | None = None) -> Guess:
+        """The plan of this problem on a coarser grid, sampled on this grid.
+
+        The same problem with ``N`` intervals is solved from its linear guess; its plan
+        (exact polynomials between its nodes) gives the state at this grid's nodes and, on
+        each interval, the fourth derivative of the coarse interval holding its midpoint.
+        When this N is a multiple of the coarse one, the guess satisfies the chain exactly and
+        the kinematic limits (the Bernstein coefficients of a sub-interval lie in the hull of
+        the interval's); the motor-side rows hold at the coarse points. The coarse solve is
+        cheap (a fifth of the intervals) and leaves the fine solver the last iterations
+        (benchmark in docs/elastic-joint-planning.md). Designed stiffnesses start from their
+        initial value, not from the coarse plan's.
+
+        Parameters
+        ----------
+        N : int, optional
+            Intervals of the coarse grid, ``2 <= N <= self.N``; default
+            ``max(2, round(self.N / COARSE_FACTOR))``.
+
+        Returns
+        -------
+        Guess
+            On this problem's grid with ``source = "coarse"``, or the linear guess (after a
+            warning naming the coarse solver's status) if the coarse problem does not solve.
+            Its ``solve_time_s`` is the time of the coarse solve and the sampling [s].
+
+        Raises
+        ------
+        ValueError
+            If ``N`` is not an integer in ``[2, self.N]``.
+        """
+        if N is None:
+            N = max(2, round(self.N / COARSE_FACTOR))
+        if int(N) != N or not 2 <= N <= self.N:
+            raise ValueError(f"the coarse grid needs 2 <= N <= {self.N} intervals, got {N}")
+        coarse = self._coarse.get(int(N))
+        if coarse is None:  # the same problem on the coarse grid, built once
+            coarse = copy.copy(self)
+            coarse.N, coarse._solver, coarse._coarse = int(N), None, {}
+            coarse._build()
+            self._coarse[int(N)] = coarse
+        t0 = time.perf_counter()
+        try:
+            plan = coarse.solve("linear")
+        except OCPFailed as err:
+            warnings.warn(f"the coarse grid (N = {N}) did not solve ({err.status}); starting "
+                          "from the linear guess", stacklevel=2)
+            guess = self.linear_guess()
+            guess.solve_time_s = time.perf_counter() - t0
+            return guess
+        t = np.linspace(0.0, plan.T, self.N + 1)
+        nodes = plan.evaluate(t)
+        d4q = plan.evaluate(0.5 * (t[:-1] + t[1:]))["d4q"]
+        x = np.stack([nodes[name] for name in ("q", "dq", "ddq", "d3q")], axis=1)
+        return Guess(plan.T, x, d4q, "coarse", solve_time_s=time.perf_counter() - t0)
+
     def linear_guess(self, T: float | None = None) -> Guess:
         """Straight line from ``q_start`` to ``q_goal`` at constant velocity (:func:`ocp.linear_guess`).
 
@@ -1054,10 +1121,11 @@ class PointToPoint:
 
         Parameters
         ----------
-        guess : {"linear", "ruckig"} or Guess
-            The initial guess: :meth:`linear_guess`, :meth:`ruckig_guess` or a :class:`Guess`
-            on the problem's grid (N intervals, n joints). The default is the faster one in
-            ``benchmarks/ocp.py``.
+        guess : {"linear", "ruckig", "coarse"} or Guess
+            The initial guess: :meth:`linear_guess`, :meth:`ruckig_guess`,
+            :meth:`coarse_guess` (the plan of a coarser grid; its solve time is counted in the
+            solution's ``solve_time_s``) or a :class:`Guess` on the problem's grid (N
+            intervals, n joints). The default is the faster one in ``benchmarks/ocp.py``.
 
         Returns
         -------
@@ -1081,10 +1149,12 @@ class PointToPoint:
                 guess = self.ruckig_guess()
             elif guess == "linear":
                 guess = self.linear_guess()
+            elif guess == "coarse":
+                guess = self.coarse_guess()
             else:
-                raise ValueError(f"guess must be 'ruckig', 'linear' or an ocp.Guess, got {guess!r}")
+                raise ValueError(f"guess must be one of {GUESSES} or an ocp.Guess, got {guess!r}")
         if not isinstance(guess, Guess):
-            raise TypeError(f"guess must be 'ruckig', 'linear' or an ocp.Guess, got {type(guess)}")
+            raise TypeError(f"guess must be one of {GUESSES} or an ocp.Guess, got {type(guess)}")
         if guess.N != self.N or guess.x.shape[2] != self.n:
             raise ValueError(f"guess has N = {guess.N}, n = {guess.x.shape[2]}; the problem has "
                              f"N = {self.N}, n = {self.n}")
@@ -1094,7 +1164,7 @@ class PointToPoint:
         t0 = time.perf_counter()
         result = self._solver(x0=x0, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg,
                               ubg=self._ubg)
-        solve_time = time.perf_counter() - t0
+        solve_time = time.perf_counter() - t0 + guess.solve_time_s
         stats = self._solver.stats()
         solution = self._solution(np.asarray(result["x"]).reshape(-1), stats, solve_time,
                                   float(result["f"]))

@@ -477,3 +477,73 @@ def test_plan_respects_its_limits_by_an_independent_evaluation(min_time):
     # hold; 1e-5 covers the finite differences (about 1e-7 of the limit here)
     assert max(worst.values()) > 0.98
     assert max(worst.values()) < 1 + 1e-5, worst
+
+
+# --- the coarse-grid guess ---------------------------------------------------------------------
+
+
+def _taylor_step(x, d4q, h):
+    """The state after h of a polynomial of degree 4 (numpy, exact)."""
+    q, dq, ddq, d3q = x
+    return np.array([q + dq * h + ddq * h**2 / 2 + d3q * h**3 / 6 + d4q * h**4 / 24,
+                     dq + ddq * h + d3q * h**2 / 2 + d4q * h**3 / 6,
+                     ddq + d3q * h + d4q * h**2 / 2,
+                     d3q + d4q * h])
+
+
+def test_coarse_guess_is_the_coarse_plan_on_the_fine_grid(pendulum, tmp_path):
+    robot, sea = pendulum
+    problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=24, cache_dir=tmp_path,
+                               **LIMITS)
+    guess = problem.coarse_guess(6)
+    coarse = problem._coarse[6].solve("linear")
+    assert guess.source == "coarse" and guess.N == 24 and guess.solve_time_s > 0
+    assert guess.T == coarse.T
+    # every fourth node is a coarse node; between them the coarse polynomial (Taylor, numpy)
+    np.testing.assert_allclose(guess.x[::4], coarse.nodes, rtol=0, atol=1e-12)
+    h = guess.T / guess.N
+    for k in range(guess.N):
+        np.testing.assert_allclose(guess.x[k + 1], _taylor_step(guess.x[k], guess.d4q[k], h),
+                                   rtol=1e-10, atol=1e-10)
+    np.testing.assert_array_equal(guess.d4q, np.repeat(coarse.d4q, 4, axis=0))
+    # the coarse plan's kinematic limits hold on the fine guess between its nodes
+    s = np.linspace(0.0, h, 11)
+    dq = np.array([_taylor_step(guess.x[k], guess.d4q[k], t)[1]
+                   for k in range(guess.N) for t in s])
+    assert np.abs(dq).max() <= problem.limits["dq"][1].max() * (1 + 1e-9)
+
+
+def test_coarse_guess_solves_to_the_same_plan(pendulum, tmp_path):
+    robot, sea = pendulum
+    T = {}
+    for solver in ocp.problem.SOLVERS:
+        problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=20, solver=solver,
+                                   cache_dir=tmp_path, **LIMITS)
+        linear, coarse = problem.solve("linear"), problem.solve("coarse")
+        assert worst_relative(coarse) <= 1e-8
+        assert abs(coarse.T - linear.T) <= 1e-6 * linear.T
+        T[solver] = coarse.T
+        # the coarse grid's solve is counted in the solve time
+        assert coarse.solve_time_s > problem._coarse[4].solve("linear").solve_time_s
+    assert abs(T["fatrop"] - T["ipopt"]) <= 1e-6 * T["ipopt"]
+
+
+def test_a_failing_coarse_grid_falls_back_to_the_linear_guess(pendulum, tmp_path, monkeypatch):
+    robot, sea = pendulum
+    problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=10, cache_dir=tmp_path,
+                               **LIMITS)
+    solve = ocp.PointToPoint.solve
+
+    def failing(self, guess="linear"):
+        if self.N == 2:
+            raise ocp.OCPFailed("planted failure", "Maximum_Iterations_Exceeded")
+        return solve(self, guess)
+
+    monkeypatch.setattr(ocp.PointToPoint, "solve", failing)
+    with pytest.warns(UserWarning, match="Maximum_Iterations_Exceeded"):
+        guess = problem.coarse_guess()
+    assert guess.source == "linear"
+    np.testing.assert_array_equal(guess.x, problem.linear_guess().x)
+    for bad in (1, 11, 2.5):
+        with pytest.raises(ValueError, match="coarse grid"):
+            problem.coarse_guess(bad)
