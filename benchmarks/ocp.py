@@ -2,6 +2,7 @@
 against the same task written directly with ``casadi.Opti``.
 
     python -m benchmarks.ocp [--N 50 100 200] [--repeat 3] [--baseline-repeat 3]
+                             [--elastic-N 100] [--elastic-repeat 1]
 
 Task: ``ocp.franka.panda_point_to_point(N)`` (Franka's joint position, velocity, acceleration
 and jerk limits, |u| <= 87/12 Nm, |theta'| <= the joint velocity limit, |theta - q| <= 0.05
@@ -12,7 +13,12 @@ derivatives loaded from the cache), the solve time (median of ``--repeat`` solve
 same guess), iterations, ms per iteration, T, the worst ``verify(10)`` violation, and the solve
 time against the Opti baseline of the same N in the same run. The first build (derivatives
 generated and compiled, an empty cache) does not depend on N and is measured once. The
-guesses (linear vs ruckig) are compared for IPOPT.
+guesses (linear, ruckig, coarse) and the solvers are compared in :data:`CASES`; with the
+coarse guess the solve time includes the coarse grid's solve.
+
+A second table: the SEA-bound task ``ocp.elastic_panda.min_time_problem(N)`` (motor-side
+limits active), IPOPT and fatrop from the linear and the coarse guess: where the defaults are
+decided (fatrop does not converge on it).
 
 The baseline (:func:`opti_baseline`) is what a competent CasADi user writes in ~100 lines: the
 same variables (normalised time, scaled), the same exact chain, the same Bernstein bounds
@@ -39,12 +45,15 @@ import numpy as np
 
 import ocp
 import pga_casadi as pc
-from ocp import franka
+from ocp import elastic_panda, franka
 from ocp.integrator_chain import transition
 from ocp.problem import DEFAULT_SOLVER_OPTIONS, bernstein_inner
 from ocp.sea import flat_map_expressions
 
 RESULTS = Path(__file__).resolve().parent / "results"
+#: (solver, guess) of the PointToPoint rows
+CASES = (("ipopt", "linear"), ("ipopt", "ruckig"), ("ipopt", "coarse"), ("fatrop", "linear"),
+         ("fatrop", "coarse"))
 
 
 def opti_baseline(N: int, robot, sea, inverse_dynamics) -> tuple:
@@ -110,27 +119,39 @@ def _median(values):
     return statistics.median(values) if values else float("nan")
 
 
-def run_planner(N: int, solver: str, guess: str, repeat: int, cache_dir, robot, sea, idf):
+def run_planner(N: int, solver: str, guess: str, repeat: int, cache_dir, robot, sea, idf,
+                make=franka.panda_point_to_point):
+    """Build ``make(N, ...)`` and solve it ``repeat`` times from ``guess``. With
+    ``guess="coarse"`` the solve time includes the coarse grid's solve (``ms / iteration``
+    is that of the fine solve alone) and the build the coarse problem's."""
     t0 = time.perf_counter()
-    problem = franka.panda_point_to_point(N=N, robot=robot, sea=sea, solver=solver,
-                                          cache_dir=cache_dir, inverse_dynamics=idf)
+    problem = make(N=N, robot=robot, sea=sea, solver=solver, cache_dir=cache_dir,
+                   inverse_dynamics=idf)
     problem._build()
     build = time.perf_counter() - t0
-    times, sol, status = [], None, None
+    times, fine, sol, status, coarse_iterations = [], [], None, None, 0
     for _ in range(repeat):
+        start = problem.coarse_guess() if guess == "coarse" else guess
+        if guess == "coarse":
+            coarse = next(iter(problem._coarse.values()))
+            coarse_iterations = int(coarse._solver.stats()["iter_count"])
         try:
-            sol = problem.solve(guess)
+            sol = problem.solve(start)
             status = sol.status
             times.append(sol.solve_time_s)
+            fine.append(sol.solve_time_s - getattr(start, "solve_time_s", 0.0))
         except ocp.OCPFailed as exc:
             status, sol = exc.status, getattr(exc, "solution", None)
             times.append(float("nan"))
+            fine.append(float("nan"))
+    build += sum(c.build_time_s for c in problem._coarse.values())
     ok = sol is not None and sol.success
     solve = _median(times)
     return {"N": N, "method": f"PointToPoint {solver}", "guess": guess, "status": status,
             "build_s": build, "compiled_now": problem.compiled, "solve_s": solve,
             "iterations": sol.iterations if sol is not None else -1,
-            "ms_per_iteration": 1e3 * solve / sol.iterations if ok else float("nan"),
+            "coarse_iterations": coarse_iterations,
+            "ms_per_iteration": 1e3 * _median(fine) / sol.iterations if ok else float("nan"),
             "T": sol.T if ok else float("nan"),
             "worst_verify": max(sol.verify(10).values()) if ok else float("nan")}
 
@@ -156,6 +177,11 @@ def run_baseline(N: int, repeat: int, robot, sea, idf):
             "worst_verify": float("nan")}
 
 
+def _iterations(row) -> str:
+    coarse = row.get("coarse_iterations", 0)
+    return f"{row['iterations']} + {coarse} coarse" if coarse else str(row["iterations"])
+
+
 def first_build(robot, sea, idf, cache) -> float:
     """Constructor + solver set-up with the empty cache ``cache`` (derivatives generated and
     compiled, which fills it)."""
@@ -173,6 +199,9 @@ def main(argv=None):
     parser.add_argument("--N", type=int, nargs="+", default=[50, 100, 200])
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--baseline-repeat", type=int, default=3)
+    parser.add_argument("--elastic-N", type=int, default=100,
+                        help="N of the SEA-bound task (0: leave it out)")
+    parser.add_argument("--elastic-repeat", type=int, default=1)
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args(argv)
     out = Path(args.out)
@@ -184,13 +213,22 @@ def main(argv=None):
     print(f"first build (empty cache, compiles): {first:.1f} s", flush=True)
     rows = []
     for N in args.N:
-        for solver, guess in (("ipopt", "linear"), ("ipopt", "ruckig"), ("fatrop", "linear")):
+        for solver, guess in CASES:
             row = run_planner(N, solver, guess, args.repeat, cache, robot, sea, idf)
             rows.append(row)
             print(json.dumps(row), flush=True)
         row = run_baseline(N, args.baseline_repeat, robot, sea, idf)
         rows.append(row)
         print(json.dumps(row), flush=True)
+    elastic = []
+    if args.elastic_N:
+        elastic_sea = elastic_panda.panda_sea()
+        for solver, guess in (("ipopt", "linear"), ("ipopt", "coarse"), ("fatrop", "linear"),
+                              ("fatrop", "coarse")):
+            row = run_planner(args.elastic_N, solver, guess, args.elastic_repeat, cache, robot,
+                              elastic_sea, idf, make=elastic_panda.min_time_problem)
+            elastic.append(row)
+            print(json.dumps(row), flush=True)
     base = {r["N"]: r for r in rows if r["method"].startswith("casadi.Opti")}
     for r in rows:
         b = base[r["N"]]
@@ -200,9 +238,11 @@ def main(argv=None):
                "cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                "load_average": os.getloadavg(), "repeat": args.repeat,
                "baseline_repeat": args.baseline_repeat, "first_build_s": first}
-    (out / "ocp.json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=2) + "\n")
+    (out / "ocp.json").write_text(json.dumps({"machine": machine, "rows": rows,
+                                              "elastic_rows": elastic}, indent=2) + "\n")
     command = ("python -m benchmarks.ocp --N " + " ".join(map(str, args.N))
-               + f" --repeat {args.repeat} --baseline-repeat {args.baseline_repeat}")
+               + f" --repeat {args.repeat} --baseline-repeat {args.baseline_repeat}"
+               + f" --elastic-N {args.elastic_N} --elastic-repeat {args.elastic_repeat}")
     lines = [
         "# Panda minimum-time OCP (elastic joints): PointToPoint vs casadi.Opti",
         "",
@@ -221,9 +261,28 @@ def main(argv=None):
     for r in rows:
         lines.append(
             f"| {r['N']} | {r['method']} | {r['guess']} | {r['status']} | {r['build_s']:.2f} | "
-            f"{r['solve_s']:.2f} | {r['iterations']} | {r['ms_per_iteration']:.1f} | "
+            f"{r['solve_s']:.2f} | {_iterations(r)} | {r['ms_per_iteration']:.1f} | "
             f"{r['T']:.7f} | {r['solve_vs_opti']:.3f}x | {r['T_rel_diff_vs_opti']:.1e} | "
             f"{r['worst_verify']:.1e} |")
+    if elastic:
+        lines += [
+            "",
+            f"## The SEA-bound task: `ocp.elastic_panda.min_time_problem(N={args.elastic_N})`",
+            "",
+            "Motor torque, motor velocity and deflection limits active (docs/elastic-joint-"
+            f"planning.md); one solve per row (`--elastic-repeat {args.elastic_repeat}`); a "
+            "build marked * compiled this task's point derivatives (other actuators).",
+            "",
+            "| N | method | guess | status | build s | solve s | iterations | ms / iteration | "
+            "T [s] | worst verify(10) |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in elastic:
+            lines.append(
+                f"| {r['N']} | {r['method']} | {r['guess']} | {r['status']} | "
+                f"{r['build_s']:.2f}{'*' if r['compiled_now'] else ''} | {r['solve_s']:.2f} | "
+                f"{_iterations(r)} | "
+                f"{r['ms_per_iteration']:.1f} | {r['T']:.7f} | {r['worst_verify']:.1e} |")
     (out / "ocp.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wrote {out / 'ocp.md'} and {out / 'ocp.json'}")

@@ -35,6 +35,8 @@ import numpy as np
 import pga_casadi as pc
 from pga_casadi.validation import joint_vector
 
+from ..problem import GUESSES
+
 SEA_FIELDS = ("stiffness", "motor_inertia", "motor_damping", "torque_limit",
               "motor_velocity_limit", "spring_torque_limit", "deflection_limit")
 SEA_SIGNS = {"motor_damping": "nonnegative"}  # every other field is positive
@@ -346,8 +348,8 @@ class Study:
                "guess": "linear", **table}
         if isinstance(out["N"], bool) or not isinstance(out["N"], int) or out["N"] < 2:
             _fail("problem", f"N must be an integer >= 2, got {out['N']!r}")
-        if out["guess"] not in ("ruckig", "linear"):
-            _fail("problem", f"guess must be \"ruckig\" or \"linear\", got {out['guess']!r}")
+        if out["guess"] not in GUESSES:
+            _fail("problem", f"guess must be one of {GUESSES}, got {out['guess']!r}")
         return out
 
     def points(self) -> list[dict]:
