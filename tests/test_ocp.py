@@ -339,16 +339,22 @@ def test_stage_derivatives_equal_casadi_ad_of_the_expanded_nlp(pendulum, case, t
                                          **DERIVATIVE_CASES[case], solver_options=options))
 
 
-def test_ipopt_and_fatrop_agree(pendulum, tmp_path):
+def test_ipopt_and_fatrop_agree_from_every_guess(pendulum, tmp_path):
+    """Both solvers, from the linear and from the coarse-grid guess, reach the same T; the
+    coarse grid's solve is counted in the solve time."""
     robot, sea = pendulum
     T = {}
     for solver in ocp.problem.SOLVERS:
-        problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=16, solver=solver,
+        problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=20, solver=solver,
                                    cache_dir=tmp_path, **LIMITS)
-        sol = problem.solve()
-        assert sol.success and worst_relative(sol) <= 1e-8
-        T[solver] = sol.T
-    assert abs(T["fatrop"] - T["ipopt"]) <= 1e-6 * T["ipopt"]
+        for guess in ("linear", problem.coarse_guess()):
+            sol = problem.solve(guess)
+            assert sol.success and worst_relative(sol) <= 1e-8
+            T[solver, getattr(guess, "source", guess)] = sol.T
+        assert guess.source == "coarse" and sol.solve_time_s > guess.solve_time_s > 0
+    reference = T["ipopt", "linear"]
+    for key, value in T.items():
+        assert abs(value - reference) <= 1e-6 * reference, key
 
 
 def test_compiled_cache_is_reused_and_invalidated(tmp_path):
@@ -511,21 +517,6 @@ def test_coarse_guess_is_the_coarse_plan_on_the_fine_grid(pendulum, tmp_path):
     dq = np.array([_taylor_step(guess.x[k], guess.d4q[k], t)[1]
                    for k in range(guess.N) for t in s])
     assert np.abs(dq).max() <= problem.limits["dq"][1].max() * (1 + 1e-9)
-
-
-def test_coarse_guess_solves_to_the_same_plan(pendulum, tmp_path):
-    robot, sea = pendulum
-    T = {}
-    for solver in ocp.problem.SOLVERS:
-        problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=20, solver=solver,
-                                   cache_dir=tmp_path, **LIMITS)
-        linear, coarse = problem.solve("linear"), problem.solve("coarse")
-        assert worst_relative(coarse) <= 1e-8
-        assert abs(coarse.T - linear.T) <= 1e-6 * linear.T
-        T[solver] = coarse.T
-        # the coarse grid's solve is counted in the solve time
-        assert coarse.solve_time_s > problem._coarse[4].solve("linear").solve_time_s
-    assert abs(T["fatrop"] - T["ipopt"]) <= 1e-6 * T["ipopt"]
 
 
 def test_a_failing_coarse_grid_falls_back_to_the_linear_guess(pendulum, tmp_path, monkeypatch):
