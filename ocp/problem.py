@@ -940,10 +940,16 @@ class PointToPoint:
             return ca.Function(f"{fun.name()}_jac", [xs], [ca.jacobian(fun(xs), xs)])
 
         start_jac, goal_jac = jacobian(start), jacobian(goal)
-        diag = [ca.vertcat(A, ca.horzcat(start_jac(X[:, 0]), ca.MX(n_start, nu)),
-                           ca.mtimes(Sel[0], blocks[0]))]
-        diag += [ca.vertcat(A, ca.mtimes(Sel[k], blocks[k])) for k in range(1, N)]
-        diag.append(goal_jac(xN))
+
+        def block_diagonal(stage_rows):
+            """The diagonal blocks of the Jacobian: per stage its gap, (stage 0) its start
+            rows, then ``stage_rows[k]``; the goal rows last."""
+            diag = [ca.vertcat(A, ca.horzcat(start_jac(X[:, 0]), ca.MX(n_start, nu)),
+                               stage_rows[0])]
+            diag += [ca.vertcat(A, stage_rows[k]) for k in range(1, N)]
+            return diag + [goal_jac(xN)]
+
+        diag = block_diagonal([ca.mtimes(Sel[k], blocks[k]) for k in range(N)])
         Jg = ca.diagcat(*diag)
         # the +I of x_{k+1} in the gap of stage k; offsets of the stages' rows
         row0 = np.cumsum([0] + [block.shape[0] for block in diag[:-1]])
@@ -983,14 +989,11 @@ class PointToPoint:
             # the Lagrangian's gradient: the stages' rows and objective terms from the stage
             # Hessian function (which computes it anyway), the linear gaps and the boundary
             # rows from their Jacobian, the time term
-            rest = [ca.vertcat(A, ca.horzcat(start_jac(X[:, 0]), ca.MX(n_start, nu)),
-                               ca.MX(Sel[0].shape[0], ns))]
-            rest += [ca.vertcat(A, ca.MX(Sel[k].shape[0], ns)) for k in range(1, N)]
-            rest.append(goal_jac(xN))
+            rest = ca.diagcat(*block_diagonal([ca.MX(Sel[k].shape[0], ns) for k in range(N)]))
             time_term = self._time_term(X[:, 0])
             grad_time = ca.gradient(time_term, V) if isinstance(time_term, ca.MX) else 0
             grad_lag = (lam_f * grad_time + ca.vertcat(ca.vec(G_stages), ca.MX(nx, 1))
-                        + ca.mtimes((ca.diagcat(*rest) + shift).T, lam_g))
+                        + ca.mtimes((rest + shift).T, lam_g))
             extra["cache"] = {
                 "nlp_grad_f": ca.Function("nlp_grad_f", [V, p], [grad]),
                 "nlp_jac_g": jac_g,
