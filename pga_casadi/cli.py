@@ -7,7 +7,11 @@
     pga-casadi export --robot panda --order 2 --parameters inertia,payload --out build/
     pga-casadi export --robot panda --order 2 --regressor --out build/
     pga-casadi info --robot panda
-    pga-casadi study run study.toml [--workers N | --scheduler tcp://...]   (ocp.study.cli)
+
+Other packages add subcommands through the entry point group ``pga_casadi.commands``: an entry
+``name = "module:main"`` makes ``pga-casadi name ARGS`` call ``main(ARGS)`` (a list of strings,
+returning the exit status). The planner declares ``study`` this way (``pga-casadi study run
+study.toml``, :mod:`ocp.study.cli`), so this module imports nothing of it.
 
 Bad arguments print one line and exit with status 2 (argparse's convention); a failing C
 compiler prints its command and output and exits with status 1.
@@ -17,13 +21,26 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from importlib.metadata import entry_points
 
 from .codegen import OPTIMIZATION_LEVELS, CompilerError, export_c
 from .dynamics import MAX_ORDER, inverse_dynamics
 from .model import RobotModel
 from .opcount import count
 from .validation import check_order
+
+#: the entry point group of the subcommands other packages add
+COMMANDS_GROUP = "pga_casadi.commands"
+
+
+def plugin_commands() -> dict[str, Callable[[list[str]], int]]:
+    """The subcommands declared in the entry point group :data:`COMMANDS_GROUP`, by name
+    (each loaded only when called; the first declaration of a name wins)."""
+    commands: dict = {}
+    for ep in entry_points(group=COMMANDS_GROUP):
+        commands.setdefault(ep.name, ep)
+    return {name: (lambda argv, ep=ep: ep.load()(argv)) for name, ep in commands.items()}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -51,12 +68,15 @@ def _add_robot_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(plugins: Sequence[str] = ()) -> argparse.ArgumentParser:
+    """The parser of ``export`` and ``info``; ``plugins`` names the entry-point subcommands
+    (listed in the help, parsed by their own ``main``)."""
     parser = _Parser(
         prog="pga-casadi",
         description="High-order inverse dynamics of serial robots in PGA: C export and info.",
     )
-    commands = parser.add_subparsers(dest="command", required=True, metavar="{export,info}")
+    names = ",".join(["export", "info", *plugins])
+    commands = parser.add_subparsers(dest="command", required=True, metavar=f"{{{names}}}")
 
     export = commands.add_parser(
         "export", help="write C source, header, README and lib<name>.so",
@@ -96,6 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_arguments(info)
     info.add_argument("--order", type=_order, default=2, metavar="K",
                       help="count instructions for orders 0..K (default 2)")
+    for name in plugins:
+        commands.add_parser(name, help=f"see pga-casadi {name} --help", add_help=False)
     return parser
 
 
@@ -157,11 +179,10 @@ def _identifier(text: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pga-casadi``; returns the exit status (2 for bad arguments)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["study"]:  # planning studies live in ocp; imported only when asked for
-        from ocp.study.cli import main as study_main
-
-        return study_main(argv[1:])
-    parser = build_parser()
+    plugins = plugin_commands()
+    if argv[:1] and argv[0] in plugins and argv[0] not in ("export", "info"):
+        return plugins[argv[0]](argv[1:])
+    parser = build_parser(sorted(plugins))
     try:
         args = parser.parse_args(argv)
         return _info(args, parser) if args.command == "info" else _export(args, parser)

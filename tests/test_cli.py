@@ -56,14 +56,32 @@ def test_export_writes_compiled_library_with_the_robot_numbers(tmp_path, capsys)
 
 
 def test_export_from_urdf_with_locks_and_jacobians_no_compile(tmp_path, capsys):
+    """The sources alone (no library), for the URDF with the fingers locked: compiled here, the
+    Jacobian function gives tau, tau' and their Jacobians of Pinocchio's reduced model."""
     argv = ["export", "--urdf", _panda_urdf(), "--lock", "panda_finger_joint1",
             "panda_finger_joint2", "--order", "1", "--out", str(tmp_path), "--name", "arm",
             "--jacobians", "--no-compile"]
     assert main(argv) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["README.md", "arm.c", "arm.h"]
-    header = (tmp_path / "arm.h").read_text()
-    assert "int arm_jac(" in header and "jac_dtau_ddq" in header
     assert "arm_jac" in capsys.readouterr().out
+    lib = tmp_path / "libarm.so"
+    subprocess.run(["cc", "-std=c99", "-O0", "-fPIC", "-shared", str(tmp_path / "arm.c"), "-lm",
+                    "-o", str(lib)], check=True)
+    f = ca.external("arm_jac", str(lib))
+    model = pin.buildReducedModel(erd.load("panda").model, [8, 9], pin.neutral(erd.load("panda").model))
+    data = model.createData()
+    rng = np.random.default_rng(5)
+    q, dq, ddq, d3q = rng.uniform(-1, 1, (4, 7))
+    out = [np.array(x) for x in f(q, dq, ddq, d3q)]
+    tau, dtau, jac = out[0].ravel(), out[1].ravel(), dict(zip(["q", "dq", "ddq", "d3q"], out[2:6]))
+    dtau_dq, dtau_dv, M = (np.array(x) for x in pin.computeRNEADerivatives(model, data, q, dq, ddq))
+    M = np.triu(M) + np.triu(M, 1).T
+    np.testing.assert_allclose(tau, pin.rnea(model, data, q, dq, ddq), atol=1e-10)
+    np.testing.assert_allclose(dtau, dtau_dq @ dq + dtau_dv @ ddq + M @ d3q, atol=1e-9)
+    np.testing.assert_allclose(jac["q"], dtau_dq, atol=1e-9)
+    np.testing.assert_allclose(jac["dq"], dtau_dv, atol=1e-9)
+    np.testing.assert_allclose(jac["ddq"], M, atol=1e-9)
+    np.testing.assert_array_equal(jac["d3q"], 0.0)
 
 
 @pytest.mark.parametrize(
@@ -115,3 +133,34 @@ def test_module_entry_point_exit_status():
     assert bad.returncode == 2 and "expected one argument" in bad.stderr
     good = subprocess.run([*run, "--help"], capture_output=True, text=True, env=env)
     assert good.returncode == 0 and "export" in good.stdout and "info" in good.stdout
+
+
+def test_subcommands_come_from_the_entry_point_group(tmp_path, monkeypatch, capsys):
+    """A distribution declaring ``pga_casadi.commands`` adds a subcommand: listed in the help,
+    called with the rest of the arguments, its status returned."""
+    dist = tmp_path / "demo_commands-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: demo-commands\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[pga_casadi.commands]\ndemo = demo_command:main\n")
+    (tmp_path / "demo_command.py").write_text(
+        "def main(argv):\n    print('demo got', argv)\n    return 7\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert main(["demo", "a", "--b"]) == 7
+    assert "demo got ['a', '--b']" in capsys.readouterr().out
+    assert main(["--help"]) == 0
+    assert "demo" in capsys.readouterr().out
+
+
+def test_the_core_imports_nothing_of_the_planner():
+    """Every module of pga_casadi imports without ocp; the study subcommand is an entry point
+    of the project's metadata, not an import of the command."""
+    code = ("import importlib, pkgutil, sys, pga_casadi\n"
+            "for m in pkgutil.walk_packages(pga_casadi.__path__, 'pga_casadi.'):\n"
+            "    importlib.import_module(m.name)\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'ocp'))")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert run.stdout.strip() == "[]"
+    tomllib = pytest.importorskip("tomllib" if sys.version_info >= (3, 11) else "tomli")
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert project["entry-points"]["pga_casadi.commands"] == {"study": "ocp.study.cli:main"}
