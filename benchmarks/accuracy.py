@@ -17,7 +17,7 @@ import pinocchio as pin
 
 import pga_casadi as pc
 from pga_casadi.baselines.rnea import ad_inverse_dynamics
-from pga_casadi.chains import random_chain
+from pga_casadi.testing.chains import random_chain
 
 ROBOTS = ["panda", "ur5", "kinova", "z1", "xarm7", "bravo7_no_ee", "talos_arm"]
 STATES = 200

@@ -8,7 +8,7 @@ included), qrqp through its CasADi Function call.
     python -m benchmarks.dualqp
 
 writes ``benchmarks/results/dualqp.json``. The problems and the oracle are those of
-``tests/test_dualqp.py``, from :mod:`ocp.mpc.qp_problems`.
+``tests/test_dualqp.py``, from :mod:`ocp.testing.qp_problems`.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from ocp.mpc.dualqp import DualQP
-from ocp.mpc.qp_problems import QP, qrqp_rows, qrqp_solver, random_qp
+from ocp.testing.qp_problems import QP, qrqp_rows, qrqp_solver, random_qp
 
 RESULTS = Path(__file__).resolve().parent / "results" / "dualqp.json"
 

@@ -1,7 +1,7 @@
 """C export: code generation and compile times, library size, and the per-call time in a C loop.
 
 Measured, for the Panda at order 2 (tau, tau', tau'') and a 30-joint generated chain
-(``pga_casadi.chains.random_chain(30)``, every third joint prismatic) at order 2:
+(``pga_casadi.testing.chains.random_chain(30)``, every third joint prismatic) at order 2:
 
 * code generation time (``export_c`` without compiling: SX graph, cse, C source, header);
   also for the Panda with ``jacobians=True`` (the function and its 15 Jacobian blocks), as one
@@ -36,8 +36,8 @@ import casadi as ca
 
 import pga_casadi as pc
 from pga_casadi.baselines.rnea import ad_inverse_dynamics
-from pga_casadi.chains import random_chain
 from pga_casadi.codegen import LIBRARY_FLAGS, compile_c, export_c
+from pga_casadi.testing.chains import random_chain
 
 from .ctiming import compiler_version
 

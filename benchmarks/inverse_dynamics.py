@@ -31,8 +31,8 @@ import numpy as np
 import pga_casadi as pc
 from pga_casadi.baselines.poe import poe_inverse_dynamics
 from pga_casadi.baselines.rnea import ad_inverse_dynamics
-from pga_casadi.chains import random_chain
 from pga_casadi.codegen import compile_c
+from pga_casadi.testing.chains import random_chain
 from pga_casadi.trajectories import cosine_motion
 
 from .ctiming import BUILD, build, compiler_version, instructions_per_call, round_robin

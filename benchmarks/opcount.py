@@ -34,9 +34,9 @@ import pga_casadi as pc
 from pga_casadi import algebra
 from pga_casadi import dynamics as pga_dynamics
 from pga_casadi.baselines import poe
-from pga_casadi.chains import random_chain
 from pga_casadi.kinematics import INPUT_NAMES, forward_recursion
 from pga_casadi.opcount import PAPER_KINEMATICS_SAVING, PAPER_TABLE3, count, count_expr
+from pga_casadi.testing.chains import random_chain
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

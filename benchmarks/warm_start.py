@@ -35,8 +35,9 @@ from pathlib import Path
 import numpy as np
 
 from ocp.mpc.dualqp import DualQP, preferred_sides
+from ocp.testing.condensed_qp import relative_difference
 
-from .qp_solvers import TOL, capture, captured_steps, condensed_qp, relative_difference
+from .qp_solvers import TOL, capture, captured_steps, condensed_qp
 
 RESULTS = Path(__file__).resolve().parent / "results" / "warm_start.json"
 CAPTURE = RESULTS.with_name("warm_start_capture.npz")
@@ -53,10 +54,9 @@ def _time(call, repeats: int) -> float:
 
 
 def planted(seeds: int = 20) -> dict:
-    """The planted QPs of ``tests/test_dualqp.py`` (its ``PLANTED`` kinds, ``seeds`` seeds each),
-    cold and warm from the true active set (the cold solution's signs): iterations."""
-    from ocp.mpc.qp_problems import random_qp
-    from tests.test_dualqp import PLANTED
+    """The planted QPs of the solver tests (:data:`ocp.testing.qp_problems.PLANTED` kinds,
+    ``seeds`` seeds each), cold and warm from the true active set (the cold solution's signs): iterations."""
+    from ocp.testing.qp_problems import PLANTED, random_qp
 
     out, worse = {}, []
     for name, kw in PLANTED.items():
@@ -82,7 +82,7 @@ def chain() -> dict:
     import ocp
     import pga_casadi as pc
     from ocp.mpc import CompiledMPC, MPCOptions, TrackingMPC, closed_loop, rest_to_rest
-    from pga_casadi.chains import random_chain
+    from pga_casadi.testing.chains import random_chain
 
     robot = pc.RobotModel.from_pinocchio(random_chain(2, 3))
     sea = ocp.SEAParameters(2, 500.0, 0.05, torque_limit=robot.effort_limit,

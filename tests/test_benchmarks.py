@@ -15,9 +15,9 @@ import pytest
 
 import pga_casadi as pc
 from pga_casadi import algebra, opcount
-from pga_casadi.chains import random_chain
 from pga_casadi.dynamics import newton_euler
 from pga_casadi.kinematics import INPUT_NAMES
+from pga_casadi.testing.chains import random_chain
 from pga_casadi.trajectories import cosine_motion, polynomial_motion
 
 

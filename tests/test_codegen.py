@@ -21,7 +21,6 @@ import pytest
 
 import pga_casadi as pc
 from pga_casadi.baselines.rnea import ad_inverse_dynamics
-from pga_casadi.chains import random_chain
 from pga_casadi.codegen import (
     CompilerError,
     UnsafeCodeError,
@@ -31,6 +30,7 @@ from pga_casadi.codegen import (
     renamed,
     silence_unused_parameters,
 )
+from pga_casadi.testing.chains import random_chain
 from pga_casadi.trajectories import PAPER_AMPLITUDE, PAPER_OMEGA
 
 ROOT = Path(__file__).resolve().parents[1]

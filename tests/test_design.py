@@ -16,7 +16,7 @@ import pytest
 import ocp
 import ocp.compiled
 import pga_casadi as pc
-from pga_casadi.chains import random_chain
+from pga_casadi.testing.chains import random_chain
 
 from nlp_checks import DERIVATIVE_CASES, assert_stage_derivatives_equal_ad
 

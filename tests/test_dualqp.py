@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ocp.mpc.dualqp import CFLAGS, SOURCE, DualQP, build_library
-from ocp.mpc.qp_problems import QP, free_qp, inverse_factor, random_qp, random_spd, solve_qrqp
+from ocp.testing.qp_problems import PLANTED, QP, free_qp, inverse_factor, random_qp, random_spd, solve_qrqp
 
 TOL = 1e-9
 
@@ -65,21 +65,6 @@ def assert_planted(qp: QP, res) -> None:
     assert abs(res.cost - cost) <= 1e-9 * (1.0 + abs(cost))
 
 
-PLANTED = {
-    "tiny": dict(nv=5, m=8, n_active=2),
-    "small_two_sided": dict(nv=20, m=60, n_active=8, one_sided=0.0),
-    "one_sided": dict(nv=30, m=90, n_active=10, one_sided=1.0),
-    "slack_rows": dict(nv=40, m=150, n_active=15, n_slack=6, soft_fraction=0.5),
-    "shared_slack": dict(nv=30, m=120, n_active=12, n_slack=1, soft_fraction=0.6),
-    "duplicated_rows": dict(nv=30, m=80, n_active=10, duplicates=10),
-    "dependent_active": dict(nv=30, m=80, n_active=12, dependent=10, duplicates=4),
-    "equality_rows": dict(nv=30, m=80, n_active=6, equality=0.2),
-    "zero_rows": dict(nv=20, m=40, n_active=5, zero_rows=5),
-    "many_active": dict(nv=60, m=200, n_active=55),
-    "fully_active": dict(nv=40, m=100, n_active=40, dependent=5),
-    "mpc_size": dict(nv=160, m=700, n_active=8, n_slack=20),
-    "mpc_size_many_active": dict(nv=160, m=700, n_active=60, n_slack=20, dependent=5),
-}
 
 
 @pytest.mark.parametrize("name", list(PLANTED))

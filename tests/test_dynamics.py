@@ -18,7 +18,7 @@ import pytest
 
 import pga_casadi as pc
 from pga_casadi.baselines.rnea import ad_inverse_dynamics
-from pga_casadi.chains import random_chain
+from pga_casadi.testing.chains import random_chain
 
 ARMS = ["panda", "ur5", "kinova", "z1", "xarm7", "bravo7_no_ee", "talos_arm"]
 CHAINS = {"chain_prismatic_8": (8, 3), "chain_prismatic_5": (5, 2)}  # (n, prismatic_every)

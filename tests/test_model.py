@@ -237,7 +237,7 @@ def test_summary_lists_every_joint(panda):
 
 
 def test_axis_aligned_body_frames_put_unaligned_joint_lines_on_z():
-    from pga_casadi.chains import random_chain
+    from pga_casadi.testing.chains import random_chain
 
     robot = pc.RobotModel.from_pinocchio(random_chain(6, seed=4, prismatic_every=3))
     aligned = robot.with_axis_aligned_body_frames()

@@ -27,7 +27,7 @@ from ocp.mpc import (
     limit_report,
     rest_to_rest,
 )
-from pga_casadi.chains import random_chain
+from pga_casadi.testing.chains import random_chain
 
 
 @pytest.fixture(scope="module")

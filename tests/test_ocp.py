@@ -20,7 +20,7 @@ import ocp.compiled
 import pga_casadi as pc
 from ocp.integrator_chain import propagate, transition
 from ocp.problem import bernstein_inner
-from pga_casadi.chains import random_chain
+from pga_casadi.testing.chains import random_chain
 
 from nlp_checks import DERIVATIVE_CASES, assert_stage_derivatives_equal_ad
 

@@ -8,7 +8,7 @@ import pytest
 
 import ocp
 import pga_casadi as pc
-from pga_casadi.chains import random_chain
+from pga_casadi.testing.chains import random_chain
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import pytest
 import pga_casadi as pc
 from pga_casadi.baselines.poe import ScrewChain, poe_inverse_dynamics
 from pga_casadi.baselines.rnea import ad_inverse_dynamics
-from pga_casadi.chains import random_chain
+from pga_casadi.testing.chains import random_chain
 
 
 @pytest.fixture(scope="module")

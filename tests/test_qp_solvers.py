@@ -10,21 +10,23 @@ iterations. 160 variables (140 scaled snaps, 20 slacks), 720 two-sided rows, con
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import daqp  # the test extra installs daqp and quadprog
 import numpy as np
 import pytest
 import quadprog
 from test_dualqp import check_kkt
 
-from benchmarks.qp_solvers import TEST_DATA, CondensedQP, load_qps, one_sided, relative_difference
 from ocp.mpc.dualqp import DualQP, preferred_sides
 from ocp.mpc.formulation import row_shift
-from ocp.mpc.qp_problems import QP
+from ocp.testing.condensed_qp import CondensedQP, load_qps, one_sided, relative_difference
+from ocp.testing.qp_problems import QP
 
 TOL = 1e-9  # dualqp's and DAQP's primal tolerance (distance of z to a violated row)
 AGREE = 1e-8
 
-QPS, LABELS, FLAGS = load_qps(TEST_DATA)
+QPS, LABELS, FLAGS = load_qps(Path(__file__).parent / "data" / "panda_mpc_qps.npz")
 #: the QPs on which DAQP converges to the solution (on the hardest one DAQP reports infeasible)
 DAQP_QPS = [i for i in range(len(QPS)) if FLAGS["daqp_reference"][i]]
 
