@@ -1,13 +1,16 @@
 """Largest disagreement of pga_casadi's inverse dynamics with each independent reference, and
 the symbolic cost of order 2 against CasADi AD of a plain RNEA.
 
-    python benchmarks/accuracy.py            # writes benchmarks/results/accuracy.json and .md
+    python -m benchmarks.accuracy            # writes benchmarks/results/accuracy.json and .md
 
 References: pin.rnea (tau), the chain rule of pin.computeRNEADerivatives (tau'), CasADi jtimes
 of the independent RNEA in pga_casadi/baselines/rnea.py (tau'' ... tau^(4)).
 """
 
 from __future__ import annotations
+
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.accuracy")
 
 import json
 import pathlib

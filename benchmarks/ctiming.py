@@ -127,14 +127,16 @@ class Program:
         return json.loads(out)[self.cname]
 
 
-def build(name: str, f: ca.Function, inputs: Sequence, tag: str, rtol: float = 1e-9) -> Program:
-    """Generate, compile (``cc -O3``, own translation unit) and check one Function's program.
+def build(name: str, f: ca.Function, inputs: Sequence, tag: str, rtol: float = 1e-9,
+          directory: Path = BUILD) -> Program:
+    """Generate, compile (``cc -O3``, own translation unit) and check one Function's program,
+    in ``directory/tag/f_<name>``.
 
     Raises :class:`pga_casadi.codegen.CompilerError` if the compiler fails, ``RuntimeError`` if
     the compiled C disagrees with CasADi's evaluation at ``inputs``.
     """
     cname = "f_" + "_".join("".join(ch if ch.isalnum() else " " for ch in name).split())
-    folder = BUILD / tag / cname
+    folder = Path(directory) / tag / cname
     folder.mkdir(parents=True, exist_ok=True)
     g = renamed(f, cname)
     gen = ca.CodeGenerator("gen.c", {"with_header": True})
@@ -173,10 +175,11 @@ def time_functions(
     calls: int | Mapping[str, int] = 100_000,
     repeats: int = 5,
     tag: str = "bench",
+    directory: Path = BUILD,
 ) -> dict:
     """ns per call (one value per repeat) of each Function as generated C compiled ``-O3``,
     repeats interleaved across functions. Returns ``{name: [ns, ...]}``."""
-    programs = {name: build(name, f, inputs[name], tag) for name, f in functions.items()}
+    programs = {name: build(name, f, inputs[name], tag, directory=directory) for name, f in functions.items()}
     counts = {name: calls if isinstance(calls, int) else calls[name] for name in programs}
     runners = {name: (lambda p=p, c=counts[name]: p.run(c, 1)["ns_per_call"][0])
                for name, p in programs.items()}

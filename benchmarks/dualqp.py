@@ -13,6 +13,9 @@ writes ``benchmarks/results/dualqp.json``. The problems and the oracle are those
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.dualqp")
+
 import json
 import time
 from functools import partial

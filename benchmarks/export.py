@@ -22,6 +22,9 @@ Writes ``benchmarks/results/export.json`` and ``benchmarks/results/export.md``.
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.export")
+
 import argparse
 import json
 import platform

@@ -15,6 +15,9 @@ are checked against the PGA result before a time is kept. Writes
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.inverse_dynamics")
+
 import argparse
 import json
 import os

@@ -24,6 +24,9 @@ Writes benchmarks/results/mpc_payload.json and prints it.
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.mpc_payload")
+
 import argparse
 import json
 import sys

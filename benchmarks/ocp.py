@@ -31,6 +31,9 @@ formulation before the stage-ordered NLP (same task, same machine).
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.ocp")
+
 import argparse
 import json
 import os

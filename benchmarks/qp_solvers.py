@@ -50,6 +50,9 @@ writes ``benchmarks/results/qp_solvers.json`` and ``.md``.
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.qp_solvers")
+
 import argparse
 import gc
 import json

@@ -21,6 +21,9 @@ Writes ``benchmarks/results/regressor.{json,md}``.
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.regressor")
+
 import argparse
 import json
 import statistics

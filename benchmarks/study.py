@@ -23,6 +23,9 @@ benchmarks/results/study.md and study.json.
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.study")
+
 import argparse
 import json
 import os

@@ -27,6 +27,9 @@ writes ``benchmarks/results/warm_start.json`` and prints a table.
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.warm_start")
+
 import argparse
 import json
 import time

@@ -6,8 +6,12 @@ The counts are checked against hand counts from the equations (the Newton-Euler 
 where our primitive is the paper's; the trajectories against finite differences.
 """
 
+import os
 import shutil
+import subprocess
+import sys
 from math import comb
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -93,11 +97,23 @@ def test_newton_euler_phase_per_joint_is_the_hand_count(formulation):
     assert per_joint == newton_euler_hand_count(order)
 
 
-def test_cli_and_benchmarks_count_the_same_way():
-    x = ca.SX.sym("x", 2)
-    f = ca.Function("f", [x], [ca.sin(x[0]) * x[1] - x[0] / x[1], 2 * x[0], -x[1]])
+def test_the_cli_prints_the_counts_of_the_benchmark(capsys):
+    """``pga-casadi info`` and ``benchmarks.opcount`` count the same Function the same way: the
+    CLI's line for order 1 of the Panda holds the instruction count and the operation counts of
+    ``opcount.count`` of ``inverse_dynamics(robot, 1)``, and those add up to the graph's
+    operations read independently from the Function's instruction list."""
+    from pga_casadi.cli import main
+
+    assert main(["info", "--robot", "panda", "--order", "1"]) == 0
+    line = next(row for row in capsys.readouterr().out.splitlines() if "order 1:" in row)
+    f = pc.inverse_dynamics(pc.RobotModel.from_example_robot_data("panda"), 1)
     c = opcount.count(f)
-    assert (c["mul"], c["add"], c["neg"], c["trig"], c["other"]) == (2, 1, 1, 1, 1)
+    assert f"{f.n_instructions()} instructions" in line
+    for kind in ("mul", "add", "neg", "trig", "other"):
+        assert (f"{c[kind]} {kind}" in line) == (c[kind] > 0), (kind, line)
+    operations = sum(1 for k in range(f.n_instructions())
+                     if f.instruction_id(k) not in (ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT))
+    assert sum(c[k] for k in ("mul", "add", "neg", "trig", "other")) == operations
     y = ca.MX.sym("y")
     with pytest.raises(TypeError, match="SX casadi.Function"):
         opcount.count(ca.Function("g", [y], [2 * y]))
@@ -117,11 +133,44 @@ def test_trajectories_match_finite_differences(motion):
 
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
-def test_generated_c_timing_runs_and_checks_its_outputs():
+def test_generated_c_timing_checks_its_outputs(tmp_path):
+    """The harness's compiled C returns the Function's values (computed here with numpy), one
+    timing per repeat, and refuses a program whose outputs disagree with CasADi's."""
     from benchmarks import ctiming  # the harness under test, not a fixture
 
     x = ca.SX.sym("x", 3)
     f = ca.Function("f", [x], [ca.sin(x) * x[0], ca.dot(x, x)])
-    times = ctiming.time_functions({"tiny": f}, {"tiny": [np.array([0.1, 0.2, 0.3])]},
-                                   calls=1000, repeats=2, tag="pytest")
-    assert len(times["tiny"]) == 2 and all(t > 0 for t in times["tiny"])
+    x0 = np.array([0.1, 0.2, 0.3])
+    program = ctiming.build("tiny", f, [x0], "pytest", directory=tmp_path)
+    assert program.folder.parent.parent == tmp_path
+    out = program.run(1000, 3)
+    np.testing.assert_allclose(out["outputs"][0], np.sin(x0) * x0[0], rtol=1e-15)
+    np.testing.assert_allclose(out["outputs"][1], [x0 @ x0], rtol=1e-15)
+    assert len(out["ns_per_call"]) == 3 and np.all(np.isfinite(out["ns_per_call"]))
+    times = ctiming.time_functions({"tiny": f}, {"tiny": [x0]}, calls=100, repeats=2, tag="pytest",
+                                   directory=tmp_path)
+    assert list(times) == ["tiny"] and len(times["tiny"]) == 2
+    with pytest.raises(RuntimeError, match="generated C of 'tiny' disagrees with CasADi"):
+        ctiming.build("tiny", f, [x0], "pytest", rtol=-1.0, directory=tmp_path)  # any difference fails
+
+
+BENCHMARKS = sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "benchmarks").glob("*.py")
+                    if "__main__" in p.read_text())
+
+
+@pytest.mark.parametrize("name", BENCHMARKS)
+def test_a_benchmark_run_as_a_script_says_how_to_run_it(name):
+    """``python benchmarks/x.py`` would import benchmarks/ocp.py as the package ocp: each
+    benchmark stops with the module command instead, before importing anything."""
+    root = Path(__file__).resolve().parents[1]
+    run = subprocess.run([sys.executable, f"benchmarks/{name}.py", "--help"], cwd=root,
+                         capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(root)))
+    assert run.returncode == 1
+    assert run.stderr.strip() == f"run it from the repository root as a module: python -m benchmarks.{name}"
+
+
+def test_every_benchmark_imports_as_a_module():
+    root = Path(__file__).resolve().parents[1]
+    code = "import importlib\n" + "".join(f"importlib.import_module('benchmarks.{n}')\n" for n in BENCHMARKS)
+    subprocess.run([sys.executable, "-c", code], cwd=root, check=True,
+                   env=dict(os.environ, PYTHONPATH=str(root)))
