@@ -44,6 +44,7 @@ from .dynamics import MAX_ORDER, inverse_dynamics, inverse_dynamics_expressions
 from .kinematics import INPUT_NAMES, derivative_names
 from .model import RobotModel
 from .parameters import INPUT_DESCRIPTIONS, parse_parameters
+from .regressor import regressor as build_regressor
 from .validation import check_order
 
 #: Flags of the shared library build, after the optimisation level (default ``-O3``).
@@ -619,8 +620,6 @@ def _work_sizes(header: str, fn: str) -> WorkSizes:
 
 
 def _parameterised(robot, order, selection, payload_frame, regressor, formulation) -> ca.Function:
-    from .regressor import regressor as build_regressor
-
     if not regressor:
         return inverse_dynamics(robot, order, formulation=formulation, cse=False,
                                 parameters=selection, payload_frame=payload_frame)

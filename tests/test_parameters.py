@@ -15,8 +15,8 @@ import pytest
 import pga_casadi as pc
 from pga_casadi import parameters as P
 from pga_casadi.base_parameters import sample_states, stacked_regressor
+from pga_casadi.dynamics import parameterised_expressions
 from pga_casadi.kinematics import INPUT_NAMES
-from pga_casadi.regressor import parameterised_expressions
 from pga_casadi.testing.chains import random_chain
 
 TOL = 1e-9

@@ -40,6 +40,11 @@ from math import comb
 import casadi as ca
 import numpy as np
 
+from ..dynamics import MAX_ORDER
+from ..kinematics import INPUT_NAMES, derivative_names
+from ..validation import check_order
+from .rnea import _joint_axis  # the same reading of Pinocchio joint types
+
 # --- screw theory on casadi 3-vectors -------------------------------------------------------
 
 
@@ -137,8 +142,6 @@ class ScrewChain:
         """From a ``pinocchio.Model`` of a serial chain with one coordinate per joint (revolute
         or prismatic, any axis); the zero configuration is q = 0 (angle 0 for continuous
         joints)."""
-        from .rnea import _joint_axis  # the same reading of Pinocchio joint types
-
         screws, kinds, masses, coms, inertias = [], [], [], [], []
         R0, p0 = np.eye(3), np.zeros(3)
         for j in range(1, model.njoints):
@@ -299,10 +302,6 @@ def poe_inverse_dynamics(model, order: int = 2, cse: bool = True) -> ca.Function
     ``model``: a ``pinocchio.Model`` (serial chain, one coordinate per joint), a
     :class:`pga_casadi.RobotModel` or a :class:`ScrewChain`.
     """
-    from ..dynamics import MAX_ORDER
-    from ..kinematics import INPUT_NAMES, derivative_names
-    from ..validation import check_order
-
     order = check_order(order, MAX_ORDER)
     chain = _as_chain(model)
     qd = [ca.SX.sym(INPUT_NAMES[j], chain.n) for j in range(order + 3)]

@@ -14,6 +14,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..kinematics import INPUT_NAMES, derivative_names
+
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
 
@@ -108,8 +110,6 @@ def ad_inverse_dynamics(model, order: int = 2, gravity=None) -> ca.Function:
 
     Same signature as :func:`pga_casadi.inverse_dynamics` (inputs q, dq, ..., outputs tau, ...).
     """
-    from ..kinematics import INPUT_NAMES, derivative_names
-
     n = model.njoints - 1
     qd = [ca.SX.sym(INPUT_NAMES[j], n) for j in range(order + 3)]
     out = [rnea_expression(model, qd[0], qd[1], qd[2], gravity)]

@@ -1,0 +1,105 @@
+"""The import graph, read from the sources (imports inside functions included): dependencies
+point one way (benchmarks, examples, tests -> ocp -> pga_casadi), benchmarks and tests do not
+import each other, and no package has an import cycle."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+#: edited apart; its cycle (definition <-> execute <-> results, tasks) is known
+UNCHECKED_CYCLES = ("ocp.study",)
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports(path: Path) -> set[str]:
+    """Every module ``path`` imports, as dotted names (relative imports resolved)."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(anchor + ([base] if base else []))
+            out.add(base)
+            out.update(f"{base}.{alias.name}" for alias in node.names)
+    return out
+
+
+def _graph(top: str) -> dict[str, set[str]]:
+    modules = {_module_name(p): p for p in (ROOT / top).rglob("*.py")}
+    return {m: {i for i in _imports(p) if i in modules and i != m} for m, p in modules.items()}
+
+
+def _files(top: str):
+    return sorted((ROOT / top).rglob("*.py"))
+
+
+def _top_levels(path: Path) -> set[str]:
+    return {i.split(".")[0] for i in _imports(path)}
+
+
+@pytest.mark.parametrize("top, forbidden", [
+    ("pga_casadi", {"ocp", "benchmarks", "tests", "examples"}),
+    ("ocp", {"benchmarks", "tests", "examples"}),
+    ("benchmarks", {"tests", "examples"}),
+    ("examples", {"tests", "benchmarks"}),
+])
+def test_dependencies_point_one_way(top, forbidden):
+    bad = {str(p.relative_to(ROOT)): sorted(_top_levels(p) & forbidden) for p in _files(top)}
+    assert {k: v for k, v in bad.items() if v} == {}
+
+
+def test_tests_import_no_benchmark_but_the_harness_they_test():
+    users = [p.name for p in _files("tests") if "benchmarks" in _top_levels(p)]
+    assert users == ["test_benchmarks.py"]
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of ``graph`` (a list of modules, first = last), or None."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for d in sorted(graph[m]):
+            if state.get(d) == 1:
+                return stack[stack.index(d):] + [d]
+            if d not in state and (found := visit(d)):
+                return found
+        stack.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state and (found := visit(m)):
+            return found
+    return None
+
+
+@pytest.mark.parametrize("top", ["pga_casadi", "ocp"])
+def test_no_import_cycle(top):
+    graph = _graph(top)
+    # a package imports its submodules and they import each other through it: not a cycle of
+    # code; drop the package -> submodule edges and the unchecked subpackages
+    graph = {m: {d for d in deps if not d.startswith(m + ".") and not d.startswith(UNCHECKED_CYCLES)}
+             for m, deps in graph.items() if not m.startswith(UNCHECKED_CYCLES)}
+    graph = {m: {d for d in deps if d in graph and not m.startswith(d + ".")} for m, deps in graph.items()}
+    assert _cycle(graph) is None
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": set()}) is None
