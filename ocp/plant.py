@@ -13,14 +13,60 @@ sees a continuous right-hand side), on top of the motor damping D of the SEA par
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Callable, Optional
 
 import numpy as np
 
 import pga_casadi as pc
+from pga_casadi.parameters import Payload
 from pga_casadi.validation import joint_vector
 
 from .sea import SEAParameters, check_sea
+
+
+@dataclass
+class PlantTrajectory:
+    """A simulation of the plant: the state columns and the applied motor torque at times ``t``.
+
+    Returned by :meth:`ElasticJointPlant.simulate` and :func:`ocp.simulate.track`.
+
+    Parameters
+    ----------
+    t : numpy.ndarray, shape (m,)
+        Times [s].
+    q, dq : numpy.ndarray, shape (m, n)
+        Link positions and velocities [rad, rad/s; m, m/s for a prismatic joint].
+    theta, dtheta : numpy.ndarray, shape (m, n)
+        Motor angles and velocities [rad, rad/s].
+    u : numpy.ndarray, shape (m, n)
+        The motor torque applied at ``t`` [Nm].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    theta: np.ndarray
+    dtheta: np.ndarray
+    u: np.ndarray
+
+    @property
+    def x(self) -> np.ndarray:
+        """The state ``[q, q', theta, theta']`` at ``t``, shape (m, 4n)."""
+        return np.hstack([self.q, self.dq, self.theta, self.dtheta])
+
+    @classmethod
+    def from_states(cls, t: np.ndarray, X: np.ndarray, U: np.ndarray) -> PlantTrajectory:
+        """From times (m,), states (m, 4n) and torques (m, n)."""
+        n = U.shape[1]
+        return cls(t, X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:], U)
+
+    @classmethod
+    def concatenate(cls, parts: Sequence[PlantTrajectory]) -> PlantTrajectory:
+        """The pieces one after the other (times as they are, e.g. shifted by the caller)."""
+        return cls(*(np.concatenate([getattr(p, k) for p in parts]) for k in
+                     ("t", "q", "dq", "theta", "dtheta", "u")))
 
 
 class ElasticJointPlant:
@@ -95,16 +141,26 @@ class ElasticJointPlant:
         -------
         (4n,) array
             ``[q', q'', theta', theta'']`` [rad/s, rad/s^2, rad/s, rad/s^2].
+
+        Raises
+        ------
+        ValueError
+            If ``x`` has not 4n entries or ``u`` not n (naming it and the shape).
         """
         import pinocchio as pin
 
         n = self.n
         x = np.asarray(x, dtype=float)
+        if x.shape != (4 * n,):
+            raise ValueError(f"x must have shape (4n,) = ({4 * n},) [q, dq, theta, dtheta], got {x.shape}")
+        u = np.asarray(u, dtype=float)
+        if u.shape != (n,):
+            raise ValueError(f"u must have shape (n,) = ({n},), got {u.shape}")
         q, dq, theta, dtheta = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
         spring = self.sea.stiffness * (theta - q)
         link = spring if self.link_damping is None else spring - self.link_damping * dq
         ddq = pin.aba(self.model, self.data, self.robot.pinocchio_configuration(q), dq, link)
-        motor = np.asarray(u, dtype=float) - self.sea.motor_damping * dtheta - spring
+        motor = u - self.sea.motor_damping * dtheta - spring
         if self.motor_coulomb is not None:
             motor = motor - self.motor_coulomb * np.tanh(dtheta / self.coulomb_velocity)
         ddtheta = motor / self.sea.motor_inertia
@@ -143,7 +199,7 @@ class ElasticJointPlant:
 
     def simulate(
         self,
-        u_of_t: Callable[[float], np.ndarray],
+        u_of_t: Callable,
         x0: np.ndarray,
         t_final: float,
         t_eval: Optional[np.ndarray] = None,
@@ -151,39 +207,43 @@ class ElasticJointPlant:
         rtol: float = 1e-10,
         atol: float = 1e-10,
         max_step: float = np.inf,
-    ):
-        """Integrate from ``x0`` over ``[0, t_final]`` with ``scipy.integrate.solve_ivp``.
+        feedback: bool = False,
+    ) -> PlantTrajectory:
+        """Integrate from ``x0`` over ``[0, t_final]`` with ``scipy.integrate.solve_ivp``: the
+        one simulator of the plant (the plan check :func:`ocp.simulate.simulate`, the motor
+        loop :func:`ocp.simulate.track` and the MPC's closed loop run on it).
 
         Parameters
         ----------
         u_of_t : callable
-            ``u_of_t(t) -> (n,) array``: the motor torque [Nm] at time t [s] (from 0).
+            ``u_of_t(t) -> (n,) array``: the motor torque [Nm] at time t [s] (from 0); with
+            ``feedback=True``, ``u_of_t(t, x)`` of the state x (4n) too. The torque must be
+            smooth on the interval (integrate across a jump in two calls).
         x0 : (4n,) array_like
             Initial state ``[q, q', theta, theta']`` [rad, rad/s, rad, rad/s].
         t_final : float
-            End time [s].
+            End time [s], > 0.
         t_eval : array, optional
-            Times [s] to return the state at; None for the integrator's own steps.
+            Times [s] in ``[0, t_final]`` to return the state at; None for the integrator's own
+            steps.
         method : str
             The ``solve_ivp`` method (default the implicit ``"Radau"``).
-        rtol : float
-            Relative tolerance of the integrator.
-        atol : float
-            Absolute tolerance of the integrator.
+        rtol, atol : float
+            Relative and absolute tolerances of the integrator.
         max_step : float
             Largest step [s].
+        feedback : bool
+            Whether ``u_of_t`` takes the state as its second argument.
 
         Returns
         -------
-        t : (m,) array
-            Times [s].
-        X : (m, 4n) array
-            The state at ``t``.
+        PlantTrajectory
+            The state and the torque ``u_of_t`` gave, at the returned times.
 
         Raises
         ------
         ValueError
-            If ``x0`` has not 4n entries.
+            If ``x0`` has not 4n entries or ``t_final`` is not a positive number.
         RuntimeError
             With the integrator's message if it fails.
         """
@@ -192,31 +252,38 @@ class ElasticJointPlant:
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.shape != (4 * self.n,):
             raise ValueError(f"x0 must have 4n = {4 * self.n} entries [q, dq, theta, dtheta], got {x0.shape}")
+        if not (np.isfinite(t_final) and t_final > 0):
+            raise ValueError(f"t_final must be a positive number [s], got {t_final!r}")
+        control = u_of_t if feedback else (lambda t, x: u_of_t(t))
         sol = solve_ivp(
-            lambda t, x: self.rhs(x, u_of_t(t)), (0.0, float(t_final)), x0, method=method,
+            lambda t, x: self.rhs(x, control(t, x)), (0.0, float(t_final)), x0, method=method,
             t_eval=t_eval, rtol=rtol, atol=atol, max_step=max_step,
         )
         if not sol.success:
-            raise RuntimeError(f"simulation failed: {sol.message}")
-        return sol.t, sol.y.T
+            raise RuntimeError(f"simulation failed at t = {sol.t[-1]:.6g} s: {sol.message}")
+        X = sol.y.T
+        U = np.array([np.asarray(control(t, x), dtype=float).reshape(self.n) for t, x in zip(sol.t, X)])
+        return PlantTrajectory.from_states(sol.t, X, U.reshape(len(sol.t), self.n))
 
 
-def with_payload(model, mass: float, offset=(0.0, 0.0, 0.0), joint: Optional[int] = None,
+def with_payload(model, mass: float | Payload, offset=(0.0, 0.0, 0.0), joint: Optional[int] = None,
                  inertia=None):
-    """Copy of a Pinocchio model with a rigid payload added to one joint's body.
+    """Copy of a Pinocchio model with a rigid payload appended to one joint's body.
 
     Parameters
     ----------
     model : pinocchio.Model
         The model; it is not modified.
-    mass : float
-        The payload's mass [kg].
+    mass : float or pga_casadi.Payload
+        The payload's mass [kg], >= 0; or a whole :class:`~pga_casadi.Payload` (then
+        ``offset``, ``inertia`` and ``joint`` must be left at their defaults: it carries its
+        own centre, inertia and frame).
     offset : (3,) array_like
         Its centre of mass [m] in the frame of the joint (e.g. the Panda flange is at
         (0, 0, 0.107) in the frame of joint 7).
     joint : int, optional
-        Pinocchio joint index of the body (0 is the universe); default the last joint,
-        ``model.njoints - 1``.
+        Pinocchio joint index of the body, 1 .. ``model.njoints - 1`` (0 is the universe);
+        default the last joint.
     inertia : (3, 3) array_like, optional
         Its rotational inertia about its centre of mass [kg m^2], in the joint's axes;
         default none (a point mass).
@@ -224,53 +291,54 @@ def with_payload(model, mass: float, offset=(0.0, 0.0, 0.0), joint: Optional[int
     Returns
     -------
     pinocchio.Model
-        The copy, with the payload's spatial inertia added to the body's.
-    """
-    import pinocchio as pin
+        The copy, with the payload's spatial inertia added to the body's
+        (:meth:`pga_casadi.Payload.pinocchio_model`).
 
-    model = model.copy()
-    j = model.njoints - 1 if joint is None else int(joint)
-    I_c = np.zeros((3, 3)) if inertia is None else np.asarray(inertia, dtype=float).reshape(3, 3)
-    model.inertias[j] = model.inertias[j] + pin.Inertia(
-        float(mass), np.asarray(offset, dtype=float), I_c
-    )
-    return model
+    Raises
+    ------
+    ValueError
+        Naming the argument: a negative or non-finite mass, a bad offset or inertia, a joint
+        index out of range, or arguments given beside a Payload.
+    """
+    if isinstance(mass, Payload):
+        if joint is not None or inertia is not None or np.any(np.asarray(offset) != 0):
+            raise ValueError("with_payload(model, Payload): offset, joint and inertia come from the Payload")
+        return mass.pinocchio_model(model)
+    j = model.njoints - 1 if joint is None else joint
+    if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 1 <= j < model.njoints:
+        raise ValueError(f"joint must be a joint index 1 .. {model.njoints - 1}, got {joint!r}")
+    payload = Payload(mass, offset, np.zeros((3, 3)) if inertia is None else inertia,
+                      frame=model.names[int(j)])
+    return payload.pinocchio_model(model)
 
 
 def payload_model(robot: pc.RobotModel, parameters, frame: Optional[str] = None):
-    """The robot's Pinocchio model with a payload given by its 10 inertial parameters.
+    """The robot's Pinocchio model with a payload appended to the body that carries its frame.
 
     Parameters
     ----------
     robot : pga_casadi.RobotModel
         The robot (with its Pinocchio model).
-    parameters : (10,) array_like
-        The payload's ``[m, m c, I about the frame origin]`` (kg, kg m, kg m^2) in ``frame``
-        (:func:`pga_casadi.parameters.payload_parameters`).
+    parameters : pga_casadi.Payload or (10,) array_like
+        The payload, or its ``[m, m c, I about the frame origin]`` (kg, kg m, kg m^2) in
+        ``frame`` (:meth:`pga_casadi.Payload.parameters`).
     frame : str, optional
-        A frame of the model or a joint name; default the last link's body frame.
+        A frame of the model or a joint name; default the last link's body frame. Only for
+        the 10 parameters (a Payload carries its frame).
 
     Returns
     -------
     pinocchio.Model
-        A copy with the payload added (:func:`with_payload`) to the body carrying ``frame``.
+        A copy with the payload appended (:meth:`pga_casadi.Payload.pinocchio_model`).
 
     Raises
     ------
     ValueError
-        For a payload that is not a physical body, an unknown frame, or a robot without a
-        Pinocchio model.
+        For a payload that is not a physical body, an unknown frame, two frames, or a robot
+        without a Pinocchio model.
     """
-    from pga_casadi import parameters as inertial
-
-    pi = inertial.check_physical(parameters, "payload")
-    link, T = inertial.payload_attachment(robot, frame)
-    m, mc, I = inertial.split_parameters(T @ pi)  # in the body (joint) frame of the link
-    if m == 0:
-        return robot.require_pinocchio().copy()
-    c = np.array(mc) / m
-    skew = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
-    I_c = np.array(I, dtype=float) + m * skew @ skew  # I_O = I_c - m [c]^2
-    I_c[np.abs(I_c) < 1e-14 * max(1.0, np.abs(I_c).max())] = 0.0  # a point mass: exactly 0
-    # RobotModel.from_pinocchio: our link i is Pinocchio's joint i + 1
-    return with_payload(robot.require_pinocchio(), m, c, joint=link + 1, inertia=I_c)
+    if isinstance(parameters, Payload):
+        if frame is not None and frame != parameters.frame:
+            raise ValueError(f"frame={frame!r} differs from the payload's frame {parameters.frame!r}")
+        return parameters.pinocchio_model(robot)
+    return Payload.from_parameters(parameters, frame).pinocchio_model(robot)

@@ -18,13 +18,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .plant import ElasticJointPlant, payload_model
+from .plant import ElasticJointPlant, PlantTrajectory, payload_model
 from .solution import Solution
 
 
 @dataclass
-class SimulationResult:
-    """Simulated and planned trajectories on the same times ``t`` (each (len(t), n)).
+class SimulationResult(PlantTrajectory):
+    """The simulated plant (a :class:`~ocp.plant.PlantTrajectory`) beside the plan, on the
+    same times ``t`` (each (len(t), n)), and the largest deviations.
 
     Returned by :func:`simulate`. The times run over [0, T], ``samples_per_interval + 1`` per
     interval (so the nodes appear twice), then over the hold phase after T if one was simulated.
@@ -52,14 +53,8 @@ class SimulationResult:
         simulated).
     """
 
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    theta: np.ndarray
-    dtheta: np.ndarray
     q_plan: np.ndarray
     theta_plan: np.ndarray
-    u: np.ndarray
     T: float
     deviation: float
     deviation_theta: float
@@ -113,73 +108,69 @@ def simulate(solution: Solution, plant: ElasticJointPlant | None = None, hold: f
         raise ValueError(f"the plant has {plant.n} joints, the plan {solution.n}")
     if hold < 0:
         raise ValueError(f"hold must be >= 0, got {hold}")
-    n, h = solution.n, solution.h
+    h = solution.h
     start = solution.evaluate([0.0])
     x = np.concatenate([start["q"][0], start["dq"][0], start["theta"][0], start["dtheta"][0]])
     s_eval = np.linspace(0.0, h, samples_per_interval + 1)
-    times, states, inputs = [], [], []
-    for k in range(solution.N):
+    parts = []
+    for k in range(solution.N):  # u jumps at the nodes: one integration per interval
         def u_of_t(s, k=k):
             s = np.array([min(max(s, 0.0), h)])
             return solution.evaluate_interval(np.array([k]), s)["u"][0]
 
-        t, X = plant.simulate(u_of_t, x, h, t_eval=s_eval, method=method, rtol=rtol, atol=atol)
-        times.append(k * h + t)
-        states.append(X)
-        inputs.append(solution.evaluate_interval(np.full(t.size, k), t)["u"])
-        x = X[-1]
+        run = plant.simulate(u_of_t, x, h, t_eval=s_eval, method=method, rtol=rtol, atol=atol)
+        run.t = k * h + run.t
+        parts.append(run)
+        x = run.x[-1]
     plan = solution.evaluate_interval(np.repeat(np.arange(solution.N), s_eval.size),
-                              np.tile(s_eval, solution.N))
-    t_all, X_all, U_all = np.concatenate(times), np.vstack(states), np.vstack(inputs)
+                                      np.tile(s_eval, solution.N))
     q_plan, theta_plan = plan["q"], plan["theta"]
-    deviation = float(np.max(np.abs(X_all[:, :n] - q_plan)))
-    deviation_theta = float(np.max(np.abs(X_all[:, 2 * n:3 * n] - theta_plan)))
+    during = PlantTrajectory.concatenate(parts)
+    deviation = float(np.max(np.abs(during.q - q_plan)))
+    deviation_theta = float(np.max(np.abs(during.theta - theta_plan)))
     residual = 0.0
     if hold > 0:
         u_hold = solution.tau[-1]
         t_hold = np.linspace(0.0, hold, max(2, int(np.ceil(hold / h)) * samples_per_interval + 1))
-        t, X = plant.simulate(lambda s: u_hold, x, hold, t_eval=t_hold, method=method,
-                              rtol=rtol, atol=atol)
-        residual = float(np.max(np.abs(X[:, :n] - solution.q[-1])))
-        t_all = np.concatenate([t_all, solution.T + t])
-        X_all = np.vstack([X_all, X])
-        U_all = np.vstack([U_all, np.tile(u_hold, (t.size, 1))])
-        q_plan = np.vstack([q_plan, np.tile(solution.q[-1], (t.size, 1))])
-        theta_plan = np.vstack([theta_plan, np.tile(solution.theta[-1], (t.size, 1))])
+        after = plant.simulate(lambda s: u_hold, x, hold, t_eval=t_hold, method=method, rtol=rtol, atol=atol)
+        residual = float(np.max(np.abs(after.q - solution.q[-1])))
+        after.t = solution.T + after.t
+        parts.append(after)
+        q_plan = np.vstack([q_plan, np.tile(solution.q[-1], (after.t.size, 1))])
+        theta_plan = np.vstack([theta_plan, np.tile(solution.theta[-1], (after.t.size, 1))])
+    run = PlantTrajectory.concatenate(parts)
     return SimulationResult(
-        t=t_all, q=X_all[:, :n], dq=X_all[:, n:2 * n], theta=X_all[:, 2 * n:3 * n],
-        dtheta=X_all[:, 3 * n:], q_plan=q_plan, theta_plan=theta_plan, u=U_all, T=solution.T,
-        deviation=deviation, deviation_theta=deviation_theta, residual=residual,
+        run.t, run.q, run.dq, run.theta, run.dtheta, run.u, q_plan=q_plan, theta_plan=theta_plan,
+        T=solution.T, deviation=deviation, deviation_theta=deviation_theta, residual=residual,
     )
-
-
-@dataclass
-class TrackingResult:
-    """A reference executed through the motor PD loop (:func:`track`): times ``t``, the
-    elastic robot's state columns ``q, dq, theta, dtheta`` and the applied torque ``u``
-    (each (len(t), n))."""
-
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    theta: np.ndarray
-    dtheta: np.ndarray
-    u: np.ndarray
 
 
 def track(plant: ElasticJointPlant, reference, x0: np.ndarray, breaks, bandwidth: float = 40.0,
           damping: float = 0.7, max_step: float = 2e-3, rtol: float = 1e-9,
-          atol: float = 1e-9) -> TrackingResult:
+          atol: float = 1e-9) -> PlantTrajectory:
     """Run ``u = u_ff + Kp (theta_ref - theta) + Kd (theta_ref' - theta')`` on the plant,
     the motor-position loop of an SEA drive, with ``Kp = B wc^2``, ``Kd = 2 zeta wc B``
     (``wc = bandwidth`` [rad/s], ``zeta = damping``).
 
-    ``reference(t)`` returns ``(u_ff, theta_ref, dtheta_ref)``; the integration (Radau)
-    restarts at ``breaks`` (sorted times, first and last the ends), where u_ff may jump, and
-    reports at least every ``max_step`` seconds.
-    """
-    from scipy.integrate import solve_ivp
+    ``reference(t)`` returns ``(u_ff, theta_ref, dtheta_ref)`` at time t [s]. The plant is
+    simulated (:meth:`ElasticJointPlant.simulate`, Radau) from ``x0`` at ``breaks[0]`` piece by
+    piece between consecutive ``breaks`` (sorted times, first and last the ends), where u_ff
+    may jump, reporting at least every ``max_step`` seconds (so a break appears twice).
 
+    Raises
+    ------
+    ValueError
+        If ``breaks`` is not sorted or has fewer than two times, ``bandwidth`` or ``damping``
+        is not positive, or ``max_step`` is not positive.
+    RuntimeError
+        If the integrator fails, with the time.
+    """
+    breaks = np.asarray(breaks, dtype=float).reshape(-1)
+    if breaks.size < 2 or np.any(np.diff(breaks) < 0) or not np.all(np.isfinite(breaks)):
+        raise ValueError(f"breaks must be at least two sorted finite times [s], got {breaks}")
+    for name, value in (("bandwidth", bandwidth), ("damping", damping), ("max_step", max_step)):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive number, got {value!r}")
     n, B = plant.n, plant.sea.motor_inertia
     Kp, Kd = B * bandwidth ** 2, 2 * damping * bandwidth * B
 
@@ -187,19 +178,17 @@ def track(plant: ElasticJointPlant, reference, x0: np.ndarray, breaks, bandwidth
         u_ff, th, dth = reference(t)
         return u_ff + Kp * (th - x[2 * n:3 * n]) + Kd * (dth - x[3 * n:])
 
-    ts, xs = [], []
-    x = np.asarray(x0, dtype=float)
+    parts, x = [], np.asarray(x0, dtype=float)
     for a, b in zip(breaks[:-1], breaks[1:], strict=True):
         if b <= a:
             continue
-        t_eval = np.linspace(a, b, max(2, int(np.ceil((b - a) / max_step)) + 1))
-        sol = solve_ivp(lambda t, x: plant.rhs(x, torque(t, x)), (a, b), x, method="Radau",
-                        t_eval=t_eval, rtol=rtol, atol=atol)
-        if not sol.success:
-            raise RuntimeError(f"simulation failed at t = {sol.t[-1]:.6g} s: {sol.message}")
-        ts.append(sol.t)
-        xs.append(sol.y.T)
-        x = sol.y[:, -1]
-    t, X = np.concatenate(ts), np.vstack(xs)
-    U = np.array([torque(ti, xi) for ti, xi in zip(t, X)])
-    return TrackingResult(t, X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:], U)
+        s_eval = np.linspace(0.0, b - a, max(2, int(np.ceil((b - a) / max_step)) + 1))
+        try:
+            run = plant.simulate(lambda s, x, a=a: torque(a + s, x), x, b - a, t_eval=s_eval,
+                                 rtol=rtol, atol=atol, feedback=True)
+        except RuntimeError as exc:
+            raise RuntimeError(f"tracking from t = {a:.6g} s: {exc}") from None
+        run.t = a + run.t
+        parts.append(run)
+        x = run.x[-1]
+    return PlantTrajectory.concatenate(parts)

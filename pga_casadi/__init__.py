@@ -16,6 +16,7 @@ from .dynamics import (
 )
 from .kinematics import forward_kinematics
 from .model import RobotModel
+from .parameters import Payload
 from .regressor import regressor
 from .validation import check_order, joint_vector
 
@@ -27,6 +28,7 @@ __all__ = [
     "trajectories",
     "validation",
     "RobotModel",
+    "Payload",
     "inverse_dynamics",
     "inverse_dynamics_expressions",
     "inverse_dynamics_phases",

@@ -235,6 +235,58 @@ def test_payload_input_matches_a_pinocchio_model_with_the_body_appended():
     assert_close(out, rnea_columns(robot, ref_model, q, dq, ddq), "payload in the default frame")
 
 
+def test_payload_is_pinocchios_inertia_folded_and_appended():
+    """A Payload on the rotated hand frame: its 10 parameters are Pinocchio's
+    ``Inertia.toDynamicParameters``, they round-trip, and the robot with it folded in
+    (with_payload) has the torques of the Pinocchio model it converts to
+    (Payload.pinocchio_model, the body appended to joint 7) by pin.rnea."""
+    robot = robot_of("panda")
+    model = robot.pinocchio_model
+    c = np.array([0.02, -0.01, 0.05])
+    I_c = np.array([[4e-3, 1e-3, 0.0], [1e-3, 5e-3, -5e-4], [0.0, -5e-4, 3e-3]])
+    payload = pc.Payload(1.3, c, I_c, frame="panda_hand")
+    np.testing.assert_allclose(payload.parameters(), pin.Inertia(1.3, c, I_c).toDynamicParameters(),
+                               rtol=1e-14, atol=1e-16)
+    back = pc.Payload.from_parameters(payload.parameters(), "panda_hand")
+    np.testing.assert_allclose(back.centre, c, rtol=1e-14)
+    np.testing.assert_allclose(back.inertia, I_c, rtol=1e-12, atol=1e-16)
+    assert back.mass == 1.3 and back.frame == "panda_hand"
+    loaded = payload.pinocchio_model(robot)
+    hand = model.frames[model.getFrameId("panda_hand")]
+    expected = model.inertias[7] + hand.placement.act(pin.Inertia(1.3, c, I_c))
+    np.testing.assert_allclose(loaded.inertias[7].toDynamicParameters(), expected.toDynamicParameters(),
+                               rtol=1e-13, atol=1e-15)
+    q, dq, ddq, d3q, d4q = states(robot, 6, 5, seed=7)
+    folded = evaluate(pc.inverse_dynamics(P.with_payload(robot, payload), order=0), [q, dq, ddq])[0]
+    assert_close(folded, rnea_columns(robot, loaded, q, dq, ddq), "folded Payload vs pin.rnea")
+    same = P.with_payload(robot, payload.parameters(), "panda_hand")
+    np.testing.assert_allclose(same.inertias, P.with_payload(robot, payload).inertias, rtol=1e-12, atol=1e-15)
+    with pytest.raises(ValueError, match="differs from the payload's frame"):
+        P.with_payload(robot, payload, "panda_link8")
+    with pytest.raises(ValueError, match="payload frame 'flange' is not a frame"):
+        pc.Payload(1.0, frame="flange").pinocchio_model(robot)
+    with pytest.raises(ValueError, match="payload_frame 'flange' is not a frame"):
+        P.with_payload(robot, pc.Payload(1.0, frame="flange"))
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(mass=-0.5), r"payload mass must be a non-negative finite number \[kg\], got -0.5"),
+    (dict(mass=float("inf")), "payload mass must be a non-negative finite number"),
+    (dict(mass="1"), "payload mass must be a number"),
+    (dict(mass=1.0, centre=(0.0, 0.1)), r"payload centre must have shape \(3,\)"),
+    (dict(mass=1.0, centre=(0.0, np.nan, 0.0)), "payload centre must be finite"),
+    (dict(mass=1.0, inertia=np.eye(2)), r"payload inertia must have shape \(3, 3\)"),
+    (dict(mass=1.0, inertia=[[1e-3, 1e-4, 0], [0, 1e-3, 0], [0, 0, 1e-3]]),
+     "payload inertia must be symmetric"),
+    (dict(mass=1.0, inertia=-1e-3 * np.eye(3)), "payload inertia: .*not positive semidefinite"),
+    (dict(mass=1.0, inertia=np.diag([0.1, 0.1, 0.3])), "payload inertia: .*triangle inequality"),
+    (dict(mass=1.0, frame=7), "payload frame must be a frame name"),
+])
+def test_payload_refuses_what_is_no_rigid_body(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        pc.Payload(**kwargs)
+
+
 def test_gravity_and_armature_inputs_match_pinocchio():
     robot = robot_of("chain5")
     gravity = np.array([1.5, -4.0, -8.7])
@@ -281,7 +333,7 @@ def test_bad_input_is_refused_with_a_clear_message():
         pc.inverse_dynamics(robot, order=0, parameters="payload", payload_frame="flange")
     with pytest.raises(ValueError, match="payload_frame 'flange' is not a frame"):
         pc.regressor(robot, order=0, payload=True, payload_frame="flange")
-    with pytest.raises(ValueError, match="payload mass must be a non-negative number, got -1"):
+    with pytest.raises(ValueError, match=r"payload mass must be a non-negative finite number \[kg\], got -1"):
         P.payload_parameters(-1.0)
     bad = P.payload_parameters(1.0)
     bad[0] = -1.0

@@ -133,8 +133,8 @@ def closed_loop(controller, plant, reference: Reference, t_final: float, dt: flo
             u_acting = pipe.pop(0)
             ta = t + j * h
             try:
-                _, X = plant.simulate(lambda _t, ua=u_acting: ua, x, h, method="RK45",
-                                      rtol=1e-9, atol=1e-11)
+                X = plant.simulate(lambda _t, ua=u_acting: ua, x, h, method="RK45",
+                                   rtol=1e-9, atol=1e-11).x
             except RuntimeError as exc:
                 raise RuntimeError(f"plant simulation failed at t = {ta:.4f} s: {exc}") from exc
             x = X[-1].copy()
