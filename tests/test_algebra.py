@@ -226,13 +226,22 @@ def test_joins_are_the_lines_and_planes_through_points():
 
 
 def test_operations_accept_sx_mx_dm_and_numpy():
-    M, L = random_motor(), rng.normal(size=6)
-    ref = num(A.sandwich(M, L))
+    """Each operation gives the numbers of the reference algebra (tests/ga_reference.py)
+    whatever the argument type: numpy, DM, and SX or MX symbols evaluated by a Function."""
+    M1, M2, L, X = random_motor(), random_motor(), rng.normal(size=6), rng.normal(size=6)
+    gl, gx = ga.line(L), ga.line(X)
+    ref = [ga.as_line(ga_sandwich(M1, gl)), ga.as_line((ga.gp(gl, gx) - ga.gp(gx, gl)) / 2),
+           ga.as_motor(ga.gp(ga.motor(M1), ga.motor(M2)))]
+    assert np.allclose(num(A.sandwich(M1, L)), ref[0], atol=1e-12)
+    assert np.allclose(num(A.bracket(L, X)), ref[1], atol=1e-12)
+    assert np.allclose(num(A.motor_product(M1, M2)), ref[2], atol=1e-12)
     for kind in (ca.SX, ca.MX):
-        m, l = kind.sym("m", 8), kind.sym("l", 6)
-        f = ca.Function("f", [m, l], [A.sandwich(m, l), A.bracket(l, l), A.motor_product(m, m)])
-        assert np.allclose(num(f(M, L)[0]), ref)
-    assert isinstance(A.sandwich(ca.DM(M), ca.DM(L)), ca.DM)
+        m1, m2, l, x = kind.sym("m1", 8), kind.sym("m2", 8), kind.sym("l", 6), kind.sym("x", 6)
+        f = ca.Function("f", [m1, m2, l, x], [A.sandwich(m1, l), A.bracket(l, x), A.motor_product(m1, m2)])
+        for got, want in zip(f(M1, M2, L, X), ref, strict=True):
+            assert np.allclose(num(got), want, atol=1e-12), kind
+    dm = A.sandwich(ca.DM(M1), ca.DM(L))
+    assert isinstance(dm, ca.DM) and np.allclose(num(dm), ref[0], atol=1e-12)
 
 
 def test_wrong_sizes_are_named():

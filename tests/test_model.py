@@ -1,6 +1,5 @@
 """RobotModel constructors: the paper's Panda data, DH tables, URDF errors, locking."""
 
-import textwrap
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -230,10 +229,25 @@ def test_bad_model_data_is_named():
         pc.RobotModel.from_example_robot_data("no_such_robot")
 
 
-def test_summary_lists_every_joint(panda):
-    text = panda.summary()
-    assert all(name in text for name in panda.joint_names)
-    assert textwrap.dedent(text).count("\n") == 7
+def test_summary_lists_every_joint_with_pinocchios_type_line_and_mass():
+    """One line per joint of a chain with both joint types: its type from Pinocchio's joint
+    model, L_i^0 from Pinocchio's world Jacobian at q = 0 ([w; p x w], or [0; v] for a
+    prismatic joint) and its mass."""
+    import pinocchio as pin
+
+    from pga_casadi.testing.chains import random_chain
+
+    model = random_chain(4, seed=2, prismatic_every=2)
+    lines = pc.RobotModel.from_pinocchio(model, name="chain").summary().splitlines()
+    assert lines[0] == "robot 'chain', 4 joints, gravity [0.0, 0.0, -9.81]" and len(lines) == 5
+    data = model.createData()
+    pin.computeJointJacobians(model, data, pin.neutral(model))
+    for j in range(1, model.njoints):
+        J = pin.getJointJacobian(model, data, j, pin.WORLD)[:, j - 1]
+        kind = "prismatic" if "Prismatic" in model.joints[j].shortname() else "revolute"
+        L = " ".join(f"{v:+.4f}" for v in np.r_[J[3:], J[:3]])
+        assert lines[j].split() == [str(j), model.names[j], kind, "L0", "=", *f"[{L}]".split(), "m", "=",
+                                    f"{model.inertias[j].mass:.4f}", "kg"]
 
 
 def test_axis_aligned_body_frames_put_unaligned_joint_lines_on_z():

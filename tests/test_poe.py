@@ -69,10 +69,15 @@ def test_order0_matches_rnea_with_custom_gravity():
     assert np.allclose(tau, pin.rnea(model, model.createData(), q, dq, ddq), atol=1e-10)
 
 
-def test_signature_matches_pga(panda):
+def test_poe_is_a_drop_in_for_pga(panda):
+    """Same input and output names as pga_casadi.inverse_dynamics, and the same values at
+    random states: the two formulations are independent, so each checks the other."""
     f = poe_inverse_dynamics(panda, order=2)
     g = pc.inverse_dynamics(panda, order=2)
     assert f.name_in() == g.name_in() and f.name_out() == g.name_out()
+    x = _inputs(panda.n, 5, 9)
+    for a, b in zip(_eval(f, x), _eval(g, x), strict=True):
+        assert np.max(np.abs(a - b)) < 1e-9 * max(1.0, np.max(np.abs(b)))
 
 
 def test_bad_arguments_raise(panda):
