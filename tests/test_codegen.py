@@ -264,11 +264,10 @@ def test_c_example_prints_the_python_values(panda, example_binaries):
     np.testing.assert_allclose(out["tau"], tau_pin, atol=1e-10)
 
 
-@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
-def test_c_example_is_clean_under_valgrind_memcheck(example_binaries):
+def test_c_example_is_clean_under_valgrind_memcheck(example_binaries, valgrind):
     main, _ = example_binaries
     proc = subprocess.run(
-        ["valgrind", "--tool=memcheck", "--error-exitcode=1", "--leak-check=full",
+        [valgrind, "--tool=memcheck", "--error-exitcode=1", "--leak-check=full",
          "--errors-for-leak-kinds=all", main],
         capture_output=True, text=True,
     )
@@ -281,11 +280,10 @@ def test_threads_calling_at_once_get_identical_results(example_binaries):
     assert _run([threads, "4", "20000"]).stdout.startswith("ok 4 threads")
 
 
-@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
-def test_threads_have_no_data_race_under_helgrind(example_binaries):
+def test_threads_have_no_data_race_under_helgrind(example_binaries, valgrind):
     _, threads = example_binaries
     proc = subprocess.run(
-        ["valgrind", "--tool=helgrind", "--error-exitcode=1", threads, "2", "50"],
+        [valgrind, "--tool=helgrind", "--error-exitcode=1", threads, "2", "50"],
         capture_output=True, text=True,
     )
     assert proc.returncode == 0, proc.stderr

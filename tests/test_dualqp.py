@@ -8,7 +8,6 @@ given to the solver, which sees only J0 with H^{-1} = J0 J0') and the returned z
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 
 import numpy as np
@@ -189,7 +188,7 @@ def _c_array(name, ctype, a):
     return f"static const {ctype} {name}[] = {{{body}}};\n"
 
 
-def test_static_include_build_is_warning_free_and_valgrind_clean(tmp_path):
+def test_static_include_build_is_warning_free_and_valgrind_clean(tmp_path, request):
     """A C driver includes dualqp.c with DUALQP_API static (as the controller does), solves a
     planted QP with slack rows on stack memory cold, then warm (prio from the cold lam), then
     with a stop callback counting its calls in C that stops at the third, and prints z, z and
@@ -248,9 +247,8 @@ int main(void) {{
         assert st == 0
         assert np.abs(np.array(z) - qp.z_star).max() < 1e-9 * (1 + np.abs(qp.z_star).max())
     assert stopped == [4, 2, 3]  # two iterations ran, the third check stopped the solve
-    if shutil.which("valgrind") is None:
-        pytest.skip("valgrind not installed: memcheck not run (the driver itself passed)")
-    vg = subprocess.run(["valgrind", "--error-exitcode=9", "--leak-check=full", "--track-origins=yes",
+    valgrind = request.getfixturevalue("valgrind")  # skipped (or failed in CI) without it
+    vg = subprocess.run([valgrind, "--error-exitcode=9", "--leak-check=full", "--track-origins=yes",
                          str(exe)], capture_output=True, text=True)
     assert vg.returncode == 0, vg.stderr[-3000:]
     assert "ERROR SUMMARY: 0 errors" in vg.stderr
