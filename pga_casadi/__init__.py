@@ -6,7 +6,7 @@
 >>> tau, dtau, ddtau = f(q, dq, ddq, d3q, d4q)    # doctest: +SKIP
 """
 
-from . import algebra, codegen, opcount, parameters, trajectories, validation
+from . import algebra, codegen, opcount, parameters, trajectories
 from .base_parameters import BaseParameters, base_parameters
 from .dynamics import (
     MAX_ORDER,
@@ -18,7 +18,6 @@ from .kinematics import forward_kinematics
 from .model import RobotModel
 from .parameters import Payload
 from .regressor import regressor
-from .validation import check_order, joint_vector
 
 __version__ = "0.1.0"
 __all__ = [
@@ -26,15 +25,12 @@ __all__ = [
     "codegen",
     "opcount",
     "trajectories",
-    "validation",
     "RobotModel",
     "Payload",
     "inverse_dynamics",
     "inverse_dynamics_expressions",
     "inverse_dynamics_phases",
     "forward_kinematics",
-    "check_order",
-    "joint_vector",
     "MAX_ORDER",
     "parameters",
     "regressor",

@@ -156,20 +156,20 @@ def stacked_regressor(robot: RobotModel, states: list, payload: bool = False,
 
 def base_parameters(
     robot: RobotModel,
-    samples: int = 100,
+    states: int = 100,
     seed: int = 0,
     tolerance: float = 1e-8,
     payload: bool = False,
     payload_frame: str | None = None,
 ) -> BaseParameters:
     """The base parameters of ``robot`` by QR with column pivoting of the regressor stacked at
-    ``samples`` random states (:func:`sample_states`).
+    ``states`` random states (:func:`sample_states`).
 
     Parameters
     ----------
     robot : RobotModel
         The robot; its gravity is part of the regressor.
-    samples : int
+    states : int
         Number of random states ``(q, dq, ddq)`` stacked (n rows each).
     seed : int
         Seed of the random states.
@@ -190,14 +190,14 @@ def base_parameters(
     Raises
     ------
     ValueError
-        Fewer stacked rows than parameters (too few ``samples``), or as
+        Fewer stacked rows than parameters (too few ``states``), or as
         :func:`pga_casadi.regressor`.
     """
     p = 10 * robot.n + (10 if payload else 0)
-    if samples * robot.n < p:
-        raise ValueError(f"samples = {samples} gives {samples * robot.n} rows for {p} parameters; "
+    if states * robot.n < p:
+        raise ValueError(f"states = {states} gives {states * robot.n} rows for {p} parameters; "
                          f"use at least {-(-p // robot.n)}")
-    W = stacked_regressor(robot, sample_states(robot, samples, seed), payload, payload_frame)
+    W = stacked_regressor(robot, sample_states(robot, states, seed), payload, payload_frame)
     _, R, perm = scipy.linalg.qr(W, mode="economic", pivoting=True)
     diag = np.abs(np.diag(R))
     relative = diag / diag[0]

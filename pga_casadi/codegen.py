@@ -634,7 +634,7 @@ def _parameterised(robot, order, selection, payload_frame, regressor, formulatio
 
 def export_c(
     robot_or_function: RobotModel | ca.Function,
-    out_dir: str | Path,
+    directory: str | Path,
     name: str = "inverse_dynamics",
     order: int | None = None,
     jacobians: bool = False,
@@ -647,7 +647,7 @@ def export_c(
     payload_frame: str | None = None,
     regressor: bool = False,
 ) -> ExportResult:
-    """Write ``<name>.c``, ``<name>.h``, ``README.md`` in ``out_dir``; build ``lib<name>.so``.
+    """Write ``<name>.c``, ``<name>.h``, ``README.md`` in ``directory``; build ``lib<name>.so``.
 
     The C is plain C99: no allocation, no global state, thread-safe (:func:`check_plain_c`).
 
@@ -656,7 +656,7 @@ def export_c(
     robot_or_function : RobotModel or casadi.Function
         A robot, whose inverse dynamics of the given ``order`` is exported, or a Function (MX
         Functions are expanded to SX; ``order`` must then be left unset).
-    out_dir : str or pathlib.Path
+    directory : str or pathlib.Path
         Output directory, created if missing.
     name : str
         Name of the C function and of the files.
@@ -743,7 +743,7 @@ def export_c(
         )
     funs = _functions(name, inputs, outputs, names_in, names_out, jacobians)
 
-    out = Path(out_dir)
+    out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     generator = ca.CodeGenerator(f"{name}.c", {"with_header": True})
     for fun in funs:

@@ -103,3 +103,12 @@ def test_no_import_cycle(top):
 def test_the_cycle_finder_finds_a_cycle():
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_the_core_exports_its_interface_not_its_validators():
+    import pga_casadi as pc
+    from pga_casadi.validation import check_order, joint_vector  # noqa: F401 (still importable)
+
+    assert not {"check_order", "joint_vector", "validation"} & set(pc.__all__)
+    assert not hasattr(pc, "check_order") and not hasattr(pc, "joint_vector")
+    assert all(hasattr(pc, name) for name in pc.__all__)

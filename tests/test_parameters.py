@@ -349,11 +349,11 @@ def test_bad_input_is_refused_with_a_clear_message():
         pc.inverse_dynamics(robot, order=0, parameters="inertia", payload_frame="panda_link8")
     with pytest.raises(ValueError, match="formulation='local' and split=False"):
         pc.inverse_dynamics(robot, order=0, parameters="inertia", split=True)
-    base = pc.base_parameters(robot, samples=20)
+    base = pc.base_parameters(robot, states=20)
     with pytest.raises(ValueError, match="pi must have 70 entries"):
         base.of(np.zeros(71))
-    with pytest.raises(ValueError, match="samples = 5 gives 35 rows for 70 parameters"):
-        pc.base_parameters(robot, samples=5)
+    with pytest.raises(ValueError, match="states = 5 gives 35 rows for 70 parameters"):
+        pc.base_parameters(robot, states=5)
 
 
 # --- C export ---------------------------------------------------------------------------------
