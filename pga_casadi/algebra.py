@@ -12,8 +12,11 @@ Storage (the paper's, Sect. 4.1):
 Motion is ``X = M~ X0 M`` (eq. 41); note the reverse order of the ``M X M~`` of Klein, kingdon and
 ganja. With this convention ``exp(q/2 L)`` moves by +q about (or along) ``L`` (right hand rule).
 
-Every function is written once over casadi types: numpy input is turned into ``casadi.DM``, and
-the result has the casadi type of the input. Constants stay numeric so CasADi folds them.
+Every operation is written once over casadi types and takes numpy arrays, lists or casadi
+SX/MX/DM of the sizes above (any shape with that many entries); numpy input becomes
+``casadi.DM``, and the result, a column, has the casadi type of the input. An argument of the
+wrong size raises ``ValueError`` naming it and its shape. Constants stay numeric so CasADi
+folds them.
 
 The closed forms below use the isomorphism of the even subalgebra with the dual quaternions:
 a motor is ``R + T I`` with ``R = s + a.B``, ``T = p - b.B`` (B = [e23, e31, e12],
@@ -38,26 +41,18 @@ POINT_SIZE = 4
 
 
 def as_casadi(x: ArrayLike, size: int, name: str = "argument") -> Casadi:
-    """Return ``x`` as a casadi column of ``size`` entries.
+    """``x`` as a casadi column of ``size`` entries (numpy input becomes ``casadi.DM``, casadi
+    input keeps its type); ValueError naming ``name`` and the shape otherwise.
 
     Parameters
     ----------
-    x : casadi.SX, casadi.MX, casadi.DM or array_like
-        Any shape with ``size`` entries; numpy input becomes ``casadi.DM``.
-    size : int
-        Number of entries required (6 for a line, 8 for a motor, 4 for a plane or point).
-    name : str
-        What ``x`` is, for the error message.
+    x : array_like or casadi, any shape with ``size`` entries
+    size : int, entries required
+    name : str, what ``x`` is, for the message
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        Column of shape (size, 1), the casadi type of ``x`` (DM for numeric input).
-
-    Raises
-    ------
-    ValueError
-        If ``x`` does not have ``size`` entries; the message names ``name`` and the shape.
+    casadi.SX, MX or DM, shape (size, 1)
     """
     if not isinstance(x, (ca.SX, ca.MX, ca.DM)):
         x = ca.DM(np.asarray(x, dtype=float).reshape(-1, 1))
@@ -84,22 +79,16 @@ def _motor(s, a, b, p) -> Casadi:
 
 
 def reverse(M: ArrayLike) -> Casadi:
-    """Reverse ``M~`` of a motor (eq. 28): bivector part negated, scalar and e0123 kept.
+    """Reverse ``M~`` of a motor (eq. 28): the bivector part negated; for a normalised motor its
+    inverse.
 
     Parameters
     ----------
-    M : array_like or casadi type
-        The motor, shape (8,) on ``[1, e23, e31, e12, e01, e02, e03, e0123]``.
+    M : array_like or casadi, motor, 8 entries
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        ``M~``, shape (8, 1); for a normalised motor its inverse.
-
-    Raises
-    ------
-    ValueError
-        If ``M`` does not have 8 entries.
+    casadi.SX, MX or DM, motor, shape (8, 1)
     """
     M = as_casadi(M, MOTOR_SIZE, "motor")
     s, a, b, p = _split_motor(M)
@@ -107,26 +96,18 @@ def reverse(M: ArrayLike) -> Casadi:
 
 
 def motor_product(M1: ArrayLike, M2: ArrayLike) -> Casadi:
-    """Geometric product ``M1 M2`` of two motors (even multivectors), 48 multiplications.
-
-    With ``M = R + T I``: ``M1 M2 = R1 R2 + (R1 T2 + T1 R2) I``, each product a quaternion-like
-    product ``(s, a)(t, c) = (s t - a.c, s c + t a - a x c)`` in the basis B = [e23, e31, e12].
-    With ``X -> M~ X M``, the product ``M1 M2`` applies ``M1`` first, then ``M2``.
+    """Geometric product ``M1 M2`` of two motors, 48 multiplications: with ``M = R + T I``,
+    ``M1 M2 = R1 R2 + (R1 T2 + T1 R2) I``, each a quaternion product
+    ``(s, a)(t, c) = (s t - a.c, s c + t a - a x c)``. Under ``X -> M~ X M`` it applies ``M1``
+    first, then ``M2``.
 
     Parameters
     ----------
-    M1, M2 : array_like or casadi type
-        Motors, shape (8,) on ``[1, e23, e31, e12, e01, e02, e03, e0123]``.
+    M1, M2 : array_like or casadi, motors, 8 entries each
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        ``M1 M2``, shape (8, 1).
-
-    Raises
-    ------
-    ValueError
-        If a motor does not have 8 entries.
+    casadi.SX, MX or DM, motor, shape (8, 1)
     """
     M1 = as_casadi(M1, MOTOR_SIZE, "first motor")
     M2 = as_casadi(M2, MOTOR_SIZE, "second motor")
@@ -140,28 +121,17 @@ def motor_product(M1: ArrayLike, M2: ArrayLike) -> Casadi:
 
 
 def motor_rotation_translation(M: ArrayLike):
-    """Rotation matrix ``R`` and translation ``t`` of the rigid motion ``X -> M~ X M``.
-
-    A point ``x`` is moved to ``R x + t``; a line ``[d; m]`` to ``[R d; R m + t x R d]``.
-    ``R`` is the rotation of the unit quaternion ``(s, a)`` and ``t = 2 (s b + p a + a x b)``.
+    """Rotation ``R`` (3, 3) and translation ``t`` (3, 1) of ``X -> M~ X M``: a point x goes to
+    ``R x + t``, with R the rotation of the unit quaternion ``(s, a)`` and
+    ``t = 2 (s b + p a + a x b)``. ``M`` must be normalised (not checked).
 
     Parameters
     ----------
-    M : array_like or casadi type
-        The motor, shape (8,) on ``[1, e23, e31, e12, e01, e02, e03, e0123]``; it must be
-        normalised (``M~ M = 1``, i.e. ``s^2 + a.a = 1`` and ``s p = a.b``): this is not checked.
+    M : array_like or casadi, normalised motor, 8 entries
 
     Returns
     -------
-    R : casadi.SX, casadi.MX or casadi.DM
-        Rotation matrix, shape (3, 3).
-    t : casadi.SX, casadi.MX or casadi.DM
-        Translation, shape (3, 1), in the units of the model (m).
-
-    Raises
-    ------
-    ValueError
-        If ``M`` does not have 8 entries.
+    R, t : casadi.SX, MX or DM, shapes (3, 3) and (3, 1) [m]
     """
     M = as_casadi(M, MOTOR_SIZE, "motor")
     s, a, b, p = _split_motor(M)
@@ -180,27 +150,18 @@ def motor_rotation_translation(M: ArrayLike):
 
 
 def sandwich(M: ArrayLike, L: ArrayLike) -> Casadi:
-    """Rigid motion of a line (or twist, wrench) ``M~ L M`` (eq. 41, 43), as ``[R d; R m + t x R d]``.
-
-    This is the 6x6 adjoint of screw theory applied to ``L``; for several lines moved by one
-    motor, ``casadi.cse`` shares ``R`` and ``t``.
+    """Rigid motion ``M~ L M`` of a line, twist or wrench (eq. 41, 43):
+    ``[R d; R m + t x R d]`` for ``L = [d; m]``, the 6x6 adjoint of screw theory (``casadi.cse``
+    shares R and t between lines moved by one motor).
 
     Parameters
     ----------
-    M : array_like or casadi type
-        The normalised motor, shape (8,) on ``[1, e23, e31, e12, e01, e02, e03, e0123]``.
-    L : array_like or casadi type
-        The line, twist or wrench, shape (6,) on ``[e23, e31, e12, e01, e02, e03]``.
+    M : array_like or casadi, normalised motor, 8 entries
+    L : array_like or casadi, line, twist or wrench, 6 entries
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        ``M~ L M``, shape (6, 1).
-
-    Raises
-    ------
-    ValueError
-        If ``M`` does not have 8 entries or ``L`` 6.
+    casadi.SX, MX or DM, shape (6, 1)
     """
     L = as_casadi(L, LINE_SIZE, "line")
     R, t = motor_rotation_translation(M)
@@ -210,24 +171,16 @@ def sandwich(M: ArrayLike, L: ArrayLike) -> Casadi:
 
 
 def sandwich_point(M: ArrayLike, P: ArrayLike) -> Casadi:
-    """Rigid motion ``M~ P M`` of a point ``[x, y, z, w]``: ``[R x + w t; w]``.
+    """Rigid motion ``M~ P M`` of a point ``[x, w]``: ``[R x + w t; w]``.
 
     Parameters
     ----------
-    M : array_like or casadi type
-        The normalised motor, shape (8,) on ``[1, e23, e31, e12, e01, e02, e03, e0123]``.
-    P : array_like or casadi type
-        Point, shape (4,) on ``[e032, e013, e021, e123]`` (``w = 1``: Euclidean point, m).
+    M : array_like or casadi, normalised motor, 8 entries
+    P : array_like or casadi, point, 4 entries
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        The moved point, shape (4, 1).
-
-    Raises
-    ------
-    ValueError
-        If ``M`` does not have 8 entries or ``P`` 4.
+    casadi.SX, MX or DM, point, shape (4, 1)
     """
     P = as_casadi(P, POINT_SIZE, "point")
     R, t = motor_rotation_translation(M)
@@ -238,27 +191,17 @@ def sandwich_point(M: ArrayLike, P: ArrayLike) -> Casadi:
 
 
 def bracket(X: ArrayLike, V: ArrayLike) -> Casadi:
-    """Commutator (Lie bracket) ``[X, V] = (X V - V X)/2`` of two bivectors (eq. 48), 18 mult.
-
-    With ``X = [x; y]`` and ``V = [w; v]``: ``[X, V] = [w x x; w x y + v x x]``, the screw-theory
-    ``ad_V X``; so a line attached to a body of twist ``V`` moves as ``dX/dt = [X, V]`` (eq. 46).
+    """Lie bracket ``[X, V] = (X V - V X)/2`` of two bivectors (eq. 48), 18 multiplications: with
+    ``X = [x; y]``, ``V = [w; v]`` it is ``[w x x; w x y + v x x]`` (screw theory's ``ad_V X``),
+    so a line on a body of twist V moves as ``X' = [X, V]`` (eq. 46).
 
     Parameters
     ----------
-    X : array_like or casadi type
-        Bivector (line, twist, wrench), shape (6,).
-    V : array_like or casadi type
-        Bivector, shape (6,); in eq. 46 the twist ``[w; v]`` (rad/s, m/s).
+    X, V : array_like or casadi, bivectors, 6 entries each (V a twist ``[w; v]`` in eq. 46)
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        ``[X, V]``, shape (6, 1).
-
-    Raises
-    ------
-    ValueError
-        If ``X`` or ``V`` does not have 6 entries.
+    casadi.SX, MX or DM, bivector, shape (6, 1)
     """
     X = as_casadi(X, LINE_SIZE, "first bivector")
     V = as_casadi(V, LINE_SIZE, "second bivector")
@@ -268,28 +211,18 @@ def bracket(X: ArrayLike, V: ArrayLike) -> Casadi:
 
 
 def pairing(L: ArrayLike, w: ArrayLike) -> Casadi:
-    """Joint torque or force ``tau = L * w = Delta(w ^ L)`` (eq. 95, 96).
-
-    The power pairing of a line (joint axis, twist) with a wrench: ``f . m_L + n . d_L`` for
-    ``L = [d_L; m_L]`` and ``w = [f; n]``.
+    """Joint torque ``tau = L * w = Delta(w ^ L)`` (eq. 95, 96): ``f . m_L + n . d_L`` for
+    ``L = [d_L; m_L]``, ``w = [f; n]``; a torque [N m] about a unit line, a force [N] along an
+    ideal line, a power [W] for a twist. Shape (1, 1).
 
     Parameters
     ----------
-    L : array_like or casadi type
-        Joint line (unit line: revolute; ideal line ``[0; u]``: prismatic) or twist, shape (6,).
-    w : array_like or casadi type
-        Wrench ``[f; n]`` (N, N m about the origin), shape (6,).
+    L : array_like or casadi, joint line or twist, 6 entries
+    w : array_like or casadi, wrench ``[f; n]``, 6 entries
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        Scalar (shape (1, 1)): torque (N m) about a unit line, force (N) along an ideal line;
-        power (W) for a twist.
-
-    Raises
-    ------
-    ValueError
-        If ``L`` or ``w`` does not have 6 entries.
+    casadi.SX, MX or DM, shape (1, 1)
     """
     L = as_casadi(L, LINE_SIZE, "line")
     w = as_casadi(w, LINE_SIZE, "wrench")
@@ -297,56 +230,36 @@ def pairing(L: ArrayLike, w: ArrayLike) -> Casadi:
 
 
 def dual_line(L: ArrayLike) -> Casadi:
-    """Poincaré dual ``J(L)`` of a bivector (eq. 19): ``e23 <-> e01, e31 <-> e02, e12 <-> e03``.
-
-    In this basis J is a swap of the two halves; on planes and points it keeps the coordinates
-    (``J(e1) = e032, J(e2) = e013, J(e3) = e021, J(e0) = e123``), so a plane's 4 coefficients
-    read as a point's and back.
+    """Poincaré dual ``J(L)`` of a bivector (eq. 19): the swap ``e23 <-> e01, e31 <-> e02,
+    e12 <-> e03``, i.e. ``[L[3:6]; L[0:3]]``. On planes and points J keeps the 4 coordinates.
 
     Parameters
     ----------
-    L : array_like or casadi type
-        Bivector, shape (6,).
+    L : array_like or casadi, bivector, 6 entries
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        ``J(L) = [L[3:6]; L[0:3]]``, shape (6, 1).
-
-    Raises
-    ------
-    ValueError
-        If ``L`` does not have 6 entries.
+    casadi.SX, MX or DM, shape (6, 1)
     """
     L = as_casadi(L, LINE_SIZE, "line")
     return ca.vertcat(L[3:6], L[0:3])
 
 
 def joint_motor(q, L: ArrayLike, prismatic: bool = False) -> Casadi:
-    """Joint motor ``exp(q/2 L)`` (eq. 33, 40), closed form without branch.
-
-    Revolute (``L`` a unit line, ``L^2 = -1``): ``cos(q/2) + sin(q/2) L``.
-    Prismatic (``L`` an ideal line ``[0; u]``, ``|u| = 1``): ``1 + (q/2) L``.
+    """Joint motor ``exp(q/2 L)`` (eq. 33, 40), closed form without branch:
+    ``cos(q/2) + sin(q/2) L`` for a unit line (revolute, q in rad), ``1 + (q/2) L`` for an ideal
+    line ``[0; u]`` (prismatic, q in m). ``X -> M~ X M`` then turns by +q about L (right-hand
+    rule) or moves by q along it.
 
     Parameters
     ----------
-    q : float or casadi scalar
-        Joint position: rad (revolute) or m (prismatic).
-    L : array_like or casadi type
-        Joint line, shape (6,); unit for a revolute joint, ideal for a prismatic one.
-    prismatic : bool
-        True for a prismatic joint.
+    q : float or casadi scalar, joint position [rad or m]
+    L : array_like or casadi, joint line, 6 entries
+    prismatic : bool, whether the joint is prismatic
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        The motor, shape (8, 1); ``X -> M~ X M`` turns by +q about ``L`` (right-hand rule) or
-        translates by q along it.
-
-    Raises
-    ------
-    ValueError
-        If ``L`` does not have 6 entries.
+    casadi.SX, MX or DM, motor, shape (8, 1)
     """
     L = as_casadi(L, LINE_SIZE, "joint line")
     if prismatic:
@@ -363,11 +276,9 @@ _SERIES_BOUND = 0.25  # use the series for theta^2 below this; both forms agree 
 
 
 def _even_function(x, series, exact):
-    """Evaluate f(theta) for x = theta^2, smooth at 0: series below the bound, exact above.
-
-    Both branches are finite everywhere (the exact one sees x clipped to the bound), so every
-    derivative of the result is right, including at theta = 0.
-    """
+    """f(theta) of ``x = theta^2``, smooth at 0: the Taylor series below the bound, the exact
+    form above. Both branches are finite everywhere (the exact one sees x clipped to the bound),
+    so every derivative is right, at theta = 0 too."""
     taylor = 0
     for c in reversed(series):
         taylor = taylor * x + c
@@ -388,29 +299,18 @@ def _g(x):
 
 
 def exp_bivector(B: ArrayLike) -> Casadi:
-    """Exponential ``exp(B)`` of a general bivector (screw) ``B = [a; b]`` (eq. 32, 38).
-
-    With ``theta = |a|`` and ``h = a.b`` (dual angle ``theta - eps h/theta``):
-    ``exp(B) = [cos theta, sinc(theta) a, sinc(theta) b + h g(theta) a, h sinc(theta)]``,
-    ``g(theta) = (theta cos theta - sin theta)/theta^3``. Smooth at theta = 0 (Taylor-safe), so
-    ``exp(q/2 L)`` of a unit line reduces to :func:`joint_motor` and a pure translation to
-    ``1 + b``.
+    """Exponential ``exp(B)`` of a bivector ``B = [a; b]`` (eq. 32, 38): with ``theta = |a|``,
+    ``h = a.b``, ``exp(B) = [cos theta, sinc(theta) a, sinc(theta) b + h g(theta) a,
+    h sinc(theta)]``, ``g(theta) = (theta cos theta - sin theta) / theta^3``. Taylor-safe at
+    theta = 0 (every derivative right there), so ``exp(q/2 L)`` is :func:`joint_motor`.
 
     Parameters
     ----------
-    B : array_like or casadi type
-        Bivector, shape (6,): ``a`` is half the rotation angle times the axis (rad), ``b`` the
-        translational part (m).
+    B : array_like or casadi, bivector ``[a; b]``, 6 entries
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        The motor ``exp(B)``, shape (8, 1); every derivative is right, at theta = 0 too.
-
-    Raises
-    ------
-    ValueError
-        If ``B`` does not have 6 entries.
+    casadi.SX, MX or DM, motor, shape (8, 1)
     """
     B = as_casadi(B, LINE_SIZE, "bivector")
     a, b = _split_line(B)
@@ -425,24 +325,16 @@ def exp_bivector(B: ArrayLike) -> Casadi:
 
 
 def meet_planes(p1: ArrayLike, p2: ArrayLike) -> Casadi:
-    """Meet ``p1 ^ p2`` of two planes: their line of intersection (eq. 5, 6).
-
-    With ``p = [n; d]``: ``[n1 x n2; d1 n2 - d2 n1]`` (an ideal line if the planes are parallel).
+    """Meet ``p1 ^ p2`` of two planes ``[n; d]``: their line ``[n1 x n2; d1 n2 - d2 n1]``
+    (eq. 5, 6), not normalised; ideal if the planes are parallel.
 
     Parameters
     ----------
-    p1, p2 : array_like or casadi type
-        Planes ``a x + b y + c z + d = 0``, shape (4,) as ``[a, b, c, d]``.
+    p1, p2 : array_like or casadi, planes, 4 entries each
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        The line, shape (6, 1) (not normalised).
-
-    Raises
-    ------
-    ValueError
-        If a plane does not have 4 entries.
+    casadi.SX, MX or DM, line, shape (6, 1)
     """
     p1 = as_casadi(p1, PLANE_SIZE, "first plane")
     p2 = as_casadi(p2, PLANE_SIZE, "second plane")
@@ -451,26 +343,17 @@ def meet_planes(p1: ArrayLike, p2: ArrayLike) -> Casadi:
 
 
 def meet_line_plane(L: ArrayLike, p: ArrayLike) -> Casadi:
-    """Meet ``L ^ p`` of a line and a plane: their point of intersection.
-
-    With ``L = [a; b]``, ``p = [n; d]``: ``[n x b - d a; a . n]`` (ideal point if parallel).
+    """Meet ``L ^ p`` of a line ``[a; b]`` and a plane ``[n; d]``: the homogeneous point
+    ``[n x b - d a; a . n]`` (ideal if they are parallel).
 
     Parameters
     ----------
-    L : array_like or casadi type
-        Line, shape (6,).
-    p : array_like or casadi type
-        Plane ``[a, b, c, d]``, shape (4,).
+    L : array_like or casadi, line, 6 entries
+    p : array_like or casadi, plane, 4 entries
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        The point ``[x, y, z, w]``, shape (4, 1), homogeneous (divide by ``w`` for metres).
-
-    Raises
-    ------
-    ValueError
-        If ``L`` does not have 6 entries or ``p`` 4.
+    casadi.SX, MX or DM, point, shape (4, 1)
     """
     L = as_casadi(L, LINE_SIZE, "line")
     p = as_casadi(p, PLANE_SIZE, "plane")
@@ -480,45 +363,30 @@ def meet_line_plane(L: ArrayLike, p: ArrayLike) -> Casadi:
 
 
 def meet_planes3(p1: ArrayLike, p2: ArrayLike, p3: ArrayLike) -> Casadi:
-    """Meet ``p1 ^ p2 ^ p3`` of three planes: their common point (eq. 7-8).
+    """Meet ``p1 ^ p2 ^ p3`` of three planes: their common homogeneous point (eq. 7, 8).
 
     Parameters
     ----------
-    p1, p2, p3 : array_like or casadi type
-        Planes ``[a, b, c, d]``, shape (4,).
+    p1, p2, p3 : array_like or casadi, planes, 4 entries each
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        The point ``[x, y, z, w]``, shape (4, 1), homogeneous.
-
-    Raises
-    ------
-    ValueError
-        If a plane does not have 4 entries.
+    casadi.SX, MX or DM, point, shape (4, 1)
     """
     return meet_line_plane(meet_planes(p1, p2), p3)
 
 
 def join_points(P1: ArrayLike, P2: ArrayLike) -> Casadi:
-    """Join ``P1 v P2 = J(J(P1) ^ J(P2))`` of two points (eq. 64): the line through both.
-
-    For Euclidean points the result is ``[P2 - P1; P1 x P2]``: direction from P1 to P2.
+    """Join ``P1 v P2 = J(J(P1) ^ J(P2))`` (eq. 64): the line through both, for Euclidean points
+    ``[P2 - P1; P1 x P2]`` (not normalised).
 
     Parameters
     ----------
-    P1, P2 : array_like or casadi type
-        Points ``[x, y, z, w]``, shape (4,).
+    P1, P2 : array_like or casadi, points, 4 entries each
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        The line, shape (6, 1) (not normalised: its direction has the length ``|P2 - P1|``).
-
-    Raises
-    ------
-    ValueError
-        If a point does not have 4 entries.
+    casadi.SX, MX or DM, line, shape (6, 1)
     """
     P1 = as_casadi(P1, POINT_SIZE, "first point")
     P2 = as_casadi(P2, POINT_SIZE, "second point")
@@ -526,24 +394,17 @@ def join_points(P1: ArrayLike, P2: ArrayLike) -> Casadi:
 
 
 def join_line_point(L: ArrayLike, P: ArrayLike) -> Casadi:
-    """Join ``L v P = J(J(L) ^ J(P))`` of a line and a point: the plane containing both.
+    """Join ``L v P = J(J(L) ^ J(P))``: the plane ``[a, b, c, d]`` containing the line and the
+    point.
 
     Parameters
     ----------
-    L : array_like or casadi type
-        Line, shape (6,).
-    P : array_like or casadi type
-        Point ``[x, y, z, w]``, shape (4,).
+    L : array_like or casadi, line, 6 entries
+    P : array_like or casadi, point, 4 entries
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        The plane ``[a, b, c, d]``, shape (4, 1).
-
-    Raises
-    ------
-    ValueError
-        If ``L`` does not have 6 entries or ``P`` 4.
+    casadi.SX, MX or DM, plane, shape (4, 1)
     """
     L = as_casadi(L, LINE_SIZE, "line")
     P = as_casadi(P, POINT_SIZE, "point")
@@ -551,22 +412,15 @@ def join_line_point(L: ArrayLike, P: ArrayLike) -> Casadi:
 
 
 def join_points3(P1: ArrayLike, P2: ArrayLike, P3: ArrayLike) -> Casadi:
-    """Join ``P1 v P2 v P3`` of three points: the plane through them.
+    """Join ``P1 v P2 v P3``: the plane through three points.
 
     Parameters
     ----------
-    P1, P2, P3 : array_like or casadi type
-        Points ``[x, y, z, w]``, shape (4,).
+    P1, P2, P3 : array_like or casadi, points, 4 entries each
 
     Returns
     -------
-    casadi.SX, casadi.MX or casadi.DM
-        The plane ``[a, b, c, d]``, shape (4, 1).
-
-    Raises
-    ------
-    ValueError
-        If a point does not have 4 entries.
+    casadi.SX, MX or DM, plane, shape (4, 1)
     """
     return join_line_point(join_points(P1, P2), P3)
 
@@ -575,21 +429,17 @@ def join_points3(P1: ArrayLike, P2: ArrayLike, P3: ArrayLike) -> Casadi:
 
 
 def motor_from_rotation_translation(R, t) -> np.ndarray:
-    """Numeric motor ``M`` with ``X -> M~ X M`` the motion ``x -> R x + t``.
-
-    The inverse of :func:`motor_rotation_translation`, for building models from frames.
+    """Numeric normalised motor (8,) with ``X -> M~ X M`` the motion ``x -> R x + t``, scalar
+    part >= 0: the inverse of :func:`motor_rotation_translation`.
 
     Parameters
     ----------
-    R : array_like
-        Rotation matrix, shape (3, 3).
-    t : array_like
-        Translation, shape (3,), m.
+    R : array_like, rotation matrix, (3, 3)
+    t : array_like, translation, 3 entries [m]
 
     Returns
     -------
-    numpy.ndarray
-        The normalised motor, shape (8,), with a non-negative scalar part.
+    numpy.ndarray, motor, shape (8,)
     """
     R = np.asarray(R, dtype=float).reshape(3, 3)
     t = np.asarray(t, dtype=float).reshape(3)
@@ -623,24 +473,17 @@ def _quaternion_from_matrix(R: np.ndarray):
 
 
 def line_from_point_direction(point, direction) -> np.ndarray:
-    """Numeric unit line ``[d; r x d]`` through ``point`` with direction ``direction``.
+    """Numeric unit line ``[d; r x d]`` (6,) through ``point`` r along ``direction`` (normalised
+    here); ValueError for a zero direction.
 
     Parameters
     ----------
-    point : array_like
-        A point ``r`` of the line, shape (3,), m.
-    direction : array_like
-        Its direction, shape (3,), any non-zero length (normalised here).
+    point : array_like, a point of the line, 3 entries [m]
+    direction : array_like, its direction, 3 entries, non-zero
 
     Returns
     -------
-    numpy.ndarray
-        The Plücker line ``[d; r x d]``, shape (6,), ``|d| = 1``.
-
-    Raises
-    ------
-    ValueError
-        If ``direction`` is zero.
+    numpy.ndarray, unit line, shape (6,)
     """
     d = np.asarray(direction, dtype=float).reshape(3)
     nrm = np.linalg.norm(d)

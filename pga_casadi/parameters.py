@@ -292,13 +292,27 @@ def _finite(value, shape: tuple, name: str) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Payload:
-    """A rigid body fixed to ``frame``: mass [kg], centre of mass [m] and inertia about the
-    centre of mass [kg m^2] in the frame's axes (default a point mass at the frame origin).
+    """A rigid body fixed to ``frame`` (default a point mass at the frame origin).
 
-    Raises ``ValueError`` naming the argument: a negative or non-finite mass, a centre that is
-    not 3 finite numbers, an inertia that is not a symmetric 3x3 matrix of a rigid body
-    (positive semidefinite, principal moments obeying the triangle inequality), a frame that
-    is not a name.
+    Parameters
+    ----------
+    mass : float
+        Mass [kg], >= 0.
+    centre : (3,) array_like
+        Centre of mass [m] in the axes of ``frame``.
+    inertia : (3, 3) array_like
+        Rotational inertia about the centre of mass [kg m^2], in the axes of ``frame``.
+    frame : str, optional
+        A frame of the robot's Pinocchio model or a joint name; None is the last link's body
+        frame (its joint frame).
+
+    Raises
+    ------
+    ValueError
+        Naming the argument: a negative or non-finite mass, a centre that is not 3 finite
+        numbers, an inertia that is not the symmetric 3x3 matrix of a rigid body (positive
+        semidefinite, principal moments obeying the triangle inequality), a frame that is
+        not a name.
     """
 
     mass: float
@@ -324,8 +338,24 @@ class Payload:
 
     @classmethod
     def from_parameters(cls, parameters, frame: str | None = None) -> Payload:
-        """The payload of 10 inertial parameters ``[m, m c, I about the frame origin]`` in
-        ``frame`` (the inverse of :meth:`parameters`); ValueError if they are no rigid body."""
+        """The payload of 10 inertial parameters in ``frame``, the inverse of :meth:`parameters`.
+
+        Parameters
+        ----------
+        parameters : (10,) array_like
+            ``[m, m c, I about the frame origin]`` [kg, kg m, kg m^2].
+        frame : str, optional
+            As the constructor's.
+
+        Returns
+        -------
+        Payload
+
+        Raises
+        ------
+        ValueError
+            If the parameters are not those of a rigid body (:func:`check_physical`).
+        """
         pi = check_physical(parameters, "payload")
         m, mc, I = split_parameters(pi)
         if m == 0:
@@ -338,7 +368,13 @@ class Payload:
     def parameters(self) -> np.ndarray:
         """The 10 inertial parameters in ``frame``: ``[m, m c_x, m c_y, m c_z, I_xx, I_xy,
         I_yy, I_xz, I_yz, I_zz]`` with I about the frame origin (Pinocchio's
-        ``Inertia.toDynamicParameters`` order)."""
+        ``Inertia.toDynamicParameters`` order).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (10,).
+        """
         m, c = self.mass, self.centre
         I = self.inertia - m * _skew(c) @ _skew(c)  # about the frame origin
         return np.array([m, *(m * c), I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2]])
@@ -349,8 +385,20 @@ class Payload:
         (``Model.appendBodyToJoint`` at the frame's placement): a joint name is that joint's
         frame, None the last joint's.
 
-        Raises ValueError naming the frame if the model has no such frame or it is on the
-        fixed base.
+        Parameters
+        ----------
+        robot : RobotModel or pinocchio.Model
+            The robot; its model is not modified.
+
+        Returns
+        -------
+        pinocchio.Model
+            The copy with the payload.
+
+        Raises
+        ------
+        ValueError
+            Naming the frame if the model has no such frame or it is on the fixed base.
         """
         import pinocchio as pin
 
