@@ -94,12 +94,12 @@ def build_parser(plugins: Sequence[str] = ()) -> argparse.ArgumentParser:
                         help="write the sources only")
     export.add_argument("--opt-level", default="3", choices=[o[2:] for o in OPTIMIZATION_LEVELS],
                         help="optimisation level of the library build, cc -O<LEVEL> (default 3;"
-                             " 0 compiles large models ten times faster)")
-    export.add_argument("--cc", default=None, metavar="COMPILER",
-                        help="C compiler (default: $CC or cc)")
+                             " 0 compiles large models much faster: docs/export-to-c.md)")
+    export.add_argument("--compiler", "--cc", dest="compiler", default=None, metavar="COMMAND",
+                        help="C compiler command, may carry flags (default: $CC or cc)")
     export.add_argument("--split", action="store_true",
                         help="one C function per link and pass: long chains compile in seconds"
-                             " at -O3 (about a quarter more work per call for the Panda)")
+                             " at -O3, at some cost per call (docs/export-to-c.md)")
 
     export.add_argument("--parameters", default=None, metavar="LIST",
                         help="comma-separated run-time inputs of the C function: inertia (pi, 10n),"
@@ -150,7 +150,7 @@ def _export(args, parser) -> int:
     try:
         result = export_c(
             robot, args.out, name=name, order=args.order, jacobians=args.jacobians,
-            compile=args.compile, compiler=args.cc, optimization=f"-O{args.opt_level}",
+            compile=args.compile, compiler=args.compiler, optimization=f"-O{args.opt_level}",
             split=args.split, parameters=args.parameters, payload_frame=args.payload_frame,
             regressor=args.regressor,
         )

@@ -674,7 +674,8 @@ def export_c(
         Compiler command; default :func:`default_compiler`.
     optimization : str
         One of :data:`OPTIMIZATION_LEVELS`; the library is built with ``<optimization> -fPIC
-        -shared`` (``-O3`` by default; ``-O0`` compiles large graphs ten times faster).
+        -shared`` (``-O3`` by default; ``-O0`` compiles large graphs much faster, see
+        ``docs/export-to-c.md``).
     split : bool
         For a RobotModel, export :func:`pga_casadi.inverse_dynamics` with ``split=True``: one
         small C function per link and pass, called from the top one through the work array

@@ -119,7 +119,7 @@ def test_failing_compiler_reports_its_command(tmp_path, capsys):
     fake.write_text("#!/bin/sh\necho 'badcc: internal compiler error' >&2\nexit 4\n")
     fake.chmod(0o755)
     status = main(["export", "--robot", "panda", "--order", "0", "--out", str(tmp_path / "o"),
-                   "--cc", str(fake)])
+                   "--compiler", str(fake)])
     assert status == 1
     err = capsys.readouterr().err
     assert "compiler error" in err and "internal compiler error" in err
