@@ -41,7 +41,6 @@ from pathlib import Path
 
 import numpy as np
 import scipy.signal
-from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
 import ocp
@@ -119,12 +118,9 @@ def experiment(exc: Excitation, duration: float, plant, nominal_robot, sea, seed
     true_start = flat(sea, plant_robot(nominal_robot, plant), [d[:1] for d in exc.derivatives([0.0])])
     q0, dq0 = exc.derivatives([0.0], 2)
     x0 = np.concatenate([q0[0], dq0[0], true_start["theta"][0], true_start["dtheta"][0]])
-    sol = solve_ivp(lambda tk, x: plant.rhs(x, control(tk, x)), (0.0, t[-1]), x0, method="DOP853",
-                    t_eval=t, rtol=1e-10, atol=1e-10)
-    if not sol.success:
-        raise RuntimeError(f"simulation failed: {sol.message}")
-    X = sol.y.T
-    u = control(t, X)
+    run = plant.simulate(control, x0, t[-1], t_eval=t, method="DOP853", rtol=1e-10, atol=1e-10,
+                         feedback=True)
+    X, u = run.x, run.u
     rng = np.random.default_rng(seed)
     ddq = np.array([plant.rhs(x, uk)[n:2 * n] for x, uk in zip(X, u)])  # exact, for validation only
     return {
