@@ -290,7 +290,7 @@ def _finite(value, shape: tuple, name: str) -> np.ndarray:
     return x
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Payload:
     """A rigid body fixed to ``frame`` (default a point mass at the frame origin).
 
@@ -335,6 +335,12 @@ class Payload:
         object.__setattr__(self, "centre", centre)
         object.__setattr__(self, "inertia", 0.5 * (inertia + inertia.T))
         check_physical(self.parameters(), "payload inertia")  # a rigid body, or ValueError
+
+    def __eq__(self, other) -> bool:
+        return (isinstance(other, Payload) and self.mass == other.mass and self.frame == other.frame
+                and np.array_equal(self.centre, other.centre) and np.array_equal(self.inertia, other.inertia))
+
+    __hash__ = None  # holds arrays
 
     @classmethod
     def from_parameters(cls, parameters, frame: str | None = None) -> Payload:

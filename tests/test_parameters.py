@@ -251,6 +251,7 @@ def test_payload_is_pinocchios_inertia_folded_and_appended():
     np.testing.assert_allclose(back.centre, c, rtol=1e-14)
     np.testing.assert_allclose(back.inertia, I_c, rtol=1e-12, atol=1e-16)
     assert back.mass == 1.3 and back.frame == "panda_hand"
+    assert payload == pc.Payload(1.3, c.tolist(), I_c, "panda_hand") and payload != pc.Payload(1.3, c, I_c)
     loaded = payload.pinocchio_model(robot)
     hand = model.frames[model.getFrameId("panda_hand")]
     expected = model.inertias[7] + hand.placement.act(pin.Inertia(1.3, c, I_c))
