@@ -9,6 +9,11 @@ dynamics independently. State ``x = [q, q', theta, theta']`` (4n), input the mot
 with the optional friction of a real drive: link-side viscous damping ``D_l``, motor-side
 Coulomb friction ``F_c`` (smoothed over ``v_c``, default 1 mrad/s, so that the integrator
 sees a continuous right-hand side), on top of the motor damping D of the SEA parameters.
+
+:meth:`ElasticJointPlant.simulate` is the one simulator (open loop ``u(t)`` or feedback
+``u(t, x)``) and :class:`PlantTrajectory` its one result; the plan check and the motor loop of
+:mod:`ocp.simulate` and the MPC's closed loop run on it. A payload enters the plant as a
+Pinocchio model with the body appended (:func:`with_payload`, :func:`payload_model`).
 """
 
 from __future__ import annotations

@@ -10,6 +10,8 @@ the elastic robot still if the plan ended at rest.
 
 If the plan is right, the simulated link positions stay on the plan up to the integrator's
 tolerance; with a model mismatch (e.g. a payload, :func:`ocp.with_payload`) they do not.
+:func:`track` runs a reference through the motor-position loop of an SEA drive instead. Both
+are built on :meth:`ElasticJointPlant.simulate`.
 """
 
 from __future__ import annotations
