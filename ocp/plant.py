@@ -25,7 +25,7 @@ from typing import Callable, Optional
 import numpy as np
 
 import pga_casadi as pc
-from pga_casadi.parameters import Payload
+from pga_casadi.payload import Payload
 from pga_casadi.validation import joint_vector
 
 from .sea import SEAParameters, check_sea

@@ -16,7 +16,7 @@ from .dynamics import (
 )
 from .kinematics import forward_kinematics
 from .model import RobotModel
-from .parameters import Payload
+from .payload import Payload
 from .regressor import regressor
 
 __version__ = "0.1.0"

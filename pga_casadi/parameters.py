@@ -11,17 +11,17 @@ is linear in them, ``N(pi) = [[-[m c], m I3], [I, [m c]]]``, which makes every w
 of the inverse dynamics linear in pi (:mod:`pga_casadi.regressor`). For a robot, ``pi`` stacks
 the links' vectors, link 1 first, each in its body frame (Pinocchio's joint frame).
 
-A payload is a rigid body fixed to a frame of the robot, :class:`Payload` (mass, centre of
-mass, inertia about it, frame): its 10-vector in that frame (:meth:`Payload.parameters`),
-moved to the body frame of the link carrying it by :func:`frame_change` and added to that
-link's vector (:func:`payload_attachment`, :func:`with_payload`); or appended as a body to the
-joint of a Pinocchio model (:meth:`Payload.pinocchio_model`), for a plant.
+A payload is a rigid body fixed to a frame of the robot (:class:`pga_casadi.Payload`: mass,
+centre of mass, inertia about it, frame): its 10-vector in that frame
+(:func:`payload_parameters`), moved to the body frame of the link carrying it by
+:func:`frame_change` and added to that link's vector (:func:`payload_attachment`,
+:func:`with_payload`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -246,14 +246,14 @@ def check_physical(pi, name: str = "pi") -> np.ndarray:
                          f"(principal moments {moments} kg m^2)")
     a, b, d = moments
     if a + b < d - tol:
-        raise ValueError(f"{name}: principal moments {moments} kg m^2 break the triangle "
+        raise ValueError(f"{name}: principal moments of the inertia {moments} kg m^2 break the triangle "
                          "inequality (no rigid body has them)")
     return pi
 
 
 def payload_parameters(mass: float, com=(0.0, 0.0, 0.0), inertia_com=None) -> np.ndarray:
-    """The 10-vector of a payload, in the frame its centre of mass and inertia are given in:
-    ``Payload(mass, com, inertia_com).parameters()``.
+    """The 10-vector of a payload, in the frame its centre of mass and inertia are given in
+    (:meth:`pga_casadi.Payload.parameters`).
 
     Parameters
     ----------
@@ -274,154 +274,13 @@ def payload_parameters(mass: float, com=(0.0, 0.0, 0.0), inertia_com=None) -> np
     ValueError
         For a body that cannot exist (negative mass, inertia not physical).
     """
-    return Payload(mass, com, np.zeros((3, 3)) if inertia_com is None else inertia_com).parameters()
-
-
-def _finite(value, shape: tuple, name: str) -> np.ndarray:
-    try:
-        x = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be numbers of shape {shape}, got {value!r}") from None
-    if x.size != int(np.prod(shape)):
-        raise ValueError(f"{name} must have shape {shape}, got shape {x.shape}")
-    x = x.reshape(shape)
-    if not np.all(np.isfinite(x)):
-        raise ValueError(f"{name} must be finite, got {x.tolist()}")
-    return x
-
-
-@dataclass(frozen=True, eq=False)
-class Payload:
-    """A rigid body fixed to ``frame`` (default a point mass at the frame origin).
-
-    Parameters
-    ----------
-    mass : float
-        Mass [kg], >= 0.
-    centre : (3,) array_like
-        Centre of mass [m] in the axes of ``frame``.
-    inertia : (3, 3) array_like
-        Rotational inertia about the centre of mass [kg m^2], in the axes of ``frame``.
-    frame : str, optional
-        A frame of the robot's Pinocchio model or a joint name; None is the last link's body
-        frame (its joint frame).
-
-    Raises
-    ------
-    ValueError
-        Naming the argument: a negative or non-finite mass, a centre that is not 3 finite
-        numbers, an inertia that is not the symmetric 3x3 matrix of a rigid body (positive
-        semidefinite, principal moments obeying the triangle inequality), a frame that is
-        not a name.
-    """
-
-    mass: float
-    centre: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    inertia: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
-    frame: str | None = None
-
-    def __post_init__(self):
-        if isinstance(self.mass, bool) or not isinstance(self.mass, (int, float, np.number)):
-            raise ValueError(f"payload mass must be a number [kg], got {self.mass!r}")
-        if not (np.isfinite(self.mass) and self.mass >= 0):
-            raise ValueError(f"payload mass must be a non-negative finite number [kg], got {self.mass!r}")
-        centre = _finite(self.centre, (3,), "payload centre")
-        inertia = _finite(self.inertia, (3, 3), "payload inertia")
-        if not np.allclose(inertia, inertia.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(inertia).max())):
-            raise ValueError(f"payload inertia must be symmetric, got {inertia.tolist()}")
-        if self.frame is not None and not isinstance(self.frame, str):
-            raise ValueError(f"payload frame must be a frame name or None, got {self.frame!r}")
-        object.__setattr__(self, "mass", float(self.mass))
-        object.__setattr__(self, "centre", centre)
-        object.__setattr__(self, "inertia", 0.5 * (inertia + inertia.T))
-        check_physical(self.parameters(), "payload inertia")  # a rigid body, or ValueError
-
-    def __eq__(self, other) -> bool:
-        return (isinstance(other, Payload) and self.mass == other.mass and self.frame == other.frame
-                and np.array_equal(self.centre, other.centre) and np.array_equal(self.inertia, other.inertia))
-
-    __hash__ = None  # holds arrays
-
-    @classmethod
-    def from_parameters(cls, parameters, frame: str | None = None) -> Payload:
-        """The payload of 10 inertial parameters in ``frame``, the inverse of :meth:`parameters`.
-
-        Parameters
-        ----------
-        parameters : (10,) array_like
-            ``[m, m c, I about the frame origin]`` [kg, kg m, kg m^2].
-        frame : str, optional
-            As the constructor's.
-
-        Returns
-        -------
-        Payload
-
-        Raises
-        ------
-        ValueError
-            If the parameters are not those of a rigid body (:func:`check_physical`).
-        """
-        pi = check_physical(parameters, "payload")
-        m, mc, I = split_parameters(pi)
-        if m == 0:
-            return cls(0.0, frame=frame)
-        c = np.array(mc, dtype=float) / m
-        I_c = np.array(I, dtype=float) + m * _skew(c) @ _skew(c)  # I_O = I_c - m [c]^2
-        I_c[np.abs(I_c) < 1e-14 * max(1.0, np.abs(I_c).max())] = 0.0  # a point mass: exactly 0
-        return cls(m, c, I_c, frame)
-
-    def parameters(self) -> np.ndarray:
-        """The 10 inertial parameters in ``frame``: ``[m, m c_x, m c_y, m c_z, I_xx, I_xy,
-        I_yy, I_xz, I_yz, I_zz]`` with I about the frame origin (Pinocchio's
-        ``Inertia.toDynamicParameters`` order).
-
-        Returns
-        -------
-        numpy.ndarray
-            Shape (10,).
-        """
-        m, c = self.mass, self.centre
-        I = self.inertia - m * _skew(c) @ _skew(c)  # about the frame origin
-        return np.array([m, *(m * c), I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2]])
-
-    def pinocchio_model(self, robot):
-        """A copy of the Pinocchio model of ``robot`` (a :class:`~pga_casadi.RobotModel` or a
-        ``pinocchio.Model``) with this body appended to the joint that carries ``frame``
-        (``Model.appendBodyToJoint`` at the frame's placement): a joint name is that joint's
-        frame, None the last joint's.
-
-        Parameters
-        ----------
-        robot : RobotModel or pinocchio.Model
-            The robot; its model is not modified.
-
-        Returns
-        -------
-        pinocchio.Model
-            The copy with the payload.
-
-        Raises
-        ------
-        ValueError
-            Naming the frame if the model has no such frame or it is on the fixed base.
-        """
-        import pinocchio as pin
-
-        model = (robot.require_pinocchio() if isinstance(robot, RobotModel) else robot).copy()
-        joint, placement = model.njoints - 1, pin.SE3.Identity()
-        if self.frame is not None and model.existJointName(self.frame):
-            joint = int(model.getJointId(self.frame))
-        elif self.frame is not None:
-            if not model.existFrame(self.frame):
-                raise ValueError(f"payload frame '{self.frame}' is not a frame of the model; its frames "
-                                 f"are {[f.name for f in model.frames]}")
-            placed = model.frames[model.getFrameId(self.frame)]
-            joint, placement = int(placed.parentJoint), placed.placement
-            if joint == 0:
-                raise ValueError(f"payload frame '{self.frame}' is on the fixed base")
-        model.appendBodyToJoint(joint, pin.Inertia(self.mass, self.centre, self.inertia), placement)
-        return model
+    c = np.asarray(com, dtype=float).reshape(3)
+    I_c = np.zeros((3, 3)) if inertia_com is None else np.asarray(inertia_com, dtype=float).reshape(3, 3)
+    if not np.isfinite(mass) or mass < 0:
+        raise ValueError(f"payload mass must be a non-negative number, got {mass!r}")
+    I = I_c - mass * _skew(c) @ _skew(c)  # about the frame origin
+    pi = np.array([mass, *(mass * c), I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2]])
+    return check_physical(pi, "payload")
 
 
 def _pose(motor) -> tuple:
@@ -508,12 +367,12 @@ def with_payload(robot: RobotModel, payload, frame: str | None = None) -> RobotM
     ----------
     robot : RobotModel
         The robot.
-    payload : Payload or array_like
-        A :class:`Payload`, or the payload's 10 inertial parameters in ``frame``
-        (:meth:`Payload.parameters`).
+    payload : pga_casadi.Payload or array_like
+        A :class:`~pga_casadi.Payload`, or the payload's 10 inertial parameters in ``frame``
+        (:func:`payload_parameters`).
     frame : str, optional
-        As :func:`payload_attachment`; for a :class:`Payload`, its own frame is used and
-        ``frame`` must be None or the same.
+        As :func:`payload_attachment`; for a Payload, its own frame is used and ``frame``
+        must be None or the same.
 
     Returns
     -------
@@ -525,13 +384,14 @@ def with_payload(robot: RobotModel, payload, frame: str | None = None) -> RobotM
     ValueError
         For a payload that is not a physical body, an unknown frame, or two different frames.
     """
-    if not isinstance(payload, Payload):
-        payload = Payload.from_parameters(payload, frame)
-    elif frame is not None and frame != payload.frame:
-        raise ValueError(f"frame={frame!r} differs from the payload's frame {payload.frame!r}")
-    i, T = payload_attachment(robot, payload.frame)
+    if hasattr(payload, "pinocchio_model"):  # a pga_casadi.Payload (its module builds on this one)
+        if frame is not None and frame != payload.frame:
+            raise ValueError(f"frame={frame!r} differs from the payload's frame {payload.frame!r}")
+        payload, frame = payload.parameters(), payload.frame
+    payload = check_physical(payload, "payload")
+    i, T = payload_attachment(robot, frame)
     inertias = np.array(robot.inertias, copy=True)
-    inertias[i] = general_inertia(inertial_parameters(inertias[i]) + T @ payload.parameters())
+    inertias[i] = general_inertia(inertial_parameters(inertias[i]) + T @ payload)
     return replace(robot, inertias=inertias)
 
 

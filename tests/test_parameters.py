@@ -279,8 +279,10 @@ def test_payload_is_pinocchios_inertia_folded_and_appended():
     (dict(mass=1.0, inertia=np.eye(2)), r"payload inertia must have shape \(3, 3\)"),
     (dict(mass=1.0, inertia=[[1e-3, 1e-4, 0], [0, 1e-3, 0], [0, 0, 1e-3]]),
      "payload inertia must be symmetric"),
-    (dict(mass=1.0, inertia=-1e-3 * np.eye(3)), "payload inertia: .*not positive semidefinite"),
-    (dict(mass=1.0, inertia=np.diag([0.1, 0.1, 0.3])), "payload inertia: .*triangle inequality"),
+    (dict(mass=1.0, inertia=-1e-3 * np.eye(3)),
+     "payload: inertia about the centre of mass is not positive semidefinite"),
+    (dict(mass=1.0, inertia=np.diag([0.1, 0.1, 0.3])),
+     "payload: principal moments of the inertia .* break the triangle inequality"),
     (dict(mass=1.0, frame=7), "payload frame must be a frame name"),
 ])
 def test_payload_refuses_what_is_no_rigid_body(kwargs, message):
@@ -334,7 +336,7 @@ def test_bad_input_is_refused_with_a_clear_message():
         pc.inverse_dynamics(robot, order=0, parameters="payload", payload_frame="flange")
     with pytest.raises(ValueError, match="payload_frame 'flange' is not a frame"):
         pc.regressor(robot, order=0, payload=True, payload_frame="flange")
-    with pytest.raises(ValueError, match=r"payload mass must be a non-negative finite number \[kg\], got -1"):
+    with pytest.raises(ValueError, match="payload mass must be a non-negative number, got -1"):
         P.payload_parameters(-1.0)
     bad = P.payload_parameters(1.0)
     bad[0] = -1.0
