@@ -15,6 +15,9 @@ are checked against the PGA result before a time is kept. Writes
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.inverse_dynamics")
+
 import argparse
 import json
 import os
@@ -31,8 +34,8 @@ import numpy as np
 import pga_casadi as pc
 from pga_casadi.baselines.poe import poe_inverse_dynamics
 from pga_casadi.baselines.rnea import ad_inverse_dynamics
-from pga_casadi.chains import random_chain
 from pga_casadi.codegen import compile_c
+from pga_casadi.testing.chains import random_chain
 from pga_casadi.trajectories import cosine_motion
 
 from .ctiming import BUILD, build, compiler_version, instructions_per_call, round_robin

@@ -44,6 +44,7 @@ from .dynamics import MAX_ORDER, inverse_dynamics, inverse_dynamics_expressions
 from .kinematics import INPUT_NAMES, derivative_names
 from .model import RobotModel
 from .parameters import INPUT_DESCRIPTIONS, parse_parameters
+from .regressor import regressor as build_regressor
 from .validation import check_order
 
 #: Flags of the shared library build, after the optimisation level (default ``-O3``).
@@ -619,8 +620,6 @@ def _work_sizes(header: str, fn: str) -> WorkSizes:
 
 
 def _parameterised(robot, order, selection, payload_frame, regressor, formulation) -> ca.Function:
-    from .regressor import regressor as build_regressor
-
     if not regressor:
         return inverse_dynamics(robot, order, formulation=formulation, cse=False,
                                 parameters=selection, payload_frame=payload_frame)
@@ -635,7 +634,7 @@ def _parameterised(robot, order, selection, payload_frame, regressor, formulatio
 
 def export_c(
     robot_or_function: RobotModel | ca.Function,
-    out_dir: str | Path,
+    directory: str | Path,
     name: str = "inverse_dynamics",
     order: int | None = None,
     jacobians: bool = False,
@@ -648,7 +647,7 @@ def export_c(
     payload_frame: str | None = None,
     regressor: bool = False,
 ) -> ExportResult:
-    """Write ``<name>.c``, ``<name>.h``, ``README.md`` in ``out_dir``; build ``lib<name>.so``.
+    """Write ``<name>.c``, ``<name>.h``, ``README.md`` in ``directory``; build ``lib<name>.so``.
 
     The C is plain C99: no allocation, no global state, thread-safe (:func:`check_plain_c`).
 
@@ -657,7 +656,7 @@ def export_c(
     robot_or_function : RobotModel or casadi.Function
         A robot, whose inverse dynamics of the given ``order`` is exported, or a Function (MX
         Functions are expanded to SX; ``order`` must then be left unset).
-    out_dir : str or pathlib.Path
+    directory : str or pathlib.Path
         Output directory, created if missing.
     name : str
         Name of the C function and of the files.
@@ -675,7 +674,8 @@ def export_c(
         Compiler command; default :func:`default_compiler`.
     optimization : str
         One of :data:`OPTIMIZATION_LEVELS`; the library is built with ``<optimization> -fPIC
-        -shared`` (``-O3`` by default; ``-O0`` compiles large graphs ten times faster).
+        -shared`` (``-O3`` by default; ``-O0`` compiles large graphs much faster, see
+        ``docs/export-to-c.md``).
     split : bool
         For a RobotModel, export :func:`pga_casadi.inverse_dynamics` with ``split=True``: one
         small C function per link and pass, called from the top one through the work array
@@ -744,7 +744,7 @@ def export_c(
         )
     funs = _functions(name, inputs, outputs, names_in, names_out, jacobians)
 
-    out = Path(out_dir)
+    out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     generator = ca.CodeGenerator(f"{name}.c", {"with_header": True})
     for fun in funs:

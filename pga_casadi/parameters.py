@@ -11,9 +11,11 @@ is linear in them, ``N(pi) = [[-[m c], m I3], [I, [m c]]]``, which makes every w
 of the inverse dynamics linear in pi (:mod:`pga_casadi.regressor`). For a robot, ``pi`` stacks
 the links' vectors, link 1 first, each in its body frame (Pinocchio's joint frame).
 
-A payload is a rigid body fixed to a frame of the robot: its 10-vector in that frame
+A payload is a rigid body fixed to a frame of the robot (:class:`pga_casadi.Payload`: mass,
+centre of mass, inertia about it, frame): its 10-vector in that frame
 (:func:`payload_parameters`), moved to the body frame of the link carrying it by
-:func:`frame_change` and added to that link's vector (:func:`payload_attachment`).
+:func:`frame_change` and added to that link's vector (:func:`payload_attachment`,
+:func:`with_payload`).
 """
 
 from __future__ import annotations
@@ -244,13 +246,14 @@ def check_physical(pi, name: str = "pi") -> np.ndarray:
                          f"(principal moments {moments} kg m^2)")
     a, b, d = moments
     if a + b < d - tol:
-        raise ValueError(f"{name}: principal moments {moments} kg m^2 break the triangle "
+        raise ValueError(f"{name}: principal moments of the inertia {moments} kg m^2 break the triangle "
                          "inequality (no rigid body has them)")
     return pi
 
 
 def payload_parameters(mass: float, com=(0.0, 0.0, 0.0), inertia_com=None) -> np.ndarray:
-    """The 10-vector of a payload, in the frame its centre of mass and inertia are given in.
+    """The 10-vector of a payload, in the frame its centre of mass and inertia are given in
+    (:meth:`pga_casadi.Payload.parameters`).
 
     Parameters
     ----------
@@ -275,7 +278,7 @@ def payload_parameters(mass: float, com=(0.0, 0.0, 0.0), inertia_com=None) -> np
     I_c = np.zeros((3, 3)) if inertia_com is None else np.asarray(inertia_com, dtype=float).reshape(3, 3)
     if not np.isfinite(mass) or mass < 0:
         raise ValueError(f"payload mass must be a non-negative number, got {mass!r}")
-    I = I_c - mass * _skew(c) @ _skew(c)
+    I = I_c - mass * _skew(c) @ _skew(c)  # about the frame origin
     pi = np.array([mass, *(mass * c), I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2]])
     return check_physical(pi, "payload")
 
@@ -355,7 +358,7 @@ def payload_attachment(robot: RobotModel, frame: str | None = None) -> tuple:
 
 
 def with_payload(robot: RobotModel, payload, frame: str | None = None) -> RobotModel:
-    """A copy of ``robot`` with a rigid payload added to the link that carries ``frame``.
+    """A copy of ``robot`` with a rigid payload added to the link that carries its frame.
 
     Its constants fold into the generated code like the robot's own. The Pinocchio model (if
     any) is not changed.
@@ -364,10 +367,12 @@ def with_payload(robot: RobotModel, payload, frame: str | None = None) -> RobotM
     ----------
     robot : RobotModel
         The robot.
-    payload : array_like
-        The payload's 10 inertial parameters in ``frame`` (:func:`payload_parameters`).
+    payload : pga_casadi.Payload or array_like
+        A :class:`~pga_casadi.Payload`, or the payload's 10 inertial parameters in ``frame``
+        (:func:`payload_parameters`).
     frame : str, optional
-        As :func:`payload_attachment`.
+        As :func:`payload_attachment`; for a Payload, its own frame is used and ``frame``
+        must be None or the same.
 
     Returns
     -------
@@ -377,8 +382,12 @@ def with_payload(robot: RobotModel, payload, frame: str | None = None) -> RobotM
     Raises
     ------
     ValueError
-        For a payload that is not a physical body or an unknown frame.
+        For a payload that is not a physical body, an unknown frame, or two different frames.
     """
+    if hasattr(payload, "pinocchio_model"):  # a pga_casadi.Payload (its module builds on this one)
+        if frame is not None and frame != payload.frame:
+            raise ValueError(f"frame={frame!r} differs from the payload's frame {payload.frame!r}")
+        payload, frame = payload.parameters(), payload.frame
     payload = check_physical(payload, "payload")
     i, T = payload_attachment(robot, frame)
     inertias = np.array(robot.inertias, copy=True)
