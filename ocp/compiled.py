@@ -12,6 +12,13 @@ constants in the code) gets a new library.
 Cache directory, first that is set: the ``cache_dir`` argument, ``$PGA_CASADI_CACHE``,
 ``$XDG_CACHE_HOME/pga-casadi``, ``~/.cache/pga-casadi``.
 
+Many processes that start at once on a cold cache (the workers of a study) build each
+library once: a call holds an exclusive lock on ``.<name>_<hash of key>.lock`` in the cache
+directory while it looks for the library and builds it (``fcntl.flock``, so a killed builder
+releases it); the others wait for it and then load the library. The logger ``ocp.compiled``
+says when a build starts and when a call waits for another process's build (a study's
+progress line shows "compiling" then).
+
 Without a working C compiler (``$CC`` missing or failing) the functions are returned as they
 are, with a :class:`CompileWarning`: the result is the same, only slower.
 """
@@ -21,6 +28,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import inspect
+import logging
 import os
 import sys
 import tempfile
@@ -36,6 +44,13 @@ from pga_casadi.codegen import LIBRARY_FLAGS, CompilerError, compile_c, default_
 
 __all__ = ["compile_functions", "CompiledFunctions", "CompileWarning", "cache_directory",
            "ENV_CACHE", "DEFAULT_FLAGS"]
+
+try:  # POSIX; elsewhere concurrent builds are not serialised (os.replace keeps them safe)
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None
+
+log = logging.getLogger(__name__)
 
 #: environment variable naming the cache directory (after the ``cache_dir`` argument)
 ENV_CACHE = "PGA_CASADI_CACHE"
@@ -102,6 +117,44 @@ def _module_source(module: str) -> str:
     return inspect.getsource(sys.modules[module])
 
 
+def _one_build_at_a_time(compile_functions: Callable) -> Callable:
+    """``compile_functions`` under the build lock of its ``(name, key)`` (module docstring),
+    with ``build`` logging "compiling" when it is called (only a cache miss calls it)."""
+    signature = inspect.signature(compile_functions)
+
+    @functools.wraps(compile_functions)
+    def locked(*args, **kwargs):
+        bound = signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        arguments = bound.arguments
+        build, name = arguments["build"], arguments["name"]
+
+        @functools.wraps(build)  # the same __module__: its source is part of the hash
+        def logged_build():
+            log.info("compiling %s", name)
+            return build()
+
+        arguments["build"] = logged_build
+        if fcntl is None:  # pragma: no cover - Windows
+            return compile_functions(*bound.args, **bound.kwargs)
+        directory = cache_directory(arguments["cache_dir"])
+        directory.mkdir(parents=True, exist_ok=True)
+        digest = hashlib.sha256(arguments["key"].encode()).hexdigest()[:20]
+        fd = os.open(directory / f".{name}_{digest}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                log.info("compiling %s: waiting for another process's build", name)
+                fcntl.flock(fd, fcntl.LOCK_EX)
+            return compile_functions(*bound.args, **bound.kwargs)
+        finally:
+            os.close(fd)  # releases the lock
+
+    return locked
+
+
+@_one_build_at_a_time
 def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequence[str], key: str,
                       name: str, cache_dir: str | os.PathLike | None = None,
                       compiler: str | None = None,
