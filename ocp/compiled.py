@@ -16,8 +16,8 @@ Many processes that start at once on a cold cache (the workers of a study) build
 library once: a call holds an exclusive lock on ``.<name>_<hash of key>.lock`` in the cache
 directory while it looks for the library and builds it (``fcntl.flock``, so a killed builder
 releases it); the others wait for it and then load the library. The logger ``ocp.compiled``
-says when a build starts and when a call waits for another process's build (a study's
-progress line shows "compiling" then).
+says when a build starts, when a call waits for another process's build and when either ends
+(a study's progress line shows "compiling" meanwhile).
 
 Without a working C compiler (``$CC`` missing or failing) the functions are returned as they
 are, with a :class:`CompileWarning`: the result is the same, only slower.
@@ -129,9 +129,12 @@ def _one_build_at_a_time(compile_functions: Callable) -> Callable:
         arguments = bound.arguments
         build, name = arguments["build"], arguments["name"]
 
+        built = []
+
         @functools.wraps(build)  # the same __module__: its source is part of the hash
         def logged_build():
             log.info("compiling %s", name)
+            built.append(time.perf_counter())
             return build()
 
         arguments["build"] = logged_build
@@ -146,8 +149,12 @@ def _one_build_at_a_time(compile_functions: Callable) -> Callable:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 log.info("compiling %s: waiting for another process's build", name)
+                built.append(time.perf_counter())
                 fcntl.flock(fd, fcntl.LOCK_EX)
-            return compile_functions(*bound.args, **bound.kwargs)
+            result = compile_functions(*bound.args, **bound.kwargs)
+            if built:
+                log.info("compiled %s in %.1f s", name, time.perf_counter() - built[0])
+            return result
         finally:
             os.close(fd)  # releases the lock
 

@@ -193,7 +193,7 @@ N = 10
                      "--no-progress"]) == 0
     assert "2 solved now (0 failed)" in capsys.readouterr().out  # no limit on joint2 here
     assert study_main(["status", str(out)]) == 0
-    assert "2 tasks: 2 succeeded, 0 failed, 0 not run" in capsys.readouterr().out
+    assert "2 tasks: 2 succeeded, 0 failed, 0 lost, 0 not run" in capsys.readouterr().out
     toml.write_text(toml.read_text().replace("[problem]", "[problems]"))
     assert cli_main(["study", "run", str(toml)]) == 2
     assert "unknown section(s) ['problems']" in capsys.readouterr().err

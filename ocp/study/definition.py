@@ -5,6 +5,7 @@ study runs on a laptop or on a cluster (abridged, one line per table)::
 
     name = "pendulum"
     output = "results/pendulum_study"        # relative to the working directory
+    timeout_s = 120                           # per task (default: from the task's size)
     [robot]   example_robot_data = "double_pendulum"   # or urdf = "arm.urdf", or preset
     [sea]     stiffness = 50.0   motor_inertia = 0.01   torque_limit = [0.9, 0.6]
     [limits]  position = {lower = [-3, -3], upper = [3, 3]}   velocity = 4.0
@@ -35,12 +36,12 @@ import numpy as np
 import pga_casadi as pc
 from pga_casadi.validation import joint_vector
 
-from ..problem import GUESSES
+from ..problem import GUESSES, OBJECTIVES
 
 SEA_FIELDS = ("stiffness", "motor_inertia", "motor_damping", "torque_limit",
               "motor_velocity_limit", "spring_torque_limit", "deflection_limit")
 SEA_SIGNS = {"motor_damping": "nonnegative"}  # every other field is positive
-SECTIONS = ("name", "output", "robot", "sea", "limits", "payload", "grid", "tasks", "problem",
+SECTIONS = ("name", "output", "timeout_s", "robot", "sea", "limits", "payload", "grid", "tasks", "problem",
             "solver")
 ROBOT_KEYS = ("preset", "example_robot_data", "urdf", "locked_joints")
 LIMIT_KEYS = ("position", "velocity", "acceleration", "jerk")
@@ -222,12 +223,15 @@ def _grid(table: dict, n: int) -> dict:
                           f"({', '.join(SEA_FIELDS)}) or <field>_scale")
         if not isinstance(values, list) or not values:
             _fail("grid", f"{key} must be a non-empty list of values")
-        for v in values:
+        for i, v in enumerate(values):
             if key == "payload":
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0:
-                    _fail("grid", f"payload masses must be numbers >= 0 kg, got {v!r}")
+                    _fail("grid", f"{key}[{i}] = {v!r}: payload masses are numbers >= 0 kg")
             else:
-                joint_vector(v, n, f"study [grid] {key} value", sign="positive")
+                try:
+                    joint_vector(v, n, "value", sign="positive")
+                except (ValueError, TypeError) as exc:
+                    _fail("grid", f"{key}[{i}] = {v!r}: {exc}")
     return {k: [float(v) if isinstance(v, (int, float)) else [float(x) for x in v]
                 for v in values] for k, values in table.items()}
 
@@ -320,8 +324,14 @@ class Study:
         if not isinstance(definition.get("solver", {}), Mapping):
             _fail("solver", "must be a table of casadi/IPOPT options")
         self.task_options = _table(definition, "tasks", TASK_KEYS)
+        timeout = definition.get("timeout_s")
+        if timeout is not None and (isinstance(timeout, bool) or not isinstance(timeout, (int, float))
+                                    or not 0 < timeout < np.inf):
+            _fail("timeout_s", f"must be a number of seconds > 0, got {timeout!r}")
+        self.timeout_s = None if timeout is None else float(timeout)
         self.definition = json.loads(json.dumps(definition))  # plain data, as given
         self._tasks = None
+        self._validated = False
         self.generator_report = {}
         for point in self.points():  # every grid point must give valid actuators
             make_sea(self.sea_at(point), n)
@@ -342,6 +352,53 @@ class Study:
         """
         return cls(read_toml(path), base_dir=Path(path).resolve().parent)
 
+    def validate(self) -> None:
+        """Check what only the planner and the solver know, on this machine, in seconds: the
+        ``[solver]`` options (asked of IPOPT itself: :func:`ocp.solver_options.check_solver_options`)
+        and the ``[problem]`` table with the limits and the actuators of every grid point (a
+        :class:`ocp.PointToPoint` is set up, not solved, per grid point). :meth:`run` calls
+        it before any task is sent.
+
+        Raises
+        ------
+        ValueError
+            Naming the section, key and value at fault.
+        """
+        if self._validated:
+            return
+        from ..errors import InfeasibleLimits
+        from ..problem import DEFAULT_SOLVER_OPTIONS, PointToPoint
+        from ..solver_options import check_solver_options
+
+        # structured_derivatives is the planner's own option, not the solver's
+        options = {k: v for k, v in self.solver.items() if k != "structured_derivatives"}
+        try:
+            check_solver_options("ipopt", {**DEFAULT_SOLVER_OPTIONS["ipopt"], **options})
+        except ValueError as exc:
+            _fail("solver", str(exc))
+        lo, hi = position_bounds(self.limits)
+        # a configuration inside the limits: only the definition is checked here
+        q = np.array([(a + b) / 2 if np.isfinite(a) and np.isfinite(b) else a + 0.1
+                      if np.isfinite(a) else b - 0.1 if np.isfinite(b) else 0.0
+                      for a, b in zip(lo, hi)])
+        p = self.problem
+        inverse_dynamics = pc.inverse_dynamics(self.robot, order=2)
+        for i, point in enumerate(self.points()):
+            try:
+                PointToPoint(self.robot, make_sea(self.sea_at(point), self.robot.n), q, q,
+                             N=p["N"], objective=p["objective"], T=p["T"],
+                             T_bounds=p["T_bounds"], inner_points=p["inner_points"],
+                             position_limits=(lo, hi), velocity_limit=self.limits["velocity"],
+                             acceleration_limit=self.limits["acceleration"],
+                             jerk_limit=self.limits["jerk"], inverse_dynamics=inverse_dynamics,
+                             threads=1)
+            except InfeasibleLimits:
+                pass  # the data of a task (a configuration the actuators cannot hold): its row
+            except (ValueError, TypeError) as exc:
+                where = f" at grid point {i} {point}" if point else ""
+                _fail("problem", f"the planner refuses the study{where}: {exc}")
+        self._validated = True
+
     def _problem(self, table: dict) -> dict:
         # the planner's own default guess (the faster one in benchmarks/ocp.py)
         out = {"N": 30, "objective": "time", "T": None, "T_bounds": None, "inner_points": 0,
@@ -350,6 +407,12 @@ class Study:
             _fail("problem", f"N must be an integer >= 2, got {out['N']!r}")
         if out["guess"] not in GUESSES:
             _fail("problem", f"guess must be one of {GUESSES}, got {out['guess']!r}")
+        if isinstance(out["objective"], str) and out["objective"] not in OBJECTIVES:
+            _fail("problem", f"objective = {out['objective']!r} is not one of {OBJECTIVES}")
+        if isinstance(out["objective"], Mapping):
+            for name in out["objective"]:
+                if name not in OBJECTIVES:
+                    _fail("problem", f"objective key {name!r} is not one of {OBJECTIVES}")
         return out
 
     def points(self) -> list[dict]:
@@ -434,8 +497,13 @@ class Study:
         return self._tasks
 
     def run(self, client=None, workers: int | None = None, output: str | Path | None = None,
-            progress: bool = True, on_result=None):
+            progress: bool = True, on_result=None, retry_failed: bool = False,
+            dashboard: str | None = None):
         """Solve every task not yet done in the output directory, on Dask.
+
+        The definition is checked first (:meth:`validate`); each task runs in its worker's
+        solver process with the time limit ``timeout_s`` (:mod:`ocp.study.solver_process`),
+        and the table grows as the rows arrive.
 
         Parameters
         ----------
@@ -451,6 +519,11 @@ class Study:
             Print a progress line (tasks done, failed, ETA) to stderr.
         on_result
             Called with each new row (a dict) as it is written, in the calling thread.
+        retry_failed
+            Solve the tasks whose row is a failure again (and only those, with the tasks
+            without a row).
+        dashboard
+            ``"host:port"`` of the local cluster's dashboard (needs ``bokeh``).
 
         Returns
         -------
@@ -459,7 +532,7 @@ class Study:
         from .execute import run
 
         return run(self, client=client, workers=workers, output=output, progress=progress,
-                   on_result=on_result)
+                   on_result=on_result, retry_failed=retry_failed, dashboard=dashboard)
 
     def rows(self, output: str | Path | None = None) -> list[dict]:
         """The results table: one row per task.

@@ -6,8 +6,10 @@
 ``model_time_s`` (robot and inverse dynamics, 0 when the worker had them cached),
 ``task_time_s`` (all of it, in the worker), ``worst_violation`` (largest ``Solution.verify``
 entry in units of its limit) and its name, ``active_limits`` (';'-separated), ``usage_<limit>``
-(largest use of each limit, 1 = on the bound), start and goal (JSON lists). Tasks without a
-result have status ``not_run``.
+(largest use of each limit, 1 = on the bound), ``compiled`` (this task ran the compiler),
+start and goal (JSON lists). Tasks without a result have status ``not_run``. The table grows
+while a study runs: it is rewritten (atomically) as each row arrives. Where ``pyarrow`` is
+installed (the ``parquet`` extra) ``results.parquet`` holds the same table.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .execute import atomic_write, task_dir
+from .execute import atomic_write, read_lost, task_dir
 
 FIRST = ["id", "point", "task"]
 RESULT = ["status", "success", "T", "objective", "iterations", "solve_time_s", "build_time_s",
@@ -52,9 +54,10 @@ def _cell(value):
     return value
 
 
-def write_table(tasks: list, output: Path) -> list[Path]:
-    """Write ``results.csv`` (module docstring); returns its path in a list."""
-    table = rows(tasks, output)
+def write_table(tasks: list, output: Path, table: list | None = None) -> list[Path]:
+    """Write ``results.csv`` (and ``results.parquet`` with pyarrow) of ``table`` (default the
+    rows on disk, :func:`rows`); returns the paths."""
+    table = rows(tasks, output) if table is None else table
     grid = list(tasks[0]["grid"]) if tasks else []
     usage = sorted({k for r in table for k in r if k.startswith("usage_")})
     columns = FIRST + grid + RESULT + usage + LAST
@@ -66,7 +69,34 @@ def write_table(tasks: list, output: Path) -> list[Path]:
         writer.writerow({k: _cell(v) for k, v in r.items()})
     path = output / "results.csv"
     atomic_write(path, buffer.getvalue().encode())
+    return [path, *_write_parquet(table, columns + extra, output)]
+
+
+def _write_parquet(table: list, columns: list, output: Path) -> list[Path]:
+    """``results.parquet`` (lists as JSON text, as in the CSV), if pyarrow is installed."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return []
+    data = {c: [_parquet_cell(r.get(c)) for r in table] for c in columns}
+    for c, values in data.items():  # one type per column: text where the rows differ
+        kinds = {type(v) for v in values if v is not None}
+        if len(kinds) > 1 and not kinds <= {int, float}:
+            data[c] = [None if v is None else str(v) for v in values]
+    sink = pa.BufferOutputStream()
+    pq.write_table(pa.table(data), sink)
+    path = output / "results.parquet"
+    atomic_write(path, sink.getvalue().to_pybytes())
     return [path]
+
+
+def _parquet_cell(value):
+    if isinstance(value, (list, dict)):
+        return json.dumps(value)
+    if isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
 
 
 def read_table(path: str | Path) -> list[dict]:
@@ -90,21 +120,34 @@ def read_table(path: str | Path) -> list[dict]:
 
 
 def status(output: str | Path) -> dict:
-    """Counts of a study directory: ``total``, ``succeeded``, ``failed`` (by status),
-    ``not_run``, and the first reason of each failure status."""
+    """What a study directory holds: counts ``total``, ``succeeded``, ``failed`` (by status),
+    ``not_run`` (tasks without a row, lost ones included), the first reason of each failure
+    status, and the tasks by id: ``failed_tasks`` (id -> status and reason), ``lost_tasks``
+    (id -> why its worker was lost; no row: the next run solves it) and ``not_run_tasks``
+    (ids of the other tasks without a row: never run, or in flight when the client stopped)."""
     output = Path(output)
     path = output / "tasks.json"
+    if not output.is_dir():
+        raise ValueError(f"'{output}' is not a directory")
     if not path.exists():
         raise ValueError(f"'{output}' is not a study directory (no tasks.json)")
     table = rows(json.loads(path.read_text()), output)
-    failed, reasons = {}, {}
+    lost = read_lost(output)
+    failed, reasons, failed_tasks, lost_tasks, not_run = {}, {}, {}, {}, []
     for r in table:
-        if r["status"] != "not_run" and not r["success"]:
+        if r["status"] == "not_run":
+            if r["id"] in lost:
+                lost_tasks[r["id"]] = lost[r["id"]]
+            else:
+                not_run.append(r["id"])
+        elif not r["success"]:
             failed[r["status"]] = failed.get(r["status"], 0) + 1
             reasons.setdefault(r["status"], r.get("reason", ""))
+            failed_tasks[r["id"]] = f"{r['status']}: {r.get('reason', '')}"
     return {"total": len(table), "succeeded": sum(bool(r["success"]) for r in table),
             "failed": failed, "not_run": sum(r["status"] == "not_run" for r in table),
-            "reasons": reasons}
+            "reasons": reasons, "failed_tasks": failed_tasks, "lost_tasks": lost_tasks,
+            "not_run_tasks": not_run}
 
 
 def _label(key: str, value) -> str:
