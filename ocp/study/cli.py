@@ -109,8 +109,14 @@ def _run(args) -> int:
     from .cluster import connect, slurm_cluster
     from .definition import Study
 
+    from .cluster import check_address
+
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.scheduler is not None:
+        check_address(args.scheduler)  # a typo fails before the study is loaded
+    if args.slurm is not None:
+        _slurm_jobs(args.slurm)
     study = Study.from_toml(args.study)
     out = args.out if args.out is not None else study.output
     from pathlib import Path
