@@ -12,6 +12,11 @@ import csv
 import json
 import os
 import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -20,8 +25,11 @@ import pytest
 import ocp
 import pga_casadi as pc
 from ocp import franka
+from ocp.problem import DEFAULT_SOLVER_OPTIONS
+from ocp.solver_options import SolverOptionError, check_solver_options
 from ocp.study import Study
 from ocp.study.cli import main as study_main
+from ocp.study.cluster import local_cluster, slurm_cluster
 from ocp.study.execute import solve_task
 from ocp.study.tasks import SelfCollision, holding_check
 from pga_casadi.cli import main as cli_main
@@ -52,9 +60,7 @@ def cluster():
     import dask
 
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-        cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                           dashboard_address=None, silence_logs=50)
-        client = distributed.Client(cluster)
+        cluster, client = local_cluster(2, dashboard="127.0.0.1:0")
         yield cluster, client
         client.close()
         cluster.close()
@@ -128,13 +134,17 @@ def test_killed_worker_loses_no_result_and_rerun_solves_exactly_the_missing(clus
     first = study.run(client=client, progress=False, on_result=kill_a_busy_worker)
     ids = {t["id"] for t in study.tasks()}
     assert killed and first.lost, "the killed worker had tasks in flight"
-    assert list(first.errors) and all(r.startswith("KilledWorker") for r in first.errors)
+    # reasons grouped by what happened, not by the task key in Dask's message
+    assert first.errors == {"KilledWorker": len(first.lost)}
+    assert f"{len(first.lost)} x KilledWorker" in str(first)
     done = {p.parent.name for p in (out / "tasks").glob("*/row.json")}
     # every task finished before or after the kill has its result; only in-flight ones lack it
     assert killed["done"] <= done and done == set(first.ran)
     assert done | set(first.lost) == ids and not done & set(first.lost)
     status = ocp.study.status(out)
     assert status["not_run"] == len(first.lost) and status["total"] == len(ids)
+    assert set(status["lost_tasks"]) == set(first.lost) and not status["not_run_tasks"]
+    assert all(r.startswith("KilledWorker: ") for r in status["lost_tasks"].values())
     rows_before = _row_bytes(out, done)
     second = study.run(client=client, progress=False)
     assert sorted(second.ran) == sorted(first.lost) and set(second.skipped) == done
@@ -143,6 +153,7 @@ def test_killed_worker_loses_no_result_and_rerun_solves_exactly_the_missing(clus
     table = _csv_rows(out / "results.csv")
     assert len(table) == len(ids) and {r["id"] for r in table} == ids
     assert all(r["status"] == "Solve_Succeeded" for r in table)
+    assert ocp.study.status(out)["lost_tasks"] == {}  # solved: no longer lost
 
 
 def test_failing_task_is_a_row_with_its_reason(cluster, tmp_path):
@@ -189,7 +200,9 @@ pairs = [[[0.0, 0.0], [1.0, -0.5]], [[0.0, 0.0], [1.0, -3.5]]]
 [problem]
 N = 10
 """)
-    assert cli_main(["study", "run", str(toml), "--scheduler", local.scheduler_address,
+    scheduler_file = tmp_path / "scheduler.json"
+    scheduler_file.write_text(json.dumps({"address": local.scheduler_address}))
+    assert cli_main(["study", "run", str(toml), "--scheduler-file", str(scheduler_file),
                      "--no-progress"]) == 0
     assert "2 solved now (0 failed)" in capsys.readouterr().out  # no limit on joint2 here
     assert study_main(["status", str(out)]) == 0
@@ -199,15 +212,245 @@ N = 10
     assert "unknown section(s) ['problems']" in capsys.readouterr().err
 
 
-def test_run_without_a_client_starts_a_local_cluster_of_processes(tmp_path, capsys):
-    study = Study(pendulum_study(tmp_path / "out", grid={},
-                                 tasks={"pairs": [[[0.0, 0.0], [0.8, -0.4]]]}))
-    report = study.run(workers=1)
-    assert report.complete and report.workers == 1 and len(report.ran) == 1
+def test_local_cluster_on_a_cold_cache_compiles_once_and_logs_each_task(tmp_path, monkeypatch,
+                                                                         capsys):
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("PGA_CASADI_CACHE", str(cache))  # the workers inherit it
+    # two tasks of one structure (same robot, actuators, limits: one library) on two workers
+    pairs = [[[0.0, 0.0], [0.8, -0.4]], [[0.0, 0.0], [-0.6, 0.5]]]
+    study = Study(pendulum_study(tmp_path / "out", grid={}, tasks={"pairs": pairs}))
+    report = study.run(workers=2)
+    assert report.complete and report.workers == 2 and len(report.ran) == 2
     progress = capsys.readouterr().err
-    assert "1/1 done (0 before this run), 0 failed, 0 lost" in progress and "ETA" in progress
-    row = json.loads((tmp_path / "out" / "tasks" / report.ran[0] / "row.json").read_text())
-    assert row["status"] == "Solve_Succeeded" and int(row["worker"].split(":")[1]) != os.getpid()
+    assert "2/2 done (0 before this run), 0 failed, 0 lost" in progress and "ETA" in progress
+    rows = [json.loads((tmp_path / "out" / "tasks" / i / "row.json").read_text())
+            for i in report.ran]
+    assert all(r["status"] == "Solve_Succeeded" for r in rows)
+    assert all(int(r["worker"].split(":")[1]) != os.getpid() for r in rows)
+    assert sorted(r["compiled"] for r in rows) == [False, True]  # one compile, one load
+    assert len(list(cache.glob("ocp_point_*.so"))) == 1
+    for task_id in report.ran:  # the solver's own output, per task
+        log = (tmp_path / "out" / "tasks" / task_id / "solver.log").read_text()
+        assert "This is Ipopt" in log and "EXIT: Optimal Solution Found." in log
+
+
+def test_compile_functions_builds_once_when_processes_start_together(tmp_path):
+    script = tmp_path / "build.py"
+    script.write_text("""
+import logging, sys, time
+import casadi as ca
+from ocp.compiled import compile_functions
+logging.basicConfig(level=logging.INFO, format="%(message)s")
+def build():
+    time.sleep(1.0)  # a slow build, so that the second process arrives during it
+    x = ca.SX.sym("x", 2)
+    return [ca.Function("f_locked", [x], [ca.sin(x) * x[0]])]
+r = compile_functions(build, ["f_locked"], "key", "locked", cache_dir=sys.argv[1])
+print(r.compiled, float(r.functions["f_locked"]([0.5, 2.0])[1]))
+""")
+    env = {**os.environ, "PYTHONPATH": str(Path(ocp.__file__).parents[1])}
+    procs = [subprocess.Popen([sys.executable, str(script), str(tmp_path / "cache")], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    outputs = [p.communicate(timeout=120) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outputs
+    results = sorted(out.split()[0] for out, _ in outputs)
+    assert results == ["False", "True"]  # one process compiled, the other loaded
+    for out, _ in outputs:
+        assert float(out.split()[1]) == pytest.approx(np.sin(2.0) * 0.5, rel=1e-12)
+    logs = "".join(err for _, err in outputs)
+    assert logs.count("compiling locked\n") == 1
+    assert "waiting for another process's build" in logs
+    assert len(list((tmp_path / "cache").glob("locked_*.so"))) == 1
+
+
+def test_timeout_is_a_row_and_retry_failed_solves_only_the_failures(cluster, tmp_path):
+    _, client = cluster
+    out = tmp_path / "out"
+    good, slow = [[0.0, 0.0], [1.0, -0.5]], [[0.0, 0.0], [-1.0, 0.7]]
+    first = Study(pendulum_study(out, grid={}, tasks={"pairs": [good]}))
+    assert first.run(client=client, progress=False).complete
+    good_id = first.tasks()[0]["id"]
+    before = _row_bytes(out, [good_id])
+    limited = {**pendulum_study(out, grid={}, tasks={"pairs": [good, slow]}), "timeout_s": 1e-3}
+    second = Study(limited).run(client=client, progress=False)
+    assert second.skipped == [good_id] and len(second.ran) == 1 and second.failed == second.ran
+    assert second.reasons == {"timeout": 1} and "1 x timeout" in str(second)
+    row = json.loads((out / "tasks" / second.ran[0] / "row.json").read_text())
+    assert row["status"] == "timeout" and "timeout_s = 0.001 s" in row["reason"]
+    status = ocp.study.status(out)
+    assert list(status["failed_tasks"]) == second.ran and status["failed"] == {"timeout": 1}
+    # the same tasks without the limit: a plain rerun keeps the failure, --retry-failed solves it
+    unlimited = Study({k: v for k, v in limited.items() if k != "timeout_s"})
+    assert unlimited.run(client=client, progress=False).ran == []
+    again = unlimited.run(client=client, progress=False, retry_failed=True)
+    assert again.ran == second.ran and again.skipped == [good_id] and not again.failed
+    assert _row_bytes(out, [good_id]) == before
+    assert {r["status"] for r in _csv_rows(out / "results.csv")} == {"Solve_Succeeded"}
+
+
+def test_the_table_grows_as_rows_arrive_and_files_are_readable_by_the_group(cluster, tmp_path):
+    _, client = cluster
+    out = tmp_path / "out"
+    study = Study(pendulum_study(out, grid={"stiffness_scale": [1.0, 0.5]},
+                                 tasks={"pairs": [[[0.0, 0.0], [0.8, -0.4]]]}))
+    seen = []
+
+    def count_rows(row):  # the table on disk already holds every row received
+        table = _csv_rows(out / "results.csv")
+        seen.append(row["id"])
+        finished = {r["id"] for r in table if r["status"] != "not_run"}
+        assert finished == set(seen) and len(table) == 2
+
+    mask = os.umask(0o022)
+    try:
+        report = study.run(client=client, progress=False, on_result=count_rows)
+    finally:
+        os.umask(mask)
+    assert len(seen) == 2 and report.complete
+    for path in [out / "results.csv", out / "results.parquet", out / "tasks.json",
+                 *(out / "tasks").glob("*/*")]:
+        assert path.stat().st_mode & 0o777 == 0o644, path
+    import pyarrow.parquet as pq
+
+    parquet = pq.read_table(out / "results.parquet").to_pylist()
+    table = ocp.study.read_table(out / "results.csv")
+    assert [r["id"] for r in parquet] == [r["id"] for r in table]
+    assert [r["T"] for r in parquet] == [r["T"] for r in table]
+
+
+def test_a_killed_client_leaves_the_table_of_finished_tasks(cluster, tmp_path):
+    local, client = cluster
+    out = tmp_path / "out"
+    toml = tmp_path / "study.toml"
+    toml.write_text(_toml(out, pairs=[[[0.0, 0.0], [1.0, -0.5]], [[0.0, 0.0], [-1.0, 0.5]],
+                                      [[0.0, 0.0], [0.7, 0.9]], [[0.0, 0.0], [-0.9, -0.8]]],
+                          N=30))
+    env = {**os.environ, "PYTHONPATH": str(Path(ocp.__file__).parents[1])}
+    proc = subprocess.Popen([sys.executable, "-m", "ocp.study.cli", "run", str(toml),
+                             "--scheduler", local.scheduler_address, "--no-progress"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not list(out.glob("tasks/*/row.json")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        proc.kill()  # SIGKILL: no cleanup of any kind
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    done = {p.parent.name for p in out.glob("tasks/*/row.json")}
+    assert done
+    table = _csv_rows(out / "results.csv")
+    finished = {r["id"] for r in table if r["status"] != "not_run"}
+    assert len(table) == 4 and finished <= done and len(finished) >= len(done) - 1
+    study = Study.from_toml(toml)
+    rerun = study.run(client=client, progress=False)
+    assert set(rerun.skipped) == done and set(rerun.ran) == {t["id"] for t in study.tasks()} - done
+
+
+def _toml(out, pairs, N=10, extra=""):
+    return f"""
+name = "cli"
+output = "{out}"
+[robot]
+example_robot_data = "double_pendulum"
+[sea]
+stiffness = 50.0
+motor_inertia = 0.01
+torque_limit = [0.9, 0.6]
+[limits]
+position = {{lower = [-3.0, -3.0], upper = [3.0, 3.0]}}
+velocity = 4.0
+[tasks]
+pairs = {json.dumps(pairs)}
+[problem]
+N = {N}
+{extra}
+"""
+
+
+def test_bad_values_and_environments_are_refused_before_dispatch(tmp_path, capsys):
+    out = tmp_path / "out"
+    toml = tmp_path / "study.toml"
+    pairs = [[[0.0, 0.0], [1.0, -0.5]]]
+    unreachable = ["--scheduler", "tcp://127.0.0.1:1", "--connect-timeout", "1"]
+    for extra, message in [('[solver]\n"ipopt.max_itr" = 500',
+                            "study [solver]: ipopt: option 'ipopt.max_itr' = 500: No such IPOPT "
+                            "option: max_itr"),
+                           ('[solver]\n"ipopt.tol" = "tight"', "'ipopt.tol' = 'tight': type "
+                                                             "mismatch"),
+                           ('objective = "tme"', "objective = 'tme' is not one of"),
+                           ('T_bounds = [2.0, 1.0]', "T_bounds must be (lower, upper)"),
+                           ('[grid]\nstiffness_scale = [1.0, 0.5, -0.5]',
+                            "study [grid]: stiffness_scale[2] = -0.5"),
+                           ('[grid]\npayload = [0.0, "heavy"]', "payload[1] = 'heavy'")]:
+        toml.write_text(_toml(out, pairs, extra=extra))
+        assert study_main(["run", str(toml), *unreachable]) == 2, extra
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, (extra, err)
+        assert not out.exists()  # nothing written, nothing sent
+    toml.write_text(_toml(out, pairs))
+    for args, message in [(unreachable, "no Dask scheduler answers at tcp://127.0.0.1:1 within "
+                                         "1 s"),
+                          (["--scheduler", "127.0.0.1:notaport"],
+                           "--scheduler '127.0.0.1:notaport' is not a scheduler address"),
+                          (["--scheduler-file", str(tmp_path / "none.json")],
+                           "--scheduler-file"),
+                          (["--out", str(toml)], "is a file, not a directory"),
+                          (["--slurm", "4"], "--slurm must be MIN:MAX")]:
+        assert study_main(["run", str(toml), *args]) == 2, args
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, (args, err)
+    assert study_main(["check", str(toml)]) == 0
+    assert "1 tasks; the definition is valid" in capsys.readouterr().out
+
+
+def test_solver_options_are_checked_by_the_solver_plugin():
+    for solver, options in DEFAULT_SOLVER_OPTIONS.items():
+        check_solver_options(solver, options)
+        check_solver_options(solver, {})
+    check_solver_options("ipopt", {"ipopt.max_iter": 10, "ipopt.linear_solver": "mumps",
+                                   "expand": True})
+    for solver, options, key, words in [
+            ("ipopt", {"ipopt.max_itr": 500}, "ipopt.max_itr", "No such IPOPT option"),
+            ("ipopt", {"ipopt.tol": 1e-6, "ipopt.max_iter": "many"}, "ipopt.max_iter",
+             "expects an integer"),
+            ("ipopt", {"ipopt.mu_strategy": "bogus"}, "ipopt.mu_strategy", "Invalid options"),
+            ("ipopt", {"max_itr": 5}, "max_itr", "Unknown option"),
+            ("fatrop", {**DEFAULT_SOLVER_OPTIONS["fatrop"], "fatrop.max_itr": 5},
+             "fatrop.max_itr", "not supported"),
+            ("fatrop", {"fatrop.tol": "small"}, "fatrop.tol", "expects a number")]:
+        with pytest.raises(SolverOptionError, match=words) as info:
+            check_solver_options(solver, options)
+        assert isinstance(info.value, ValueError)
+        assert (info.value.solver, info.value.key) == (solver, key)
+        assert str(info.value).startswith(f"{solver}: option {key!r} = {options[key]!r}")
+    with pytest.raises(ValueError, match="no such nlpsol plugin"):
+        check_solver_options("ipopts", {})
+
+
+def test_dashboard_on_loopback_and_a_slurm_cluster_object(cluster):
+    local, _ = cluster
+    link = local.dashboard_link
+    assert link.startswith("http://127.0.0.1:")
+    with urllib.request.urlopen(link, timeout=30) as page:  # bokeh serves it
+        assert page.status == 200
+    # a real SLURM cluster cannot run here: the object is built, its job script and its
+    # adaptive range checked (no job is submitted at minimum 0 with no work)
+    slurm = slurm_cluster(0, 3, cores=4, queue="short", walltime="01:00:00",
+                          scheduler_options={"host": "127.0.0.1",
+                                             "dashboard_address": "127.0.0.1:0"})
+    try:
+        script = slurm.job_script()
+        assert "#SBATCH -p short" in script and "#SBATCH -t 01:00:00" in script
+        assert "--nthreads 1" in script and "--nworkers 4" in script
+        assert "export OMP_NUM_THREADS=1" in script
+        assert (slurm._adaptive.minimum, slurm._adaptive.maximum) == (0, 12)  # workers
+    finally:
+        slurm.close()
+    with pytest.raises(ValueError, match="0 <= MIN <= MAX"):
+        slurm_cluster(3, 1)
 
 
 # --- the definition and the task generator (no cluster) -----------------------------------------

@@ -106,10 +106,8 @@ def _slurm_jobs(value: str) -> tuple[int, int]:
 
 
 def _run(args) -> int:
-    from .cluster import connect, slurm_cluster
+    from .cluster import check_address, connect, slurm_cluster
     from .definition import Study
-
-    from .cluster import check_address
 
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")

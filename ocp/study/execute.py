@@ -440,6 +440,7 @@ def run(study, client=None, workers: int | None = None, output=None, progress: b
     def grow_table():  # every finished task in the table, as it finishes (atomic)
         write_table(tasks, output, [table[t["id"]] for t in tasks])
 
+    grow_table()  # from the start: a run killed before its first row leaves the table too
     if pending:
         from distributed import as_completed
 
