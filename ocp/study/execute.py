@@ -234,13 +234,13 @@ def solve_task(task: dict, timeout_s: float | None = None) -> dict:
 
 
 def default_timeout(task: dict) -> float:
-    """The default time limit of a task [s] (compiles excluded): a minute, plus ten times what
+    """The default time limit of a task [s] (compiles excluded): two minutes, plus 20 times what
     ``ipopt.max_iter`` iterations take at a per-iteration cost proportional to ``N n^2``
     (the Panda, n = 7, N = 100: 21 iterations in 1.3 s, benchmarks/ocp.py)."""
     n = len(task["q_start"])
     max_iter = task["solver"].get("ipopt.max_iter", 1000)
     per_iteration = 1.3 / 21 / (100 * 7**2) * task["problem"]["N"] * n**2
-    return 60.0 + 10.0 * max_iter * per_iteration
+    return 120.0 + 20.0 * max_iter * per_iteration
 
 
 # --- on the client ------------------------------------------------------------------------------
