@@ -74,9 +74,10 @@ def _status(directory: str) -> int:
           f"{s['not_run'] - lost} not run")
     for name, count in sorted(s["failed"].items()):
         print(f"  {count} x {name}: e.g. {s['reasons'][name]}")
-    for title, tasks in (("failed", s["failed_tasks"]), ("lost", s["lost_tasks"])):
+    for title, tasks in (("failed (study run --retry-failed solves them again)", s["failed_tasks"]),
+                         ("lost with their worker (study run solves them)", s["lost_tasks"])):
         if tasks:
-            print(f"{title} (--retry-failed solves the failed again; a run, the lost):")
+            print(f"{title}:")
             for task_id, reason in tasks.items():
                 print(f"  {task_id}  {' '.join(reason.split())}")
     if s["not_run_tasks"]:
