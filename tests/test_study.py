@@ -445,7 +445,7 @@ def test_dashboard_on_loopback_and_a_slurm_cluster_object(cluster):
         script = slurm.job_script()
         assert "#SBATCH -p short" in script and "#SBATCH -t 01:00:00" in script
         assert "--nthreads 1" in script and "--nworkers 4" in script
-        assert "export OMP_NUM_THREADS=1" in script
+        assert "export OMP_NUM_THREADS=1" in script and "--preload ocp.study.execute" in script
         assert (slurm._adaptive.minimum, slurm._adaptive.maximum) == (0, 12)  # workers
     finally:
         slurm.close()

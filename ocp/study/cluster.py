@@ -2,7 +2,9 @@
 scheduler file), or a batch cluster of SLURM jobs with adaptive scaling (``dask-jobqueue``).
 
 Every worker is a process with one thread (the solves are the parallelism, each in its own
-solver process: :mod:`.solver_process`), with one thread for the numerical libraries.
+solver process: :mod:`.solver_process`), with one thread for the numerical libraries, and
+imports the study's code when it starts (``--preload ocp.study.execute``): imported at the
+first task instead, its seconds of import stall the worker's event loop.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from pathlib import Path
 
 from .execute import WORKER_ENV
 
+#: what a worker imports when it starts (``dask worker --preload``)
+PRELOAD = "ocp.study.execute"
 #: default seconds to wait for a scheduler before giving up
 CONNECT_TIMEOUT = 10.0
 #: the dashboard of a local cluster: loopback only (``bokeh`` installed: the ``dashboard`` extra)
@@ -40,7 +44,7 @@ def local_cluster(workers: int | None, dashboard: str | None = None):
                            processes=True, host="127.0.0.1",
                            dashboard_address=dashboard if show else "127.0.0.1:0",
                            scheduler_kwargs={"dashboard": show}, silence_logs=logging.ERROR,
-                           env=WORKER_ENV)
+                           env=WORKER_ENV, preload=[PRELOAD])
     return cluster, Client(cluster)
 
 
@@ -128,6 +132,8 @@ def slurm_cluster(minimum_jobs: int = 0, maximum_jobs: int = 10, **options):
     options.setdefault("job_script_prologue", [
         *(dask.config.get("jobqueue.slurm.job-script-prologue", None) or []), *prologue])
     options.setdefault("memory", dask.config.get("jobqueue.slurm.memory", None) or f"{2 * cores}GB")
+    options.setdefault("worker_extra_args", [
+        *(dask.config.get("jobqueue.slurm.worker-extra-args", None) or []), "--preload", PRELOAD])
     cluster = SLURMCluster(cores=cores, processes=cores, **options)
     cluster.adapt(minimum_jobs=int(minimum_jobs), maximum_jobs=int(maximum_jobs))
     return cluster
