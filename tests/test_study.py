@@ -278,6 +278,7 @@ def test_timeout_is_a_row_and_retry_failed_solves_only_the_failures(cluster, tmp
     assert second.reasons == {"timeout": 1} and "1 x timeout" in str(second)
     row = json.loads((out / "tasks" / second.ran[0] / "row.json").read_text())
     assert row["status"] == "timeout" and "timeout_s = 0.001 s" in row["reason"]
+    assert row["reason"] in (out / "tasks" / row["id"] / "solver.log").read_text()
     status = ocp.study.status(out)
     assert list(status["failed_tasks"]) == second.ran and status["failed"] == {"timeout": 1}
     # the same tasks without the limit: a plain rerun keeps the failure, --retry-failed solves it

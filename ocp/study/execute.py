@@ -228,6 +228,8 @@ def solve_task(task: dict, timeout_s: float | None = None) -> dict:
         finally:
             text = log.read_bytes() if log.exists() else b""
             log.unlink(missing_ok=True)
+        if result["row"]["status"] in ("timeout", "solver_died"):
+            text += f"\n{result['row']['reason']}\n".encode()
         result["files"]["solver.log"] = text
         result["row"]["task_time_s"] = time.perf_counter() - t0
         return result

@@ -160,6 +160,19 @@ def _watch_parent(parent: int) -> None:
             os._exit(1)
 
 
+def _line_buffered_c_stdout() -> None:
+    """Make C's ``stdout`` line buffered (glibc): the log of a task that is killed at its time
+    limit then holds the solver's iterations up to the kill, not an unflushed buffer."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        stdout = ctypes.c_void_p.in_dll(libc, "stdout")
+        libc.setvbuf(stdout, None, 1, 0)  # _IOLBF
+    except (OSError, ValueError, AttributeError):  # pragma: no cover - not glibc
+        pass
+
+
 def main() -> None:
     """The child's loop: read a task, solve it with its output in the task's log, reply."""
     replies = os.fdopen(os.dup(1), "wb")
@@ -168,6 +181,7 @@ def main() -> None:
     null = os.open(os.devnull, os.O_WRONLY)
     os.dup2(null, 1)  # nothing but replies reaches the worker's pipe
     os.close(null)
+    _line_buffered_c_stdout()
     from .execute import solve_in_process
 
     def report(stage: str) -> None:
