@@ -93,7 +93,8 @@ def _check(path: str) -> int:
     study = Study.from_toml(path)
     study.validate()
     tasks = study.tasks()
-    print(f"{study.name}: {len(study.points())} grid points x {len(study.pairs())} tasks = "
+    points = len(study.points())
+    print(f"{study.name}: {points} grid points x {len(tasks) // points} tasks = "
           f"{len(tasks)} tasks; the definition is valid")
     return 0
 
