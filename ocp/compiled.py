@@ -141,9 +141,12 @@ def _one_build_at_a_time(compile_functions: Callable) -> Callable:
         if fcntl is None:  # pragma: no cover - Windows
             return compile_functions(*bound.args, **bound.kwargs)
         directory = cache_directory(arguments["cache_dir"])
-        directory.mkdir(parents=True, exist_ok=True)
         digest = hashlib.sha256(arguments["key"].encode()).hexdigest()[:20]
-        fd = os.open(directory / f".{name}_{digest}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            fd = os.open(directory / f".{name}_{digest}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError:  # no writable cache: nothing to share; the build falls back to the VM
+            return compile_functions(*bound.args, **bound.kwargs)
         try:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
