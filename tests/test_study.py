@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -392,14 +393,15 @@ def test_bad_values_and_environments_are_refused_before_dispatch(tmp_path, capsy
         assert message in err and err.count("\n") == 1, (extra, err)
         assert not out.exists()  # nothing written, nothing sent
     toml.write_text(_toml(out, pairs))
-    for args, message in [(unreachable, "no Dask scheduler answers at tcp://127.0.0.1:1 within "
-                                         "1 s"),
-                          (["--scheduler", "127.0.0.1:notaport"],
-                           "--scheduler '127.0.0.1:notaport' is not a scheduler address"),
-                          (["--scheduler-file", str(tmp_path / "none.json")],
-                           "--scheduler-file"),
-                          (["--out", str(toml)], "is a file, not a directory"),
-                          (["--slurm", "4"], "--slurm must be MIN:MAX")]:
+    environment = [(unreachable, "no Dask scheduler answers at tcp://127.0.0.1:1 within 1 s"),
+                   (["--scheduler", "127.0.0.1:notaport"],
+                    "--scheduler '127.0.0.1:notaport' is not a scheduler address"),
+                   (["--scheduler-file", str(tmp_path / "none.json")], "--scheduler-file"),
+                   (["--out", str(toml)], "is a file, not a directory"),
+                   (["--slurm", "4"], "--slurm must be MIN:MAX")]
+    if shutil.which("sbatch") is None:  # a machine without SLURM, like this one
+        environment.append((["--slurm", "0:2"], "no sbatch on PATH"))
+    for args, message in environment:
         assert study_main(["run", str(toml), *args]) == 2, args
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, (args, err)

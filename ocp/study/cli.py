@@ -117,6 +117,10 @@ def _run(args) -> int:
         check_address(args.scheduler)  # a typo fails before the study is loaded
     if args.slurm is not None:
         _slurm_jobs(args.slurm)
+        import shutil
+
+        if shutil.which("sbatch") is None:  # else the jobs fail and the run waits for ever
+            raise ValueError("--slurm: no sbatch on PATH; run it on a SLURM login node")
     study = Study.from_toml(args.study)
     out = args.out if args.out is not None else study.output
     from pathlib import Path
