@@ -6,14 +6,17 @@ the worker), and the client writes them into ``<output>/tasks/<id>/``, each file
 temporary name first and then ``os.replace``-d into place, the row last. A task is done when
 its ``row.json`` exists, so a run that is killed, or a worker that dies, loses at most the
 tasks in flight, and the next run skips every task that is done. Workers need no shared file
-system.
+system. The table ``results.csv`` is rewritten as each row arrives; tasks lost with their
+worker are kept in ``lost.json`` until solved.
 
-A task that fails (:class:`ocp.OCPFailed`, or any exception in the worker) is a row with its
+A worker runs each task in its solver process (:mod:`.solver_process`: a time limit, a free
+event loop, the solver's output in ``tasks/<id>/solver.log``). A task that fails
+(:class:`ocp.OCPFailed`, any exception, its time limit, a crashed solver) is a row with its
 status and reason. A task whose worker dies before it returns (Dask's ``KilledWorker`` once
 ``distributed.scheduler.allowed-failures`` retries are used up, 3 by default) is *lost*: it
 gets no row and the next run solves it.
 
-Compiled-code sharing: every worker process keeps the robot model (with its payload) and its
+Compiled-code sharing: every solver process keeps the robot model (with its payload) and its
 ``pga_casadi.inverse_dynamics(order=2)`` per (robot, payload), built on the first task that
 needs them and shared by every later task of that structure (:func:`_structure`). With the
 present :class:`ocp.PointToPoint` the start and goal are constants of the NLP, so the NLP
