@@ -39,8 +39,8 @@ from pathlib import Path
 import ocp
 import pga_casadi as pc
 from ocp.study import Study
-from ocp.study.definition import loaded_robot, make_sea, position_bounds
 from ocp.study.results import read_table
+from ocp.study.robots import loaded_robot, make_sea, position_bounds
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

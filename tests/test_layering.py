@@ -10,8 +10,6 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-#: edited apart; its cycle (definition <-> execute <-> results, tasks) is known
-UNCHECKED_CYCLES = ("ocp.study",)
 
 
 def _module_name(path: Path) -> str:
@@ -93,9 +91,8 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
 def test_no_import_cycle(top):
     graph = _graph(top)
     # a package imports its submodules and they import each other through it: not a cycle of
-    # code; drop the package -> submodule edges and the unchecked subpackages
-    graph = {m: {d for d in deps if not d.startswith(m + ".") and not d.startswith(UNCHECKED_CYCLES)}
-             for m, deps in graph.items() if not m.startswith(UNCHECKED_CYCLES)}
+    # code; drop the package -> submodule edges
+    graph = {m: {d for d in deps if not d.startswith(m + ".")} for m, deps in graph.items()}
     graph = {m: {d for d in deps if d in graph and not m.startswith(d + ".")} for m, deps in graph.items()}
     assert _cycle(graph) is None
 

@@ -13,8 +13,8 @@ import logging
 import os
 from pathlib import Path
 
-from .execute import WORKER_ENV
-
+# Threads of the numerical libraries in a worker: the worker processes are the parallelism.
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 #: what a worker imports when it starts (``dask worker --preload``)
 PRELOAD = "ocp.study.execute"
 #: default seconds to wait for a scheduler before giving up

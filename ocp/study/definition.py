@@ -36,10 +36,15 @@ import numpy as np
 import pga_casadi as pc
 from pga_casadi.validation import joint_vector
 
-from ..problem import GUESSES, OBJECTIVES
+from ..errors import InfeasibleLimits
+from ..problem import DEFAULT_SOLVER_OPTIONS, GUESSES, OBJECTIVES, PointToPoint
+from ..solver_options import check_solver_options
+from .execute import RunReport
+from .execute import run as run_study
+from .results import rows as result_rows
+from .robots import SEA_FIELDS, load_robot, make_sea, position_bounds, study_payload
+from .tasks import generate_pairs
 
-SEA_FIELDS = ("stiffness", "motor_inertia", "motor_damping", "torque_limit",
-              "motor_velocity_limit", "spring_torque_limit", "deflection_limit")
 SEA_SIGNS = {"motor_damping": "nonnegative"}  # every other field is positive
 SECTIONS = ("name", "output", "timeout_s", "robot", "sea", "limits", "payload", "grid", "tasks", "problem",
             "solver")
@@ -102,52 +107,6 @@ def robot_spec(robot: Mapping, base_dir: Path) -> dict:
     return spec
 
 
-def load_robot(spec: Mapping) -> pc.RobotModel:
-    """The :class:`pga_casadi.RobotModel` of a robot spec (see :func:`robot_spec`)."""
-    if "preset" in spec:
-        from ..franka import panda_robot
-
-        return panda_robot()
-    if "example_robot_data" in spec:
-        return pc.RobotModel.from_example_robot_data(spec["example_robot_data"],
-                                                     locked_joints=spec.get("locked_joints"))
-    return pc.RobotModel.from_urdf(spec["urdf"], locked_joints=spec.get("locked_joints", ()))
-
-
-def loaded_robot(robot: pc.RobotModel, payload: Mapping) -> pc.RobotModel:
-    """``robot`` carrying a point mass ``payload["mass"]`` [kg] at ``payload["offset"]`` [m] in
-    the frame of Pinocchio joint ``payload["joint"]`` (default the last); mass 0 is ``robot``.
-
-    The mass is added by :func:`ocp.plant.with_payload` to the Pinocchio model, which the
-    study's plants and collision checks use, and the robot is rebuilt from it.
-
-    Parameters
-    ----------
-    robot : pga_casadi.RobotModel
-        The robot, with its Pinocchio model.
-    payload : Mapping
-        ``mass`` [kg], ``offset`` (3,) [m], ``joint`` (Pinocchio joint index or None).
-
-    Returns
-    -------
-    pga_casadi.RobotModel
-        The loaded robot.
-
-    Raises
-    ------
-    ValueError
-        If the robot has no Pinocchio model.
-    """
-    from ..plant import with_payload as add_mass
-
-    if payload["mass"] == 0.0:
-        return robot
-    if robot.pinocchio_model is None:
-        raise ValueError(f"robot '{robot.name}' has no Pinocchio model to carry a payload")
-    model = add_mass(robot.pinocchio_model, payload["mass"], payload["offset"], payload["joint"])
-    return pc.RobotModel.from_pinocchio(model, name=robot.name)
-
-
 def _preset_limits() -> dict:
     from .. import franka
 
@@ -205,13 +164,6 @@ def _limits(table: dict, robot: pc.RobotModel, preset: bool) -> dict:
     return out
 
 
-def position_bounds(limits: Mapping) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper) arrays of a limits table, infinite where there is no limit."""
-    pos = limits["position"]
-    return (np.array([-np.inf if v is None else v for v in pos["lower"]]),
-            np.array([np.inf if v is None else v for v in pos["upper"]]))
-
-
 # --- the grid -----------------------------------------------------------------------------------
 
 
@@ -249,14 +201,6 @@ def _sea_at(base: dict, point: Mapping, n: int) -> dict:
                 _fail("grid", f"{key}: the [sea] table has no {field} to scale")
             sea[field] = (np.asarray(sea[field]) * joint_vector(value, n, key)).tolist()
     return sea
-
-
-def make_sea(fields: Mapping, n: int):
-    """:class:`ocp.SEAParameters` from plain fields (lists or None)."""
-    from ..sea import SEAParameters
-
-    return SEAParameters(n, **{k: fields.get(k) for k in SEA_FIELDS if k != "motor_damping"},
-                         motor_damping=fields.get("motor_damping") or 0.0)
 
 
 # --- the study ----------------------------------------------------------------------------------
@@ -315,10 +259,17 @@ class Study:
         offset = payload.get("offset", [0.0, 0.0, 0.0])
         if np.shape(offset) != (3,):
             _fail("payload", f"offset must be 3 numbers [m], got {offset!r}")
-        self.payload = {"offset": [float(v) for v in offset],
-                        "joint": None if payload.get("joint") is None else int(payload["joint"])}
+        joint = payload.get("joint")
+        if joint is not None and (isinstance(joint, bool) or not isinstance(joint, (int, np.integer))):
+            _fail("payload", f"joint must be a Pinocchio joint index (an integer), got {joint!r}")
+        self.payload = {"offset": [float(v) for v in offset], "joint": None if joint is None else int(joint)}
         self.grid = _grid(_table(definition, "grid", ("payload",) + SEA_FIELDS
                                  + tuple(f"{f}_scale" for f in SEA_FIELDS)), n)
+        if any(mass > 0 for mass in self.grid.get("payload", ())):
+            try:  # the body every task carries (ocp.study.robots.loaded_robot)
+                study_payload(self.robot, {"mass": max(self.grid["payload"]), **self.payload})
+            except ValueError as exc:
+                _fail("payload", str(exc))
         self.problem = self._problem(_table(definition, "problem", PROBLEM_KEYS))
         self.solver = dict(definition.get("solver", {}))
         if not isinstance(definition.get("solver", {}), Mapping):
@@ -366,10 +317,6 @@ class Study:
         """
         if self._validated:
             return
-        from ..errors import InfeasibleLimits
-        from ..problem import DEFAULT_SOLVER_OPTIONS, PointToPoint
-        from ..solver_options import check_solver_options
-
         # structured_derivatives is the planner's own option, not the solver's
         options = {k: v for k, v in self.solver.items() if k != "structured_derivatives"}
         try:
@@ -467,8 +414,6 @@ class Study:
             The ``(q_start, q_goal)`` pairs [rad]: given in the study, or drawn by the seeded
             generator of reachable tasks (:func:`ocp.study.tasks.generate_pairs`).
         """
-        from .tasks import generate_pairs
-
         pairs, self.generator_report = generate_pairs(self)
         return pairs
 
@@ -498,7 +443,7 @@ class Study:
 
     def run(self, client=None, workers: int | None = None, output: str | Path | None = None,
             progress: bool = True, on_result=None, retry_failed: bool = False,
-            dashboard: str | None = None):
+            dashboard: str | None = None) -> RunReport:
         """Solve every task not yet done in the output directory, on Dask.
 
         The definition is checked first (:meth:`validate`); each task runs in its worker's
@@ -529,9 +474,7 @@ class Study:
         -------
         ocp.study.execute.RunReport
         """
-        from .execute import run
-
-        return run(self, client=client, workers=workers, output=output, progress=progress,
+        return run_study(self, client=client, workers=workers, output=output, progress=progress,
                    on_result=on_result, retry_failed=retry_failed, dashboard=dashboard)
 
     def rows(self, output: str | Path | None = None) -> list[dict]:
@@ -548,6 +491,4 @@ class Study:
             One row per task, in the order of :meth:`tasks`; status ``"not_run"`` where no
             result is written yet.
         """
-        from .results import rows
-
-        return rows(self.tasks(), Path(output) if output is not None else self.output)
+        return result_rows(self.tasks(), Path(output) if output is not None else self.output)

@@ -16,181 +16,33 @@ status and reason. A task whose worker dies before it returns (Dask's ``KilledWo
 ``distributed.scheduler.allowed-failures`` retries are used up, 3 by default) is *lost*: it
 gets no row and the next run solves it.
 
-Compiled-code sharing: every solver process keeps the robot model (with its payload) and its
-``pga_casadi.inverse_dynamics(order=2)`` per (robot, payload), built on the first task that
-needs them and shared by every later task of that structure (:func:`_structure`). With the
-present :class:`ocp.PointToPoint` the start and goal are constants of the NLP, so the NLP
-itself is built per task (:func:`plan`).
+The solving itself is :mod:`.solve` (in the worker's solver process), the files of a study
+directory :mod:`.storage`, the table and figures :mod:`.results`.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import socket
 import sys
-import tempfile
 import threading
 import time
-import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:
-    import casadi as ca
+from .cluster import has_dashboard, local_cluster
+from .results import rows, summary, write_plots, write_table
+from .solve import base_row
+from .solver_process import ChildDied, SolverProcess, new_log_path
+from .storage import atomic_write, read_lost, write_result
 
-    import pga_casadi as pc
-
-    from ..sea import SEAParameters
-    from ..solution import Solution
-
-# Limits within this fraction of their bound count as active in a row.
-ACTIVE_TOLERANCE = 1e-3
-# Threads of the numerical libraries in a worker: the worker processes are the parallelism.
 PROGRESS_TOPIC = "pga-casadi-study"  # the Dask event topic of the tasks' stages
-WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-
-
-# Solver options for the task's log (docs: "Per-task logs"); the study's [solver] table
-# overrides them. They change what is printed, not the result, so they are not in the task id.
-LOG_OPTIONS = {"ipopt": {"print_time": True, "ipopt.print_level": 5},
-               "fatrop": {"print_time": True, "fatrop.print_level": 10}}
-
-
-def plan(robot: pc.RobotModel, sea: SEAParameters, task: dict,
-         inverse_dynamics: ca.Function) -> tuple[Solution, float, bool]:
-    """Solve one task with :class:`ocp.PointToPoint` (the one place that calls the planner).
-
-    Returns ``(solution, build_time_s, compiled)``; raises what ``PointToPoint`` raises
-    (:class:`ocp.OCPFailed`, :class:`ocp.InfeasibleLimits`, ``ValueError``).
-    """
-    from ..problem import PointToPoint
-    from .definition import position_bounds
-
-    limits, p = task["limits"], task["problem"]
-    problem = PointToPoint(
-        robot, sea, task["q_start"], task["q_goal"], N=p["N"], objective=p["objective"],
-        T=p["T"], T_bounds=p["T_bounds"], inner_points=p["inner_points"],
-        position_limits=position_bounds(limits),
-        velocity_limit=limits["velocity"], acceleration_limit=limits["acceleration"],
-        jerk_limit=limits["jerk"], solver_options={**LOG_OPTIONS["ipopt"], **task["solver"]},
-        inverse_dynamics=inverse_dynamics, threads=1)  # the worker processes are the parallelism
-    solution = problem.solve(guess=p["guess"])
-    return (solution, float(getattr(problem, "build_time_s", np.nan)),
-            bool(getattr(problem, "compiled", False)))
-
 
 # --- in the worker ------------------------------------------------------------------------------
 
-_STRUCTURES: dict = {}
 _LOCK = threading.Lock()  # one solve at a time per worker process
 _CHILD = None  # the worker's solver process (ocp.study.solver_process)
-
-
-def _structure(task: dict):
-    """(robot with payload, its inverse dynamics, seconds spent building them now), cached in
-    this process per (robot, payload)."""
-    import pga_casadi as pc
-
-    from .definition import load_robot, loaded_robot
-
-    key = json.dumps([task["robot"], task["payload"]], sort_keys=True)
-    if key in _STRUCTURES:
-        return (*_STRUCTURES[key], 0.0)
-    t0 = time.perf_counter()
-    robot = loaded_robot(load_robot(task["robot"]), task["payload"])
-    built = (robot, pc.inverse_dynamics(robot, order=2))
-    _STRUCTURES[key] = built
-    return (*built, time.perf_counter() - t0)
-
-
-def usage(solution: Solution, refine: int = 10) -> dict:
-    """How much of each limit the plan uses: ``max (x - mid) / half`` over the joints and a
-    grid ``refine`` times finer than the plan's, with ``mid, half`` the middle and half width
-    of the limit interval (1 = on the bound; symmetric limits: ``max |x| / limit``)."""
-    from ..problem import constraint_values
-
-    values = constraint_values(solution.on_intervals(refine), solution.sea)
-    out = {}
-    for name, (lo, hi) in solution.limits.items():
-        finite = np.isfinite(lo) & np.isfinite(hi)
-        if not np.any(finite):
-            continue
-        mid, half = (hi + lo)[finite] / 2, (hi - lo)[finite] / 2
-        out[name] = float(np.max(np.abs(values[name][:, finite] - mid) / half))
-    return out
-
-
-def worst_violation(report: dict, limits: dict) -> tuple[float, str]:
-    """The largest entry of ``Solution.verify`` in units of its limit (the largest bound of
-    that family; radians for ``q`` and ``dynamics``), and its name."""
-    scaled = {}
-    for name, value in report.items():
-        scale = 1.0
-        if name in limits and name != "q":
-            scale = float(np.max(np.abs(limits[name][1])))
-        scaled[name] = value / scale
-    name = max(scaled, key=scaled.get)
-    return float(scaled[name]), name
-
-
-def base_row(task: dict) -> dict:
-    """The columns of a row that come from the task itself."""
-    return {"id": task["id"], "point": task["point"], "task": task["task"],
-            **{k: v for k, v in task["grid"].items()},
-            "q_start": task["q_start"], "q_goal": task["q_goal"],
-            "worker": f"{socket.gethostname()}:{os.getpid()}"}
-
-
-def solve_in_process(task: dict, stage=None) -> dict:
-    """Run one task in this process: ``{"row": dict, "files": {name: bytes}}``, never raises.
-
-    ``stage`` is called with "solving" and "verifying" (the solver process adds "compiling"
-    and "compiled" from the ``ocp.compiled`` log, :mod:`.solver_process`)."""
-    from ..errors import OCPFailed
-    from .definition import make_sea
-
-    def report(name):
-        if stage is not None:
-            stage(name)
-
-    t0 = time.perf_counter()
-    row = base_row(task)
-    files, details = {}, {}
-    try:
-        report("solving")
-        robot, inverse_dynamics, model_time = _structure(task)
-        row["model_time_s"] = model_time
-        sea = make_sea(task["sea"], robot.n)
-        solution, build_time, compiled = plan(robot, sea, task, inverse_dynamics)
-        report("verifying")
-        verified = solution.verify(refine=10)
-        worst, worst_name = worst_violation(verified, solution.limits)
-        use = usage(solution)
-        row.update(status=solution.status, success=True, reason="", T=solution.T,
-                   objective=solution.objective, iterations=solution.iterations,
-                   solve_time_s=solution.solve_time_s, build_time_s=build_time,
-                   compiled=compiled, worst_violation=worst, worst_violation_name=worst_name,
-                   active_limits=";".join(k for k, v in sorted(use.items())
-                                          if v >= 1 - ACTIVE_TOLERANCE),
-                   **{f"usage_{k}": v for k, v in sorted(use.items())})
-        details["verify"] = verified
-        with tempfile.TemporaryDirectory() as tmp:
-            for path in solution.save(Path(tmp) / "solution"):
-                files[path.name] = path.read_bytes()
-    except OCPFailed as exc:
-        row.update(status=exc.status, success=False, reason=str(exc),
-                   iterations=-1 if exc.iterations is None else exc.iterations)
-        details["violations"] = exc.violations
-    except Exception as exc:  # any failure is a row with its reason, never dropped
-        row.update(status="exception", success=False, reason=f"{type(exc).__name__}: {exc}")
-        details["traceback"] = traceback.format_exc()
-    row["task_time_s"] = time.perf_counter() - t0
-    row["details"] = details
-    return {"row": row, "files": files}
 
 
 def _publish(task_id: str, stage: str) -> None:
@@ -207,8 +59,6 @@ def solve_task(task: dict, timeout_s: float | None = None) -> dict:
     """Run one task in this worker's solver process (:mod:`.solver_process`):
     ``{"row": dict, "files": {name: bytes}}`` with the solver's log as ``solver.log``; never
     raises. ``timeout_s`` limits the solve (default :func:`default_timeout`)."""
-    from .solver_process import ChildDied, SolverProcess, new_log_path
-
     global _CHILD
     if timeout_s is None:
         timeout_s = default_timeout(task)
@@ -247,60 +97,6 @@ def default_timeout(task: dict) -> float:
     per_iteration = 1.3 / 21 / (100 * 7**2) * task["problem"]["N"] * n**2
     return 120.0 + 20.0 * max_iter * per_iteration
 
-
-# --- on the client ------------------------------------------------------------------------------
-
-
-def _file_mode() -> int:
-    """The mode of a new file under this process's umask (0644 with the usual 022)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same directory and
-    ``os.replace``: a reader sees the old file or the whole new one, never a part. The file
-    gets the mode of a newly created file (``0666`` less the umask: colleagues on a shared
-    file system read it), not ``mkstemp``'s 0600."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, _file_mode())
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def task_dir(output: Path, task_id: str) -> Path:
-    return output / "tasks" / task_id
-
-
-def is_done(output: Path, task_id: str) -> bool:
-    return (task_dir(output, task_id) / "row.json").exists()
-
-
-def write_result(output: Path, result: dict) -> Path:
-    """Write a task's files (solution, ``solver.log``), then its row (the mark that the task
-    is done)."""
-    folder = task_dir(output, result["row"]["id"])
-    folder.mkdir(parents=True, exist_ok=True)
-    for name, data in result["files"].items():
-        atomic_write(folder / name, data)
-    path = folder / "row.json"
-    atomic_write(path, (json.dumps(result["row"], indent=1) + "\n").encode())
-    return path
-
-
-def read_lost(output: Path) -> dict:
-    """``lost.json``: task id -> why it was lost (its worker died), for tasks with no row."""
-    path = output / "lost.json"
-    return json.loads(path.read_text()) if path.exists() else {}
 
 
 def reason_name(exc: BaseException) -> str:
@@ -410,9 +206,6 @@ def run(study, client=None, workers: int | None = None, output=None, progress: b
         on_result=None, retry_failed: bool = False, dashboard: str | None = None) -> RunReport:
     """See :meth:`ocp.study.Study.run`."""
     from concurrent.futures import CancelledError
-
-    from .cluster import has_dashboard, local_cluster
-    from .results import rows, summary, write_plots, write_table
 
     if workers is not None and (isinstance(workers, bool) or int(workers) != workers
                                 or workers < 1):

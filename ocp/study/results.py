@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .execute import atomic_write, read_lost, task_dir
+from .storage import atomic_write, read_lost, task_dir
 
 FIRST = ["id", "point", "task"]
 RESULT = ["status", "success", "T", "objective", "iterations", "solve_time_s", "build_time_s",

@@ -90,7 +90,7 @@ class SolverProcess:
 
     def run(self, task: dict, timeout_s: float, log_path: Path, on_stage=None) -> dict:
         """The child's result of ``task`` (``{"row", "files"}``, see
-        :func:`ocp.study.execute.solve_in_process`).
+        :func:`ocp.study.solve.solve_in_process`).
 
         Raises
         ------
@@ -182,7 +182,7 @@ def main() -> None:
     os.dup2(null, 1)  # nothing but replies reaches the worker's pipe
     os.close(null)
     _line_buffered_c_stdout()
-    from .execute import solve_in_process
+    from .solve import solve_in_process  # after fd 1 is /dev/null: no print reaches the replies
 
     def report(stage: str) -> None:
         _send(replies, ("stage", stage))

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .robots import loaded_robot, make_sea, position_bounds
+
 DEFAULTS = {"count": 10, "seed": 0, "margin": 0.1, "min_distance": 0.3, "collision": "auto",
             "holding_margin": 0.05}
 MAX_DRAWS_PER_TASK = 1000
@@ -101,8 +103,6 @@ def holding_check(study, margin: float):
     docstring)."""
     import pinocchio as pin
 
-    from .definition import loaded_robot, make_sea
-
     robot, n = study.robot, study.robot.n
     points = study.points()
     models = {}
@@ -169,8 +169,6 @@ def generate_pairs(study) -> tuple[list, dict]:
     if options["collision"] not in (True, False, "auto"):
         raise ValueError(f"study [tasks]: collision must be true, false or \"auto\", "
                          f"got {options['collision']!r}")
-    from .definition import position_bounds
-
     lo, hi = position_bounds(study.limits)
     bad = ~(np.isfinite(lo) & np.isfinite(hi))
     if np.any(bad):
