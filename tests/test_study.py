@@ -32,6 +32,7 @@ from ocp.study import Study
 from ocp.study.cli import main as study_main
 from ocp.study.cluster import local_cluster, slurm_cluster
 from ocp.study.execute import solve_task
+from ocp.study.robots import loaded_robot
 from ocp.study.tasks import SelfCollision, holding_check
 from pga_casadi.cli import main as cli_main
 
@@ -498,6 +499,48 @@ def _direct_robot(base, mass):
     if mass:
         model.inertias[2] = model.inertias[2] + pin.Inertia(mass, np.array(OFFSET), np.zeros((3, 3)))
     return pc.RobotModel.from_pinocchio(model)
+
+
+@pytest.mark.parametrize("preset, joint", [(False, None), (False, 1), (True, None), (True, 4)])
+def test_the_loaded_robot_is_pinocchios_model_with_the_body_appended(tmp_path, preset, joint):
+    """The planner's model and the plants' Pinocchio model of a study's payload, both against
+    the robot's own Pinocchio model with the point mass added to the joint's body."""
+    definition = pendulum_study(tmp_path, grid={"payload": [0.0, 0.7]})
+    if preset:
+        definition.update(robot={"preset": "franka_panda"}, sea={"preset": "franka_panda"})
+        definition.pop("limits")
+    definition["payload"] = {"offset": [0.03, -0.02, 0.107], **({} if joint is None else {"joint": joint})}
+    study = Study(definition)
+    loaded = loaded_robot(study.robot, study.payload_at({"payload": 0.7}))
+    assert loaded_robot(study.robot, study.payload_at({"payload": 0.0})) is study.robot
+    reference = study.robot.pinocchio_model.copy()
+    j = reference.njoints - 1 if joint is None else joint
+    reference.inertias[j] = reference.inertias[j] + pin.Inertia(
+        0.7, np.array([0.03, -0.02, 0.107]), np.zeros((3, 3)))
+    tau = pc.inverse_dynamics(loaded, order=0)
+    rng = np.random.default_rng(5)
+    n = study.robot.n
+    for _ in range(5):
+        q, dq, ddq = rng.uniform(-1.5, 1.5, (3, n))
+        x = study.robot.pinocchio_configuration(q)
+        expected = pin.rnea(reference, reference.createData(), x, dq, ddq)
+        assert np.abs(expected - pin.rnea(study.robot.pinocchio_model, study.robot.pinocchio_model.createData(),
+                                          x, dq, ddq)).max() > 1e-3  # the payload is felt
+        np.testing.assert_allclose(np.array(tau(q, dq, ddq)).ravel(), expected, rtol=0, atol=1e-9)
+        plant = loaded.pinocchio_model
+        np.testing.assert_allclose(pin.rnea(plant, plant.createData(), x, dq, ddq), expected, rtol=0, atol=1e-9)
+
+
+def test_a_payload_on_no_joint_of_the_robot_is_refused_by_the_definition(tmp_path):
+    for joint, match in [(3, r"\[payload\]: payload joint must be a Pinocchio joint index 1 .. 2"),
+                         (0, r"joint index 1 .. 2"), ("link2", r"\[payload\]: joint must be")]:
+        definition = pendulum_study(tmp_path)
+        definition["payload"] = {"offset": OFFSET, "joint": joint}
+        with pytest.raises(ValueError, match=match):
+            Study(definition)
+    definition["payload"] = {"offset": [0.0, float("nan"), 0.2]}
+    with pytest.raises(ValueError, match=r"\[payload\].*centre must be finite"):
+        Study(definition)
 
 
 def test_self_collision_filter_against_pinocchio_distances():
