@@ -10,8 +10,9 @@
 
 Other packages add subcommands through the entry point group ``pga_casadi.commands``: an entry
 ``name = "module:main"`` makes ``pga-casadi name ARGS`` call ``main(ARGS)`` (a list of strings,
-returning the exit status). The planner declares ``study`` this way (``pga-casadi study run
-study.toml``, :mod:`ocp.study.cli`), so this module imports nothing of it.
+returning the exit status). The planner declares ``study`` this way (:mod:`ocp.study.cli`),
+so this module imports nothing of it; ``pga-casadi study --help`` lists its subcommands and
+options.
 
 Bad arguments print one line and exit with status 2 (argparse's convention); a failing C
 compiler prints its command and output and exits with status 1.

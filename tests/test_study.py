@@ -32,6 +32,7 @@ from ocp.study import Study
 from ocp.study.cli import main as study_main
 from ocp.study.cluster import local_cluster, slurm_cluster
 from ocp.study.execute import solve_task
+from ocp.study.results import summary, write_plots
 from ocp.study.robots import loaded_robot
 from ocp.study.tasks import SelfCollision, holding_check
 from pga_casadi.cli import main as cli_main
@@ -110,6 +111,13 @@ def test_study_gives_the_results_of_solving_each_task_directly(cluster, tmp_path
             reached = np.max(np.abs(fine[name]) / direct.limits[name][1]) >= 1 - 2e-3
             if reached != (name in row["active_limits"].split(";")):
                 assert abs(float(row[f"usage_{name}"]) - 1) < 2e-3  # borderline only
+    # the summary counts and medians are those of the table
+    cells = _summary_cells((tmp_path / "out" / "summary.md").read_text())
+    for p, cell in enumerate(cells):
+        T = [float(r["T"]) for r in table if int(r["point"]) == p and r["success"] == "True"]
+        assert (cell["solved"], cell["failed"]) == (str(len(T)), str(2 - len(T)))
+        assert cell["median T [s] (25-75 %)"].startswith(f"{np.median(T):.4f} (")
+    assert (tmp_path / "out" / "minimum_time.png").stat().st_size > 0
     # a rerun solves nothing and rewrites no result
     before = _row_bytes(tmp_path / "out", [t["id"] for t in tasks])
     again = study.run(client=client, progress=False)
@@ -518,17 +526,18 @@ def test_the_loaded_robot_is_pinocchios_model_with_the_body_appended(tmp_path, p
     reference.inertias[j] = reference.inertias[j] + pin.Inertia(
         0.7, np.array([0.03, -0.02, 0.107]), np.zeros((3, 3)))
     tau = pc.inverse_dynamics(loaded, order=0)
+    unloaded, plant = study.robot.pinocchio_model, loaded.pinocchio_model
     rng = np.random.default_rng(5)
     n = study.robot.n
     for _ in range(5):
         q, dq, ddq = rng.uniform(-1.5, 1.5, (3, n))
         x = study.robot.pinocchio_configuration(q)
         expected = pin.rnea(reference, reference.createData(), x, dq, ddq)
-        assert np.abs(expected - pin.rnea(study.robot.pinocchio_model, study.robot.pinocchio_model.createData(),
-                                          x, dq, ddq)).max() > 1e-3  # the payload is felt
+        without = pin.rnea(unloaded, unloaded.createData(), x, dq, ddq)
+        assert np.abs(expected - without).max() > 1e-3  # the payload is felt
         np.testing.assert_allclose(np.array(tau(q, dq, ddq)).ravel(), expected, rtol=0, atol=1e-9)
-        plant = loaded.pinocchio_model
-        np.testing.assert_allclose(pin.rnea(plant, plant.createData(), x, dq, ddq), expected, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(pin.rnea(plant, plant.createData(), x, dq, ddq), expected,
+                                   rtol=0, atol=1e-9)
 
 
 def test_a_payload_on_no_joint_of_the_robot_is_refused_by_the_definition(tmp_path):
@@ -541,6 +550,94 @@ def test_a_payload_on_no_joint_of_the_robot_is_refused_by_the_definition(tmp_pat
     definition["payload"] = {"offset": [0.0, float("nan"), 0.2]}
     with pytest.raises(ValueError, match=r"\[payload\].*centre must be finite"):
         Study(definition)
+
+
+def _summary_cells(text):
+    """summary.md as one dict per grid point (header -> cell)."""
+    lines = [line.strip().strip("|").split("|") for line in text.strip().splitlines()]
+    header = [c.strip() for c in lines[0]]
+    assert set(lines[1]) <= {"---", ""}
+    return [dict(zip(header, (c.strip() for c in line))) for line in lines[2:]]
+
+
+def test_summary_and_figures_say_what_the_rows_say(tmp_path, monkeypatch):
+    """Rows written by hand (4 grid points x 3 tasks: solved, failed with several statuses,
+    one not run); the expected numbers are worked out by hand from them."""
+    import matplotlib.figure
+
+    out = tmp_path / "out"
+    pairs = [[[0.0, 0.0], [1.0, -0.5]], [[0.0, 0.0], [0.5, 0.5]], [[0.2, 0.0], [-1.0, 1.0]]]
+    study = Study(pendulum_study(out, grid={"stiffness_scale": [1.0, 0.5], "payload": [0.0, 0.05]},
+                                 tasks={"pairs": pairs}))
+    # per grid point (stiffness_scale, payload) = (1, 0), (1, 0.05), (0.5, 0), (0.5, 0.05):
+    # per task T [s], or a failure status, or None (no row: not run); active limits; worst violation
+    solved = {(0, 0): (1.0, "dq", 1e-8), (0, 1): (2.0, "dq;u", 3e-7), (0, 2): (3.0, "", 2e-9),
+              (1, 0): (1.1, "u", 1e-9), (1, 2): (3.3, "", 4e-8),
+              (2, 0): (1.5, "dq;u", 5e-9), (2, 2): (0.6, "dq", 6e-9)}  # (2, 2): the fastest, 0.2 of (0, 2)
+    failed = {(1, 1): "Maximum_Iterations_Exceeded", (3, 0): "timeout", (3, 1): "solver_died",
+              (3, 2): "exception"}
+    tasks = study.tasks()
+    assert len(tasks) == 12
+    for task in tasks:
+        key = (task["point"], task["task"])
+        row = {"id": task["id"], "point": task["point"], "task": task["task"], **task["grid"],
+               "q_start": task["q_start"], "q_goal": task["q_goal"]}
+        if key in solved:
+            T, active, worst = solved[key]
+            row.update(status="Solve_Succeeded", success=True, reason="", T=T, worst_violation=worst,
+                       worst_violation_name="u" if worst == 3e-7 else "dq", active_limits=active,
+                       usage_dq=1.0 if "dq" in active else 0.5, usage_u=1.0 if "u" in active else 0.4)
+        elif key in failed:
+            row.update(status=failed[key], success=False, reason=f"it {failed[key]}")
+        else:
+            continue  # (2, 1): not run
+        folder = out / "tasks" / task["id"]
+        folder.mkdir(parents=True)
+        (folder / "row.json").write_text(json.dumps(row))
+
+    (out / "tasks.json").write_text(json.dumps(tasks))
+    counts = ocp.study.status(out)
+    assert (counts["total"], counts["succeeded"], counts["not_run"]) == (12, 7, 1)
+    assert counts["failed"] == {"Maximum_Iterations_Exceeded": 1, "timeout": 1, "solver_died": 1,
+                                "exception": 1}
+    cells = _summary_cells(summary(study, out))
+    assert [(c["stiffness_scale"], c["payload"]) for c in cells] == [("1", "0"), ("1", "0.05"),
+                                                                     ("0.5", "0"), ("0.5", "0.05")]
+    assert [(c["solved"], c["failed"]) for c in cells] == [("3", "0"), ("2", "1"), ("2", "0"), ("0", "3")]
+    assert [c["median T [s] (25-75 %)"] for c in cells] == [
+        "2.0000 (1.5000-2.5000)", "2.2000 (1.6500-2.7500)", "1.0500 (0.8250-1.2750)", "-"]
+    # T over the same task's T at stiffness_scale = 1 (same payload): (1.5, -, 0.2) at (0.5, 0)
+    assert [c["T / T at stiffness_scale=1.0"] for c in cells] == ["1.0000", "1.0000", "0.8500", "-"]
+    assert [c["worst violation (max)"] for c in cells] == ["3e-07 (u)", "4e-08 (dq)", "6e-09 (dq)", "-"]
+    assert [(c["dq active"], c["u active"]) for c in cells] == [("67%", "33%"), ("0%", "50%"),
+                                                                ("100%", "50%"), ("-", "-")]
+
+    figures = {}
+    save = matplotlib.figure.Figure.savefig
+
+    def keep(fig, path, *args, **kwargs):
+        figures[Path(path).name] = fig
+        return save(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    paths = write_plots(study, out)
+    assert [p.name for p in paths] == ["minimum_time.png", "active_limits.png"]
+    assert all(p.stat().st_size > 0 for p in paths)
+    left, right = figures["minimum_time.png"].axes
+    curves = {line.get_label(): (list(line.get_xdata()), list(line.get_ydata())) for line in left.lines}
+    assert curves["payload=0"] == ([1.0, 0.5], [2.0, 1.05])
+    assert curves["payload=0.05"][0] == [1.0, 0.5] and curves["payload=0.05"][1][0] == pytest.approx(2.2)
+    assert np.isnan(curves["payload=0.05"][1][1])  # nothing solved there
+    ratios = {line.get_label(): list(line.get_ydata()) for line in right.lines}
+    assert ratios["payload=0, median"] == pytest.approx([1.0, 0.85])
+    assert ratios["payload=0, slowest task"] == pytest.approx([1.0, 1.5])
+    low, high = right.get_ylim()
+    assert low < 0.2 and high > 1.5  # the fastest and the slowest task are on the axis
+    bars = {c.get_label(): [r.get_height() for r in c]
+            for c in figures["active_limits.png"].axes[0].containers}
+    np.testing.assert_allclose(bars["dq"], [2 / 3, 0.0, 1.0, np.nan])
+    np.testing.assert_allclose(bars["u"], [1 / 3, 0.5, 0.5, np.nan])
+    np.testing.assert_allclose(bars["failed"], [0.0, 1 / 3, 0.0, 1.0])  # not run is not failed
 
 
 def test_self_collision_filter_against_pinocchio_distances():
