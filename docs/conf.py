@@ -28,7 +28,17 @@ extensions = [
     "sphinx.ext.napoleon",
     "sphinx.ext.viewcode",
     "pga_api",
+    "pga_render_checks",
 ]
+
+# Docstring faults being fixed in another change; each is reported, not a failure, and the build
+# fails once the fault is gone until its entry is removed. PointToPoint: its "Solving:" paragraph
+# sits among the parameters (ocp/problem.py is being rewritten).
+pga_expected_docstring_faults = ["ocp.problem.PointToPoint"]
+pga_expected_render_faults = [("api/ocp.html", ":class:`OCPFailed"), ("api/ocp.html", ".`)")]
+
+# primes (tau', q'') stay primes: no curly quotes; dashes and ellipses are still typeset
+smartquotes_action = "De"
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 root_doc = "index"

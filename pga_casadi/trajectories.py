@@ -39,7 +39,8 @@ def cosine_motion(t: float, count: int, amplitude=PAPER_AMPLITUDE, omega=PAPER_O
 
     Returns
     -------
-    list of ndarray, each shape (n,)
+    list of ndarray
+        ``count`` arrays of shape (n,): ``q, q', ..., q^(count-1)`` at ``t``.
     """
     amplitude, omega = np.asarray(amplitude, dtype=float), np.asarray(omega, dtype=float)
     return [amplitude * omega**k * np.cos(omega * t + k * np.pi / 2) for k in range(count)]
@@ -59,7 +60,9 @@ def polynomial_motion(coefficients, t: float, count: int) -> list:
 
     Returns
     -------
-    list of ndarray, each shape (n,): ``q^(m)(t) = sum_{k >= m} c_k t^(k-m) / (k-m)!``.
+    list of ndarray
+        ``count`` arrays of shape (n,): ``q^(m)(t) = sum_{k >= m} c_k t^(k-m) / (k-m)!`` for
+        ``m = 0, ..., count - 1``.
     """
     c = np.asarray(coefficients, dtype=float)
     if c.ndim != 2:

@@ -154,9 +154,20 @@ def _write_pages(app) -> None:
             stale.unlink()
 
 
-def _check_docstrings() -> None:
+def _check_docstrings(app) -> None:
+    # a fault another change is fixing may be named in conf.py's pga_expected_docstring_faults:
+    # it is then reported as information, and the entry itself is a warning once the fault is gone
+    expected = set(app.config.pga_expected_docstring_faults)
+    seen = set()
     for name, what in pga_docstrings.problems():
-        logger.warning("docstring of %s: %s", name, what, type="pga", subtype="docstring")
+        if name in expected:
+            seen.add(name)
+            logger.info("docstring of %s (expected, see pga_expected_docstring_faults): %s", name, what)
+        else:
+            logger.warning("docstring of %s: %s", name, what, type="pga", subtype="docstring")
+    for name in sorted(expected - seen):
+        logger.warning("pga_expected_docstring_faults names %s, whose docstring is now right: remove it",
+                       name, type="pga", subtype="docstring")
 
 
 def _check_gallery(app) -> None:
@@ -173,11 +184,12 @@ def _check_gallery(app) -> None:
 
 def _builder_inited(app) -> None:
     _write_pages(app)
-    _check_docstrings()
+    _check_docstrings(app)
     _check_gallery(app)
 
 
 def setup(app):
     """Register the page generation and the checks (Sphinx extension entry point)."""
+    app.add_config_value("pga_expected_docstring_faults", [], "env")
     app.connect("builder-inited", _builder_inited)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}

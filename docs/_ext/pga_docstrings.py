@@ -9,6 +9,8 @@ such object, what its docstring lacks:
 * Google-style section headers (``Args:``, ``Returns:``), the other style;
 * a ``Parameters`` section (NumPy underlined header) naming every parameter of the signature
   (a class: of its constructor), when it has any;
+* no name in ``Parameters`` that is not a parameter (prose at the entries' indentation, such
+  as ``Solving: ...``, is rendered as parameters named after its words);
 * a ``Returns`` (or ``Yields``) section, when the function's body returns a value.
 
 The documentation build (``docs/conf.py``) turns each problem into a warning, so
@@ -108,6 +110,15 @@ def _own_doc(obj) -> str:
     return inspect.cleandoc(doc)
 
 
+def _check_extra(name: str, documented: set[str], params: list[str], out: list[tuple[str, str]]) -> None:
+    """Flag names the 'Parameters' section describes that are not parameters: a paragraph of
+    prose at the entries' indentation (``Solving: ...``) is read as parameters by the renderer."""
+    extra = sorted(d for d in documented if d and d not in params)
+    if extra:
+        shown = ", ".join(repr(d if len(d) <= 30 else d[:27] + "...") for d in extra)
+        out.append((name, f"'Parameters' describes names that are not parameters: {shown}"))
+
+
 def _check_function(name: str, func, doc: str, out: list[tuple[str, str]]) -> None:
     if not doc:
         out.append((name, "no docstring"))
@@ -120,9 +131,11 @@ def _check_function(name: str, func, doc: str, out: list[tuple[str, str]]) -> No
         if body is None:
             out.append((name, f"no 'Parameters' section (parameters: {', '.join(params)})"))
         else:
-            missing = [p for p in params if p not in _documented_names(body)]
+            documented = _documented_names(body)
+            missing = [p for p in params if p not in documented]
             if missing:
                 out.append((name, f"'Parameters' does not describe: {', '.join(missing)}"))
+            _check_extra(name, documented, params, out)
     if _returns_value(func) and _section(doc, "Returns") is None and _section(doc, "Yields") is None:
         out.append((name, "returns a value but has no 'Returns' section"))
 
@@ -151,6 +164,7 @@ def _check_class(name: str, cls, out: list[tuple[str, str]]) -> None:
                 missing = [p for p in init_params if p not in documented]
                 if missing:
                     out.append((name, f"'Parameters' does not describe: {', '.join(missing)}"))
+                _check_extra(name, _documented_names(_section(doc, "Parameters") or ""), init_params, out)
     if issubclass(cls, enum.Enum):
         return
     for attr, value in cls.__dict__.items():
