@@ -42,7 +42,7 @@ smartquotes_action = "De"
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 root_doc = "index"
-exclude_patterns = ["_ext", "figures"]
+exclude_patterns = ["_ext", "_static", "figures"]
 
 # the guides stay plain Markdown (GitHub renders them too): headings get anchors for #links
 myst_heading_anchors = 3
@@ -64,7 +64,10 @@ napoleon_preprocess_types = True
 
 html_theme = "furo"
 html_title = f"pga-casadi {release}"
-html_static_path = []
+html_static_path = ["_static"]
+# MathJax vendored (docs/_static/mathjax/SOURCE.txt): equations typeset without network access
+mathjax_path = "mathjax/tex-svg-full.js"
+html_css_files = ["pga.css"]
 html_show_sourcelink = False
 # the site is opened from the file system: no search index needs a server, but keep it small
 html_copy_source = False

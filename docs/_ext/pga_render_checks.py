@@ -83,9 +83,17 @@ def formula_list_items(markdown: str) -> list[tuple[int, str]]:
     fence = None
     for i, line in enumerate(lines):
         stripped = line.lstrip()
-        if stripped.startswith(("```", "~~~")):
-            mark = stripped[:3]
-            fence = None if fence == mark else (fence or mark)
+        if stripped.startswith(("```", "~~~", "$$")):
+            mark = stripped[:3] if not stripped.startswith("$$") else "$$"
+            if fence is None:
+                fence = mark
+                if mark == "$$" and len(stripped) > 2 and stripped.rstrip().endswith("$$"):
+                    fence = None  # $$ ... $$ on one line
+            elif fence == mark:
+                fence = None
+            continue
+        if fence == "$$" and stripped.rstrip().endswith("$$"):
+            fence = None
             continue
         if fence or i == 0:
             continue
