@@ -29,7 +29,15 @@ extensions = [
     "sphinx.ext.viewcode",
     "pga_api",
     "pga_render_checks",
+    "pga_autolink",
+    "sphinx.ext.intersphinx",
 ]
+
+# Python's own inventory, shipped (docs/_inventories/SOURCE.txt): int, str, pathlib.Path, ... link
+# to docs.python.org without network at build time. CasADi, NumPy and Pinocchio publish no
+# inventory that can be had offline: their types stay unlinked.
+intersphinx_mapping = {"python": ("https://docs.python.org/3", "_inventories/python.inv")}
+intersphinx_disabled_reftypes = ["*"]  # only explicit or resolved references, no guessing
 
 # Docstring faults being fixed in another change; each is reported, not a failure, and the build
 # fails once the fault is gone until its entry is removed. PointToPoint: its "Solving:" paragraph
@@ -42,7 +50,7 @@ smartquotes_action = "De"
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 root_doc = "index"
-exclude_patterns = ["_ext", "_static", "figures"]
+exclude_patterns = ["_ext", "_static", "_inventories", "figures"]
 
 # the guides stay plain Markdown (GitHub renders them too): headings get anchors for #links
 myst_heading_anchors = 3
