@@ -24,6 +24,7 @@ version = release
 
 extensions = [
     "myst_parser",
+    "sphinx_design",
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
     "sphinx.ext.viewcode",
@@ -36,6 +37,8 @@ extensions = [
 # Python's own inventory, shipped (docs/_inventories/SOURCE.txt): int, str, pathlib.Path, ... link
 # to docs.python.org without network at build time. CasADi, NumPy and Pinocchio publish no
 # inventory that can be had offline: their types stay unlinked.
+pga_autolink_skip = ["changelog"]  # it names the old names, which no longer exist
+
 intersphinx_mapping = {"python": ("https://docs.python.org/3", "_inventories/python.inv")}
 intersphinx_disabled_reftypes = ["*"]  # only explicit or resolved references, no guessing
 
@@ -54,7 +57,7 @@ exclude_patterns = ["_ext", "_static", "_inventories", "figures"]
 
 # the guides stay plain Markdown (GitHub renders them too): headings get anchors for #links
 myst_heading_anchors = 3
-myst_enable_extensions = ["dollarmath"]
+myst_enable_extensions = ["dollarmath", "colon_fence"]
 
 autodoc_member_order = "bysource"
 add_module_names = False  # the page title names the module

@@ -35,6 +35,9 @@ _NAME = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*)(\(.*
 _SKIP_PARENTS = (nodes.reference, nodes.literal_block, nodes.title, nodes.FixedTextElement)
 
 
+_FIELD = object()
+
+
 def _import(path: str):
     """The object a dotted path names (longest importable module prefix, then attributes)."""
     parts = path.split(".")
@@ -43,17 +46,21 @@ def _import(path: str):
             obj = importlib.import_module(".".join(parts[:cut]))
         except Exception:  # noqa: BLE001 - not a module: try a shorter prefix
             continue
-        try:
-            for attr in parts[cut:]:
+        for attr in parts[cut:]:
+            if inspect.isclass(obj) and attr in getattr(obj, "__dataclass_fields__", {}):
+                return _FIELD  # a field of a dataclass: it exists, it has no entry of its own
+            try:
                 obj = inspect.getattr_static(obj, attr) if inspect.isclass(obj) else getattr(obj, attr)
-        except AttributeError:
-            return None
+            except AttributeError:
+                return None
         return obj
     return None
 
 
 def _key(obj):
     """Identity key of objects worth matching by identity (not numbers, strings or None)."""
+    if obj is _FIELD:
+        return None
     if isinstance(obj, (staticmethod, classmethod)):
         obj = obj.__func__
     if isinstance(obj, property) or inspect.ismodule(obj) or inspect.isclass(obj) or callable(obj):
@@ -113,7 +120,7 @@ def written_name(text: str) -> str | None:
 
 
 def _doctree_resolved(app, doctree, docname):
-    if docname.startswith("api/") or app.builder.format != "html":
+    if docname.startswith("api/") or docname in app.config.pga_autolink_skip or app.builder.format != "html":
         return
     index = getattr(app, "_pga_autolink_index", None)
     if index is None:
@@ -152,6 +159,7 @@ def _env_updated(app, env):
 
 def setup(app):
     """Register the linking (Sphinx extension entry point)."""
+    app.add_config_value("pga_autolink_skip", [], "env")  # pages that name old names on purpose
     app.connect("env-updated", _env_updated)
     app.connect("doctree-resolved", _doctree_resolved)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": False}
