@@ -31,6 +31,7 @@ extensions = [
     "pga_api",
     "pga_render_checks",
     "pga_autolink",
+    "pga_search",
     "sphinx.ext.intersphinx",
 ]
 
