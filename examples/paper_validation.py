@@ -7,10 +7,10 @@ test motion q_i = A_i cos(w_i t), t in [0, 5] s, by four independent routes:
   ``tau' = dtau/dq q' + dtau/dv q'' + M q'''`` for tau';
 * finite differences in time of Pinocchio's tau (central, step h).
 
-Run:  python examples/paper_validation.py [--no-gravity] [--samples 501]
+Run:  python examples/paper_validation.py [--no-gravity] [--samples 501] [--out results/paper_validation]
 
-Writes docs/figures/paper_tau.png, paper_dtau.png, paper_ddtau.png (all seven joints; markers
-at the paper's 31 samples) and paper_errors.png, and prints the largest disagreements.
+Writes paper_tau.png, paper_dtau.png, paper_ddtau.png (all seven joints; markers at the paper's
+31 samples) and paper_errors.png into ``--out``, and prints the largest disagreements.
 Müller's own script leaves gravity out; ``--no-gravity`` does the same.
 """
 
@@ -25,8 +25,6 @@ import pinocchio as pin
 import pga_casadi as pc
 from pga_casadi.baselines.poe import poe_inverse_dynamics
 from pga_casadi.trajectories import cosine_motion
-
-FIGURES = Path(__file__).resolve().parent.parent / "docs" / "figures"
 
 # The paper's test data (docs/reference/paper-test-data.md): Müller's motion on [0, 5] s, of
 # which the paper compares 31 samples.
@@ -105,7 +103,8 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-gravity", action="store_true", help="as in Müller's script")
     parser.add_argument("--samples", type=int, default=501)
-    parser.add_argument("--figures", type=Path, default=FIGURES)
+    parser.add_argument("--out", type=Path, default=Path("results/paper_validation"),
+                        help="directory of the figures")
     args = parser.parse_args(argv)
     gravity = (0.0, 0.0, 0.0) if args.no_gravity else (0.0, 0.0, -9.81)
     robot = pc.RobotModel.from_example_robot_data("panda", gravity=gravity)
@@ -133,12 +132,12 @@ def main(argv=None) -> dict:
             rel = err / float(np.max(np.abs(pga[k])))
             report[f"{name}:{label}"] = err
             print(f"  {name:20s} {label:6s} {err:10.3e}  ({rel:.1e})")
-    args.figures.mkdir(parents=True, exist_ok=True)
+    args.out.mkdir(parents=True, exist_ok=True)
     units = ["N m", "N m/s", "N m/s$^2$"]
     for k, stem in enumerate(("paper_tau", "paper_dtau", "paper_ddtau")):
-        plot(t, t31, routes, k, args.figures / f"{stem}.png", units[k])
-    plot_errors(t, routes, args.figures / "paper_errors.png")
-    print(f"figures in {args.figures}")
+        plot(t, t31, routes, k, args.out / f"{stem}.png", units[k])
+    plot_errors(t, routes, args.out / "paper_errors.png")
+    print(f"figures in {args.out}")
     return report
 
 

@@ -8,7 +8,9 @@ At ``builder-inited`` it
    before ``ocp``); a package's table links every name of its ``__all__`` to that entry;
 2. warns for every docstring problem of :func:`pga_docstrings.problems` (missing docstring,
    not NumPy style, undocumented parameter or return);
-3. warns for every ``examples/*.py`` and ``docs/figures/*.png`` the gallery page does not name.
+3. warns for every example without a gallery page that shows its source and recorded output
+   (``docs/gallery/<name>.md``, ``docs/gallery/output/<name>.txt``), and every
+   ``docs/figures/*.png`` no page shows.
 
 With ``sphinx -W`` each warning fails the build.
 """
@@ -171,15 +173,25 @@ def _check_docstrings(app) -> None:
 
 
 def _check_gallery(app) -> None:
-    gallery = Path(app.srcdir) / "gallery.md"
-    text = gallery.read_text() if gallery.exists() else ""
-    for example in sorted((REPO / "examples").glob("*.py")):
-        if f"examples/{example.name}" not in text:
-            logger.warning("gallery.md does not show examples/%s", example.name,
+    """Every example has a gallery page showing its source and its recorded output; every
+    committed figure is shown on some page."""
+    src = Path(app.srcdir)
+    for example in sorted((REPO / "examples").glob("*.py")) + [REPO / "examples" / "c" / "main.c"]:
+        name = example.stem if example.suffix == ".py" else example.parent.name
+        page = src / "gallery" / f"{name}.md"
+        text = page.read_text() if page.exists() else ""
+        rel = example.relative_to(REPO).as_posix()
+        if f"../../{rel}" not in text:
+            logger.warning("the gallery has no page gallery/%s.md showing the source %s", name, rel,
                            type="pga", subtype="gallery")
-    for figure in sorted((Path(app.srcdir) / "figures").glob("*.png")):
-        if f"figures/{figure.name}" not in text:
-            logger.warning("gallery.md does not show figures/%s", figure.name, type="pga", subtype="gallery")
+        if f"output/{name}.txt" not in text or not (src / "gallery" / "output" / f"{name}.txt").exists():
+            logger.warning("gallery/%s.md does not show the recorded output gallery/output/%s.txt "
+                           "(python docs/gallery/run_examples.py %s)", name, name, name,
+                           type="pga", subtype="gallery")
+    shown = "\n".join(p.read_text() for p in src.rglob("*.md") if "_ext" not in p.parts)
+    for figure in sorted((src / "figures").glob("*.png")):
+        if f"figures/{figure.name}" not in shown:
+            logger.warning("no page shows figures/%s", figure.name, type="pga", subtype="gallery")
 
 
 def _builder_inited(app) -> None:

@@ -134,7 +134,8 @@ def _doctree_resolved(app, doctree, docname):
         target = index.find(name)
         if target is None:
             head, _, rest = name.partition(".")
-            if head in ("pc", "pga_casadi", "ocp") and rest and _import(f"{ALIASES.get(head, head)}.{rest}") is None:
+            full = f"{ALIASES.get(head, head)}.{rest}"
+            if head in ("pc", "pga_casadi", "ocp") and rest and _import(full) is None:
                 logger.warning("inline code %r names nothing that exists (renamed?)",
                                literal.astext(), location=literal, type="pga", subtype="autolink")
             continue
