@@ -222,3 +222,229 @@ def test_docstring_check_flags_what_it_should():
     assert any("Google" in w for w in check(_google))
     assert check(_missing_parameter) == ["'Parameters' does not describe: order"]
     assert check(_missing_returns) == ["returns a value but has no 'Returns' section"]
+
+
+def _extra_parameter(robot):
+    """Inverse dynamics.
+
+    Parameters
+    ----------
+    robot : RobotModel
+        The robot.
+
+    Solving: :meth:`solve` returns a value.
+    """
+
+
+def test_docstring_check_flags_names_that_are_not_parameters():
+    """Prose at the indentation of the entries of 'Parameters' is rendered as parameters named
+    after its words: the check names them."""
+    import sys
+
+    sys.path.insert(0, str(REPO / "docs" / "_ext"))
+    import pga_docstrings
+
+    out = []
+    pga_docstrings._check_function("f", _extra_parameter, pga_docstrings._own_doc(_extra_parameter), out)
+    assert len(out) == 1 and "not parameters" in out[0][1] and "Solving" in out[0][1]
+
+
+def _render_checks():
+    import sys
+
+    sys.path.insert(0, str(REPO / "docs" / "_ext"))
+    import pga_render_checks
+
+    return pga_render_checks
+
+
+def test_raw_markup_check_flags_what_it_should():
+    """Backticks, reST roles and Markdown bold left in rendered prose (also in the text of a
+    cross-reference) are flagged; code, highlighted blocks, math and signatures are not."""
+    raw = _render_checks().raw_markup
+    flagged = [
+        "<p>returns a :class:`Solution`.</p>",
+        "<p>the <code class='xref py'>raises :class:`OCPFailed</code>.`)</p>",
+        "<p>a `code span` that did not close</p>",
+        "<p>**bold** that did not render</p>",
+    ]
+    clean = [
+        "<p>plain text, <code>a `backtick` in code</code></p>",
+        "<div class='highlight'><pre>x = `y` **z**</pre></div>",
+        "<p><span class='math'>\\(a^{**}\\)</span></p>",
+        "<dt><em class='sig-param'><span class='o'>**</span>kwargs</em></dt>",
+        "<p>a <em>proper</em> <strong>emphasis</strong></p>",
+    ]
+    assert [bool(raw(h)) for h in flagged] == [True] * len(flagged)
+    assert [raw(h) for h in clean] == [[]] * len(clean)
+
+
+def test_formula_list_item_check_flags_what_it_should():
+    """A formula line starting with + or - that CommonMark turns into a list item is flagged; real
+    lists, items after a blank line and lines inside code or display math are not."""
+    find = _render_checks().formula_list_items
+    bad = "* **QP**: the cost\n  `sum w_q|q_k|^2\n  + w_u|u_k/u_max|^2`, with more text\n"
+    assert [line for line, _ in find(bad)] == [3]
+    assert find("Text:\n\n- `flat_state`: a name\n- another item\n") == []
+    assert find("* one item\n  continued here\n* `lo_i = -INF` next item of the same list\n") == []
+    assert find("$$\nx = a\n+ b\n$$\n") == []
+    assert find("```\nx = a\n+ b\n```\n") == []
+    assert find("a sum a\n- b_i + c\n") == [(2, "- b_i + c")]
+
+
+class _Code(HTMLParser):
+    """Inline code of the main content of a page: (text, inside a link?)."""
+
+    def __init__(self):
+        super().__init__()
+        self.stack: list[str] = []
+        self.found: list[tuple[str, bool]] = []
+        self._text: list[str] | None = None
+        self._linked = False
+
+    def handle_starttag(self, tag, attrs):
+        if tag in ("br", "img", "meta", "link", "hr", "input"):
+            return
+        self.stack.append(tag)
+        if tag == "code" and "pre" not in self.stack and self._text is None:
+            self._text, self._linked = [], "a" in self.stack
+
+    def handle_endtag(self, tag):
+        if tag in ("br", "img", "meta", "link", "hr", "input") or not self.stack:
+            return
+        while self.stack and self.stack.pop() != tag:
+            pass
+        if tag == "code" and self._text is not None and "code" not in self.stack:
+            self.found.append(("".join(self._text), self._linked))
+            self._text = None
+
+    def handle_data(self, data):
+        if self._text is not None:
+            self._text.append(data)
+
+
+def _public_objects():
+    """Every public object: the names of the packages' ``__all__`` and the public attributes of
+    the classes among them."""
+    objects = {}
+    for _, _, obj in _public():
+        objects[id(obj)] = obj
+        if inspect.isclass(obj):
+            for attr, value in vars(obj).items():
+                if not attr.startswith("_") and (callable(value) or isinstance(value, property)):
+                    objects[id(value)] = value
+    return objects
+
+
+def _resolve(path):
+    parts = path.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        try:
+            for attr in parts[cut:]:
+                obj = inspect.getattr_static(obj, attr) if inspect.isclass(obj) else getattr(obj, attr)
+        except AttributeError:
+            return None
+        return obj
+    return None
+
+
+def test_guides_link_every_public_name(site):
+    """Inline code in a guide that spells a public name with its package (``ocp.PointToPoint``,
+    ``pc.inverse_dynamics(...)``) is a link to its API entry."""
+    root, pages, _ = site
+    public = _public_objects()
+    unlinked = []
+    for page_name in pages:
+        if page_name.startswith(("api/", "_modules/")) or page_name in ("genindex.html", "search.html",
+                                                                        "py-modindex.html", "changelog.html"):
+            continue
+        parser = _Code()
+        parser.feed((root / page_name).read_text(encoding="utf-8"))
+        for text, linked in parser.found:
+            name = text.strip().split("(")[0]
+            head = name.split(".")[0]
+            if head not in ("pc", "pga_casadi", "ocp") or "." not in name:
+                continue
+            obj = _resolve(name.replace("pc.", "pga_casadi.", 1) if head == "pc" else name)
+            if obj is not None and id(obj) in public and not linked:
+                unlinked.append((page_name, text))
+    assert not unlinked, unlinked[:20]
+    linked = sum(text.startswith("ocp.PointToPoint") for p in pages if p == "elastic-joint-planning.html"
+                 for text, ok in _parsed(root / p) if ok)
+    assert linked >= 1  # the guide names the planner, and that name is a link
+
+
+def _parsed(path):
+    parser = _Code()
+    parser.feed(path.read_text(encoding="utf-8"))
+    return parser.found
+
+
+def test_math_is_typeset_without_network(site):
+    """Pages with equations load MathJax from the site itself (a file that exists), and no page
+    loads a script from the network."""
+    root, pages, _ = site
+    remote = [(p, h) for p, page in pages.items() for h in page.links
+              if h.startswith(("http:", "https:", "//")) and h.endswith(".js")]
+    assert not remote, remote[:5]
+    theory = (root / "theory.html").read_text(encoding="utf-8")
+    assert theory.count('class="math') > 20  # the equations are math, not code
+    scripts = [h for h in pages["theory.html"].links if "mathjax" in h.lower()]
+    assert scripts and all((root / h).is_file() for h in scripts), scripts
+
+
+def test_search_page_has_the_page_texts_for_snippets(site):
+    """The search page loads the page texts its snippets are cut from (a browser refuses to fetch
+    file:// pages), and they hold the pages' words."""
+    root, pages, _ = site
+    assert "_static/pga_search_text.js" in pages["search.html"].links
+    text = (root / "_static" / "pga_search_text.js").read_text(encoding="utf-8")
+    assert '"getting-started.html"' in text and "forward kinematics" in text.lower()
+
+
+def test_gallery_shows_every_example(site):
+    """The gallery has a thumbnail per example linking to its page, and each page shows the
+    example's source (highlighted) and its recorded output."""
+    root, pages, _ = site
+    examples = sorted({p.stem for p in (REPO / "examples").glob("*.py")} | {"c"})
+    gallery = (root / "gallery.html").read_text(encoding="utf-8")
+    assert gallery.count("sd-card-img-top") == len(examples)
+    for name in examples:
+        page = f"gallery/{name}.html"
+        assert page in pages, page
+        assert f"gallery/{name}.html" in pages["gallery.html"].links
+        html = (root / page).read_text(encoding="utf-8")
+        assert 'class="highlight-python' in html or 'class="highlight-c' in html, name
+        first = (REPO / "docs" / "gallery" / "output" / f"{name}.txt").read_text().splitlines()[0]
+        assert first.startswith("$ ") and first[2:].split()[0] in html, name
+
+
+def _out_default(path):
+    """The default of an example's ``--out`` option (None if it has none)."""
+    import ast
+
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Call) and getattr(node.func, "attr", "") == "add_argument" and \
+                node.args and isinstance(node.args[0], ast.Constant) and node.args[0].value == "--out":
+            for kw in node.keywords:
+                if kw.arg == "default":
+                    return ast.unparse(kw.value)
+    return None
+
+
+@pytest.mark.parametrize("example", [pytest.param(p.name, marks=pytest.mark.xfail(
+    strict=True, reason="its default --out is being moved to results/ with the MPC's changes"))
+    if p.name == "panda_mpc.py" else p.name for p in sorted((REPO / "examples").glob("*.py"))])
+def test_examples_write_under_results_by_default(example):
+    """An example run with its defaults writes under results/, never into docs/ (whose figures
+    are the committed copies)."""
+    default = _out_default(REPO / "examples" / example)
+    if default == "None":  # the study file says where: its output key
+        study = (REPO / "examples" / example).with_suffix(".toml").read_text(encoding="utf-8")
+        default = next(line for line in study.splitlines() if line.startswith("output"))
+    assert default is None or "results/" in default, default
+    assert "docs" not in (default or ""), default

@@ -52,11 +52,11 @@ EXAMPLES: dict[str, tuple[str, dict[str, str]]] = {
         f"results/panda_mpc/panda_mpc_{k}.png": f"panda_mpc_{k}.png"
         for k in ("tracking", "torque", "limits")}),
     "identify_sea": ("python examples/identify_sea.py --periods 4", {}),
-    "c": ("make -C examples/c && examples/c/build/main 0.5", {}),
+    "c": ("cd examples/c && make && ./build/main 0.5", {}),
 }
 
 
-def thumbnail(text: str, path: Path, lines: int = 16) -> None:
+def thumbnail(text: str, path: Path, lines: int = 12) -> None:
     """A picture of the first ``lines`` lines of an example's output: the gallery thumbnail of
     an example that draws no figure (its result is a table)."""
     import matplotlib
@@ -64,9 +64,9 @@ def thumbnail(text: str, path: Path, lines: int = 16) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    shown = [line[:72] for line in text.splitlines()[:lines]]
+    shown = [line[:46] for line in text.splitlines()[:lines]]
     fig = plt.figure(figsize=(6.4, 4.0))
-    fig.text(0.03, 0.97, "\n".join(shown), family="monospace", fontsize=7.5, va="top")
+    fig.text(0.03, 0.96, "\n".join(shown), family="monospace", fontsize=12, va="top")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -84,7 +84,8 @@ def run(name: str) -> bool:
         print(f"{name}: FAILED ({proc.returncode}) after {seconds:.0f} s\n{proc.stdout}\n{proc.stderr}")
         return False
     OUTPUT.mkdir(parents=True, exist_ok=True)
-    text = proc.stdout + (proc.stderr if proc.stderr.strip() else "")
+    # the checkout's own path says nothing about the example: paths are shown from the root
+    text = (proc.stdout + (proc.stderr if proc.stderr.strip() else "")).replace(f"{REPO}/", "")
     (OUTPUT / f"{name}.txt").write_text(f"$ {command}\n{text}", encoding="utf-8")
     for made, copy in figures.items():
         shutil.copyfile(REPO / made, FIGURES / copy)
