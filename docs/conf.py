@@ -41,7 +41,6 @@ extensions = [
 pga_autolink_skip = ["changelog"]  # it names the old names, which no longer exist
 
 intersphinx_mapping = {"python": ("https://docs.python.org/3", "_inventories/python.inv")}
-intersphinx_disabled_reftypes = ["*"]  # only explicit or resolved references, no guessing
 
 # Docstring faults being fixed in another change; each is reported, not a failure, and the build
 # fails once the fault is gone until its entry is removed. PointToPoint: its "Solving:" paragraph

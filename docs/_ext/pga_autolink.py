@@ -35,7 +35,11 @@ _NAME = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*)(\(.*
 _SKIP_PARENTS = (nodes.reference, nodes.literal_block, nodes.title, nodes.FixedTextElement)
 
 
-_FIELD = object()
+class _Field:
+    """A field of a dataclass: it exists and has no entry of its own; it links to its class."""
+
+    def __init__(self, cls):
+        self.cls = cls
 
 
 def _import(path: str):
@@ -48,7 +52,7 @@ def _import(path: str):
             continue
         for attr in parts[cut:]:
             if inspect.isclass(obj) and attr in getattr(obj, "__dataclass_fields__", {}):
-                return _FIELD  # a field of a dataclass: it exists, it has no entry of its own
+                return _Field(obj)
             try:
                 obj = inspect.getattr_static(obj, attr) if inspect.isclass(obj) else getattr(obj, attr)
             except AttributeError:
@@ -59,8 +63,8 @@ def _import(path: str):
 
 def _key(obj):
     """Identity key of objects worth matching by identity (not numbers, strings or None)."""
-    if obj is _FIELD:
-        return None
+    if isinstance(obj, _Field):
+        return id(obj.cls)
     if isinstance(obj, (staticmethod, classmethod)):
         obj = obj.__func__
     if isinstance(obj, property) or inspect.ismodule(obj) or inspect.isclass(obj) or callable(obj):
