@@ -267,6 +267,7 @@ def test_raw_markup_check_flags_what_it_should():
         "<p>the <code class='xref py'>raises :class:`OCPFailed</code>.`)</p>",
         "<p>a `code span` that did not close</p>",
         "<p>**bold** that did not render</p>",
+        "<p>|θ′| ≤ θ′<em>max and |τ| ≤ τ</em>max</p>",
     ]
     clean = [
         "<p>plain text, <code>a `backtick` in code</code></p>",

@@ -6,6 +6,8 @@ Each check warns, so ``sphinx -W`` (CI, ``tests/test_docs.py``) fails on what it
   ``:class:`` or a Markdown ``**`` left in the text of a built page, outside code, math and
   scripts. It is what a docstring role Sphinx could not parse, an unclosed code span or a broken
   emphasis looks like to a reader;
+* **emphasis made of a formula** (``build-finished``): italics whose text holds ``≤``, ``=`` or
+  ``|``, what Markdown makes of ``θ′_max … δ_max`` (the underscores pair up);
 * **list items made from formula lines** (``source-read``): in a Markdown page, a line starting
   with ``+``, ``-`` or ``*`` right after a line of running text (no blank line between) whose
   first word looks like a formula (``+ w_u|u_k|²``): CommonMark lets such a line interrupt the
@@ -42,6 +44,10 @@ class _Text(HTMLParser):
         super().__init__(convert_charrefs=True)
         self.stack: list[bool] = []  # per open element: does it hide its text?
         self.chunks: list[tuple[int, str]] = []
+        self.tags: list[str] = []
+        self.em_depth = 0
+        self.em_text: list[str] = []  # the text of each <em> of the prose
+        self.em_lines: list[int] = []
 
     def handle_starttag(self, tag, attrs):
         if tag in _VOID:
@@ -50,6 +56,12 @@ class _Text(HTMLParser):
         # a cross-reference's text is a name: a role or backtick in it is raw markup too
         hidden = (tag in _SKIP_TAGS and "xref" not in classes) or bool(classes & _SKIP_CLASSES)
         self.stack.append(hidden or (bool(self.stack) and self.stack[-1]))
+        self.tags.append(tag)
+        if tag == "em" and not self.stack[-1] and "sig-param" not in classes:
+            if not self.em_depth:
+                self.em_text.append("")
+                self.em_lines.append(self.getpos()[0])
+            self.em_depth += 1
 
     def handle_startendtag(self, tag, attrs):
         pass
@@ -57,17 +69,28 @@ class _Text(HTMLParser):
     def handle_endtag(self, tag):
         if tag not in _VOID and self.stack:
             self.stack.pop()
+            if self.tags.pop() == "em" and self.em_depth:
+                self.em_depth -= 1
 
     def handle_data(self, data):
         if not (self.stack and self.stack[-1]) and data.strip():
             self.chunks.append((self.getpos()[0], data))
+            if self.em_depth:
+                self.em_text[-1] += data
+
+
+_FORMULA_EM = re.compile(r"[≤≥=|]")
 
 
 def raw_markup(html: str) -> list[tuple[int, str]]:
-    """(line, text) of each piece of rendered prose of ``html`` holding raw markup."""
+    """(line, text) of each piece of rendered prose of ``html`` holding raw markup, and of each
+    emphasis made of a formula (``θ′_max … δ_max``: the underscores became italics)."""
     parser = _Text()
     parser.feed(html)
-    return [(line, " ".join(text.split())[:120]) for line, text in parser.chunks if _RAW.search(text)]
+    found = [(line, " ".join(text.split())[:120]) for line, text in parser.chunks if _RAW.search(text)]
+    found += [(line, "emphasis made of a formula: " + " ".join(text.split())[:100])
+              for line, text in zip(parser.em_lines, parser.em_text) if _FORMULA_EM.search(text)]
+    return found
 
 
 _ITEM = re.compile(r"^(\s*)([+*-])\s+(\S+)")
