@@ -268,6 +268,7 @@ def test_raw_markup_check_flags_what_it_should():
         "<p>a `code span` that did not close</p>",
         "<p>**bold** that did not render</p>",
         "<p>|θ′| ≤ θ′<em>max and |τ| ≤ τ</em>max</p>",
+        "<p>the map $u = B\\ddot\\theta$ left as text</p>",
     ]
     clean = [
         "<p>plain text, <code>a `backtick` in code</code></p>",

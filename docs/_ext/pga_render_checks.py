@@ -3,7 +3,7 @@
 Each check warns, so ``sphinx -W`` (CI, ``tests/test_docs.py``) fails on what it finds:
 
 * **raw markup in the rendered HTML** (``build-finished``): a backtick, a reST role such as
-  ``:class:`` or a Markdown ``**`` left in the text of a built page, outside code, math and
+  ``:class:``, a Markdown ``**`` or a ``$...$`` left in the text of a built page, outside code, math and
   scripts. It is what a docstring role Sphinx could not parse, an unclosed code span or a broken
   emphasis looks like to a reader;
 * **emphasis made of a formula** (``build-finished``): italics whose text holds ``≤``, ``=`` or
@@ -34,7 +34,8 @@ _SKIP_CLASSES = {"math", "highlight", "MathJax", "headerlink"}
 _VOID = {"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta", "source",
          "track", "wbr"}
 _RAW = re.compile(r"`|:(?:py:)?(?:class|meth|func|mod|attr|exc|data|obj|ref|doc|math|term):"
-                  r"|\*\*[A-Za-z][^*]*\*\*")  # a bold pair; **kwargs alone is a signature
+                  r"|\*\*[A-Za-z][^*]*\*\*"  # a bold pair; **kwargs alone is a signature
+                  r"|\$[^\s$][^$]*\$")  # math that was not parsed as math
 
 
 class _Text(HTMLParser):
