@@ -2,8 +2,7 @@
 
 The guides are plain Markdown (GitHub renders them too), so they write ``ocp.PointToPoint``,
 ``pc.inverse_dynamics(robot, order=2)`` or ``Solution.verify`` as inline code, not as MyST roles.
-At ``doctree-resolved`` every inline code span of a page outside ``api/`` whose text is a
-Python name (a call's arguments and a trailing ``()`` aside) is linked to the entry of the
+At ``doctree-resolved`` every inline code span of a page whose text is a Python name (a call's arguments and a trailing ``()`` aside) is linked to the entry of the
 object it names, when that object is documented:
 
 * ``pc.`` is read as ``pga_casadi.`` (the alias the guides use);
@@ -11,7 +10,8 @@ object it names, when that object is documented:
   ``ocp.sea.flat_maps`` finds the entry ``ocp.flat_maps`` where the package documents it;
 * a name without a package (``PointToPoint``, ``algebra.meet_planes``, ``Solution.verify``) is
   tried under ``pga_casadi``, ``ocp`` and ``ocp.mpc``; a bare name that exactly one documented
-  module defines (``motor_product``) links to that module's entry.
+  module defines (``motor_product``) links to that module's entry (not in the API pages, whose
+  docstrings name parameters that may share a name with a function).
 
 A code span that starts with ``pc.``, ``pga_casadi.`` or ``ocp.`` and names nothing that can be
 imported is a warning (a renamed or removed name in a guide), so ``sphinx -W`` fails on it;
@@ -96,7 +96,7 @@ class _Index:
                 members.setdefault(attr, set()).add(name)
         self.unique = {attr: next(iter(names)) for attr, names in members.items() if len(names) == 1}
 
-    def find(self, name: str) -> str | None:
+    def find(self, name: str, unique_members: bool = True) -> str | None:
         """The documented full name that ``name`` (as written in a guide) refers to."""
         head, _, rest = name.partition(".")
         if head in ALIASES:
@@ -112,7 +112,7 @@ class _Index:
             if key is not None and key in self.by_id:
                 self._objects[key] = obj
                 return self.by_id[key]
-        if "." not in name and name in self.unique:
+        if unique_members and "." not in name and name in self.unique:
             return self.unique[name]
         return None
 
@@ -124,8 +124,9 @@ def written_name(text: str) -> str | None:
 
 
 def _doctree_resolved(app, doctree, docname):
-    if docname.startswith("api/") or docname in app.config.pga_autolink_skip or app.builder.format != "html":
+    if docname in app.config.pga_autolink_skip or app.builder.format != "html":
         return
+    api = docname.startswith("api/")  # docstrings: parameter names may look like module members
     index = getattr(app, "_pga_autolink_index", None)
     if index is None:
         index = app._pga_autolink_index = _Index(app.env)
@@ -135,7 +136,7 @@ def _doctree_resolved(app, doctree, docname):
         name = written_name(literal.astext())
         if name is None:
             continue
-        target = index.find(name)
+        target = index.find(name, unique_members=not api)
         if target is None:
             head, _, rest = name.partition(".")
             full = f"{ALIASES.get(head, head)}.{rest}"
