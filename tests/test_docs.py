@@ -308,7 +308,8 @@ class _Code(HTMLParser):
         if tag in ("br", "img", "meta", "link", "hr", "input"):
             return
         self.stack.append(tag)
-        if tag == "code" and "pre" not in self.stack and self._text is None:
+        inside = set(self.stack)  # a heading is its own link (its anchor): its code stays plain
+        if tag == "code" and self._text is None and not inside & {"pre", "h1", "h2", "h3", "h4", "h5"}:
             self._text, self._linked = [], "a" in self.stack
 
     def handle_endtag(self, tag):
@@ -356,7 +357,7 @@ def _resolve(path):
 
 def test_guides_link_every_public_name(site):
     """Inline code in a guide that spells a public name with its package (``ocp.PointToPoint``,
-    ``pc.inverse_dynamics(...)``) is a link to its API entry."""
+    ``pc.inverse_dynamics(...)``) is a link to its API entry (headings aside: they stay plain)."""
     root, pages, _ = site
     public = _public_objects()
     unlinked = []
@@ -395,7 +396,7 @@ def test_math_is_typeset_without_network(site):
     assert not remote, remote[:5]
     theory = (root / "theory.html").read_text(encoding="utf-8")
     assert theory.count('class="math') > 20  # the equations are math, not code
-    scripts = [h for h in pages["theory.html"].links if "mathjax" in h.lower()]
+    scripts = [h.split("?")[0] for h in pages["theory.html"].links if "mathjax" in h.lower()]
     assert scripts and all((root / h).is_file() for h in scripts), scripts
 
 
