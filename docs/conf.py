@@ -1,10 +1,16 @@
 """Sphinx configuration of the pga-casadi documentation.
 
-Build (warnings are errors; nothing is executed, the gallery shows committed figures):
+Build (warnings are errors; nothing is executed, the gallery shows committed figures and
+outputs, recorded by ``python docs/gallery/run_examples.py``):
 
     python -m sphinx -W --keep-going -b html docs build/docs
 
-then open build/docs/index.html in a browser (no server needed).
+then open build/docs/index.html in a browser (no server, no network needed).
+
+The project's extensions (docs/_ext/): ``pga_api`` writes the API pages from ``__all__`` and
+checks docstrings and the gallery; ``pga_render_checks`` fails the build on raw markup in the
+rendered pages and on formula lines that became list items; ``pga_autolink`` links inline code
+that names a documented object; ``pga_search`` gives search results their snippets offline.
 """
 
 import sys
