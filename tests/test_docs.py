@@ -1,5 +1,7 @@
-"""The documentation site: it builds without warnings, its API reference holds every public name,
-and it opens from the file system (every local link and image resolves to a built file).
+"""The documentation site: it builds without warnings (which include its render checks), its API
+reference holds every public name, the guides link them, its equations and search work offline,
+its gallery shows every example, and it opens from the file system (every local link and image
+resolves to a built file).
 
 The build is the README's ``python -m sphinx -W --keep-going -b html docs build/docs`` (here into a
 temporary directory, about 5 s); the examples are not run by it.
@@ -451,3 +453,14 @@ def test_examples_write_under_results_by_default(example):
         default = next(line for line in study.splitlines() if line.startswith("output"))
     assert default is None or "results/" in default, default
     assert "docs" not in (default or ""), default
+
+
+def test_every_page_shows_the_version(site):
+    """The version of the package is on every page (the sidebar's title)."""
+    import pga_casadi
+
+    root, pages, _ = site
+    label = f"pga-casadi {pga_casadi.__version__}"
+    missing = [p for p in pages
+               if not p.startswith("_modules/") and label not in (root / p).read_text(encoding="utf-8")]
+    assert not missing, missing[:10]
