@@ -2,8 +2,9 @@
 
 The guides are plain Markdown (GitHub renders them too), so they write ``ocp.PointToPoint``,
 ``pc.inverse_dynamics(robot, order=2)`` or ``Solution.verify`` as inline code, not as MyST roles.
-At ``doctree-resolved`` every inline code span of a page whose text is a Python name (a call's arguments and a trailing ``()`` aside) is linked to the entry of the
-object it names, when that object is documented:
+At ``doctree-resolved`` every inline code span of a page whose text is a Python name (a call's
+arguments and a trailing ``()`` aside) is linked to the entry of the object it names, when that
+object is documented:
 
 * ``pc.`` is read as ``pga_casadi.`` (the alias the guides use);
 * a dotted name is resolved by import, and matched to the entry by identity, so
