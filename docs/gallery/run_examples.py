@@ -57,14 +57,16 @@ EXAMPLES: dict[str, tuple[str, dict[str, str]]] = {
 
 
 def thumbnail(text: str, path: Path, lines: int = 12) -> None:
-    """A picture of the first ``lines`` lines of an example's output: the gallery thumbnail of
-    an example that draws no figure (its result is a table)."""
+    """A picture of the first ``lines`` lines of an example's output (of its Markdown table, if
+    it prints one): the gallery thumbnail of an example that draws no figure."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    shown = [line[:46] for line in text.splitlines()[:lines]]
+    body = [line for line in text.splitlines() if not line.startswith("$ ")]
+    table = [line for line in body if line.startswith("|")]  # the result, where it is a table
+    shown = [line[:46] for line in (table or body)[:lines]]
     fig = plt.figure(figsize=(6.4, 4.0))
     fig.text(0.03, 0.96, "\n".join(shown), family="monospace", fontsize=12, va="top")
     path.parent.mkdir(parents=True, exist_ok=True)
