@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import posixpath
+import re
 from html.parser import HTMLParser
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
@@ -423,7 +424,7 @@ def test_gallery_shows_every_example(site):
         assert page in pages, page
         assert f"gallery/{name}.html" in pages["gallery.html"].links
         html = (root / page).read_text(encoding="utf-8")
-        assert 'class="highlight-python' in html or 'class="highlight-c' in html, name
+        assert re.search(r'class="[^"]*\bhighlight-(python|c)\b', html), name  # the source, highlighted
         first = (REPO / "docs" / "gallery" / "output" / f"{name}.txt").read_text().splitlines()[0]
         assert first.startswith("$ ") and first[2:].split()[0] in html, name
 
