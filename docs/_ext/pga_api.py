@@ -8,7 +8,9 @@ At ``builder-inited`` it
    before ``ocp``); a package's table links every name of its ``__all__`` to that entry;
 2. warns for every docstring problem of :func:`pga_docstrings.problems` (missing docstring,
    not NumPy style, undocumented parameter or return);
-3. warns for every ``examples/*.py`` and ``docs/figures/*.png`` the gallery page does not name.
+3. warns for every example without a gallery page that shows its source and recorded output
+   (``docs/gallery/<name>.md``, ``docs/gallery/output/<name>.txt``), and every
+   ``docs/figures/*.png`` no page shows.
 
 With ``sphinx -W`` each warning fails the build.
 """
@@ -154,30 +156,52 @@ def _write_pages(app) -> None:
             stale.unlink()
 
 
-def _check_docstrings() -> None:
+def _check_docstrings(app) -> None:
+    # a fault another change is fixing may be named in conf.py's pga_expected_docstring_faults:
+    # it is then reported as information, and the entry itself is a warning once the fault is gone
+    expected = set(app.config.pga_expected_docstring_faults)
+    seen = set()
     for name, what in pga_docstrings.problems():
-        logger.warning("docstring of %s: %s", name, what, type="pga", subtype="docstring")
+        if name in expected:
+            seen.add(name)
+            logger.info("docstring of %s (expected, see pga_expected_docstring_faults): %s", name, what)
+        else:
+            logger.warning("docstring of %s: %s", name, what, type="pga", subtype="docstring")
+    for name in sorted(expected - seen):
+        logger.warning("pga_expected_docstring_faults names %s, whose docstring is now right: remove it",
+                       name, type="pga", subtype="docstring")
 
 
 def _check_gallery(app) -> None:
-    gallery = Path(app.srcdir) / "gallery.md"
-    text = gallery.read_text() if gallery.exists() else ""
-    for example in sorted((REPO / "examples").glob("*.py")):
-        if f"examples/{example.name}" not in text:
-            logger.warning("gallery.md does not show examples/%s", example.name,
+    """Every example has a gallery page showing its source and its recorded output; every
+    committed figure is shown on some page."""
+    src = Path(app.srcdir)
+    for example in sorted((REPO / "examples").glob("*.py")) + [REPO / "examples" / "c" / "main.c"]:
+        name = example.stem if example.suffix == ".py" else example.parent.name
+        page = src / "gallery" / f"{name}.md"
+        text = page.read_text() if page.exists() else ""
+        rel = example.relative_to(REPO).as_posix()
+        if f"../../{rel}" not in text:
+            logger.warning("the gallery has no page gallery/%s.md showing the source %s", name, rel,
                            type="pga", subtype="gallery")
-    for figure in sorted((Path(app.srcdir) / "figures").glob("*.png")):
-        if f"figures/{figure.name}" not in text:
-            logger.warning("gallery.md does not show figures/%s", figure.name, type="pga", subtype="gallery")
+        if f"output/{name}.txt" not in text or not (src / "gallery" / "output" / f"{name}.txt").exists():
+            logger.warning("gallery/%s.md does not show the recorded output gallery/output/%s.txt "
+                           "(python docs/gallery/run_examples.py %s)", name, name, name,
+                           type="pga", subtype="gallery")
+    shown = "\n".join(p.read_text() for p in src.rglob("*.md") if "_ext" not in p.parts)
+    for figure in sorted((src / "figures").glob("*.png")):
+        if f"figures/{figure.name}" not in shown:
+            logger.warning("no page shows figures/%s", figure.name, type="pga", subtype="gallery")
 
 
 def _builder_inited(app) -> None:
     _write_pages(app)
-    _check_docstrings()
+    _check_docstrings(app)
     _check_gallery(app)
 
 
 def setup(app):
     """Register the page generation and the checks (Sphinx extension entry point)."""
+    app.add_config_value("pga_expected_docstring_faults", [], "env")
     app.connect("builder-inited", _builder_inited)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
