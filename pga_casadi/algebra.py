@@ -46,9 +46,11 @@ def as_casadi(x: ArrayLike, size: int, name: str = "argument") -> Casadi:
 
     Parameters
     ----------
-    x : array_like or casadi, any shape with ``size`` entries
+    x : array_like or casadi
+        Any shape with ``size`` entries.
     size : int, entries required
-    name : str, what ``x`` is, for the message
+    name : str
+        What ``x`` is, for the message.
 
     Returns
     -------
@@ -197,7 +199,8 @@ def bracket(X: ArrayLike, V: ArrayLike) -> Casadi:
 
     Parameters
     ----------
-    X, V : array_like or casadi, bivectors, 6 entries each (V a twist ``[w; v]`` in eq. 46)
+    X, V : array_like or casadi
+        Bivectors, 6 entries each (V a twist ``[w; v]`` in eq. 46).
 
     Returns
     -------
@@ -218,7 +221,8 @@ def pairing(L: ArrayLike, w: ArrayLike) -> Casadi:
     Parameters
     ----------
     L : array_like or casadi, joint line or twist, 6 entries
-    w : array_like or casadi, wrench ``[f; n]``, 6 entries
+    w : array_like or casadi
+        Wrench ``[f; n]``, 6 entries.
 
     Returns
     -------
@@ -306,7 +310,8 @@ def exp_bivector(B: ArrayLike) -> Casadi:
 
     Parameters
     ----------
-    B : array_like or casadi, bivector ``[a; b]``, 6 entries
+    B : array_like or casadi
+        Bivector ``[a; b]``, 6 entries.
 
     Returns
     -------

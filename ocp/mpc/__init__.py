@@ -14,7 +14,7 @@ data flows through it:
 * :mod:`ocp.mpc.status`: :class:`MPCStatus`, what a step did and which torque it returned;
 * :mod:`ocp.mpc.export`: :func:`export_mpc` (one C99 file), :func:`compile_mpc`,
   :class:`CompiledMPC` (ctypes); the C sources are in ``ocp/mpc/c/``;
-* :mod:`ocp.mpc.dualqp`: the dual active-set QP solver's ctypes binding; :mod:`ocp.mpc.qp_problems`
+* :mod:`ocp.mpc.dualqp`: the dual active-set QP solver's ctypes binding; :mod:`ocp.testing.qp_problems`
   random QPs with planted solutions for its tests and benchmark;
 * :mod:`ocp.mpc.closed_loop`: :func:`closed_loop` with the independent plant
   (:class:`ocp.plant.ElasticJointPlant`) and :func:`limit_report`.
