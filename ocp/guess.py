@@ -171,6 +171,17 @@ class RuckigTrajectory:
         return x
 
 
+def _grid(N, T) -> tuple[int, float | None]:
+    """N (an integer >= 1) and T (None or a positive finite duration [s]), checked."""
+    if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
+        raise ValueError(f"N must be an integer >= 1 (intervals of the grid), got {N!r}")
+    if T is not None:
+        T = float(T)
+        if not np.isfinite(T) or T <= 0:
+            raise ValueError(f"T must be a positive duration [s], got {T}")
+    return int(N), T
+
+
 def ruckig_guess(start: Sequence, goal: Sequence, N: int, velocity_limit, acceleration_limit,
                  jerk_limit, minimum_duration: float | None = None) -> Guess:
     """The ruckig trajectory between ``start`` and ``goal``, sampled on N intervals of its own duration.
@@ -200,8 +211,10 @@ def ruckig_guess(start: Sequence, goal: Sequence, N: int, velocity_limit, accele
     Raises
     ------
     ValueError
-        As :class:`RuckigTrajectory`: a limit not finite and positive, or ruckig failing.
+        As :class:`RuckigTrajectory`: a limit not finite and positive, or ruckig failing;
+        N not an integer >= 1.
     """
+    N, _ = _grid(N, None)
     traj = RuckigTrajectory(start, goal, velocity_limit, acceleration_limit, jerk_limit,
                             minimum_duration)
     T = traj.duration
@@ -231,11 +244,21 @@ def linear_guess(q_start, q_goal, N: int, T: float) -> Guess:
     -------
     Guess
         ``x`` of shape (N+1, 4, n), ``d4q`` zeros of shape (N, n), ``source = "linear"``.
+
+    Raises
+    ------
+    ValueError
+        If N is not an integer >= 1, T not a positive finite duration, or q_start and q_goal
+        not finite vectors of one size.
     """
+    N, T = _grid(N, T)
     q0 = np.asarray(q_start, dtype=float).reshape(-1)
     q1 = np.asarray(q_goal, dtype=float).reshape(-1)
+    if q0.shape != q1.shape or not (np.all(np.isfinite(q0)) and np.all(np.isfinite(q1))):
+        raise ValueError(f"q_start and q_goal must be finite and of one size, got shapes "
+                         f"{np.shape(q_start)} and {np.shape(q_goal)}")
     s = np.linspace(0.0, 1.0, N + 1)[:, None]
     x = np.zeros((N + 1, 4, q0.size))
     x[:, 0] = q0 + s * (q1 - q0)
     x[:, 1] = (q1 - q0) / T
-    return Guess(T=float(T), x=x, d4q=np.zeros((N, q0.size)), source="linear")
+    return Guess(T=T, x=x, d4q=np.zeros((N, q0.size)), source="linear")

@@ -11,7 +11,7 @@ Time is normalised, ``s = t / T`` in [0, 1], and the decision variables are the 
 with respect to s, ``p_i = T^i d^i q / dt^i`` and ``w = T^4 q''''``. Then the discretised chain
 is a set of *linear* equalities with constant coefficients and T enters only the path
 constraints. The solver sees every variable divided by a scale per derivative order
-(:meth:`PointToPoint._scale`).
+(:meth:`Problem._scale`).
 
 **Stage order.** The variables are ordered stage by stage, ``(x_0, u_0, x_1, u_1, ..., x_N)``
 with ``x_k = (q, p1, p2, p3, T)`` at node k (T copied from stage to stage by
@@ -51,7 +51,7 @@ is left out, its Hessian included):
 
 from __future__ import annotations
 
-import copy
+import inspect
 import os
 import time
 import warnings
@@ -66,16 +66,17 @@ import pga_casadi as pc
 from pga_casadi import parameters as inertial
 from pga_casadi.validation import joint_vector
 
+from . import limits as limit_tools
 from .compiled import compile_functions
 from .errors import InfeasibleLimits, OCPFailed
 from .guess import Guess, linear_guess, ruckig_guess
 from .integrator_chain import transition
 from .sea import FLAT_INPUTS, SEAParameters, check_sea, constraint_values, flat_map_expressions, flat_maps
 from .solution import Solution
+from .terms import SIGNALS, Frame, StagePoint, parse_constraint
 
 OBJECTIVES = ("time", "energy", "jerk")
-KINEMATIC = ("q", "dq", "ddq", "d3q")  # limits on q^(r), r = 0..3: polynomials in t
-MOTOR_SIDE = ("u", "dtheta", "spring_torque", "deflection")  # through the flat maps
+KINEMATIC, MOTOR_SIDE = limit_tools.KINEMATIC, limit_tools.MOTOR_SIDE
 SOLVERS = ("ipopt", "fatrop")
 DESIGN = ("stiffness",)  # SEA constants that can be decision variables
 GUESSES = ("linear", "ruckig", "coarse")
@@ -111,6 +112,12 @@ DEFAULT_SOLVER_OPTIONS = {
 
 # A node violation above this (in units of the limit) after "success" is a solver failure.
 NODE_TOLERANCE = 1e-6
+#: the adaptive refinement of :meth:`Problem.solve`: checked on a grid this many times finer,
+#: a bound moves where a row exceeds it by more than REFINE_TRIGGER (in units of the bound),
+#: at most MAX_REFINEMENTS warm re-solves
+REFINE_GRID = 20
+REFINE_TRIGGER = 1e-4
+MAX_REFINEMENTS = 6
 
 
 def _objective_weights(objective) -> dict:
@@ -131,6 +138,23 @@ def _objective_weights(objective) -> dict:
     if not weights:
         raise ValueError("all objective weights are zero")
     return weights
+
+
+def _joint_positions(value, n: int, name: str) -> np.ndarray:
+    """Link positions: exactly n finite numbers (a scalar is refused: a position common to
+    every joint is rarely meant)."""
+    arr = np.asarray(value, dtype=float) if not isinstance(value, bool) else np.array(value)
+    if arr.ndim != 1 or arr.shape != (n,):
+        raise ValueError(f"{name} must have {n} entries (one per joint), got shape "
+                         f"{np.shape(value)}")
+    return joint_vector(arr, n, name)
+
+
+def _scalar(expr, what: str) -> ca.SX:
+    if not isinstance(expr, ca.SX) or expr.numel() != 1:
+        raise ValueError(f"{what} needs a scalar casadi.SX expression of the problem's signals, "
+                         f"got {type(expr).__name__} of shape {getattr(expr, 'shape', ())}")
+    return expr
 
 
 def _payload(robot: pc.RobotModel, payload, frame: str | None) -> tuple:
@@ -166,7 +190,7 @@ def _payload(robot: pc.RobotModel, payload, frame: str | None) -> tuple:
     return pi, frame
 
 
-class PointToPoint:
+class Problem:
     """Motion of ``robot`` with elastic joints ``sea`` from ``q_start`` to ``q_goal``.
 
     Parameters
@@ -274,7 +298,7 @@ class PointToPoint:
         robot: pc.RobotModel,
         sea: SEAParameters,
         q_start,
-        q_goal,
+        q_goal=None,
         N: int = 50,
         objective: str | Mapping[str, float] = "time",
         T: float | None = None,
@@ -299,9 +323,21 @@ class PointToPoint:
         payload=None,
         payload_frame: str | None = None,
     ):
+        arguments = {key: value for key, value in locals().items()
+                     if key not in ("self", "__class__")}
+        self._init(arguments)
+
+    def _init(self, arguments: dict, shared: tuple | None = None) -> None:
+        """Build the description from the constructor's ``arguments`` (nothing else: derived
+        problems such as the coarse grid's are built the same way); ``shared``: the inverse
+        dynamics and the stage point of a problem with the same model, to reuse."""
+        self._arguments = dict(arguments)
+        a = self._arguments
+        robot, sea, N, inner_points, solver = (a[k] for k in ("robot", "sea", "N",
+                                                              "inner_points", "solver"))
         check_sea(robot, sea)
         n = robot.n
-        if int(N) != N or N < 2:
+        if isinstance(N, bool) or int(N) != N or N < 2:
             raise ValueError(f"N must be an integer >= 2, got {N}")
         if int(inner_points) != inner_points or inner_points < 0:
             raise ValueError(f"inner_points must be an integer >= 0, got {inner_points}")
@@ -309,14 +345,15 @@ class PointToPoint:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
         self.robot, self.sea, self.n, self.N = robot, sea, n, int(N)
         self.inner_points = int(inner_points)
-        self.q_start = joint_vector(q_start, n, "q_start")
-        self.q_goal = joint_vector(q_goal, n, "q_goal")
-        self.weights = _objective_weights(objective)
-        self.start_derivatives = self._derivatives(start_derivatives, "start_derivatives")
-        self.goal_derivatives = self._derivatives(goal_derivatives, "goal_derivatives",
+        self.q_start = _joint_positions(a["q_start"], n, "q_start")
+        self.q_goal = None if a["q_goal"] is None else _joint_positions(a["q_goal"], n, "q_goal")
+        self.weights = _objective_weights(a["objective"])
+        self.start_derivatives = self._derivatives(a["start_derivatives"], "start_derivatives")
+        self.goal_derivatives = self._derivatives(a["goal_derivatives"], "goal_derivatives",
                                                   allow_free=True)
         self._goal_free = np.isnan(self.goal_derivatives[:, 0])
 
+        T, T_bounds = a["T"], a["T_bounds"]
         if T is not None:
             T = float(T)
             if not np.isfinite(T) or T <= 0:
@@ -332,30 +369,254 @@ class PointToPoint:
                                  f"got {T_bounds}")
         self.T_bounds = T_bounds
 
-        self.limits = self._collect_limits(position_limits, velocity_limit, acceleration_limit,
-                                           jerk_limit)
-        self.guess_limits = self._guess_limits(guess_limits)
+        self.limits = limit_tools.collect(robot, sea, a["position_limits"], a["velocity_limit"],
+                                          a["acceleration_limit"], a["jerk_limit"])
+        self.guess_limits = self._guess_limits(a["guess_limits"])
         self.solver = solver
-        self.solver_options = {**DEFAULT_SOLVER_OPTIONS[solver], **dict(solver_options or {})}
-        self.compile, self.cache_dir = bool(compile), cache_dir
+        self.solver_options = {**DEFAULT_SOLVER_OPTIONS[solver],
+                               **dict(a["solver_options"] or {})}
+        self.compile, self.cache_dir = bool(a["compile"]), a["cache_dir"]
+        threads = a["threads"]
         self.threads = int(threads) if threads is not None else (os.cpu_count() or 1)
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
-        self.payload, self.payload_frame = _payload(robot, payload, payload_frame)
+        self.payload, self.payload_frame = _payload(robot, a["payload"], a["payload_frame"])
+        inverse_dynamics = a["inverse_dynamics"]
         if self.payload is not None and inverse_dynamics is not None:
             raise ValueError("give either payload or inverse_dynamics: the payload folds into "
                              "the inverse dynamics the problem builds")
-        self._set_design(design, stiffness_bounds, stiffness_groups)
-        if inverse_dynamics is None:
-            model = robot if self.payload is None else inertial.with_payload(
-                robot, self.payload, self.payload_frame)
-            inverse_dynamics = pc.inverse_dynamics(model, order=2)
+        self._set_design(a["design"], a["stiffness_bounds"], a["stiffness_groups"])
+        if shared is not None:
+            inverse_dynamics, self.point = shared
+        else:
+            if inverse_dynamics is None:
+                model = robot if self.payload is None else inertial.with_payload(
+                    robot, self.payload, self.payload_frame)
+                inverse_dynamics = pc.inverse_dynamics(model, order=2)
+            #: the symbols of one point of the motion and the signals on them (ocp.terms)
+            self.point = StagePoint(robot, sea, inverse_dynamics,
+                                    (self._K_fixed, self._G) if self._n_design else None)
         self._id = inverse_dynamics
         self._point = flat_maps(robot, sea, self._id)
+        # the user's terms (ocp.terms), in the order they were added
+        self._path, self._at, self._integrals, self._via_q, self._goal_pose = [], [], [], [], None
         self._check_data()
         self._solver = None
         self._coarse = {}  # the coarse-grid problems of coarse_guess, by N
         self.build_time_s, self.compiled = float("nan"), False
+        self.refinements = 0
+
+    # --- signals and terms (the problem description) -----------------------------------------
+
+    def __getattr__(self, name):
+        # the signals of one stage point (ocp.terms.SIGNALS) read as problem.q, problem.u, ...
+        if name in SIGNALS and "point" in self.__dict__:
+            return getattr(self.__dict__["point"], name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def frame(self, name: str) -> Frame:
+        """The frame ``name`` of the robot at one stage point: ``position``, ``rotation``,
+        ``velocity``, ``angular_velocity``, ``acceleration``, ``jerk`` (:class:`ocp.terms.Frame`,
+        from the high-order forward kinematics). Raises ValueError for an unknown frame."""
+        return self.point.frame(name)
+
+    def subject_to(self, constraint, at=None, name: str | None = None) -> None:
+        """Add a constraint on the signals (:mod:`ocp.terms`).
+
+        Parameters
+        ----------
+        constraint
+            An SX comparison, elementwise (``hand.position[2] >= 0.3``,
+            ``ca.sumsqr(hand.velocity) <= 1.0``, ``problem.q[0] == 0.2``) or
+            :func:`ocp.bounded` ``(lower, expr, upper)``.
+        at : None, "start", "end" or float
+            None: a path constraint, on the whole motion (imposed at the points of the
+            motor-side limits and kept between them by :meth:`solve`); else a point
+            constraint at the start, the end, or the node nearest to that fraction of the
+            duration (in [0, 1]).
+        name : str, optional
+            Its name in :meth:`Solution.verify` and in errors (default ``constraint<i>``).
+
+        Raises
+        ------
+        ValueError
+            Naming the constraint: not a comparison of the signals, symbols of something
+            else, ``at`` outside [0, 1]. :class:`InfeasibleLimits` if the fixed start or goal
+            state already violates it.
+        """
+        name = name or f"constraint{len(self._path) + len(self._at)}"
+        if any(term["name"] == name for term in self._path + self._at) or name in self.limits:
+            raise ValueError(f"a constraint named '{name}' exists already")
+        c = parse_constraint(constraint, name)
+        self._check_symbols(c.expr, name)
+        if np.any(np.isnan(c.lower)) or np.any(np.isnan(c.upper)) or np.any(c.lower > c.upper):
+            raise ValueError(f"constraint '{name}' has NaN bounds or lower > upper")
+        term = {"name": name, "expr": c.expr, "lower": c.lower, "upper": c.upper,
+                "at": self._fraction(at, name)}
+        self._check_fixed_nodes(term)
+        (self._path if at is None else self._at).append(term)
+        self._solver = None
+
+    def via(self, at: float, q=None, frame: str | None = None, position=None,
+            name: str | None = None) -> None:
+        """Pass through a via-point at the node nearest to the fraction ``at`` (in [0, 1]) of
+        the duration: joint positions ``q`` (n), or the origin of ``frame`` at ``position``
+        (3, base frame, m).
+
+        Raises ValueError naming the via-point for a fraction outside [0, 1], both or none of
+        ``q`` and ``frame``, wrong sizes, or q outside the joint range.
+        """
+        name = name or f"via{len(self._via_q) + len(self._at)}"
+        s = self._fraction(at, name)
+        if s is None or (q is None) == (frame is None):
+            raise ValueError(f"via-point '{name}': give the fraction 'at' and either q or "
+                             "frame with position")
+        if q is not None:
+            q = _joint_positions(q, self.n, f"via-point '{name}' q")
+            lo, hi = self.limits["q"]
+            if np.any((q < lo) | (q > hi)):
+                j = int(np.argmax((q < lo) | (q > hi)))
+                raise InfeasibleLimits(f"via-point '{name}': joint '{self.robot.joint_names[j]}'"
+                                       f" at {q[j]:.6g} is outside its range", {"q": 0.0})
+            self._via_q.append({"name": name, "q": q, "at": s})
+            self._solver = None
+            return
+        p = np.asarray(position, dtype=float).reshape(-1) if position is not None else None
+        if p is None or p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"via-point '{name}': position must be 3 finite numbers [m]")
+        self.subject_to(self.frame(frame).position == ca.DM(p), at=s, name=name)
+
+    def goal(self, frame: str, position, rotation=None, q_guess=None) -> None:
+        """A Cartesian goal: the origin of ``frame`` at ``position`` (3, base frame, m) and, if
+        given, its rotation ``rotation`` (3x3) at T, the joint goal free (``q_goal=None``).
+
+        The guesses need joint positions at the goal: ``q_guess``, or the inverse kinematics
+        nearest to ``q_start`` (IPOPT, within the joint range).
+
+        Raises ValueError if the problem has a ``q_goal`` or a goal already, for wrong sizes
+        or a rotation that is not one, and if the inverse kinematics fails.
+        """
+        if self.q_goal is not None or self._goal_pose is not None:
+            raise ValueError("goal(): the problem has a q_goal or a goal; build it with "
+                             "q_goal=None and give one goal")
+        p = np.asarray(position, dtype=float).reshape(-1)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError("goal position must be 3 finite numbers [m]")
+        R = None
+        if rotation is not None:
+            R = np.asarray(rotation, dtype=float)
+            if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or \
+                    np.linalg.det(R) < 0:
+                raise ValueError("goal rotation must be a 3x3 rotation matrix")
+        f = self.frame(frame)
+        q_guess = self._inverse_kinematics(f, p, R) if q_guess is None else \
+            _joint_positions(q_guess, self.n, "q_guess")
+        self._goal_pose = {"frame": frame, "position": p, "rotation": R, "q_guess": q_guess}
+        self.subject_to(f.position == ca.DM(p), at="end", name="goal_position")
+        if R is not None:  # R_goal^T R = I, by its skew part (3 rows; exact near the goal)
+            E = ca.mtimes(ca.DM(R).T, f.rotation)
+            self.subject_to(ca.vertcat(E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1])
+                            == 0, at="end", name="goal_rotation")
+
+    def _inverse_kinematics(self, frame: Frame, p: np.ndarray, R) -> np.ndarray:
+        """The joint positions nearest to q_start that put ``frame`` at (p, R)."""
+        q = self.point.q
+        err = ca.sumsqr(frame.position - ca.DM(p))
+        if R is not None:
+            err = err + 0.1 * ca.sumsqr(frame.rotation - ca.DM(R))
+        lo, hi = self.limits["q"]
+        solver = ca.nlpsol("ik", "ipopt", {"x": q, "f": err + 1e-6 * ca.sumsqr(q - self.q_start)},
+                           {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes"})
+        res = solver(x0=self.q_start, lbx=np.maximum(lo, -1e3), ubx=np.minimum(hi, 1e3))
+        q_goal = np.asarray(res["x"]).reshape(-1)
+        if float(res["f"]) > 1e-8:
+            raise ValueError(f"goal(): no joint positions within the range put frame "
+                             f"'{frame.name}' at the goal (inverse kinematics: residual "
+                             f"{float(res['f']):.3g}); give q_guess")
+        return q_goal
+
+    def integral(self, expr) -> dict:
+        """The term ``int_0^T expr dt`` of a scalar signal expression, for :meth:`minimize`
+        (composite Simpson rule over the points of every interval)."""
+        e = _scalar(expr, "integral")
+        self._check_symbols(e, "integral")
+        return {"integral": e}
+
+    def minimize(self, term, weight: float = 1.0) -> None:
+        """Add ``weight`` times a term to the objective: ``"time"``, ``"energy"``, ``"jerk"``
+        (as ``objective=``) or :meth:`integral` ``(expr)``.
+
+        Raises ValueError for an unknown term or a weight that is not finite and >= 0.
+        """
+        weight = float(weight)
+        if not np.isfinite(weight) or weight < 0:
+            raise ValueError(f"minimize: the weight must be finite and >= 0, got {weight}")
+        if isinstance(term, str):
+            if term not in OBJECTIVES:
+                raise ValueError(f"minimize: unknown term {term!r}; use {OBJECTIVES} or "
+                                 "problem.integral(expr)")
+            if term == "time" and self.T_fixed is not None:
+                raise ValueError("minimize('time'): the problem has a fixed T")
+            if weight > 0:
+                self.weights[term] = self.weights.get(term, 0.0) + weight
+        elif isinstance(term, dict) and "integral" in term:
+            if weight > 0:
+                self._integrals.append((weight, term["integral"]))
+        else:
+            raise ValueError(f"minimize: unknown term {term!r}; use {OBJECTIVES} or "
+                             "problem.integral(expr)")
+        self._solver = None
+
+    def _check_symbols(self, expr: ca.SX, name: str) -> None:
+        ours = {v.name() for v in ca.symvar(self.point.symbols)}
+        try:
+            ca.Function("check", [self.point.symbols], [expr])
+        except RuntimeError:
+            other = sorted({v.name() for v in ca.symvar(expr)} - ours) or "another problem's"
+            raise ValueError(f"'{name}' depends on symbols that are not this problem's signals "
+                             f"({other}); build it from problem.q, problem.frame(...), ...") \
+                from None
+        if expr.shape[1] != 1 or expr.shape[0] == 0:
+            raise ValueError(f"'{name}' must be a non-empty column, got shape {expr.shape}")
+
+    def _fraction(self, at, name: str):
+        if at is None:
+            return None
+        if isinstance(at, str):
+            if at not in ("start", "end"):
+                raise ValueError(f"'{name}': at must be 'start', 'end' or a fraction in [0, 1], "
+                                 f"got {at!r}")
+            return 0.0 if at == "start" else 1.0
+        s = float(at)
+        if not 0.0 <= s <= 1.0:
+            raise ValueError(f"'{name}': at = {s} is outside the motion (a fraction of the "
+                             "duration in [0, 1])")
+        return s
+
+    def _node(self, s: float) -> int:
+        return int(round(s * self.N))
+
+    def _goal_fixed(self) -> bool:
+        return self.q_goal is not None and self._goal_pose is None and \
+            not self._goal_free.any() and not self._n_design
+
+    def _check_fixed_nodes(self, term: dict) -> None:
+        """A constraint the fixed start (or fixed goal) state already violates is an error."""
+        if ca.depends_on(term["expr"], self.point.free_at_fixed_state):
+            return  # depends on the fourth derivative or the stiffness: not fixed at a node
+        fixed = [("start", self.q_start, self.start_derivatives, 0.0)]
+        if self._goal_fixed():
+            fixed.append(("goal", self.q_goal, self.goal_derivatives, 1.0))
+        f = ca.Function("c", [self.point.symbols], [term["expr"]])
+        for label, q, d, s in fixed:
+            if term["at"] is not None and term["at"] != s:
+                continue
+            v = np.concatenate([q, *d, np.zeros(self.n + self._n_design)])
+            value = np.asarray(f(v)).reshape(-1)
+            excess = limit_tools.violation(value, term["lower"], term["upper"])
+            if excess > 1e-9 * (1 + np.max(np.abs(value))):
+                raise InfeasibleLimits(f"constraint '{term['name']}' is violated by the {label} "
+                                       f"state (by {excess:.6g})", {term["name"]: excess})
 
     # --- data ---------------------------------------------------------------------------------
 
@@ -441,39 +702,6 @@ class PointToPoint:
             out[i] = joint_vector(v, self.n, f"{name}[{i}]")
         return out
 
-    def _collect_limits(self, position_limits, velocity_limit, acceleration_limit, jerk_limit):
-        """Every limit as name -> (lower, upper) per joint (physical units)."""
-        n, robot, sea = self.n, self.robot, self.sea
-        limits = {}
-        if position_limits is None:
-            lo = robot.lower if robot.lower is not None else np.full(n, -np.inf)
-            hi = robot.upper if robot.upper is not None else np.full(n, np.inf)
-        else:
-            if len(position_limits) != 2:
-                raise ValueError("position_limits must be (lower, upper)")
-            lo, hi = (np.asarray(v, dtype=float).reshape(-1) for v in position_limits)
-            for name, v in (("lower", lo), ("upper", hi)):
-                if v.shape != (n,):
-                    raise ValueError(f"position_limits {name} must have {n} entries, got {v.shape}")
-        lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
-        if np.any(lo >= hi):
-            j = int(np.argmax(lo >= hi))
-            raise ValueError(f"joint '{robot.joint_names[j]}': position lower limit {lo[j]} is not "
-                             f"below the upper limit {hi[j]}")
-        limits["q"] = (lo, hi)
-        if isinstance(velocity_limit, str) and velocity_limit == "robot":
-            velocity_limit = robot.velocity_limit
-        for name, value in (("dq", velocity_limit), ("ddq", acceleration_limit),
-                            ("d3q", jerk_limit), ("u", sea.torque_limit),
-                            ("dtheta", sea.motor_velocity_limit),
-                            ("spring_torque", sea.spring_torque_limit),
-                            ("deflection", sea.deflection_limit)):
-            if value is None or (isinstance(value, str) and value == "none"):
-                continue
-            bound = joint_vector(value, n, f"{name} limit", "positive")
-            limits[name] = (-bound, bound)
-        return limits
-
     def _guess_limits(self, guess_limits):
         if guess_limits is not None:
             if len(guess_limits) != 3:
@@ -493,6 +721,8 @@ class PointToPoint:
         names = self.robot.joint_names
         lo, hi = self.limits["q"]
         for label, q in (("q_start", self.q_start), ("q_goal", self.q_goal)):
+            if q is None:  # a Cartesian goal: the joint goal is free
+                continue
             bad = (q < lo) | (q > hi)
             if np.any(bad):
                 j = int(np.argmax(bad))
@@ -513,7 +743,7 @@ class PointToPoint:
         # spring torque, motor velocity (and, at rest, the holding motor torque) are fixed.
         for label, q, d in (("q_start", self.q_start, self.start_derivatives),
                             ("q_goal", self.q_goal, self.goal_derivatives)):
-            if np.isnan(d).any():  # a free derivative: the state at T is not fixed
+            if q is None or np.isnan(d).any():  # a free goal: the state at T is not fixed
                 continue
             values = self._point_values(q, d)
             rest = not np.any(d)
@@ -551,7 +781,7 @@ class PointToPoint:
         (sigma = 1 adds u alone), and the composite-Simpson weights of the energy over all of
         them, sigma = 1 included (they sum to 1)."""
         m = self.inner_points
-        if "energy" in self.weights and m % 2 == 0:
+        if ("energy" in self.weights or self._integrals) and m % 2 == 0:
             m += 1  # Simpson's rule needs an even number of sub-intervals: add the midpoint
         c = np.ones(m + 2)
         c[1:-1:2], c[2:-1:2] = 4.0, 2.0
@@ -576,7 +806,7 @@ class PointToPoint:
         has_T, nd = self.T_fixed is None, self._n_design
         nz, nx, nu = 4 * n, 4 * n + int(has_T) + nd, n
         kd = nz + int(has_T)  # the designed stiffnesses K_g: x[kd:nx], copied like T
-        D = self._scale()
+        D = self._D
         In = np.eye(n)
         v = ca.SX.sym("v", nx + nu)
         z, w = D[:nz] * v[:nz], D[nx:] * v[nx:]
@@ -628,11 +858,13 @@ class PointToPoint:
         H_kin, g_kin = ca.hessian(ca.dot(lam_k, r_kin) + sigma * e_kin, v)
         kin_hess = ca.Function("ocp_kinematic_hess", [v, lam_k, sigma], [H_kin, g_kin])
 
-        # motor-side rows at the sample points: one point's function and its derivatives
+        # motor-side and user rows at the sample points: one point's function and its
+        # derivatives; the point's rows are [motor-side (names), user path rows, user point rows]
         names = [name for name in MOTOR_SIDE if name in lim]
         energy = self.weights.get("energy", 0.0)
         sigmas, simpson = self._sample_points()
-        use_points = bool(names) or energy > 0
+        user = self._user_rows()
+        use_points = bool(names) or energy > 0 or user["n"] > 0 or bool(self._integrals)
         points = sigmas + [1.0] if use_points else []
         S, c = [], []
         for s in points:
@@ -649,25 +881,53 @@ class PointToPoint:
                 cj[5 * n] = self.T_fixed
             S.append(ca.sparsify(ca.DM(Sj)))
             c.append(ca.DM(cj))
-        point = self._point_function(names, energy > 0)
+        has_e = energy > 0 or bool(self._integrals)
+        point = self._point_function(names, has_e)
         n_p = point.size1_out(0)
+        n_m = n_p - user["n"]
         n_u = n if "u" in names else 0  # u comes first in MOTOR_SIDE
         for _ in points:
-            lo.append(-np.ones(n_p))
-            hi.append(np.ones(n_p))
-        # Rows kept per stage. At sigma = 1 only u (the others are those of sigma = 0 of the
-        # next stage), except at the last stage if the goal leaves a derivative free; at
-        # stage 0 not the node rows and at sigma = 0 only u (constants of the start state).
-        every = list(range(n_kin + len(sigmas) * n_p))
-        end_u = list(range(n_kin + len(sigmas) * n_p, n_kin + len(sigmas) * n_p + n_u))
-        end_all = list(range(n_kin + len(sigmas) * n_p, n_kin + len(points) * n_p))
-        # With K free the motor-side rows at the nodes 0 and N depend on K: all are kept.
-        node = set(node_rows) | (set() if nd else set(range(n_kin + n_u, n_kin + n_p)))
-        middle = every + end_u if use_points else every
-        last_all = self._goal_free.any() or nd
-        last = every + (end_all if last_all else end_u) if use_points else every
-        select = [[i for i in middle if i not in node], middle, last]
-        weights = [energy * cj / N for cj in simpson]
+            lo.append(np.concatenate([-np.ones(n_m), user["lower"]]))
+            hi.append(np.concatenate([np.ones(n_m), user["upper"]]))
+        # Rows kept per stage. At sigma = 1 only u and the user rows that depend on q''''
+        # (the others are those of sigma = 0 of the next stage), except at the last stage if
+        # the goal state is not fixed; at stage 0 not the node rows, and at sigma = 0 only
+        # what depends on q'''' (the rest are constants of the start state, checked before
+        # solving). With K free the motor-side rows at the nodes 0 and N depend on K.
+        J = len(sigmas)  # the point sigma = 1
+        path = [n_m + i for i in user["path"]]
+        path_varying = [n_m + i for i in user["path"] if user["varying"][i]]
+        motor_start = list(range(n_m)) if nd else list(range(n_u))
+        last_all = bool(self._goal_free.any() or nd or self._goal_pose is not None)
+
+        def block(j, idx):
+            return [n_kin + j * n_p + i for i in idx]
+
+        def at_node(k, varying_only):
+            return [n_m + i for i in user["at"].get(k, []) if user["varying"][i] or not varying_only]
+
+        select = []
+        for k in range(N):
+            kept = [i for i in range(n_kin) if not (k == 0 and i in node_rows)]
+            if use_points:
+                for j in range(J):
+                    if k == 0 and j == 0:
+                        kept += block(0, motor_start + path_varying + at_node(0, True))
+                    else:
+                        kept += block(j, list(range(n_m)) + path + (at_node(k, False) if j == 0
+                                                                      else []))
+                if k < N - 1:
+                    kept += block(J, list(range(n_u)) + path_varying)
+                else:
+                    kept += block(J, (list(range(n_m)) if last_all else list(range(n_u)))
+                                  + (path if last_all else path_varying)
+                                  + at_node(N, not last_all))
+            select.append(kept)
+        if not use_points:
+            select = [[i for i in range(n_kin) if not (k == 0 and i in node_rows)]
+                      for k in range(N)]
+        outer = energy if not self._integrals else 1.0  # integrals: weights inside e
+        weights = [outer * cj / N for cj in simpson]
 
         def rows(vm, point, point_jac=None):
             """The rows of a stage (and their Jacobian, given ``point_jac``)."""
@@ -683,7 +943,7 @@ class PointToPoint:
 
         def objective(vm):
             e = kin(vm)[1]
-            for j, (Sj, cj) in enumerate(zip(S, c)) if energy > 0 else ():
+            for j, (Sj, cj) in enumerate(zip(S, c)) if has_e else ():
                 e = e + weights[j] * point(ca.mtimes(Sj, vm) + cj)[1]
             return e
 
@@ -697,7 +957,7 @@ class PointToPoint:
             d^2 v_i / dy^2`` (+ the terms of the explicit T in e = T |u|^2), D = dv/dy.
             Differentiating through T instead costs 1.2x the instructions (Panda).
             """
-            physical = self._point_function(names, energy > 0, physical=True)
+            physical = self._point_function(names, has_e, physical=True)
             vs, Ts = ca.SX.sym("v", 5 * n + nd), ca.SX.sym("T")  # (q, ..., q, K_g), T
             lam_p, mu = ca.SX.sym("lam", n_p), ca.SX.sym("mu")
             R, E = physical(vs)
@@ -724,12 +984,12 @@ class PointToPoint:
             eT[5 * n] = 1.0  # T's place in y
             second = ca.mtimes(pT, eT.T) + ca.mtimes(eT, pT.T) - TT * ca.mtimes(eT, eT.T)
             H = ca.mtimes([D.T, Hv, D]) + second
-            if energy > 0:  # mu T E(v): the explicit T times v
+            if has_e:  # mu T E(v): the explicit T times v
                 cross = ca.mtimes(D.T, mu * gE)
                 H = H + ca.mtimes(cross, eT.T) + ca.mtimes(eT, cross.T)
             # the Lagrangian's gradient in y comes with the Hessian (forward over reverse
             # computes it anyway): fatrop needs it, and without it that would cost a Jacobian
-            g = ca.mtimes(D.T, gv) + (mu * E * eT if energy > 0 else 0)
+            g = ca.mtimes(D.T, gv) + (mu * E * eT if has_e else 0)
             jac = ca.Function("ocp_point_jac", [y], [R, ca.mtimes(Jv, D)], {"cse": True})
             hess = ca.Function("ocp_point_hess", [y, lam_p, mu], [H, g], {"cse": True})
             return [point, jac, hess]
@@ -755,7 +1015,17 @@ class PointToPoint:
         # and the objective, which CasADi differentiates (it is cheap: 0 for minimum time)
         rows_sx = rows(v, point)
         n_r = rows_sx.shape[0]
-        return {"A": A, "lbg": np.concatenate(lo) if lo else np.zeros(0),
+        physical_rows = ca.Function("ocp_point_rows", [self.point.symbols], [ca.SX(0, 1)])
+        if use_points:
+            phys = self._point_function(names, False, physical=True)
+            physical_rows = ca.Function("ocp_point_rows", [self.point.symbols],
+                                        [phys(self.point.symbols)[0]])
+        return {"n_kin": n_kin, "n_point_rows": n_p if use_points else 0,
+                "n_points": J if use_points else 0,
+                "point_lower": np.concatenate([-np.ones(n_m), user["lower"]]) if use_points else None,
+                "point_upper": np.concatenate([np.ones(n_m), user["upper"]]) if use_points else None,
+                "physical_rows": physical_rows,
+                "A": A, "lbg": np.concatenate(lo) if lo else np.zeros(0),
                 "ubg": np.concatenate(hi) if hi else np.zeros(0), "select": select,
                 "point": point, "point_derivatives": point_derivatives,
                 "stage_functions": stage_functions,
@@ -785,21 +1055,64 @@ class PointToPoint:
         values = constraint_values({**dict(zip(FLAT_INPUTS, args, strict=True)), **flat}, self.sea,
                                    stiffness=K)
         rows = [values[name] / ca.DM(self.limits[name][1]) for name in names]
-        e = T * ca.sumsqr(values["u"]) if energy else ca.SX(0)
+        # the user's rows and integrands: expressions of the stage point's symbols
+        own = ca.vertcat(*args, K_g)
+        user = self._user_rows()
+        if user["n"]:
+            rows.append(ca.substitute(user["expr"], self.point.symbols, own))
+        e = ca.SX(0)
+        if energy:
+            w_u = self.weights.get("energy", 0.0) if self._integrals else 1.0
+            e = w_u * ca.sumsqr(values["u"]) if w_u else ca.SX(0)
+            for weight, f in self._integrals:
+                e = e + weight * ca.substitute(f, self.point.symbols, own)
+            e = T * e
         return ca.Function("ocp_point_physical" if physical else "ocp_point", [y],
                            [ca.vertcat(*rows) if rows else ca.SX(0, 1), e], ["y"], ["rows", "e"],
                            {"cse": True})
 
+    def _user_rows(self) -> dict:
+        """The user's constraints as rows of the point function: ``expr`` (the path
+        constraints, then the point constraints, each divided by its largest finite bound
+        magnitude, or 1), their scaled ``lower``/``upper``, ``path`` and ``at`` (node ->
+        indices), ``varying`` (depends on the fourth derivative or the designed K: not fixed
+        at a node with a fixed state) and ``scale``."""
+        exprs, lo, hi, path, at, varying, scales = [], [], [], [], {}, [], []
+        i = 0
+        for term in self._path + self._at:
+            bounds = np.abs(np.stack([term["lower"], term["upper"]]))
+            bounds[~np.isfinite(bounds)] = 0.0
+            scale = np.max(bounds, axis=0)
+            scale[scale == 0] = 1.0
+            m = term["expr"].shape[0]
+            exprs.append(term["expr"] / ca.DM(scale))
+            lo.append(term["lower"] / scale)
+            hi.append(term["upper"] / scale)
+            scales.append(scale)
+            varying += [bool(ca.depends_on(term["expr"][r], self.point.free_at_fixed_state))
+                        for r in range(m)]
+            idx = list(range(i, i + m))
+            if term["at"] is None:
+                path += idx
+            else:
+                at.setdefault(self._node(term["at"]), []).extend(idx)
+            i += m
+        return {"n": i, "expr": ca.vertcat(*exprs) if exprs else ca.SX(0, 1),
+                "lower": np.concatenate(lo) if lo else np.zeros(0),
+                "upper": np.concatenate(hi) if hi else np.zeros(0),
+                "path": path, "at": at, "varying": varying,
+                "scale": np.concatenate(scales) if scales else np.zeros(0)}
+
     def _boundary_functions(self, nx: int) -> tuple[ca.Function, ca.Function]:
         """Rows ``x_0 - start`` and ``x_N - goal`` (scaled; zero when satisfied). With T free
         the boundary p_i = T^i d^i q / dt^i depend on T."""
-        n, D = self.n, self._scale()
+        n, D = self.n, self._D
         x = ca.SX.sym("x", nx)
         z = D[:4 * n] * x[:4 * n]
         T = D[4 * n] * x[4 * n] if self.T_fixed is None else ca.DM(self.T_fixed)
 
-        def rows(q, d, free):
-            out = [z[:n] - ca.DM(q)]
+        def rows(q, d, free, fixed_q=True):
+            out = [z[:n] - ca.DM(q)] if fixed_q else []
             out += [(z[(i + 1) * n:(i + 2) * n] - T ** (i + 1) * ca.DM(d[i])) / D[(i + 1) * n]
                     for i in range(3) if not free[i]]
             return ca.vertcat(*out)
@@ -807,7 +1120,7 @@ class PointToPoint:
         return (ca.Function("ocp_start", [x], [rows(self.q_start, self.start_derivatives,
                                                     np.zeros(3, bool))]),
                 ca.Function("ocp_goal", [x], [rows(self.q_goal, self.goal_derivatives,
-                                                   self._goal_free)]))
+                                                   self._goal_free, self._goal_pose is None)]))
 
     def _nlp(self, V, stage_eval, fns, start, goal):
         """Objective and constraints (stage order, module docstring) for the variables V;
@@ -828,18 +1141,21 @@ class PointToPoint:
 
     def _selection(self, fns, k: int) -> list:
         """Indices of the stage rows kept at stage k (``_stage_functions``)."""
-        first, middle, last = fns["select"]
-        return first if k == 0 else last if k == self.N - 1 else middle
+        return fns["select"][k]
 
     def _time_term(self, x0):
         if "time" not in self.weights or self.T_fixed is not None:
             return 0
-        return self.weights["time"] * self._scale()[4 * self.n] * x0[4 * self.n]
+        return self.weights["time"] * self._D[4 * self.n] * x0[4 * self.n]
 
     def _build(self):
         """Variables, constraints, objective and derivatives of the NLP, built once."""
         t0 = time.perf_counter()
+        if self.q_goal is None:
+            raise ValueError("q_goal=None needs a Cartesian goal: call problem.goal(frame, "
+                             "position) before solving")
         N = self.N
+        self._D = self._scale()  # from the description, on this grid
         fns = self._stage_functions()
         nx, nu = fns["nx"], fns["nu"]
         ns = nx + nu
@@ -847,12 +1163,17 @@ class PointToPoint:
         n_start, n_goal = start.size1_out(0), goal.size1_out(0)
         # bounds of g and which rows are equalities (for fatrop), in the order of _nlp
         lb, ub, lo, hi, eq = fns["lbg"], fns["ubg"], [], [], []
+        self._g_index, offset = [], 0  # per stage: template row -> its index in g
         for k in range(N):
             sel = self._selection(fns, k)
             n_eq = nx + (n_start if k == 0 else 0)
             lo += [np.zeros(n_eq), lb[sel]]
             hi += [np.zeros(n_eq), ub[sel]]
-            eq += [np.ones(n_eq, bool), np.zeros(len(sel), bool)]
+            eq += [np.ones(n_eq, bool), lb[sel] == ub[sel]]
+            self._g_index.append({r: offset + n_eq + i for i, r in enumerate(sel)})
+            offset += n_eq + len(sel)
+        self._fns, self._warm = fns, None
+        self._physical_rows = fns["physical_rows"]
         self._lbg = np.concatenate([*lo, np.zeros(n_goal)])
         self._ubg = np.concatenate([*hi, np.zeros(n_goal)])
         equality = np.concatenate([*eq, np.ones(n_goal, bool)])
@@ -887,13 +1208,22 @@ class PointToPoint:
             nlp, extra = self._structured(maps, fns, start, goal)
             opts.update(extra)
         self._solver = ca.nlpsol("point_to_point", self.solver, nlp, opts)
+        self._nlp_args = (nlp, opts)
         self.build_time_s = time.perf_counter() - t0
 
     def _variable_bounds(self, nx: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
         n, N = self.n, self.N
-        D = self._scale()
+        D = self._D
         lo_x, hi_x = np.full((N + 1, nx), -np.inf), np.full((N + 1, nx), np.inf)
         lo_x[1:N, :n], hi_x[1:N, :n] = self.limits["q"]  # q has scale 1
+        if self._goal_pose is not None:  # the goal q is free in the joint range
+            lo_x[N, :n], hi_x[N, :n] = self.limits["q"]
+        for via in self._via_q:
+            k = self._node(via["at"])
+            if k == 0 or (k == N and self._goal_pose is None):
+                raise ValueError(f"via-point '{via['name']}' is at the start or the goal, "
+                                 "which q_start / q_goal fix already")
+            lo_x[k, :n] = hi_x[k, :n] = via["q"]
         if self.T_fixed is None:
             if self.T_bounds is not None:
                 lo, hi = self.T_bounds
@@ -1039,6 +1369,19 @@ class PointToPoint:
                              f"fastest motion under the kinematic limits ({guess.T:.6g} s)")
         return guess
 
+    def on_grid(self, N: int) -> Problem:
+        """The same problem (arguments and terms) on a grid of N intervals, built from its
+        arguments: it shares the model's functions, nothing else."""
+        other = object.__new__(type(self))
+        Problem._init(other, {**self._arguments, "N": int(N)}, shared=(self._id, self.point))
+        other.weights = dict(self.weights)
+        other._path, other._at = list(self._path), list(self._at)
+        other._integrals, other._via_q = list(self._integrals), list(self._via_q)
+        other._goal_pose = self._goal_pose
+        if self._goal_pose is not None:
+            other.q_goal = self._goal_pose["q_guess"]
+        return other
+
     def coarse_guess(self, N: int | None = None) -> Guess:
         """The plan of this problem on a coarser grid, sampled on this grid.
 
@@ -1076,13 +1419,12 @@ class PointToPoint:
             raise ValueError(f"the coarse grid needs 2 <= N <= {self.N} intervals, got {N}")
         coarse = self._coarse.get(int(N))
         if coarse is None:  # the same problem on the coarse grid, built once
-            coarse = copy.copy(self)
-            coarse.N, coarse._solver, coarse._coarse = int(N), None, {}
+            coarse = self.on_grid(int(N))
             coarse._build()
             self._coarse[int(N)] = coarse
         t0 = time.perf_counter()
         try:
-            plan = coarse.solve("linear")
+            plan = coarse.solve("linear", refine=False)
         except OCPFailed as err:
             warnings.warn(f"the coarse grid (N = {N}) did not solve ({err.status}); starting "
                           "from the linear guess", stacklevel=2)
@@ -1117,7 +1459,7 @@ class PointToPoint:
                 T = max(T, 1e-2)
         return linear_guess(self.q_start, self.q_goal, self.N, T)
 
-    def solve(self, guess: str | Guess = "linear") -> Solution:
+    def solve(self, guess: str | Guess = "linear", refine: bool = True) -> Solution:
         """Solve the problem from an initial guess.
 
         The solver is built on the first call (``build_time_s``, ``compiled``).
@@ -1129,6 +1471,13 @@ class PointToPoint:
             :meth:`coarse_guess` (the plan of a coarser grid; its solve time is counted in the
             solution's ``solve_time_s``) or a :class:`Guess` on the problem's grid (N
             intervals, n joints). The default is the faster one in ``benchmarks/ocp.py``.
+        refine : bool
+            Keep the nonlinear path constraints (motor-side limits, the user's) on the
+            continuous motion: after the solve, check them on a grid :data:`REFINE_GRID`
+            times finer and, where one is exceeded, tighten it at that interval's points and
+            re-solve warm (:meth:`_tighten`), until none is (at most :data:`MAX_REFINEMENTS`
+            times; ``Solution.refinements`` says how many). The kinematic limits hold on the
+            whole motion by construction (Bernstein bounds).
 
         Returns
         -------
@@ -1147,6 +1496,9 @@ class PointToPoint:
         TypeError
             If ``guess`` is neither a string nor a :class:`Guess`.
         """
+        if self.q_goal is None:
+            raise ValueError("q_goal=None needs a Cartesian goal: call problem.goal(frame, "
+                             "position) before solving")
         if isinstance(guess, str):
             if guess == "ruckig":
                 guess = self.ruckig_guess()
@@ -1165,30 +1517,107 @@ class PointToPoint:
             self._build()
         x0 = np.clip(self._initial_point(guess), self._lbx, self._ubx)  # a guess may touch them
         t0 = time.perf_counter()
-        result = self._solver(x0=x0, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg,
-                              ubg=self._ubg)
-        solve_time = time.perf_counter() - t0 + guess.solve_time_s
+        lbg, ubg = self._lbg.copy(), self._ubg.copy()
+        result = self._solver(x0=x0, lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg)
         stats = self._solver.stats()
-        solution = self._solution(np.asarray(result["x"]).reshape(-1), stats, solve_time,
+        iterations = int(stats.get("iter_count", -1))
+        solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
+                                  time.perf_counter() - t0 + guess.solve_time_s,
                                   float(result["f"]))
+        self._check_nodes(solution)
+        self.refinements = 0
+        while refine and self.refinements < MAX_REFINEMENTS:
+            if not self._tighten(solution, lbg, ubg):
+                break
+            self.refinements += 1
+            warm = self._warm_solver()
+            result = warm(x0=result["x"], lam_g0=result["lam_g"], lam_x0=result["lam_x"],
+                          lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg)
+            stats = warm.stats()
+            iterations += int(stats.get("iter_count", 0))
+            solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
+                                      time.perf_counter() - t0 + guess.solve_time_s,
+                                      float(result["f"]))
+            self._check_nodes(solution)
+        solution.iterations = iterations
+        solution.refinements = self.refinements
+        return solution
+
+    def _check_nodes(self, solution: Solution) -> None:
+        """Raise OCPFailed unless the solver succeeded and the plan keeps every constraint at
+        the nodes (within :data:`NODE_TOLERANCE` of the limit)."""
         worst = solution.verify(refine=1)
         if not solution.success:
             err = OCPFailed(f"{self.solver} did not find a solution", solution.status, worst,
                             solution.iterations)
             err.solution = solution
             raise err
-        scaled_worst = {k: v / self._limit_scale(k) for k, v in worst.items()}
-        if max(scaled_worst.values(), default=0.0) > NODE_TOLERANCE:
+        scaled = {k: v / self._limit_scale(k) for k, v in worst.items()}
+        if max(scaled.values(), default=0.0) > NODE_TOLERANCE:
             err = OCPFailed(f"{self.solver} reported success but the plan violates a constraint "
                             "at a node", solution.status, worst, solution.iterations)
             err.solution = solution
             raise err
-        return solution
+
+    def _tighten(self, solution: Solution, lbg: np.ndarray, ubg: np.ndarray) -> bool:
+        """Adaptive refinement of the nonlinear path constraints (motor-side and user): on a
+        grid :data:`REFINE_GRID` times finer, where a row of interval k leaves its bound by more
+        than :data:`REFINE_TRIGGER` (in units of the bound), move that row's bounds at the
+        points of stage k inwards by 1.2 times the excess. Returns whether any bound moved.
+
+        The points between which the motion overshoots its sampled values are where the
+        limit binds; tightening them by the measured overshoot keeps the continuous motion
+        within the limit after the warm re-solve (the overshoot changes little).
+        """
+        fns = self._fns
+        n_p, n_kin, J = fns["n_point_rows"], fns["n_kin"], fns["n_points"]
+        if n_p == 0 or J == 0:
+            return False
+        R = REFINE_GRID
+        fine = solution.on_intervals(R)
+        N = self.N
+        inputs = np.hstack([fine[k] for k in FLAT_INPUTS])  # (N (R+1), 5n)
+        if self._n_design:
+            K_g = solution.design["stiffness"]
+            inputs = np.hstack([inputs, np.tile(K_g, (inputs.shape[0], 1))])
+        rows = np.asarray(self._physical_rows.map(inputs.shape[0])(inputs.T)).T
+        rows = rows.reshape(N, R + 1, n_p)
+        lo, hi = fns["point_lower"], fns["point_upper"]
+        with np.errstate(invalid="ignore"):
+            above = np.max(rows, axis=1) - hi[None, :]  # (N, n_p)
+            below = lo[None, :] - np.min(rows, axis=1)
+        moved = False
+        for k, r in zip(*np.nonzero((above > REFINE_TRIGGER) | (below > REFINE_TRIGGER))):
+            index = self._g_index[k]
+            for j in range(J + 1):
+                g = index.get(n_kin + j * n_p + r)
+                if g is None:
+                    continue
+                if above[k, r] > REFINE_TRIGGER:
+                    ubg[g] -= 1.2 * above[k, r]
+                if below[k, r] > REFINE_TRIGGER:
+                    lbg[g] += 1.2 * below[k, r]
+                moved = True
+        return moved
+
+    def _warm_solver(self):
+        """The solver of the re-solves: the same NLP, started from the previous solution and
+        its multipliers (IPOPT: warm start, a small barrier parameter)."""
+        if self._warm is None:
+            nlp, opts = self._nlp_args
+            if self.solver == "ipopt":
+                opts = {**opts, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
+                        "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9}
+            self._warm = ca.nlpsol("point_to_point_warm", self.solver, nlp, opts)
+        return self._warm
 
     def _limit_scale(self, name: str) -> float:
-        if name in self.limits and name != "q":
-            return float(np.max(self.limits[name][1]))
-        return 1.0
+        for term in self._path + self._at:
+            if term["name"] == name:
+                b = np.abs(np.concatenate([term["lower"], term["upper"]]))
+                b = b[np.isfinite(b) & (b > 0)]
+                return float(np.max(b)) if b.size else 1.0
+        return limit_tools.family_scale(name, self.limits)
 
     def _scale(self) -> np.ndarray:
         """Scale of the variables of one stage ``(q, p1, p2, p3, [T], w)``, so that the solver
@@ -1196,23 +1625,20 @@ class PointToPoint:
         trajectory per derivative order, and its duration for T. Without it w ~ 1e4 for the
         Panda, and IPOPT's Hessian regularisation swamps its curvature (slow crawling towards
         the optimum)."""
-        if getattr(self, "_scale_cache", None) is None:
-            n = self.n
-            g = self.ruckig_guess()
-            powers = g.T ** np.arange(5)
-            order = [max(1.0, float(np.max(np.abs(g.x[:, r]))) * powers[r]) if r else 1.0
-                     for r in range(4)]
-            order.append(max(1.0, float(np.max(np.abs(g.d4q))) * powers[4]))
-            T = [g.T] if self.T_fixed is None else []
-            K = self._stiffness_start() if self._n_design else []
-            self._scale_cache = np.concatenate([np.repeat(order[:4], n), T, K,
-                                                np.full(n, order[4])])
-        return self._scale_cache
+        n = self.n
+        g = self.ruckig_guess()
+        powers = g.T ** np.arange(5)
+        order = [max(1.0, float(np.max(np.abs(g.x[:, r]))) * powers[r]) if r else 1.0
+                 for r in range(4)]
+        order.append(max(1.0, float(np.max(np.abs(g.d4q))) * powers[4]))
+        T = [g.T] if self.T_fixed is None else []
+        K = self._stiffness_start() if self._n_design else []
+        return np.concatenate([np.repeat(order[:4], n), T, K, np.full(n, order[4])])
 
     def _initial_point(self, guess: Guess) -> np.ndarray:
         """The guess as the solver's (scaled, stage-ordered) variables."""
         n, N = self.n, self.N
-        D = self._scale()
+        D = self._D
         T = guess.T if self.T_fixed is None else self.T_fixed
         Z = (guess.x * (T ** np.arange(4))[None, :, None]).reshape(N + 1, 4 * n)
         Tcol = np.full((N + 1, 1), T) if self.T_fixed is None else np.zeros((N + 1, 0))
@@ -1224,7 +1650,7 @@ class PointToPoint:
 
     def _solution(self, V: np.ndarray, stats: dict, solve_time: float, objective: float):
         n, N = self.n, self.N
-        D = self._scale()
+        D = self._D
         kd = 4 * n + (1 if self.T_fixed is None else 0)
         nx = kd + self._n_design
         XU = V[:N * (nx + n)].reshape(N, nx + n) * D[None, :]
@@ -1248,7 +1674,41 @@ class PointToPoint:
             d4q=XU[:, nx:] / T ** 4, status=status, success=success,
             objective=objective, iterations=int(stats.get("iter_count", -1)),
             solve_time_s=solve_time, point_function=point, payload=payload, design=design,
+            constraints=self._solution_constraints(X[0, kd:nx] if self._n_design else None),
         )
+
+    def _solution_constraints(self, K_g) -> list:
+        """The user's constraints for :meth:`Solution.verify`: name, the function of one point
+        ``(q, dq, ddq, d3q, d4q) -> values`` (the designed K folded in), bounds, and the time
+        of a point constraint as a node index (None: a path constraint)."""
+        p = self.point
+        motion = ca.vertcat(p.q, p.dq, p.ddq, p.d3q, p.d4q)
+        out = []
+        for term in self._path + self._at:
+            expr = term["expr"]
+            if K_g is not None:
+                expr = ca.substitute(expr, p.stiffness_groups, ca.DM(K_g))
+            out.append({"name": term["name"], "lower": term["lower"], "upper": term["upper"],
+                        "function": ca.Function("user_constraint", [motion], [expr]),
+                        "node": None if term["at"] is None else self._node(term["at"])})
+        return out
+
+class PointToPoint(Problem):
+    """The rest-to-rest (or given boundary derivatives) motion from ``q_start`` to ``q_goal`` in
+    joint space: a :class:`Problem` with a joint goal, under the built-in limits and objective.
+    The arguments are those of :class:`Problem`, with ``q_goal`` required; terms can be added
+    as to any Problem."""
+
+    def __init__(self, robot: pc.RobotModel, sea: SEAParameters, q_start, q_goal, N: int = 50,
+                 **options):
+        if q_goal is None:
+            raise ValueError("PointToPoint needs q_goal; for a Cartesian goal use ocp.Problem "
+                             "with problem.goal(frame, position)")
+        unknown = set(options) - set(inspect.signature(Problem.__init__).parameters)
+        if unknown:
+            raise TypeError(f"PointToPoint got unexpected arguments {sorted(unknown)}")
+        super().__init__(robot, sea, q_start, q_goal, N, **options)
+
 
 def bernstein_inner(r: int, N: int) -> np.ndarray:
     """Matrix mapping ``(p0, p1, p2, p3, w)`` at the start of an interval (normalised time,

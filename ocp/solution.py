@@ -20,16 +20,12 @@ import numpy as np
 import pga_casadi as pc
 from pga_casadi import parameters
 
+from . import limits as limit_tools
 from .integrator_chain import propagate
 from .sea import FLAT_INPUTS, FLAT_OUTPUTS, LIMIT_FIELDS, SEAParameters, constraint_values, flat_maps
 
 # Keys of the saved .npz: (N+1) x n arrays on the grid, and q'''' per interval (N x n).
 GRID_KEYS = ("q", "dq", "ddq", "d3q", "tau", "dtau", "ddtau", "theta", "dtheta", "u")
-
-def _violation(values: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
-    """Largest amount by which ``values`` (..., n) leave [lower, upper] (0 if inside)."""
-    excess = np.maximum(lower - values, values - upper)
-    return float(max(0.0, np.max(excess))) if excess.size else 0.0
 
 
 class Solution:
@@ -73,6 +69,11 @@ class Solution:
     design : dict, optional
         The design variables' optimum (e.g. the stiffness of each group) when the plan was
         solved with ``PointToPoint(design=...)``; None otherwise.
+    constraints : list of dict, optional
+        The user's constraints of :meth:`ocp.Problem.subject_to`: ``name``, ``function`` (one
+        point ``(q, dq, ddq, d3q, d4q)`` stacked -> values), ``lower``, ``upper`` and ``node``
+        (None for a path constraint, else the node index of a point constraint). Checked by
+        :meth:`verify`; not saved (a loaded plan checks the limits only).
 
     Attributes
     ----------
@@ -94,7 +95,7 @@ class Solution:
                  nodes: np.ndarray, d4q: np.ndarray, status: str = "", success: bool = False,
                  objective: float = math.nan, iterations: int = -1, solve_time_s: float = math.nan,
                  point_function: ca.Function | None = None, payload: dict | None = None,
-                 design: dict | None = None):
+                 design: dict | None = None, constraints: list | None = None):
         self.robot, self.sea, self.limits = robot, sea, dict(limits)
         self.T = float(T)
         self.nodes = np.asarray(nodes, dtype=float)  # (N+1, 4, n): q, q', q'', q''' at t_k
@@ -118,6 +119,9 @@ class Solution:
             point_function = flat_maps(robot, sea, pc.inverse_dynamics(model, order=2))
         self._point = point_function
         self._maps = {}
+        self.constraints = list(constraints or [])
+        #: warm re-solves of the adaptive refinement (:meth:`ocp.Problem.solve`)
+        self.refinements = 0
         self.t = np.linspace(0.0, self.T, self.N + 1)
         # Grid values: right limits on every interval's start, the left limit at T.
         k = np.r_[np.arange(self.N), self.N - 1]
@@ -224,32 +228,52 @@ class Solution:
 
     # --- checks -------------------------------------------------------------------------------
 
-    def verify(self, refine: int = 10) -> dict:
+    def verify(self, refine: int = 20, relative: bool = False) -> dict:
         """Worst violation of every constraint, from the exact polynomial state.
 
         Checked on a grid ``refine`` times finer than the optimisation grid (both ends of every
-        interval included).
+        interval included); a point constraint at its node.
 
         Parameters
         ----------
         refine : int
             Subintervals per interval, >= 1.
+        relative : bool
+            Violations in units of the bound crossed (:func:`ocp.limits.relative_violation`;
+            a zero bound counts 1e-6 absolute as 1e-3), instead of the constraint's unit.
 
         Returns
         -------
         dict of str to float
-            Name -> violation in the constraint's unit (0.0 = satisfied), one key per entry of
-            ``limits`` (``"q"``, ``"dq"``, ..., ``"u"``, ``"dtheta"``, ...), and
-            ``"dynamics"``: the largest mismatch between the polynomial at the end of an
+            Name -> violation (0.0 = satisfied), one key per entry of ``limits`` (``"q"``,
+            ``"dq"``, ..., ``"u"``, ``"dtheta"``, ...), one per user constraint (its name),
+            and ``"dynamics"``: the largest mismatch between the polynomial at the end of an
             interval and the next node, ``max |(x_k(h) - x_{k+1})_i T^i|`` with the derivative
-            order i scaled by T^i so that every entry is in radians.
+            order i scaled by T^i so that every entry is in radians (absolute in both modes).
         """
-        values = constraint_values(self.on_intervals(refine), self.sea)
-        report = {name: _violation(values[name], lo, hi) for name, (lo, hi) in self.limits.items()}
+        measure = limit_tools.relative_violation if relative else limit_tools.violation
+        fine = self.on_intervals(refine)
+        values = constraint_values(fine, self.sea)
+        report = {name: measure(values[name], lo, hi) for name, (lo, hi) in self.limits.items()}
+        for c in self.constraints:
+            if c["node"] is None:
+                x = fine
+            else:
+                k = min(c["node"], self.N - 1)
+                x = self.evaluate_interval([k], [self.h if c["node"] == self.N else 0.0])
+            report[c["name"]] = measure(self.constraint_values(c, x), c["lower"], c["upper"])
         end = propagate(self.nodes[:-1], self.d4q, self.h)
         scale = (self.T ** np.arange(4))[None, :, None]
         report["dynamics"] = float(np.max(np.abs((end - self.nodes[1:]) * scale)))
         return report
+
+    @staticmethod
+    def constraint_values(constraint: dict, values: dict) -> np.ndarray:
+        """A user constraint's expression at the samples ``values`` (as :meth:`evaluate`):
+        shape (m, size of the constraint)."""
+        inputs = np.hstack([values[k] for k in FLAT_INPUTS])
+        f = constraint["function"]
+        return np.asarray(f.map(inputs.shape[0])(inputs.T)).T
 
     def limit_usage(self, samples: int = 10) -> tuple[np.ndarray, dict]:
         """How much of each limit the plan uses, on a grid ``samples`` times finer.
@@ -272,15 +296,8 @@ class Solution:
         """
         fine = self.on_intervals(samples)
         values = constraint_values(fine, self.sea)
-        usage = {}
-        for name, (lo, hi) in self.limits.items():
-            with np.errstate(invalid="ignore"):
-                if name == "q":
-                    centre, half = (hi + lo) / 2, (hi - lo) / 2
-                    usage[name] = np.abs(values[name] - centre) / half
-                else:
-                    usage[name] = np.abs(values[name]) / hi
-            usage[name][:, ~np.isfinite(hi)] = np.nan
+        usage = {name: limit_tools.usage(values[name], lo, hi)
+                 for name, (lo, hi) in self.limits.items()}
         return fine["t"], usage
 
     def active_limits(self, threshold: float = 0.99, samples: int = 10) -> list:

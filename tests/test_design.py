@@ -1,5 +1,4 @@
-"""SEA constants as inputs and design variables, and planning with a payload (issue 13, parts 5
-and 6).
+"""SEA constants as inputs and design variables, and planning with a payload.
 
 References: the flat maps with the SEA constants folded (today's Function) and finite
 differences of it over SEA parameters built with other K; plain problems with K fixed (the
@@ -143,6 +142,8 @@ def test_fatrop_solves_the_design_problem(robot, designed, tmp_path):
                                solver="fatrop", **LIMITS)
     sol = problem.solve()
     assert sol.T == pytest.approx(reference.T, rel=1e-6)
+    # the same spring: the designed stiffness is what the test claims, not only the time
+    np.testing.assert_allclose(sol.design["stiffness"], reference.design["stiffness"], rtol=1e-5)
 
 
 @pytest.mark.parametrize("kwargs, match", [

@@ -292,15 +292,18 @@ def test_data_contradicting_the_limits_are_rejected(pendulum):
     weak = ocp.SEAParameters(2, stiffness=50.0, motor_inertia=0.01, torque_limit=1e-3)
     with pytest.raises(ocp.InfeasibleLimits, match="u of joint"):  # cannot hold the arm
         ocp.PointToPoint(robot, weak, [0.0, 0.0], [1.0, -0.5], **LIMITS)
-    try:
+    with pytest.raises(ValueError) as info:  # also a ValueError (bad input)
         ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -3.5], **LIMITS)
-    except ValueError as exc:  # also a ValueError (bad input)
-        assert isinstance(exc, ocp.OCPFailed) and exc.status == "infeasible_limits"
+    assert isinstance(info.value, ocp.OCPFailed) and info.value.status == "infeasible_limits"
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(q_goal=[1.0, 0.0, 0.0]), "q_goal must be a scalar or have 2 entries"),
-    (dict(q_start=[0.0, 1.0, 2.0]), "q_start must be a scalar or have 2 entries"),
+    (dict(q_goal=[1.0, 0.0, 0.0]), "q_goal must have 2 entries"),
+    (dict(q_start=[0.0, 1.0, 2.0]), "q_start must have 2 entries"),
+    (dict(q_goal=0.5), "q_goal must have 2 entries"),  # a scalar is not broadcast
+    (dict(q_goal=[1.0, np.nan]), "q_goal must be finite"),
+    (dict(position_limits=([-3.0, np.nan], [3.0, 3.0])),
+     "position_limits lower of joint 'joint2' is NaN"),
     (dict(N=1), "N must be an integer"),
     (dict(objective="fast"), "unknown objective"),
     (dict(objective="energy"), "give a fixed duration T"),

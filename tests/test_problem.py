@@ -1,0 +1,152 @@
+"""Tests of the composable OCP ``ocp.Problem``: signals, frames, user terms, limits on the
+continuous motion.
+
+References are independent of the planner: Pinocchio's forward kinematics (frame placements,
+velocities, classical accelerations) and finite differences in time of them for the jerk;
+CasADi's AD of the expanded NLP for the derivatives; the ``PointToPoint`` plan for a problem
+whose user terms do not bind.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import ocp
+import ocp.compiled
+import pga_casadi as pc
+
+from nlp_checks import DERIVATIVE_CASES, assert_stage_derivatives_equal_ad
+
+LIMITS = dict(position_limits=([-3.0, -3.0], [3.0, 3.0]), velocity_limit=4.0,
+              acceleration_limit=20.0, jerk_limit=200.0)
+START, GOAL = [0.0, 0.0], [1.0, -0.5]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled_cache(tmp_path_factory):
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv(ocp.compiled.ENV_CACHE, str(tmp_path_factory.mktemp("cache")))
+        yield
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    robot = pc.RobotModel.from_example_robot_data("double_pendulum")
+    sea = ocp.SEAParameters(2, stiffness=50.0, motor_inertia=0.01, torque_limit=[0.9, 0.6],
+                            motor_velocity_limit=5.0, spring_torque_limit=3.0)
+    return robot, sea
+
+
+def _motion(n, seed):
+    """q(t) a random polynomial of degree 5 and its derivatives at t (numpy, exact)."""
+    c = np.random.default_rng(seed).normal(scale=0.7, size=(6, n))
+    polys = [np.polynomial.Polynomial(c[:, i]) for i in range(n)]
+    return lambda t, k: np.array([p.deriv(k)(t) if k else p(t) for p in polys])
+
+
+def _pinocchio_frame(model, data, frame, q, dq, ddq):
+    pin.forwardKinematics(model, data, q, dq, ddq)
+    pin.updateFramePlacements(model, data)
+    fid = model.getFrameId(frame)
+    frame_ = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    return (data.oMf[fid].translation.copy(), data.oMf[fid].rotation.copy(),
+            pin.getFrameVelocity(model, data, fid, frame_).linear.copy(),
+            pin.getFrameVelocity(model, data, fid, frame_).angular.copy(),
+            pin.getFrameClassicalAcceleration(model, data, fid, frame_).linear.copy())
+
+
+@pytest.mark.parametrize("robot_name, frame", [("panda", "panda_hand"), ("panda", "panda_link4"),
+                                               ("double_pendulum", "link2")])
+def test_frame_signals_match_pinocchio(robot_name, frame):
+    robot = pc.RobotModel.from_example_robot_data(robot_name)
+    n = robot.n
+    free = (np.full(n, -np.inf), np.full(n, np.inf))
+    problem = ocp.Problem(robot, ocp.SEAParameters(n, 100.0, 0.01), np.zeros(n), np.full(n, 0.1),
+                          N=4, velocity_limit=1.0, position_limits=free, compile=False)
+    f = problem.frame(frame)
+    p = problem.point
+    fun = ca.Function("f", [p.q, p.dq, p.ddq, p.d3q],
+                      [f.position, f.rotation, f.velocity, f.angular_velocity, f.acceleration,
+                       f.jerk])
+    model, data = robot.pinocchio_model, robot.pinocchio_model.createData()
+    qt = _motion(n, seed=3)
+    t0, h = 0.4, 1e-3
+    got = [np.asarray(v) for v in fun(*[qt(t0, k) for k in range(4)])]
+    ref = _pinocchio_frame(model, data, frame, qt(t0, 0), qt(t0, 1), qt(t0, 2))
+    for a, b in zip(got[:5], ref, strict=True):
+        np.testing.assert_allclose(a.reshape(b.shape), b, atol=1e-10 * (1 + np.abs(b).max()))
+    acc = {k: _pinocchio_frame(model, data, frame, qt(t0 + k * h, 0), qt(t0 + k * h, 1),
+                               qt(t0 + k * h, 2))[4] for k in (-2, -1, 1, 2)}
+    jerk = (-acc[2] + 8 * acc[1] - 8 * acc[-1] + acc[-2]) / (12 * h)
+    assert np.abs(jerk).max() > 0.1
+    np.testing.assert_allclose(got[5].reshape(-1), jerk, atol=1e-7 * (1 + np.abs(jerk).max()))
+
+
+def test_unknown_frame_and_bad_terms_raise_before_any_solve(pendulum):
+    robot, sea = pendulum
+    problem = ocp.Problem(robot, sea, START, GOAL, N=8, **LIMITS)
+    with pytest.raises(ValueError, match="frame 'hand' is not a frame of robot"):
+        problem.frame("hand")
+    with pytest.raises(ValueError, match="fixed to the base"):
+        problem.frame("base_link")
+    x = ca.SX.sym("x")
+    with pytest.raises(ValueError, match="'stray' depends on symbols that are not"):
+        problem.subject_to(x <= 1.0, name="stray")
+    other = ocp.Problem(robot, sea, START, GOAL, N=8, **LIMITS)
+    with pytest.raises(ValueError, match="'mixed' depends on symbols"):
+        problem.subject_to(other.q[0] <= 1.0, name="mixed")
+    with pytest.raises(ValueError, match="'plain' entry 0 is not a comparison"):
+        problem.subject_to(problem.q[0] + 1.0, name="plain")
+    with pytest.raises(ValueError, match="must be a casadi.SX expression"):
+        problem.subject_to(ca.MX.sym("m") <= 1, name="mx")
+    with pytest.raises(ValueError, match="'late': at = 1.5 is outside the motion"):
+        problem.subject_to(problem.q[0] <= 2.0, at=1.5, name="late")
+    with pytest.raises(ValueError, match="via-point 'v': position must be 3"):
+        problem.via(0.5, frame="link2", position=[0.1, 0.2], name="v")
+    with pytest.raises(ValueError, match="'early': at = -0.1"):
+        problem.via(-0.1, q=[0.1, 0.1], name="early")
+    with pytest.raises(ValueError, match="integral needs a scalar"):
+        problem.integral(problem.q)
+    with pytest.raises(ValueError, match="minimize: unknown term"):
+        problem.minimize("speed")
+    # the start already violates it: an error naming the constraint, before solving
+    with pytest.raises(ocp.InfeasibleLimits, match="'above' is violated by the start"):
+        problem.subject_to(problem.frame("link2").position[2] >= 10.0, name="above")
+    with pytest.raises(ocp.InfeasibleLimits, match="'reach' is violated by the goal"):
+        problem.subject_to(problem.q[0] <= 0.9, at="end", name="reach")
+    with pytest.raises(ValueError, match="PointToPoint needs q_goal"):
+        ocp.PointToPoint(robot, sea, START, None, **LIMITS)
+    with pytest.raises(ValueError, match="needs a Cartesian goal"):
+        ocp.Problem(robot, sea, START, N=8, **LIMITS).solve()
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(N=0), "N must be an integer >= 1"),
+    (dict(N=2.5), "N must be an integer >= 1"),
+    (dict(T=-1.0), "T must be a positive duration"),
+    (dict(T=float("nan")), "T must be a positive duration"),
+])
+def test_linear_guess_rejects_bad_grids(kwargs, match):
+    args = dict(q_start=[0.0, 0.0], q_goal=[1.0, 0.0], N=4, T=1.0)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        ocp.linear_guess(**args)
+
+
+def test_coarse_problem_is_built_from_its_arguments(pendulum):
+    """The coarse grid's scaling is that of a problem built with the coarse N, whether or not
+    the fine problem was built first."""
+    robot, sea = pendulum
+    fresh = ocp.PointToPoint(robot, sea, START, GOAL, N=5, **LIMITS)
+    fresh._build()
+    for build_fine_first in (False, True):
+        fine = ocp.PointToPoint(robot, sea, START, GOAL, N=25, **LIMITS)
+        if build_fine_first:
+            fine._build()
+        coarse = fine.on_grid(5)
+        coarse._build()
+        np.testing.assert_array_equal(coarse._D, fresh._D)
+        assert coarse.N == 5 and fine.N == 25
