@@ -67,6 +67,7 @@ from pga_casadi import parameters as inertial
 from pga_casadi.validation import joint_vector
 
 from . import limits as limit_tools
+from . import transcription
 from .compiled import compile_functions
 from .errors import InfeasibleLimits, OCPFailed
 from .guess import Guess, linear_guess, ruckig_guess
@@ -118,6 +119,8 @@ NODE_TOLERANCE = 1e-6
 REFINE_GRID = 20
 REFINE_TRIGGER = 1e-4
 MAX_REFINEMENTS = 6
+WARM_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
+                "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9}
 
 
 def _objective_weights(objective) -> dict:
@@ -512,6 +515,7 @@ class Problem:
         q_guess = self._inverse_kinematics(f, p, R) if q_guess is None else \
             _joint_positions(q_guess, self.n, "q_guess")
         self._goal_pose = {"frame": frame, "position": p, "rotation": R, "q_guess": q_guess}
+        self.q_goal = q_guess  # for the guesses and the scaling; the goal q stays free
         self.subject_to(f.position == ca.DM(p), at="end", name="goal_position")
         if R is not None:  # R_goal^T R = I, by its skew part (3 rows; exact near the goal)
             E = ca.mtimes(ca.DM(R).T, f.rotation)
@@ -519,21 +523,32 @@ class Problem:
                             == 0, at="end", name="goal_rotation")
 
     def _inverse_kinematics(self, frame: Frame, p: np.ndarray, R) -> np.ndarray:
-        """The joint positions nearest to q_start that put ``frame`` at (p, R)."""
+        """Joint positions that put ``frame`` at (p, R): damped Gauss-Newton on the position
+        error (and the skew part of ``R^T R(q)``) from q_start, kept in the joint range."""
         q = self.point.q
-        err = ca.sumsqr(frame.position - ca.DM(p))
+        g = frame.position - ca.DM(p)
         if R is not None:
-            err = err + 0.1 * ca.sumsqr(frame.rotation - ca.DM(R))
+            E = ca.mtimes(ca.DM(R).T, frame.rotation)
+            g = ca.vertcat(g, E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1])
+        residual = ca.Function("ik", [q], [g, ca.jacobian(g, q)])
         lo, hi = self.limits["q"]
-        solver = ca.nlpsol("ik", "ipopt", {"x": q, "f": err + 1e-6 * ca.sumsqr(q - self.q_start)},
-                           {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes"})
-        res = solver(x0=self.q_start, lbx=np.maximum(lo, -1e3), ubx=np.minimum(hi, 1e3))
-        q_goal = np.asarray(res["x"]).reshape(-1)
-        if float(res["f"]) > 1e-8:
+        x = self.q_start.copy()
+        for _ in range(200):
+            r, J = (np.asarray(v) for v in residual(x))
+            r = r.reshape(-1)
+            if np.linalg.norm(r) < 1e-12:
+                break
+            step = np.linalg.solve(J.T @ J + 1e-9 * np.eye(self.n), -J.T @ r)
+            x = np.clip(x + step, lo, hi)
+        err = float(np.linalg.norm(np.asarray(residual(x)[0])))
+        if R is not None:
+            R_q = np.asarray(ca.Function("R", [q], [frame.rotation])(x))
+            err = max(err, float(np.linalg.norm(R_q - R)))
+        if err > 1e-9:
             raise ValueError(f"goal(): no joint positions within the range put frame "
-                             f"'{frame.name}' at the goal (inverse kinematics: residual "
-                             f"{float(res['f']):.3g}); give q_guess")
-        return q_goal
+                             f"'{frame.name}' at the goal from q_start (inverse kinematics: "
+                             f"residual {err:.3g}); give q_guess")
+        return x
 
     def integral(self, expr) -> dict:
         """The term ``int_0^T expr dt`` of a scalar signal expression, for :meth:`minimize`
@@ -947,52 +962,8 @@ class Problem:
                 e = e + weights[j] * point(ca.mtimes(Sj, vm) + cj)[1]
             return e
 
-        def point_derivatives() -> list:
-            """The point function, its Jacobian and its Lagrangian Hessian (what is compiled:
-            it depends on the robot, the actuators and the limits, not on the grid).
-
-            CasADi differentiates in the physical inputs v = (q, q', q'', q''', q''''), and
-            the chain rule carries the derivatives to y = (q, p1, p2, p3, w, T) with
-            v_r = p_r / T^r (p_4 = w): ``J_y = J_v D``, ``H_y = D^T H_v D + sum_i g_i
-            d^2 v_i / dy^2`` (+ the terms of the explicit T in e = T |u|^2), D = dv/dy.
-            Differentiating through T instead costs 1.2x the instructions (Panda).
-            """
-            physical = self._point_function(names, has_e, physical=True)
-            vs, Ts = ca.SX.sym("v", 5 * n + nd), ca.SX.sym("T")  # (q, ..., q, K_g), T
-            lam_p, mu = ca.SX.sym("lam", n_p), ca.SX.sym("mu")
-            R, E = physical(vs)
-            Hv, gv = ca.hessian(ca.dot(lam_p, R) + mu * Ts * E, vs)
-            gE = ca.gradient(E, vs)
-            inner = ca.Function("inner", [vs, Ts, lam_p, mu],
-                                [R, E, ca.jacobian(R, vs), Hv, gv, gE])
-            y = ca.SX.sym("y", 5 * n + 1 + nd)
-            T = y[5 * n]
-            blocks = [y[r * n:(r + 1) * n] for r in range(5)]  # p0..p3, w
-            v = ca.vertcat(*[blocks[r] / T ** r for r in range(5)], y[5 * n + 1:])
-            R, E, Jv, Hv, gv, gE = inner(v, T, lam_p, mu)
-            scale = ca.vertcat(*[ca.repmat(T ** -r, n, 1) for r in range(5)])
-            dT = ca.vertcat(*[-r * blocks[r] / T ** (r + 1) for r in range(5)])  # dv/dT
-            # K_g passes through: D = d(v, K_g) / d(p, w, T, K_g)
-            D = ca.blockcat([[ca.diag(scale), dT, ca.SX(5 * n, nd)],
-                             [ca.SX(nd, 5 * n + 1), ca.SX.eye(nd)]])
-            # sum_i g_i d2 v_i / dy2: only the (p_i, T) and (T, T) entries are nonzero
-            TT = sum(r * (r + 1) * ca.dot(gv[r * n:(r + 1) * n], blocks[r]) / T ** (r + 2)
-                     for r in range(5))
-            pT = ca.vertcat(*[-r * gv[r * n:(r + 1) * n] / T ** (r + 1) for r in range(5)],
-                            TT, ca.SX(nd, 1))  # column T of the second-order term
-            eT = ca.DM.zeros(5 * n + 1 + nd, 1)
-            eT[5 * n] = 1.0  # T's place in y
-            second = ca.mtimes(pT, eT.T) + ca.mtimes(eT, pT.T) - TT * ca.mtimes(eT, eT.T)
-            H = ca.mtimes([D.T, Hv, D]) + second
-            if has_e:  # mu T E(v): the explicit T times v
-                cross = ca.mtimes(D.T, mu * gE)
-                H = H + ca.mtimes(cross, eT.T) + ca.mtimes(eT, cross.T)
-            # the Lagrangian's gradient in y comes with the Hessian (forward over reverse
-            # computes it anyway): fatrop needs it, and without it that would cost a Jacobian
-            g = ca.mtimes(D.T, gv) + (mu * E * eT if has_e else 0)
-            jac = ca.Function("ocp_point_jac", [y], [R, ca.mtimes(Jv, D)], {"cse": True})
-            hess = ca.Function("ocp_point_hess", [y, lam_p, mu], [H, g], {"cse": True})
-            return [point, jac, hess]
+        physical = self._point_function(names, has_e, physical=True)
+        point_derivatives = transcription.point_builder(point, physical, n, nd, has_e)
 
         def stage_functions(point, point_jac, point_hess) -> list:
             """rows, (rows, Jacobian) and Lagrangian Hessian of a stage from the point's."""
@@ -1021,13 +992,14 @@ class Problem:
             physical_rows = ca.Function("ocp_point_rows", [self.point.symbols],
                                         [phys(self.point.symbols)[0]])
         return {"n_kin": n_kin, "n_point_rows": n_p if use_points else 0,
+                "path_rows": list(range(n_m)) + path if use_points else [],
                 "n_points": J if use_points else 0,
                 "point_lower": np.concatenate([-np.ones(n_m), user["lower"]]) if use_points else None,
                 "point_upper": np.concatenate([np.ones(n_m), user["upper"]]) if use_points else None,
                 "physical_rows": physical_rows,
                 "A": A, "lbg": np.concatenate(lo) if lo else np.zeros(0),
                 "ubg": np.concatenate(hi) if hi else np.zeros(0), "select": select,
-                "point": point, "point_derivatives": point_derivatives,
+                "point": point, "physical": physical, "point_derivatives": point_derivatives,
                 "stage_functions": stage_functions,
                 "eval_sx": ca.Function("ocp_stage_sx", [v], [rows_sx]),
                 "objective": ca.Function("ocp_stage_objective", [v], [objective(v)]),
@@ -1196,6 +1168,7 @@ class Problem:
                 # limits, objective terms), whatever the grid
                 generator = ca.CodeGenerator("key.c")
                 generator.add(fns["point"])
+                generator.add(fns["physical"])
                 result = compile_functions(fns["point_derivatives"], names, generator.dump(),
                                            "ocp_point", self.cache_dir)
                 self.compiled = result.compiled
@@ -1583,20 +1556,29 @@ class Problem:
         rows = np.asarray(self._physical_rows.map(inputs.shape[0])(inputs.T)).T
         rows = rows.reshape(N, R + 1, n_p)
         lo, hi = fns["point_lower"], fns["point_upper"]
+        # the fine samples that are constrained points: sigma_j = j / J and sigma = 1
+        sampled = rows[:, [round(j * R / J) for j in range(J)] + [R], :]
         with np.errstate(invalid="ignore"):
             above = np.max(rows, axis=1) - hi[None, :]  # (N, n_p)
             below = lo[None, :] - np.min(rows, axis=1)
+            over_hi = np.max(rows, axis=1) - np.max(sampled, axis=1)  # overshoot between points
+            over_lo = np.min(sampled, axis=1) - np.min(rows, axis=1)
         moved = False
-        for k, r in zip(*np.nonzero((above > REFINE_TRIGGER) | (below > REFINE_TRIGGER))):
-            index = self._g_index[k]
-            for j in range(J + 1):
-                g = index.get(n_kin + j * n_p + r)
-                if g is None:
-                    continue
+        path = np.zeros(n_p, bool)
+        path[fns["path_rows"]] = True  # not the point constraints (rows at one node only)
+        violated = ((above > REFINE_TRIGGER) | (below > REFINE_TRIGGER)) & path[None, :]
+        for k, r in zip(*np.nonzero(violated)):
+            # the rows of interval k: its points, and the next stage's first (its end node)
+            targets = [self._g_index[k].get(n_kin + j * n_p + r) for j in range(J + 1)]
+            if k + 1 < N:
+                targets.append(self._g_index[k + 1].get(n_kin + r))
+            for g in (g for g in targets if g is not None):
                 if above[k, r] > REFINE_TRIGGER:
-                    ubg[g] -= 1.2 * above[k, r]
+                    ubg[g] = min(ubg[g] - above[k, r], hi[r] - 1.2 * over_hi[k, r])
                 if below[k, r] > REFINE_TRIGGER:
-                    lbg[g] += 1.2 * below[k, r]
+                    lbg[g] = max(lbg[g] + below[k, r], lo[r] + 1.2 * over_lo[k, r])
+                if lbg[g] > ubg[g]:  # a band narrower than the overshoot: its middle
+                    lbg[g] = ubg[g] = 0.5 * (lbg[g] + ubg[g])
                 moved = True
         return moved
 
@@ -1606,8 +1588,7 @@ class Problem:
         if self._warm is None:
             nlp, opts = self._nlp_args
             if self.solver == "ipopt":
-                opts = {**opts, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
-                        "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9}
+                opts = {**opts, **WARM_OPTIONS}
             self._warm = ca.nlpsol("point_to_point_warm", self.solver, nlp, opts)
         return self._warm
 

@@ -528,10 +528,10 @@ def test_a_failing_coarse_grid_falls_back_to_the_linear_guess(pendulum, tmp_path
                                **LIMITS)
     solve = ocp.PointToPoint.solve
 
-    def failing(self, guess="linear"):
+    def failing(self, guess="linear", **options):
         if self.N == 2:
             raise ocp.OCPFailed("planted failure", "Maximum_Iterations_Exceeded")
-        return solve(self, guess)
+        return solve(self, guess, **options)
 
     monkeypatch.setattr(ocp.PointToPoint, "solve", failing)
     with pytest.warns(UserWarning, match="Maximum_Iterations_Exceeded"):

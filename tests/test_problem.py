@@ -150,3 +150,109 @@ def test_coarse_problem_is_built_from_its_arguments(pendulum):
         coarse._build()
         np.testing.assert_array_equal(coarse._D, fresh._D)
         assert coarse.N == 5 and fine.N == 25
+
+
+def _with_terms(problem):
+    """Every kind of user term on the pendulum: path constraints on a frame's position and
+    speed and on a flat-map signal, a point constraint, a via-point in joint space, an
+    integral in the objective."""
+    tip = problem.frame("link2")
+    problem.subject_to(tip.position[1] >= -0.2, name="tip y")
+    problem.subject_to(ca.sumsqr(tip.velocity) <= 0.3 ** 2, name="tip speed")
+    problem.subject_to(ocp.bounded(-2.0, problem.u[0] + problem.dtheta[1], 2.0), name="mixed")
+    problem.subject_to(problem.q[0] >= 0.2, at=0.5, name="half way")
+    problem.via(0.25, q=[0.3, -0.1], name="quarter")
+    problem.minimize(problem.integral(ca.sumsqr(tip.acceleration)), 1e-3)
+    return problem
+
+
+@pytest.mark.parametrize("case", ["free T", "fixed T"])
+def test_user_terms_join_the_stage_derivatives(pendulum, case, tmp_path):
+    """User terms are rows and integrands of the same point function: the hand-assembled
+    Jacobian and Hessian equal CasADi's AD of the expanded NLP (IPOPT's and fatrop's)."""
+    robot, sea = pendulum
+    options = dict(DERIVATIVE_CASES[case])
+    if case == "fixed T":
+        options.update(T=2.0, goal_derivatives=None)
+    assert_stage_derivatives_equal_ad(
+        lambda solver, solver_options: _with_terms(ocp.Problem(
+            robot, sea, START, GOAL, N=6, solver=solver, inner_points=1, cache_dir=tmp_path,
+            solver_options=solver_options, **LIMITS, **options)))
+
+
+def _tip_values(sol, samples=20):
+    """The frame 'link2' along the plan by Pinocchio's forward kinematics (not the planner's
+    kinematics): position and speed on a grid ``samples`` times finer."""
+    model, data = sol.robot.pinocchio_model, sol.robot.pinocchio_model.createData()
+    fine = sol.on_intervals(samples)
+    fid = model.getFrameId("link2")
+    pos, speed = [], []
+    for q, dq in zip(fine["q"], fine["dq"], strict=True):
+        pin.forwardKinematics(model, data, q, dq)
+        pin.updateFramePlacements(model, data)
+        pos.append(data.oMf[fid].translation.copy())
+        v = pin.getFrameVelocity(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).linear
+        speed.append(np.linalg.norm(v))
+    return np.array(pos), np.array(speed)
+
+
+@pytest.fixture(scope="module")
+def plans(pendulum, tmp_path_factory):
+    """The pendulum's minimum-time plan with a binding speed bound of the frame 'link2' and a
+    position bound that does not bind, with IPOPT and fatrop; and the PointToPoint plan."""
+    robot, sea = pendulum
+    cache = tmp_path_factory.mktemp("plans")
+    reference = ocp.PointToPoint(robot, sea, START, GOAL, N=24, cache_dir=cache, **LIMITS).solve()
+    out = {"reference": reference}
+    for solver in ("ipopt", "fatrop"):
+        problem = ocp.Problem(robot, sea, START, GOAL, N=24, solver=solver, cache_dir=cache,
+                              **LIMITS)
+        tip = problem.frame("link2")
+        problem.subject_to(ca.sumsqr(tip.velocity) <= 0.25 ** 2, name="tip speed")
+        problem.subject_to(tip.position[1] >= -0.1, name="tip y")
+        out[solver] = problem.solve()
+        loose = ocp.Problem(robot, sea, START, GOAL, N=24, solver=solver, cache_dir=cache,
+                            **LIMITS)
+        loose.subject_to(ca.sumsqr(loose.frame("link2").velocity) <= 10.0, name="tip speed")
+        out[solver, "loose"] = loose.solve()
+    return out
+
+
+def test_user_path_constraints_hold_on_the_continuous_motion(plans):
+    for solver in ("ipopt", "fatrop"):
+        sol = plans[solver]
+        pos, speed = _tip_values(sol)
+        # the speed bound binds (minimum time) and holds between the nodes, by Pinocchio
+        assert speed.max() > 0.25 * (1 - 1e-3), solver
+        assert speed.max() <= 0.25 * (1 + 1e-3), (solver, speed.max())
+        assert pos[:, 1].min() >= -0.1 * (1 + 1e-3)
+        report = sol.verify(20, relative=True)
+        assert {"tip speed", "tip y"} <= set(report)
+        assert max(report.values()) <= 1e-3, report
+        assert sol.T > plans["reference"].T * 1.01  # the bound costs time
+    assert plans["fatrop"].T == pytest.approx(plans["ipopt"].T, rel=1e-5)
+
+
+def test_bounds_that_do_not_bind_give_the_point_to_point_plan(plans):
+    reference = plans["reference"]
+    for solver in ("ipopt", "fatrop"):
+        assert plans[solver, "loose"].T == pytest.approx(reference.T, rel=1e-6), solver
+
+
+def test_cartesian_goal_and_via_points(pendulum, tmp_path):
+    robot, sea = pendulum
+    model, data = robot.pinocchio_model, robot.pinocchio_model.createData()
+    fid = model.getFrameId("link2")
+    pin.framesForwardKinematics(model, data, np.array(GOAL))
+    target = data.oMf[fid].translation.copy()
+    problem = ocp.Problem(robot, sea, START, N=20, cache_dir=tmp_path, **LIMITS)
+    problem.goal("link2", target)
+    problem.via(0.5, q=[0.6, -0.2], name="middle")
+    sol = problem.solve()
+    pin.framesForwardKinematics(model, data, sol.q[-1])
+    np.testing.assert_allclose(data.oMf[fid].translation, target, atol=1e-8)
+    np.testing.assert_allclose(sol.q[10], [0.6, -0.2], atol=1e-9)
+    np.testing.assert_allclose(sol.dq[-1], 0.0, atol=1e-9)  # rest at the goal
+    assert sol.verify(20, relative=True)["goal_position"] <= 1e-6
+    with pytest.raises(ValueError, match="has a q_goal or a goal"):
+        problem.goal("link2", target)
