@@ -172,10 +172,10 @@ def main(argv=None) -> dict:
     for key in executed["rigid"]:
         print(f"{key:<30} {executed['rigid'][key]:12.3g} {executed['elastic'][key]:13.3g}")
 
-    worst = elastic.verify(refine=10)
-    name = max(worst, key=lambda k: worst[k] / (np.max(elastic.limits[k][1])
-                                                 if k in elastic.limits and k != "q" else 1.0))
-    print(f"\nverify(refine=10): worst violation {worst[name]:.2e} ({name})")
+    worst = elastic.verify(refine=20, relative=True)  # in units of the bound crossed
+    name = max(worst, key=worst.get)
+    print(f"\nverify(refine=20): worst relative violation {worst[name]:.2e} ({name}; "
+          f"{elastic.refinements} refinements)")
     sim = ocp.simulate(elastic, hold=0.3)
     print(f"open loop on Pinocchio's ABA: max |q - q_plan| = {sim.deviation:.2e} rad, "
           f"max |theta - theta_plan| = {sim.deviation_theta:.2e} rad, residual after T "

@@ -128,7 +128,7 @@ def _primitives(model):
 
 
 def write_animation(robot: pc.RobotModel, t: np.ndarray, q: np.ndarray, path,
-                    frame_rate: int = FRAME_RATE) -> Path:
+                    frame_rate: int = FRAME_RATE, boxes=()) -> Path:
     """Write the offline HTML animation of ``robot`` moving through ``q(t)`` to ``path``.
 
     The motion is resampled at ``frame_rate`` frames per second (linear interpolation) and
@@ -147,6 +147,9 @@ def write_animation(robot: pc.RobotModel, t: np.ndarray, q: np.ndarray, path,
         The HTML file to write.
     frame_rate : int
         Frames per second.
+    boxes : sequence of (size, centre)
+        Fixed boxes drawn in the scene (e.g. a table): ``size`` (3,) and ``centre`` (3,) in
+        the base frame [m].
 
     Returns
     -------
@@ -176,6 +179,14 @@ def write_animation(robot: pc.RobotModel, t: np.ndarray, q: np.ndarray, path,
     times = np.linspace(t[0], t[-1], frames)
     samples = np.column_stack([np.interp(times, t, q[:, i]) for i in range(robot.n)])
     viz.display(robot.pinocchio_configuration(samples[0]))
+    for i, (size, centre) in enumerate(boxes):
+        import meshcat.geometry as geometry_
+        import meshcat.transformations as transformations
+
+        node = viewer[f"scene/box{i}"]
+        node.set_object(geometry_.Box(list(np.asarray(size, dtype=float))),
+                        geometry_.MeshLambertMaterial(color=0x8B6D4C, opacity=0.8))
+        node.set_transform(transformations.translation_matrix(np.asarray(centre, dtype=float)))
     animation = Animation(default_framerate=frame_rate)
     for i, qi in enumerate(samples):
         with animation.at_frame(viewer, i) as frame:

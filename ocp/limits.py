@@ -34,9 +34,26 @@ ZERO_BOUND_SCALE = 1e-3
 
 
 def symmetric(value, n: int, name: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(-value, value)`` per joint, or None for no limit (``None`` or ``"none"``).
+    """``(-value, value)`` per joint, or None for no limit.
 
-    Raises ValueError naming ``name`` for a non-positive, NaN or wrongly sized value.
+    Parameters
+    ----------
+    value : None, "none", float or array_like, shape (n,)
+        The symmetric bound (> 0); None or ``"none"``: no limit.
+    n : int
+        Number of joints.
+    name : str
+        The limit's name, for the message.
+
+    Returns
+    -------
+    tuple of numpy.ndarray or None
+        ``(lower, upper)``, each shape (n,).
+
+    Raises
+    ------
+    ValueError
+        Naming ``name`` for a non-positive, NaN or wrongly sized value.
     """
     if value is None or (isinstance(value, str) and value == "none"):
         return None
@@ -45,9 +62,24 @@ def symmetric(value, n: int, name: str) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def position_limits(value, robot) -> tuple[np.ndarray, np.ndarray]:
-    """The joint range ``(lower, upper)``: ``value`` or, for None, the robot's (URDF) limits.
+    """The joint range: ``value`` or, for None, the robot's (URDF) limits.
 
-    Raises ValueError naming the joint for NaN, a wrong size or ``lower >= upper``.
+    Parameters
+    ----------
+    value : None or (array_like, array_like)
+        ``(lower, upper)``, each of n entries; +-inf: no limit on that side.
+    robot : pga_casadi.RobotModel
+        The robot (its joint names and default limits).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(lower, upper)``, each shape (n,).
+
+    Raises
+    ------
+    ValueError
+        Naming the joint for NaN, a wrong size or ``lower >= upper``.
     """
     n = robot.n
     if value is None:
@@ -73,9 +105,26 @@ def position_limits(value, robot) -> tuple[np.ndarray, np.ndarray]:
 
 
 def collect(robot, sea, position=None, velocity="robot", acceleration=None, jerk=None) -> dict:
-    """Every limit of a plan as name -> (lower, upper): ``q`` always, ``dq, ddq, d3q`` and the
-    actuators' ``u, dtheta, spring_torque, deflection`` where given (``velocity="robot"``: the
-    robot's velocity limits)."""
+    """Every limit of a plan as name -> (lower, upper).
+
+    Parameters
+    ----------
+    robot : pga_casadi.RobotModel
+        The robot.
+    sea : ocp.SEAParameters
+        Its actuators (torque, motor velocity, spring torque, deflection limits).
+    position : None or (array_like, array_like)
+        The joint range (:func:`position_limits`).
+    velocity : "robot", None, float or array_like
+        Symmetric bound on the joint velocity (``"robot"``: the robot's velocity limits).
+    acceleration, jerk : None, float or array_like
+        Symmetric bounds on the joint acceleration and jerk.
+
+    Returns
+    -------
+    dict of str to (numpy.ndarray, numpy.ndarray)
+        ``q`` always; ``dq, ddq, d3q, u, dtheta, spring_torque, deflection`` where given.
+    """
     n = robot.n
     limits = {"q": position_limits(position, robot)}
     if isinstance(velocity, str) and velocity == "robot":
@@ -91,7 +140,20 @@ def collect(robot, sea, position=None, velocity="robot", acceleration=None, jerk
 
 
 def usage(values: np.ndarray, lower, upper) -> np.ndarray:
-    """``|x - mid| / half`` elementwise (1 = on a bound), NaN where a side is infinite."""
+    """``|x - mid| / half`` elementwise (1 = on a bound).
+
+    Parameters
+    ----------
+    values : array_like, shape (..., n)
+        The quantity.
+    lower, upper : array_like, shape (n,)
+        Its bounds.
+
+    Returns
+    -------
+    numpy.ndarray
+        The usage, shape of ``values``; NaN where a side is infinite.
+    """
     lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     finite = np.isfinite(lower) & np.isfinite(upper)
     mid = np.where(finite, (upper + lower) / 2, 0.0)
@@ -101,13 +163,39 @@ def usage(values: np.ndarray, lower, upper) -> np.ndarray:
 
 
 def worst_usage(values: np.ndarray, lower, upper) -> float:
-    """The largest :func:`usage` over all samples and limited joints (NaN if none is limited)."""
+    """The largest :func:`usage` over all samples and limited joints.
+
+    Parameters
+    ----------
+    values : array_like, shape (..., n)
+        The quantity.
+    lower, upper : array_like, shape (n,)
+        Its bounds.
+
+    Returns
+    -------
+    float
+        The largest usage (NaN if no joint is limited on both sides).
+    """
     u = usage(values, lower, upper)
     return float(np.nanmax(u)) if np.isfinite(u).any() else float("nan")
 
 
 def violation(values: np.ndarray, lower, upper) -> float:
-    """Largest amount by which ``values`` (..., n) leave [lower, upper] (0 if inside)."""
+    """Largest amount by which ``values`` leave ``[lower, upper]``.
+
+    Parameters
+    ----------
+    values : array_like, shape (..., n)
+        The quantity.
+    lower, upper : array_like, shape (n,)
+        Its bounds (+-inf: none).
+
+    Returns
+    -------
+    float
+        The violation in the quantity's unit, 0 if inside.
+    """
     values = np.asarray(values, dtype=float)
     if values.size == 0:
         return 0.0
@@ -116,8 +204,21 @@ def violation(values: np.ndarray, lower, upper) -> float:
 
 
 def relative_violation(values: np.ndarray, lower, upper) -> float:
-    """Largest violation divided by the magnitude of the bound crossed (a zero bound counts as
-    :data:`ZERO_BOUND_SCALE`, so that 1e-6 absolute there is 1e-3); 0 if inside."""
+    """Largest violation divided by the magnitude of the bound crossed.
+
+    Parameters
+    ----------
+    values : array_like, shape (..., n)
+        The quantity.
+    lower, upper : array_like, shape (n,)
+        Its bounds (+-inf: none).
+
+    Returns
+    -------
+    float
+        The relative violation, 0 if inside; a zero bound counts as :data:`ZERO_BOUND_SCALE`
+        (1e-6 absolute there is 1e-3).
+    """
     values = np.asarray(values, dtype=float)
     if values.size == 0:
         return 0.0
@@ -135,8 +236,22 @@ def relative_violation(values: np.ndarray, lower, upper) -> float:
 
 
 def family_scale(name: str, limits: Mapping) -> float:
-    """One number per limit family to compare violations of different units: the largest
-    finite bound magnitude (1 for the joint range ``q``, radians, and unknown names)."""
+    """One number per limit family to compare violations of different units.
+
+    Parameters
+    ----------
+    name : str
+        The limit's name.
+    limits : mapping of str to (lower, upper)
+        The limits.
+
+    Returns
+    -------
+    float
+        The largest finite bound magnitude of ``limits[name]`` (1 for the joint range ``q``,
+        radians, and for names not in ``limits``).
+    """
+
     if name == "q" or name not in limits:
         return 1.0
     b = np.abs(np.asarray(limits[name][1], dtype=float))

@@ -418,9 +418,24 @@ class Problem:
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def frame(self, name: str) -> Frame:
-        """The frame ``name`` of the robot at one stage point: ``position``, ``rotation``,
-        ``velocity``, ``angular_velocity``, ``acceleration``, ``jerk`` (:class:`ocp.terms.Frame`,
-        from the high-order forward kinematics). Raises ValueError for an unknown frame."""
+        """The frame ``name`` of the robot at one stage point.
+
+        Parameters
+        ----------
+        name : str
+            A frame of the robot's Pinocchio model (e.g. ``"panda_hand_tcp"``) or a joint name.
+
+        Returns
+        -------
+        ocp.terms.Frame
+            ``position``, ``rotation``, ``velocity``, ``angular_velocity``, ``acceleration``,
+            ``jerk``: expressions of the stage point, from the high-order forward kinematics.
+
+        Raises
+        ------
+        ValueError
+            For an unknown frame or one fixed to the base.
+        """
         return self.point.frame(name)
 
     def subject_to(self, constraint, at=None, name: str | None = None) -> None:
@@ -462,12 +477,26 @@ class Problem:
 
     def via(self, at: float, q=None, frame: str | None = None, position=None,
             name: str | None = None) -> None:
-        """Pass through a via-point at the node nearest to the fraction ``at`` (in [0, 1]) of
-        the duration: joint positions ``q`` (n), or the origin of ``frame`` at ``position``
-        (3, base frame, m).
+        """Pass through a via-point at the node nearest to the fraction ``at`` of the duration.
 
-        Raises ValueError naming the via-point for a fraction outside [0, 1], both or none of
-        ``q`` and ``frame``, wrong sizes, or q outside the joint range.
+        Parameters
+        ----------
+        at : float
+            Fraction of the duration, in [0, 1].
+        q : array_like, shape (n,), optional
+            Joint positions there (a bound on that node's q).
+        frame : str, optional
+            Or a frame whose origin is at ``position`` there (a point constraint).
+        position : array_like, shape (3,), optional
+            The frame origin's position [m], base frame.
+        name : str, optional
+            Its name in reports and errors.
+
+        Raises
+        ------
+        ValueError
+            Naming the via-point for a fraction outside [0, 1], both or none of ``q`` and
+            ``frame``, wrong sizes, or q outside the joint range.
         """
         name = name or f"via{len(self._via_q) + len(self._at)}"
         s = self._fraction(at, name)
@@ -490,14 +519,25 @@ class Problem:
         self.subject_to(self.frame(frame).position == ca.DM(p), at=s, name=name)
 
     def goal(self, frame: str, position, rotation=None, q_guess=None) -> None:
-        """A Cartesian goal: the origin of ``frame`` at ``position`` (3, base frame, m) and, if
-        given, its rotation ``rotation`` (3x3) at T, the joint goal free (``q_goal=None``).
+        """A Cartesian goal at T, the joint goal free (build the problem with ``q_goal=None``).
 
-        The guesses need joint positions at the goal: ``q_guess``, or the inverse kinematics
-        nearest to ``q_start`` (IPOPT, within the joint range).
+        Parameters
+        ----------
+        frame : str
+            The frame whose origin reaches the goal.
+        position : array_like, shape (3,)
+            Its position at T [m], base frame.
+        rotation : array_like, shape (3, 3), optional
+            Its rotation at T (else free).
+        q_guess : array_like, shape (n,), optional
+            Joint positions at the goal for the guesses and the scaling; default
+            :meth:`inverse_kinematics` from q_start.
 
-        Raises ValueError if the problem has a ``q_goal`` or a goal already, for wrong sizes
-        or a rotation that is not one, and if the inverse kinematics fails.
+        Raises
+        ------
+        ValueError
+            If the problem has a ``q_goal`` or a goal already, for wrong sizes or a rotation
+            that is not one, and if the inverse kinematics fails.
         """
         if self.q_goal is not None or self._goal_pose is not None:
             raise ValueError("goal(): the problem has a q_goal or a goal; build it with "
@@ -512,7 +552,7 @@ class Problem:
                     np.linalg.det(R) < 0:
                 raise ValueError("goal rotation must be a 3x3 rotation matrix")
         f = self.frame(frame)
-        q_guess = self._inverse_kinematics(f, p, R) if q_guess is None else \
+        q_guess = self._inverse_kinematics(f, p, R, self.q_start) if q_guess is None else \
             _joint_positions(q_guess, self.n, "q_guess")
         self._goal_pose = {"frame": frame, "position": p, "rotation": R, "q_guess": q_guess}
         self.q_goal = q_guess  # for the guesses and the scaling; the goal q stays free
@@ -522,9 +562,38 @@ class Problem:
             self.subject_to(ca.vertcat(E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1])
                             == 0, at="end", name="goal_rotation")
 
-    def _inverse_kinematics(self, frame: Frame, p: np.ndarray, R) -> np.ndarray:
-        """Joint positions that put ``frame`` at (p, R): damped Gauss-Newton on the position
-        error (and the skew part of ``R^T R(q)``) from q_start, kept in the joint range."""
+    def inverse_kinematics(self, frame: str, position, rotation=None, q0=None) -> np.ndarray:
+        """Joint positions that put a frame at a pose: damped Gauss-Newton on the position error
+        and the skew part of ``R^T R(q)``, kept in the joint range.
+
+        Parameters
+        ----------
+        frame : str
+            The frame.
+        position : array_like, shape (3,)
+            Its origin [m], base frame.
+        rotation : array_like, shape (3, 3), optional
+            Its axes (else free).
+        q0 : array_like, shape (n,), optional
+            Where the iteration starts (default q_start).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (n,).
+
+        Raises
+        ------
+        ValueError
+            Naming the frame if no solution is found from q0 (residual above 1e-9).
+        """
+        f = self.frame(frame)
+        p = np.asarray(position, dtype=float).reshape(3)
+        R = None if rotation is None else np.asarray(rotation, dtype=float).reshape(3, 3)
+        x0 = self.q_start if q0 is None else _joint_positions(q0, self.n, "q0")
+        return self._inverse_kinematics(f, p, R, x0)
+
+    def _inverse_kinematics(self, frame: Frame, p: np.ndarray, R, x0) -> np.ndarray:
         q = self.point.q
         g = frame.position - ca.DM(p)
         if R is not None:
@@ -532,7 +601,7 @@ class Problem:
             g = ca.vertcat(g, E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1])
         residual = ca.Function("ik", [q], [g, ca.jacobian(g, q)])
         lo, hi = self.limits["q"]
-        x = self.q_start.copy()
+        x = np.clip(np.array(x0, dtype=float), lo, hi)
         for _ in range(200):
             r, J = (np.asarray(v) for v in residual(x))
             r = r.reshape(-1)
@@ -551,17 +620,42 @@ class Problem:
         return x
 
     def integral(self, expr) -> dict:
-        """The term ``int_0^T expr dt`` of a scalar signal expression, for :meth:`minimize`
-        (composite Simpson rule over the points of every interval)."""
+        """The term ``int_0^T expr dt``, for :meth:`minimize` (composite Simpson rule over the
+        points of every interval).
+
+        Parameters
+        ----------
+        expr : casadi.SX
+            A scalar expression of the stage point's signals.
+
+        Returns
+        -------
+        dict
+            The term, to pass to :meth:`minimize`.
+
+        Raises
+        ------
+        ValueError
+            If ``expr`` is not a scalar SX of this problem's signals.
+        """
         e = _scalar(expr, "integral")
         self._check_symbols(e, "integral")
         return {"integral": e}
 
     def minimize(self, term, weight: float = 1.0) -> None:
-        """Add ``weight`` times a term to the objective: ``"time"``, ``"energy"``, ``"jerk"``
-        (as ``objective=``) or :meth:`integral` ``(expr)``.
+        """Add ``weight`` times a term to the objective.
 
-        Raises ValueError for an unknown term or a weight that is not finite and >= 0.
+        Parameters
+        ----------
+        term : {"time", "energy", "jerk"} or dict
+            A built-in term (as ``objective=``) or :meth:`integral` ``(expr)``.
+        weight : float
+            Its weight, finite and >= 0.
+
+        Raises
+        ------
+        ValueError
+            For an unknown term, a weight that is not finite and >= 0, or time with a fixed T.
         """
         weight = float(weight)
         if not np.isfinite(weight) or weight < 0:
@@ -1343,8 +1437,20 @@ class Problem:
         return guess
 
     def on_grid(self, N: int) -> Problem:
-        """The same problem (arguments and terms) on a grid of N intervals, built from its
-        arguments: it shares the model's functions, nothing else."""
+        """The same problem (arguments and terms) on another grid, built from its arguments.
+
+        Parameters
+        ----------
+        N : int
+            Intervals of the grid.
+
+        Returns
+        -------
+        Problem
+            Of the same class; it shares the model's functions (inverse dynamics, stage point),
+            nothing else.
+        """
+
         other = object.__new__(type(self))
         Problem._init(other, {**self._arguments, "N": int(N)}, shared=(self._id, self.point))
         other.weights = dict(self.weights)
@@ -1675,10 +1781,23 @@ class Problem:
         return out
 
 class PointToPoint(Problem):
-    """The rest-to-rest (or given boundary derivatives) motion from ``q_start`` to ``q_goal`` in
-    joint space: a :class:`Problem` with a joint goal, under the built-in limits and objective.
-    The arguments are those of :class:`Problem`, with ``q_goal`` required; terms can be added
-    as to any Problem."""
+    """The motion from ``q_start`` to ``q_goal`` in joint space: a :class:`Problem` preset.
+
+    Parameters
+    ----------
+    robot, sea, q_start, q_goal, N
+        As :class:`Problem`, with ``q_goal`` required.
+    options
+        The other arguments of :class:`Problem`.
+
+    Raises
+    ------
+    ValueError
+        As :class:`Problem`, and for ``q_goal=None``.
+    TypeError
+        For an argument :class:`Problem` does not take.
+    """
+
 
     def __init__(self, robot: pc.RobotModel, sea: SEAParameters, q_start, q_goal, N: int = 50,
                  **options):

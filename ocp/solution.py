@@ -269,8 +269,21 @@ class Solution:
 
     @staticmethod
     def constraint_values(constraint: dict, values: dict) -> np.ndarray:
-        """A user constraint's expression at the samples ``values`` (as :meth:`evaluate`):
-        shape (m, size of the constraint)."""
+        """A user constraint's expression at samples of the plan.
+
+        Parameters
+        ----------
+        constraint : dict
+            An entry of ``constraints``.
+        values : dict
+            Samples as :meth:`evaluate` returns them (``q`` ... ``d4q`` of shape (m, n)).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (m, size of the constraint).
+        """
+
         inputs = np.hstack([values[k] for k in FLAT_INPUTS])
         f = constraint["function"]
         return np.asarray(f.map(inputs.shape[0])(inputs.T)).T

@@ -41,8 +41,23 @@ SIGNALS = ("q", "dq", "ddq", "d3q", "d4q", "tau", "dtau", "ddtau", "theta", "dth
 
 @dataclass(frozen=True)
 class Frame:
-    """A frame of the robot at one stage point (module docstring); every attribute a CasADi
-    expression of the stage point's symbols."""
+    """A frame of the robot at one stage point (module docstring).
+
+    Parameters
+    ----------
+    name : str
+        The frame's name.
+    link : int
+        The link carrying it (0-based).
+    position : casadi.SX
+        (3,) origin in the base frame [m].
+    rotation : casadi.SX
+        (3, 3) axes in the base frame.
+    velocity, angular_velocity : casadi.SX
+        (3,) linear velocity of the origin [m/s] and angular velocity [rad/s], base frame.
+    acceleration, jerk : casadi.SX
+        (3,) of the origin [m/s^2, m/s^3], base frame.
+    """
 
     name: str
     link: int
@@ -94,8 +109,18 @@ class StagePoint:
         self._frames = {}
 
     def frame(self, name: str) -> Frame:
-        """The frame ``name`` (a frame of the robot's Pinocchio model, e.g. ``"panda_hand"``, or
-        a joint name: that link's body frame).
+        """A frame of the robot at this stage point.
+
+        Parameters
+        ----------
+        name : str
+            A frame of the robot's Pinocchio model (e.g. ``"panda_hand"``) or a joint name
+            (that link's body frame).
+
+        Returns
+        -------
+        Frame
+            Its position, rotation, velocity, angular velocity, acceleration and jerk.
 
         Raises
         ------
@@ -154,8 +179,21 @@ class Constraint:
 
 
 def bounded(lower, expr, upper) -> Constraint:
-    """The double-sided constraint ``lower <= expr <= upper`` (bounds scalars or of expr's
-    size), for :meth:`ocp.Problem.subject_to`."""
+    """The double-sided constraint ``lower <= expr <= upper``, for :meth:`ocp.Problem.subject_to`.
+
+    Parameters
+    ----------
+    lower, upper : float or array_like
+        Bounds, scalars or of the size of ``expr`` (+-inf: none).
+    expr : casadi.SX
+        An expression of the problem's signals.
+
+    Returns
+    -------
+    Constraint
+        The constraint.
+    """
+
     expr = _column(expr, "bounded(expr)")
     size = expr.shape[0]
     lo, hi = (np.broadcast_to(np.asarray(b, dtype=float).reshape(-1), (size,)).copy()

@@ -1,0 +1,158 @@
+"""Pick and place over a table with the elastic Panda, in minimum time.
+
+    python examples/panda_pick_place.py [--N 60] [--out results/panda_pick_place]
+
+The elastic Panda of ``ocp.elastic_panda`` carries a 1 kg object at its tool centre point
+(``panda_hand_tcp``) from a pick pose to a place pose on a table. The task, written with
+``ocp.Problem``:
+
+* the tool points down at both poses, 10 cm above the table top (joint positions by the
+  problem's inverse kinematics);
+* the tool stays at least 5 cm above the table along the whole path (a path constraint on the
+  frame's position);
+* it passes 20 cm above the place pose at 80 % of the motion (a via-point on the frame);
+* the tool's linear speed is at most 1.0 m/s (a path constraint on the frame's velocity);
+* the joint and actuator limits of the elastic Panda, minimum time.
+
+The solve keeps every path constraint on the continuous motion (``Problem.solve`` refines where
+a check on a 20x finer grid finds a violation); the example checks the tool's height and speed
+independently with Pinocchio's forward kinematics on that grid, prints which limits are active
+where, and writes path.png (the tool's path and speed), animation.html (with the table),
+solution.npz/json and check.json under --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+import ocp
+from ocp import elastic_panda, franka
+from ocp.animation import write_animation
+from ocp.solution import write_results
+
+FRAME = "panda_hand_tcp"
+TABLE_TOP = 0.0  # [m], base frame: the table the robot stands on
+CLEARANCE = 0.05  # [m], the tool above the table along the path
+POSE_HEIGHT = 0.10  # [m], the tool above the table at the pick and place poses
+VIA_HEIGHT = 0.20  # [m], above the place pose
+VIA_AT = 0.8  # fraction of the motion
+SPEED_LIMIT = 1.0  # [m/s]
+PAYLOAD_MASS = 1.0  # [kg], at the tool centre point
+PICK = np.array([0.55, -0.35, TABLE_TOP + POSE_HEIGHT])
+PLACE = np.array([0.45, 0.40, TABLE_TOP + POSE_HEIGHT])
+DOWN = np.diag([1.0, -1.0, -1.0])  # tool z axis down, x along the base's x
+
+
+def build(N: int, **options) -> ocp.Problem:
+    """The pick-and-place task (module docstring) as an ``ocp.Problem``."""
+    robot = franka.panda_robot()
+    limits = dict(position_limits=(franka.Q_MIN, franka.Q_MAX), velocity_limit=franka.DQ_MAX,
+                  inner_points=1, payload=(PAYLOAD_MASS, (0.0, 0.0, 0.0)),
+                  payload_frame=FRAME)
+    limits.update(options)
+    # the joint positions of the two poses: the inverse kinematics of a problem on the robot
+    seed = ocp.Problem(robot, elastic_panda.panda_sea(), franka.Q_START, franka.Q_START, N=N,
+                       **limits)
+    q_pick = seed.inverse_kinematics(FRAME, PICK, DOWN, q0=franka.Q_START)
+    q_place = seed.inverse_kinematics(FRAME, PLACE, DOWN, q0=q_pick)
+    problem = ocp.Problem(robot, elastic_panda.panda_sea(), q_pick, q_place, N=N, **limits)
+    tool = problem.frame(FRAME)
+    problem.subject_to(tool.position[2] >= TABLE_TOP + CLEARANCE, name="above table")
+    problem.subject_to(ca.sumsqr(tool.velocity) <= SPEED_LIMIT ** 2, name="tool speed")
+    problem.via(VIA_AT, frame=FRAME, position=PLACE + [0.0, 0.0, VIA_HEIGHT - POSE_HEIGHT],
+                name="above place")
+    return problem
+
+
+def tool_by_pinocchio(solution: ocp.Solution, samples: int = 20) -> dict:
+    """The tool's position and speed along the plan by Pinocchio (independent of the
+    planner's kinematics), on a grid ``samples`` times finer."""
+    model = solution.robot.pinocchio_model
+    data = model.createData()
+    fid = model.getFrameId(FRAME)
+    fine = solution.on_intervals(samples)
+    position, speed = [], []
+    for q, dq in zip(fine["q"], fine["dq"], strict=True):
+        pin.forwardKinematics(model, data, q, dq)
+        pin.updateFramePlacements(model, data)
+        position.append(data.oMf[fid].translation.copy())
+        v = pin.getFrameVelocity(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        speed.append(float(np.linalg.norm(v.linear)))
+    return {"t": fine["t"], "position": np.array(position), "speed": np.array(speed)}
+
+
+def plot_tool(tool: dict, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    p = tool["position"]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    axes[0].plot(p[:, 0], p[:, 1])
+    axes[0].plot(*PICK[:2], "go", label="pick")
+    axes[0].plot(*PLACE[:2], "rs", label="place")
+    axes[0].set(xlabel="x [m]", ylabel="y [m]", title="tool path, top view", aspect="equal")
+    axes[1].plot(tool["t"], p[:, 2], label="tool height")
+    axes[1].axhline(TABLE_TOP + CLEARANCE, color="r", ls="--", lw=0.8, label="5 cm above table")
+    axes[1].axhline(TABLE_TOP, color="k", lw=1.5, label="table")
+    axes[1].set(xlabel="t [s]", ylabel="z [m]", title="height")
+    axes[2].plot(tool["t"], tool["speed"], label="tool speed (Pinocchio)")
+    axes[2].axhline(SPEED_LIMIT, color="r", ls="--", lw=0.8, label="limit")
+    axes[2].set(xlabel="t [s]", ylabel="[m/s]", title="linear speed")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "path.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--N", type=int, default=60)
+    parser.add_argument("--out", type=Path, default=Path("results/panda_pick_place"))
+    args = parser.parse_args(argv)
+
+    problem = build(args.N)
+    solution = problem.solve()
+    print(f"minimum time T = {solution.T:.4f} s ({solution.iterations} iterations, "
+          f"{solution.refinements} refinements, {solution.solve_time_s:.1f} s)")
+    tool = tool_by_pinocchio(solution)
+    height = float(tool["position"][:, 2].min() - TABLE_TOP)
+    speed = float(tool["speed"].max())
+    print(f"Pinocchio on a 20x finer grid: lowest tool height {100 * height:.2f} cm above the "
+          f"table (>= {100 * CLEARANCE:.0f} cm), top speed {speed:.4f} m/s (<= {SPEED_LIMIT})")
+    report = solution.verify(20, relative=True)
+    name = max(report, key=report.get)
+    print(f"verify(refine=20): worst relative violation {report[name]:.2e} ({name})")
+    print("active limits (>= 99 % used):")
+    for row in solution.active_limits(0.99, samples=20):
+        print(f"  {row['limit']:>13} {row['joint']:>13}  {row['start']:.3f}-{row['end']:.3f} s  "
+              f"peak {row['peak']:.4f}")
+    for label, values, bound in (("tool speed", tool["speed"], SPEED_LIMIT * 0.99),):
+        on = np.flatnonzero(values >= bound)
+        if on.size:
+            print(f"  {label:>13} {'':>13}  {tool['t'][on[0]]:.3f}-{tool['t'][on[-1]]:.3f} s  "
+                  f"peak {values.max() / SPEED_LIMIT:.4f}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    plots = [plot_tool(tool, args.out)]
+    table = ((1.2, 1.6, 0.02), (0.5, 0.0, TABLE_TOP - 0.011))
+    plots.append(write_animation(solution.robot, solution.t, solution.q,
+                                 args.out / "animation.html", boxes=[table]))
+    check = {"T": solution.T, "lowest_tool_height_m": height, "top_tool_speed_m_s": speed,
+             "verify_relative": report, "refinements": solution.refinements}
+    write_results(solution, args.out, check, plots)
+    return json.loads(json.dumps(check))
+
+
+if __name__ == "__main__":
+    main()
