@@ -194,6 +194,23 @@ def first_build(robot, sea, idf, cache) -> float:
     return time.perf_counter() - t0
 
 
+def pick_place_row(N: int, cache) -> dict:
+    """The pick-and-place task (``ocp.elastic_panda.pick_place_problem``: frame height and speed
+    bounds, a via-point, a 1 kg payload), IPOPT from the linear guess, refined on the
+    continuous motion: build, solve (with its warm re-solves), T, and the worst relative
+    violation of every constraint on a 20x finer grid."""
+    t0 = time.perf_counter()
+    problem = elastic_panda.pick_place_problem(N, cache_dir=cache)
+    problem._build()
+    build = time.perf_counter() - t0
+    sol = problem.solve()
+    return {"N": N, "method": "Problem ipopt (pick and place)", "guess": "linear",
+            "status": sol.status, "build_s": build, "compiled_now": problem.compiled,
+            "solve_s": sol.solve_time_s, "iterations": sol.iterations,
+            "refinements": sol.refinements, "T": sol.T,
+            "worst_verify_relative": max(sol.verify(20, relative=True).values())}
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--N", type=int, nargs="+", default=[50, 100, 200])
@@ -202,6 +219,8 @@ def main(argv=None):
     parser.add_argument("--elastic-N", type=int, default=100,
                         help="N of the SEA-bound task (0: leave it out)")
     parser.add_argument("--elastic-repeat", type=int, default=1)
+    parser.add_argument("--pick-place-N", type=int, default=60,
+                        help="N of the pick-and-place task (0: leave it out)")
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args(argv)
     out = Path(args.out)
@@ -229,6 +248,9 @@ def main(argv=None):
                               elastic_sea, idf, make=elastic_panda.min_time_problem)
             elastic.append(row)
             print(json.dumps(row), flush=True)
+    pick_place = pick_place_row(args.pick_place_N, cache) if args.pick_place_N else None
+    if pick_place:
+        print(json.dumps(pick_place), flush=True)
     base = {r["N"]: r for r in rows if r["method"].startswith("casadi.Opti")}
     for r in rows:
         b = base[r["N"]]
@@ -239,10 +261,12 @@ def main(argv=None):
                "load_average": os.getloadavg(), "repeat": args.repeat,
                "baseline_repeat": args.baseline_repeat, "first_build_s": first}
     (out / "ocp.json").write_text(json.dumps({"machine": machine, "rows": rows,
-                                              "elastic_rows": elastic}, indent=2) + "\n")
+                                              "elastic_rows": elastic,
+                                              "pick_place_row": pick_place}, indent=2) + "\n")
     command = ("python -m benchmarks.ocp --N " + " ".join(map(str, args.N))
                + f" --repeat {args.repeat} --baseline-repeat {args.baseline_repeat}"
-               + f" --elastic-N {args.elastic_N} --elastic-repeat {args.elastic_repeat}")
+               + f" --elastic-N {args.elastic_N} --elastic-repeat {args.elastic_repeat}"
+               + f" --pick-place-N {args.pick_place_N}")
     lines = [
         "# Panda minimum-time OCP (elastic joints): PointToPoint vs casadi.Opti",
         "",
@@ -283,6 +307,14 @@ def main(argv=None):
                 f"{r['build_s']:.2f}{'*' if r['compiled_now'] else ''} | {r['solve_s']:.2f} | "
                 f"{_iterations(r)} | "
                 f"{r['ms_per_iteration']:.1f} | {r['T']:.7f} | {r['worst_verify']:.1e} |")
+    if pick_place:
+        r = pick_place
+        lines += ["", f"## Pick and place: `ocp.elastic_panda.pick_place_problem(N={r['N']})`", "",
+                  "| N | method | status | build s | solve s | iterations | refinements | T [s] | "
+                  "worst verify(20), relative |", "|---|---|---|---|---|---|---|---|---|",
+                  f"| {r['N']} | {r['method']} | {r['status']} | {r['build_s']:.2f}"
+                  f"{'*' if r['compiled_now'] else ''} | {r['solve_s']:.2f} | {r['iterations']} | "
+                  f"{r['refinements']} | {r['T']:.7f} | {r['worst_verify_relative']:.1e} |"]
     (out / "ocp.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wrote {out / 'ocp.md'} and {out / 'ocp.json'}")

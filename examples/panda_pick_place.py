@@ -4,7 +4,7 @@
 
 The elastic Panda of ``ocp.elastic_panda`` carries a 1 kg object at its tool centre point
 (``panda_hand_tcp``) from a pick pose to a place pose on a table. The task, written with
-``ocp.Problem``:
+``ocp.Problem`` (``ocp.elastic_panda.pick_place_problem``):
 
 * the tool points down at both poses, 10 cm above the table top (joint positions by the
   problem's inverse kinematics);
@@ -27,47 +27,19 @@ import argparse
 import json
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 import pinocchio as pin
 
 import ocp
-from ocp import elastic_panda, franka
+from ocp import elastic_panda
 from ocp.animation import write_animation
 from ocp.solution import write_results
 
-FRAME = "panda_hand_tcp"
-TABLE_TOP = 0.0  # [m], base frame: the table the robot stands on
-CLEARANCE = 0.05  # [m], the tool above the table along the path
-POSE_HEIGHT = 0.10  # [m], the tool above the table at the pick and place poses
-VIA_HEIGHT = 0.20  # [m], above the place pose
-VIA_AT = 0.8  # fraction of the motion
-SPEED_LIMIT = 1.0  # [m/s]
-PAYLOAD_MASS = 1.0  # [kg], at the tool centre point
-PICK = np.array([0.55, -0.35, TABLE_TOP + POSE_HEIGHT])
-PLACE = np.array([0.45, 0.40, TABLE_TOP + POSE_HEIGHT])
-DOWN = np.diag([1.0, -1.0, -1.0])  # tool z axis down, x along the base's x
-
-
-def build(N: int, **options) -> ocp.Problem:
-    """The pick-and-place task (module docstring) as an ``ocp.Problem``."""
-    robot = franka.panda_robot()
-    limits = dict(position_limits=(franka.Q_MIN, franka.Q_MAX), velocity_limit=franka.DQ_MAX,
-                  inner_points=1, payload=(PAYLOAD_MASS, (0.0, 0.0, 0.0)),
-                  payload_frame=FRAME)
-    limits.update(options)
-    # the joint positions of the two poses: the inverse kinematics of a problem on the robot
-    seed = ocp.Problem(robot, elastic_panda.panda_sea(), franka.Q_START, franka.Q_START, N=N,
-                       **limits)
-    q_pick = seed.inverse_kinematics(FRAME, PICK, DOWN, q0=franka.Q_START)
-    q_place = seed.inverse_kinematics(FRAME, PLACE, DOWN, q0=q_pick)
-    problem = ocp.Problem(robot, elastic_panda.panda_sea(), q_pick, q_place, N=N, **limits)
-    tool = problem.frame(FRAME)
-    problem.subject_to(tool.position[2] >= TABLE_TOP + CLEARANCE, name="above table")
-    problem.subject_to(ca.sumsqr(tool.velocity) <= SPEED_LIMIT ** 2, name="tool speed")
-    problem.via(VIA_AT, frame=FRAME, position=PLACE + [0.0, 0.0, VIA_HEIGHT - POSE_HEIGHT],
-                name="above place")
-    return problem
+TASK = elastic_panda.PICK_PLACE
+FRAME = TASK["frame"]
+TABLE_TOP, CLEARANCE, SPEED_LIMIT = TASK["table_top"], TASK["clearance"], TASK["speed_limit"]
+PICK = np.array([*TASK["pick"], TABLE_TOP + TASK["pose_height"]])
+PLACE = np.array([*TASK["place"], TABLE_TOP + TASK["pose_height"]])
 
 
 def tool_by_pinocchio(solution: ocp.Solution, samples: int = 20) -> dict:
@@ -122,7 +94,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--out", type=Path, default=Path("results/panda_pick_place"))
     args = parser.parse_args(argv)
 
-    problem = build(args.N)
+    problem = elastic_panda.pick_place_problem(args.N)
     solution = problem.solve()
     print(f"minimum time T = {solution.T:.4f} s ({solution.iterations} iterations, "
           f"{solution.refinements} refinements, {solution.solve_time_s:.1f} s)")

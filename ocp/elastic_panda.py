@@ -18,16 +18,18 @@ The locked-link motor frequencies sqrt(K / B) are 41 and 38 rad/s (6.5 and 6.1 H
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 
 import pga_casadi as pc
 
 from . import franka
-from .problem import PointToPoint
+from .problem import PointToPoint, Problem
 from .sea import SEAParameters
 
 __all__ = ["panda_sea", "rigid_sea", "min_time_problem", "throw_problem", "STIFFNESS",
-           "DEFLECTION_LIMIT", "RIGID_STIFFNESS", "THROW_JOINT", "THROW_Q4", "THROW_SPEED_FACTOR"]
+           "DEFLECTION_LIMIT", "RIGID_STIFFNESS", "THROW_JOINT", "THROW_Q4", "THROW_SPEED_FACTOR",
+           "pick_place_problem", "PICK_PLACE", "TOOL_DOWN"]
 
 #: spring stiffness K of the elastic Panda [Nm/rad], joints 1-7
 STIFFNESS = np.array([1000.0, 1000.0, 1000.0, 1000.0, 300.0, 300.0, 300.0])
@@ -161,3 +163,56 @@ def throw_problem(N: int = 60, robot: pc.RobotModel | None = None,
     options.update(kwargs)
     return PointToPoint(robot if robot is not None else franka.panda_robot(), sea,
                         franka.Q_START, q_goal, N=N, **options)
+
+
+#: the pick-and-place task of :func:`pick_place_problem` (base frame, m; the table the robot
+#: stands on is z = 0)
+PICK_PLACE = {"frame": "panda_hand_tcp", "table_top": 0.0, "clearance": 0.05,
+              "pose_height": 0.10, "via_height": 0.20, "via_at": 0.8, "speed_limit": 1.0,
+              "payload_mass": 1.0, "pick": (0.55, -0.35), "place": (0.45, 0.40)}
+#: the tool's axes at the pick and place poses: z down, x along the base's x
+TOOL_DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+def pick_place_problem(N: int = 60, robot: pc.RobotModel | None = None, **kwargs) -> Problem:
+    """Pick and place over a table in minimum time, as an :class:`ocp.Problem`.
+
+    The elastic Panda carries ``PICK_PLACE["payload_mass"]`` kg at its tool centre point from a
+    pick pose to a place pose, the tool pointing down 10 cm above the table at both (joint
+    positions by the problem's inverse kinematics); the tool stays 5 cm above the table along
+    the whole path, passes 20 cm above the place pose at 80 % of the motion, and moves at most
+    1.0 m/s; the joint and actuator limits of :func:`min_time_problem`.
+
+    Parameters
+    ----------
+    N : int
+        Number of intervals.
+    robot : pga_casadi.RobotModel, optional
+        Default :func:`ocp.franka.panda_robot`.
+    **kwargs
+        Go to :class:`ocp.Problem` (and override the options above).
+
+    Returns
+    -------
+    Problem
+        The problem with its terms, not solved yet.
+    """
+    task = PICK_PLACE
+    robot = robot if robot is not None else franka.panda_robot()
+    options = dict(position_limits=(franka.Q_MIN, franka.Q_MAX), velocity_limit=franka.DQ_MAX,
+                   inner_points=1, payload=(task["payload_mass"], (0.0, 0.0, 0.0)),
+                   payload_frame=task["frame"])
+    options.update(kwargs)
+    z = task["table_top"] + task["pose_height"]
+    pick, place = np.array([*task["pick"], z]), np.array([*task["place"], z])
+    seed = Problem(robot, panda_sea(), franka.Q_START, franka.Q_START, N=N, **options)
+    q_pick = seed.inverse_kinematics(task["frame"], pick, TOOL_DOWN, q0=franka.Q_START)
+    q_place = seed.inverse_kinematics(task["frame"], place, TOOL_DOWN, q0=q_pick)
+    problem = Problem(robot, panda_sea(), q_pick, q_place, N=N, **options)
+    tool = problem.frame(task["frame"])
+    problem.subject_to(tool.position[2] >= task["table_top"] + task["clearance"],
+                       name="above table")
+    problem.subject_to(ca.sumsqr(tool.velocity) <= task["speed_limit"] ** 2, name="tool speed")
+    above = place + [0.0, 0.0, task["via_height"] - task["pose_height"]]
+    problem.via(task["via_at"], frame=task["frame"], position=above, name="above place")
+    return problem
