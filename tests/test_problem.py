@@ -256,3 +256,23 @@ def test_cartesian_goal_and_via_points(pendulum, tmp_path):
     assert sol.verify(20, relative=True)["goal_position"] <= 1e-6
     with pytest.raises(ValueError, match="has a q_goal or a goal"):
         problem.goal("link2", target)
+
+
+def test_refinement_keeps_the_motor_torque_between_the_points(pendulum, tmp_path):
+    """Without kinematic limits the minimum-time plan is torque-bound and, constrained at the
+    nodes only, overshoots the torque limit between them (the independent check with Pinocchio
+    sees it); the refined plan keeps it on a 20x finer grid, by Pinocchio."""
+    from ocp import pinocchio_check
+
+    robot, sea = pendulum
+    problem = ocp.PointToPoint(robot, sea, START, GOAL, N=8, velocity_limit=8.0,
+                               position_limits=([-3.0, -3.0], [3.0, 3.0]),
+                               guess_limits=(8.0, 40.0, 1000.0), cache_dir=tmp_path)
+    sampled = problem.solve(refine=False)
+    assert pinocchio_check.relative_violations(sampled)["u"] > 0.1
+    refined = problem.solve()
+    assert refined.refinements >= 1
+    report = pinocchio_check.relative_violations(refined)
+    assert max(report.values()) <= 1e-3, report
+    assert max(refined.verify(20, relative=True).values()) <= 1e-3
+    assert refined.T > sampled.T  # the gaps it used cost time to close

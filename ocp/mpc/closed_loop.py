@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import limits as limit_tools
 from .formulation import TrackingMPC
 from .reference import Reference
 
@@ -180,22 +181,21 @@ def limit_report(mpc: TrackingMPC, plant, result: dict) -> dict:
     n = mpc.n
     X = result["x_fine"]
     q, dq, th, dth = X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:]
-    out = {"u": float(np.max(np.abs(result["u_fine"]) / mpc.u_max))}
-    sea = mpc.sea
-    if sea.motor_velocity_limit is not None:
-        out["dtheta"] = float(np.max(np.abs(dth) / sea.motor_velocity_limit))
-    spring = np.abs(plant.sea.stiffness * (th - q))
-    if sea.spring_torque_limit is not None:
-        out["spring_torque"] = float(np.max(spring / sea.spring_torque_limit))
-    if sea.deflection_limit is not None:
-        out["deflection"] = float(np.max(np.abs(th - q) / sea.deflection_limit))
-    robot = mpc.robot
+    spring = plant.sea.stiffness * (th - q)
+    sea, robot = mpc.sea, mpc.robot
+    values = {"u": (result["u_fine"], mpc.u_max), "dtheta": (dth, sea.motor_velocity_limit),
+              "spring_torque": (spring, sea.spring_torque_limit),
+              "deflection": (th - q, sea.deflection_limit), "dq": (dq, robot.velocity_limit)}
+    out = {}
+    for name, (value, bound) in values.items():  # one encoding: +-inf is no limit
+        if bound is not None:
+            bound = np.asarray(bound, dtype=float)
+            out[name] = limit_tools.worst_usage(value, -bound, bound)
     if robot.lower is not None and robot.upper is not None:
-        lo, hi = np.asarray(robot.lower, dtype=float), np.asarray(robot.upper, dtype=float)
-        mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-        out["q"] = float(np.max(np.abs(q - mid) / half))
-    if robot.velocity_limit is not None:
-        out["dq"] = float(np.max(np.abs(dq) / np.asarray(robot.velocity_limit, dtype=float)))
+        out["q"] = limit_tools.worst_usage(q, robot.lower, robot.upper)
+    out = {name: value for name, value in out.items() if np.isfinite(value)}
+    order = ("u", "dtheta", "spring_torque", "deflection", "q", "dq")
+    out = {name: out[name] for name in order if name in out}
     err = q - result["q_ref_fine"]
     return {"limits": out, "worst_limit_violation": max(0.0, max(out.values()) - 1.0),
             "tracking_rms_rad": float(np.sqrt(np.mean(err**2))),

@@ -37,6 +37,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .. import limits as limit_tools
+
 if TYPE_CHECKING:
     import casadi as ca
 
@@ -105,11 +107,9 @@ def usage(solution: Solution, refine: int = 10) -> dict:
     values = constraint_values(solution.on_intervals(refine), solution.sea)
     out = {}
     for name, (lo, hi) in solution.limits.items():
-        finite = np.isfinite(lo) & np.isfinite(hi)
-        if not np.any(finite):
-            continue
-        mid, half = (hi + lo)[finite] / 2, (hi - lo)[finite] / 2
-        out[name] = float(np.max(np.abs(values[name][:, finite] - mid) / half))
+        value = limit_tools.worst_usage(values[name], lo, hi)
+        if np.isfinite(value):  # a limit on at least one joint
+            out[name] = value
     return out
 
 
@@ -118,10 +118,7 @@ def worst_violation(report: dict, limits: dict) -> tuple[float, str]:
     that family; radians for ``q`` and ``dynamics``), and its name."""
     scaled = {}
     for name, value in report.items():
-        scale = 1.0
-        if name in limits and name != "q":
-            scale = float(np.max(np.abs(limits[name][1])))
-        scaled[name] = value / scale
+        scaled[name] = value / limit_tools.family_scale(name, limits)
     name = max(scaled, key=scaled.get)
     return float(scaled[name]), name
 
