@@ -17,7 +17,7 @@ and jerk limits of Franka's rigid-joint controller). Four steps:
    elastic plan with its theta(t); then both hold the goal. Reported: the peak of every limit
    during the motion (applied torque, motor velocity, deflection), the tracking error and the
    residual vibration after T;
-4. the elastic plan checked on a 10x finer grid (``Solution.verify``) and open loop on the
+4. the elastic plan checked on a 20x finer grid (``Solution.verify``) and open loop on the
    elastic robot with Pinocchio's ABA (``ocp.simulate``).
 
 Prints where each limit of the elastic plan is active. Writes active_limits.png,

@@ -1,4 +1,13 @@
-"""Point-to-point optimal control of a robot with series elastic actuators (IPOPT or fatrop).
+"""Optimal control of a robot with series elastic actuators (IPOPT or fatrop): ``Problem``, the
+composable description with its transcription, and the ``PointToPoint`` preset.
+
+A :class:`Problem` holds the description (boundary data, built-in limits, objective, and the
+user's terms of :mod:`ocp.terms`: path and point constraints, via-points, a Cartesian goal,
+integrals); its transcription is the stage-ordered NLP below, whose nonlinear rows (motor-side
+and user) come from one point function compiled with its derivatives
+(:mod:`ocp.transcription`, :mod:`ocp.compiled`); the solver backends are IPOPT and fatrop
+through ``casadi.nlpsol``. After a solve, the nonlinear path constraints are checked on a
+finer grid and refined where they are exceeded (:meth:`Problem.solve`).
 
 The link positions q are flat outputs of Spong's elastic-joint model (see :mod:`ocp.sea`), so
 the OCP is posed on q alone: the state is ``x = (q, q', q'', q''')`` per joint, the control is
@@ -118,6 +127,7 @@ NODE_TOLERANCE = 1e-6
 #: at most MAX_REFINEMENTS warm re-solves
 REFINE_GRID = 20
 REFINE_TRIGGER = 1e-4
+REFINE_FACTOR = 1.2  # the bound moves by this times the overshoot between the points
 MAX_REFINEMENTS = 6
 WARM_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                 "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9}
@@ -194,16 +204,21 @@ def _payload(robot: pc.RobotModel, payload, frame: str | None) -> tuple:
 
 
 class Problem:
-    """Motion of ``robot`` with elastic joints ``sea`` from ``q_start`` to ``q_goal``.
+    """Motion of ``robot`` with elastic joints ``sea`` from ``q_start`` to ``q_goal`` (or to a
+    Cartesian goal, :meth:`goal`), with the user's terms: signals (``problem.q``,
+    ``problem.u``, ..., :meth:`frame`), :meth:`subject_to`, :meth:`via`, :meth:`minimize`
+    (docs: "Build your own OCP").
 
     Parameters
+
     ----------
     robot, sea
         The robot (a :class:`pga_casadi.RobotModel`) and its actuators (:class:`SEAParameters`,
         with the motor-side limits ``torque_limit``, ``motor_velocity_limit`` and
         ``spring_torque_limit`` or ``deflection_limit``).
     q_start, q_goal
-        Link positions at t = 0 and t = T (n-vectors).
+        Link positions at t = 0 and t = T (n-vectors, no scalar); ``q_goal=None`` leaves the
+        goal to :meth:`goal`.
     N
         Number of intervals of the grid.
     objective
@@ -473,7 +488,7 @@ class Problem:
                 "at": self._fraction(at, name)}
         self._check_fixed_nodes(term)
         (self._path if at is None else self._at).append(term)
-        self._solver = None
+        self._changed()
 
     def via(self, at: float, q=None, frame: str | None = None, position=None,
             name: str | None = None) -> None:
@@ -511,7 +526,7 @@ class Problem:
                 raise InfeasibleLimits(f"via-point '{name}': joint '{self.robot.joint_names[j]}'"
                                        f" at {q[j]:.6g} is outside its range", {"q": 0.0})
             self._via_q.append({"name": name, "q": q, "at": s})
-            self._solver = None
+            self._changed()
             return
         p = np.asarray(position, dtype=float).reshape(-1) if position is not None else None
         if p is None or p.shape != (3,) or not np.all(np.isfinite(p)):
@@ -674,7 +689,11 @@ class Problem:
         else:
             raise ValueError(f"minimize: unknown term {term!r}; use {OBJECTIVES} or "
                              "problem.integral(expr)")
-        self._solver = None
+        self._changed()
+
+    def _changed(self) -> None:
+        """A term was added: the NLP and the coarse-grid problems are built anew."""
+        self._solver, self._coarse = None, {}
 
     def _check_symbols(self, expr: ca.SX, name: str) -> None:
         ours = {v.name() for v in ca.symvar(self.point.symbols)}
@@ -1642,7 +1661,9 @@ class Problem:
         """Adaptive refinement of the nonlinear path constraints (motor-side and user): on a
         grid :data:`REFINE_GRID` times finer, where a row of interval k leaves its bound by more
         than :data:`REFINE_TRIGGER` (in units of the bound), move that row's bounds at the
-        points of stage k inwards by 1.2 times the excess. Returns whether any bound moved.
+        points of interval k (its stage's, and the next stage's first) inwards by
+        :data:`REFINE_FACTOR` times the overshoot measured between the points (at least by the
+        excess). Returns whether any bound moved.
 
         The points between which the motion overshoots its sampled values are where the
         limit binds; tightening them by the measured overshoot keeps the continuous motion
@@ -1680,9 +1701,9 @@ class Problem:
                 targets.append(self._g_index[k + 1].get(n_kin + r))
             for g in (g for g in targets if g is not None):
                 if above[k, r] > REFINE_TRIGGER:
-                    ubg[g] = min(ubg[g] - above[k, r], hi[r] - 1.2 * over_hi[k, r])
+                    ubg[g] = min(ubg[g] - above[k, r], hi[r] - REFINE_FACTOR * over_hi[k, r])
                 if below[k, r] > REFINE_TRIGGER:
-                    lbg[g] = max(lbg[g] + below[k, r], lo[r] + 1.2 * over_lo[k, r])
+                    lbg[g] = max(lbg[g] + below[k, r], lo[r] + REFINE_FACTOR * over_lo[k, r])
                 if lbg[g] > ubg[g]:  # a band narrower than the overshoot: its middle
                     lbg[g] = ubg[g] = 0.5 * (lbg[g] + ubg[g])
                 moved = True

@@ -30,7 +30,7 @@ def assert_stage_derivatives_equal_ad(make_problem) -> None:
     Parameters
     ----------
     make_problem : callable
-        ``make_problem(solver, solver_options) -> ocp.PointToPoint``; called for IPOPT with
+        ``make_problem(solver, solver_options) -> ocp.Problem`` (with any user terms); called for IPOPT with
         ``{"structured_derivatives": True}`` and ``False`` (the reference), and for fatrop
         with ``{"structured_derivatives": True}``.
     """
