@@ -1629,10 +1629,27 @@ class Problem:
                 break
             self.refinements += 1
             warm = self._warm_solver()
-            result = warm(x0=result["x"], lam_g0=result["lam_g"], lam_x0=result["lam_x"],
+            previous = result
+            result = warm(x0=previous["x"], lam_g0=previous["lam_g"], lam_x0=previous["lam_x"],
                           lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg)
             stats = warm.stats()
             iterations += int(stats.get("iter_count", 0))
+            if not stats.get("success", False):  # a warm start can mislead: once more, cold
+                result = self._solver(x0=previous["x"], lbx=self._lbx, ubx=self._ubx, lbg=lbg,
+                                      ubg=ubg)
+                stats = self._solver.stats()
+                iterations += int(stats.get("iter_count", 0))
+                if not stats.get("success", False):
+                    worst = solution.verify(REFINE_GRID, relative=True)
+                    name = max(worst, key=worst.get)
+                    err = OCPFailed(
+                        f"the plan exceeds '{name}' between the points by {worst[name]:.2e} of "
+                        "its bound, and the re-solve with that limit tightened there failed: "
+                        "use a finer grid (N) or more inner_points, or solve(refine=False) for "
+                        "the plan that holds at the points only", self._status(stats),
+                        {name: worst[name]}, iterations)
+                    err.solution = solution
+                    raise err
             solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
                                       time.perf_counter() - t0 + guess.solve_time_s,
                                       float(result["f"]))
@@ -1640,6 +1657,13 @@ class Problem:
         solution.iterations = iterations
         solution.refinements = self.refinements
         return solution
+
+    def _status(self, stats: dict) -> str:
+        status = stats.get("return_status", "unknown")
+        if self.solver == "fatrop":  # an integer code, 0 on success
+            success = bool(stats.get("success", False))
+            status = "Solve_Succeeded" if success else f"fatrop_error_{status}"
+        return status
 
     def _check_nodes(self, solution: Solution) -> None:
         """Raise OCPFailed unless the solver succeeded and the plan keeps every constraint at
@@ -1766,9 +1790,7 @@ class Problem:
         T = float(X[0, 4 * n]) if self.T_fixed is None else self.T_fixed
         nodes = X[:, :4 * n].reshape(N + 1, 4, n) / (T ** np.arange(4))[None, :, None]
         success = bool(stats.get("success", False))
-        status = stats.get("return_status", "unknown")
-        if self.solver == "fatrop":  # an integer code, 0 on success
-            status = "Solve_Succeeded" if success else f"fatrop_error_{status}"
+        status = self._status(stats)
         sea, point, design = self.sea, self._point, {}
         if self._n_design:  # the plan's springs: K_g of stage 0 (all copies are equal)
             K_g = X[0, kd:nx]

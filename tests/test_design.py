@@ -98,7 +98,9 @@ def designed(robot):
     problem = ocp.PointToPoint(robot, sea(), START, GOAL, N=16, design=("stiffness",),
                                stiffness_bounds=(12.0, 200.0), stiffness_groups=[[0, 1]],
                                **LIMITS)
-    return problem, problem.solve()
+    # the optimum of the NLP itself: the refinement's tightened bounds depend on its path, and
+    # the comparisons below are between optima of the same NLP with K free or fixed
+    return problem, problem.solve(refine=False)
 
 
 def test_designed_stiffness_is_the_optimum_of_the_sweep(robot, designed):
@@ -109,12 +111,13 @@ def test_designed_stiffness_is_the_optimum_of_the_sweep(robot, designed):
     np.testing.assert_allclose(sol.sea.stiffness, [K[0], K[0]])
     assert max(v for k, v in sol.verify(1).items()) <= 1e-6
     # re-solved with K folded in at the optimum: the same minimum time
-    fixed = ocp.PointToPoint(robot, sea(K[0]), START, GOAL, N=16, **LIMITS).solve()
+    fixed = ocp.PointToPoint(robot, sea(K[0]), START, GOAL, N=16, **LIMITS).solve(refine=False)
     assert fixed.T == pytest.approx(sol.T, rel=1e-6)
     # no spring of the grid makes the task faster
     grid = {}
     for k in (12.0, 20.0, 50.0, 200.0):
-        grid[k] = ocp.PointToPoint(robot, sea(k), START, GOAL, N=16, **LIMITS).solve().T
+        grid[k] = ocp.PointToPoint(robot, sea(k), START, GOAL, N=16, **LIMITS).solve(
+            refine=False).T
         assert sol.T <= grid[k] * (1 + 1e-8), (k, grid[k], sol.T)
     assert max(grid.values()) > 1.01 * sol.T  # the stiffness matters for this task
 
@@ -140,7 +143,7 @@ def test_fatrop_solves_the_design_problem(robot, designed, tmp_path):
     problem = ocp.PointToPoint(robot, sea(), START, GOAL, N=16, design=("stiffness",),
                                stiffness_bounds=(12.0, 200.0), stiffness_groups=[[0, 1]],
                                solver="fatrop", **LIMITS)
-    sol = problem.solve()
+    sol = problem.solve(refine=False)  # the same NLP optimum as the reference
     assert sol.T == pytest.approx(reference.T, rel=1e-6)
     # the same spring: the designed stiffness is what the test claims, not only the time
     np.testing.assert_allclose(sol.design["stiffness"], reference.design["stiffness"], rtol=1e-5)

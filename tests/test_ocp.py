@@ -413,7 +413,9 @@ def test_throw_outruns_the_motor_in_the_independent_simulation():
     from ocp import elastic_panda
 
     problem = elastic_panda.throw_problem(N=10, inner_points=0, compile=False)
-    sol = problem.solve("ruckig")
+    # this grid is too coarse to keep the motor velocity between its nodes (the refinement
+    # says so: OCPFailed); the simulation checks the plan at the points
+    sol = problem.solve("ruckig", refine=False)
     j, limit = elastic_panda.THROW_JOINT, problem.sea.motor_velocity_limit[elastic_panda.THROW_JOINT]
     sim = ocp.simulate(sol, rtol=1e-9, atol=1e-9)
     assert sim.deviation < 1e-7
