@@ -6,11 +6,12 @@ The elastic Panda of ``ocp.elastic_panda`` carries a 1 kg object at its tool cen
 (``panda_hand_tcp``) from a pick pose to a place pose on a table. The task, written with
 ``ocp.Problem`` (``ocp.elastic_panda.pick_place_problem``):
 
-* the tool points down at both poses, 10 cm above the table top (joint positions by the
+* the tool points down at both poses, 6 cm above the table top (joint positions by the
   problem's inverse kinematics);
 * the tool stays at least 5 cm above the table along the whole path (a path constraint on the
   frame's position);
-* it passes 20 cm above the place pose at 80 % of the motion (a via-point on the frame);
+* it passes over the place pose, 20 cm above the table, at 80 % of the motion (a via-point on
+  the frame);
 * the tool's linear speed is at most 1.0 m/s (a path constraint on the frame's velocity);
 * the joint and actuator limits of the elastic Panda, minimum time.
 
@@ -70,7 +71,7 @@ def plot_tool(tool: dict, out: Path) -> Path:
     axes[0].plot(p[:, 0], p[:, 1])
     axes[0].plot(*PICK[:2], "go", label="pick")
     axes[0].plot(*PLACE[:2], "rs", label="place")
-    axes[0].set(xlabel="x [m]", ylabel="y [m]", title="tool path, top view", aspect="equal")
+    axes[0].set(xlabel="x [m]", ylabel="y [m]", title="tool path, top view")
     axes[1].plot(tool["t"], p[:, 2], label="tool height")
     axes[1].axhline(TABLE_TOP + CLEARANCE, color="r", ls="--", lw=0.8, label="5 cm above table")
     axes[1].axhline(TABLE_TOP, color="k", lw=1.5, label="table")
@@ -106,15 +107,21 @@ def main(argv=None) -> dict:
     report = solution.verify(20, relative=True)
     name = max(report, key=report.get)
     print(f"verify(refine=20): worst relative violation {report[name]:.2e} ({name})")
-    print("active limits (>= 99 % used):")
+    print("active limits (>= 99 % used), per limit: joints, spans, time in all:")
+    spans = {}
     for row in solution.active_limits(0.99, samples=20):
-        print(f"  {row['limit']:>13} {row['joint']:>13}  {row['start']:.3f}-{row['end']:.3f} s  "
-              f"peak {row['peak']:.4f}")
-    for label, values, bound in (("tool speed", tool["speed"], SPEED_LIMIT * 0.99),):
-        on = np.flatnonzero(values >= bound)
-        if on.size:
-            print(f"  {label:>13} {'':>13}  {tool['t'][on[0]]:.3f}-{tool['t'][on[-1]]:.3f} s  "
-                  f"peak {values.max() / SPEED_LIMIT:.4f}")
+        entry = spans.setdefault(row["limit"], {"joints": set(), "spans": 0, "time": 0.0})
+        entry["joints"].add(row["joint"].replace("panda_joint", ""))
+        entry["spans"] += 1
+        entry["time"] += row["end"] - row["start"]
+    on = tool["speed"] >= 0.99 * SPEED_LIMIT
+    if on.any():
+        spans["tool speed"] = {"joints": set(), "spans": int(np.sum(np.diff(on.astype(int)) == 1)
+                                                             + on[0]),
+                               "time": float(np.sum(on) / on.size * solution.T)}
+    for name, entry in spans.items():
+        joints = ",".join(sorted(entry["joints"])) or "-"
+        print(f"  {name:>13}: joints {joints:<14} {entry['spans']:3d} spans, {entry['time']:.3f} s")
     args.out.mkdir(parents=True, exist_ok=True)
     plots = [plot_tool(tool, args.out)]
     table = ((1.2, 1.6, 0.02), (0.5, 0.0, TABLE_TOP - 0.011))

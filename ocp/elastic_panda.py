@@ -168,7 +168,7 @@ def throw_problem(N: int = 60, robot: pc.RobotModel | None = None,
 #: the pick-and-place task of :func:`pick_place_problem` (base frame, m; the table the robot
 #: stands on is z = 0)
 PICK_PLACE = {"frame": "panda_hand_tcp", "table_top": 0.0, "clearance": 0.05,
-              "pose_height": 0.10, "via_height": 0.20, "via_at": 0.8, "speed_limit": 1.0,
+              "pose_height": 0.06, "via_height": 0.20, "via_at": 0.8, "speed_limit": 1.0,
               "payload_mass": 1.0, "pick": (0.55, -0.35), "place": (0.45, 0.40)}
 #: the tool's axes at the pick and place poses: z down, x along the base's x
 TOOL_DOWN = np.diag([1.0, -1.0, -1.0])
@@ -178,10 +178,10 @@ def pick_place_problem(N: int = 60, robot: pc.RobotModel | None = None, **kwargs
     """Pick and place over a table in minimum time, as an :class:`ocp.Problem`.
 
     The elastic Panda carries ``PICK_PLACE["payload_mass"]`` kg at its tool centre point from a
-    pick pose to a place pose, the tool pointing down 10 cm above the table at both (joint
+    pick pose to a place pose, the tool pointing down 6 cm above the table at both (joint
     positions by the problem's inverse kinematics); the tool stays 5 cm above the table along
-    the whole path, passes 20 cm above the place pose at 80 % of the motion, and moves at most
-    1.0 m/s; the joint and actuator limits of :func:`min_time_problem`.
+    the whole path, passes over the place pose 20 cm above the table at 80 % of the motion and
+    moves at most 1.0 m/s; the joint and actuator limits of :func:`min_time_problem`.
 
     Parameters
     ----------
