@@ -578,7 +578,7 @@ class Problem:
                             == 0, at="end", name="goal_rotation")
 
     def inverse_kinematics(self, frame: str, position, rotation=None, q0=None) -> np.ndarray:
-        """Joint positions that put a frame at a pose: damped Gauss-Newton on the position error
+        """Joint positions that put a frame at a pose: Levenberg-Marquardt on the position error
         and the skew part of ``R^T R(q)``, kept in the joint range.
 
         Parameters
@@ -617,21 +617,29 @@ class Problem:
         residual = ca.Function("ik", [q], [g, ca.jacobian(g, q)])
         lo, hi = self.limits["q"]
         x = np.clip(np.array(x0, dtype=float), lo, hi)
-        for _ in range(200):
-            r, J = (np.asarray(v) for v in residual(x))
-            r = r.reshape(-1)
+        r = np.asarray(residual(x)[0]).reshape(-1)
+        damping = 1e-3
+        for _ in range(500):  # Levenberg-Marquardt: a step is taken only if it lowers |r|
             if np.linalg.norm(r) < 1e-12:
                 break
-            step = np.linalg.solve(J.T @ J + 1e-9 * np.eye(self.n), -J.T @ r)
-            x = np.clip(x + step, lo, hi)
+            J = np.asarray(residual(x)[1])
+            step = np.linalg.solve(J.T @ J + damping * np.eye(self.n), -J.T @ r)
+            trial = np.clip(x + step, lo, hi)
+            r_trial = np.asarray(residual(trial)[0]).reshape(-1)
+            if np.linalg.norm(r_trial) < np.linalg.norm(r):
+                x, r, damping = trial, r_trial, max(damping / 3, 1e-12)
+            else:
+                damping *= 4
+                if damping > 1e8:
+                    break
         err = float(np.linalg.norm(np.asarray(residual(x)[0])))
         if R is not None:
             R_q = np.asarray(ca.Function("R", [q], [frame.rotation])(x))
             err = max(err, float(np.linalg.norm(R_q - R)))
         if err > 1e-9:
-            raise ValueError(f"goal(): no joint positions within the range put frame "
-                             f"'{frame.name}' at the goal from q_start (inverse kinematics: "
-                             f"residual {err:.3g}); give q_guess")
+            raise ValueError(f"inverse kinematics: no joint positions within the range put "
+                             f"frame '{frame.name}' at the pose from the start point (residual "
+                             f"{err:.3g}); start from other joint positions (q0, q_guess)")
         return x
 
     def integral(self, expr) -> dict:
