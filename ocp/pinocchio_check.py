@@ -20,7 +20,7 @@ import pinocchio as pin
 
 from . import limits as limit_tools
 
-__all__ = ["continuous_values", "relative_violations", "frame_values"]
+__all__ = ["continuous_values", "relative_violations", "frame_values", "loaded_model"]
 
 
 def _polynomial(solution, k: int, s: np.ndarray) -> list:
@@ -38,7 +38,7 @@ def continuous_values(solution, refine: int = 20, model=None) -> dict:
     """``q, dq, ddq, d3q, tau, dtheta, u, spring_torque, deflection`` and ``t`` on
     ``refine + 1`` points of every interval (just inside its ends: the fourth derivative jumps
     at the nodes), shape (N (refine + 1), n), by Pinocchio (``model``: default the robot's)."""
-    model = model if model is not None else solution.robot.pinocchio_model
+    model = model if model is not None else loaded_model(solution)
     return _values(solution, refine, model, model.createData())
 
 
@@ -75,13 +75,40 @@ def _values(solution, refine, model, data) -> dict:
     return values
 
 
+def loaded_model(solution) -> pin.Model:
+    """The robot's Pinocchio model with the plan's payload added to the link that carries its
+    frame (Pinocchio's own inertia algebra: ``placement.act(Inertia.FromDynamicParameters)``).
+
+    Parameters
+    ----------
+    solution : ocp.Solution
+        The plan (``solution.payload``: its 10 parameters and frame, or None).
+
+    Returns
+    -------
+    pinocchio.Model
+        A copy with the payload, or the robot's model without one.
+    """
+    model = solution.robot.pinocchio_model
+    if solution.payload is None:
+        return model
+    model = model.copy()
+    frame = solution.payload["frame"]
+    pi = np.asarray(solution.payload["parameters"], dtype=float)
+    inertia = pin.Inertia.FromDynamicParameters(pi)
+    if frame is None or frame in solution.robot.joint_names:
+        joint = model.njoints - 1 if frame is None else model.getJointId(frame)
+    else:
+        placed = model.frames[model.getFrameId(frame)]
+        joint, inertia = placed.parentJoint, placed.placement.act(inertia)
+    model.inertias[joint] = model.inertias[joint] + inertia
+    return model
+
+
 def relative_violations(solution, refine: int = 20, model=None) -> dict:
     """Every limit of ``solution.limits``: the worst violation on the continuous motion in
     units of the bound crossed (:func:`ocp.limits.relative_violation`), by Pinocchio."""
-    model = model if model is not None else solution.robot.pinocchio_model
-    if model is solution.robot.pinocchio_model and solution.payload is not None:
-        raise ValueError("pinocchio_check: the plan has a payload; pass the loaded Pinocchio "
-                         "model (ocp.with_payload)")
+    model = model if model is not None else loaded_model(solution)
     values = _values(solution, refine, model, model.createData())
     return {name: limit_tools.relative_violation(values[name], lo, hi)
             for name, (lo, hi) in solution.limits.items()}
@@ -120,13 +147,7 @@ def main(argv=None) -> dict:
         name = info["robot"]
         robot = panda_robot() if name == "panda" else RobotModel.from_example_robot_data(name)
         sol = Solution.load(directory / "solution", robot)
-        model = robot.pinocchio_model
-        if sol.payload is not None:
-            from pga_casadi.parameters import with_payload
-
-            model = with_payload(robot, sol.payload["parameters"], sol.payload["frame"]
-                                 ).pinocchio_model
-        report = relative_violations(sol, args.refine, model)
+        report = relative_violations(sol, args.refine, loaded_model(sol))
         worst = max(report, key=report.get)
         print(f"{directory}: worst relative violation {report[worst]:.2e} ({worst}) on a "
               f"{args.refine}x finer grid, by Pinocchio")

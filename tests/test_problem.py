@@ -276,3 +276,20 @@ def test_refinement_keeps_the_motor_torque_between_the_points(pendulum, tmp_path
     assert max(report.values()) <= 1e-3, report
     assert max(refined.verify(20, relative=True).values()) <= 1e-3
     assert refined.T > sampled.T  # the gaps it used cost time to close
+
+
+def test_independent_check_carries_the_payload(pendulum, tmp_path):
+    """A payload plan holds its limits on the loaded robot by Pinocchio (the payload added with
+    Pinocchio's own inertia algebra) and not on the bare one: the check sees the payload."""
+    from ocp import pinocchio_check
+
+    robot, sea = pendulum
+    sol = ocp.PointToPoint(robot, sea, START, GOAL, N=16, payload=(0.1, (0.0, 0.0, 0.1)),
+                           cache_dir=tmp_path, **LIMITS).solve()
+    assert max(pinocchio_check.relative_violations(sol).values()) <= 1e-3
+    loaded = pinocchio_check.continuous_values(sol, refine=5)
+    bare = pinocchio_check.continuous_values(sol, refine=5, model=robot.pinocchio_model)
+    plan = sol.evaluate(loaded["t"])["u"]
+    scale = np.abs(plan).max()
+    assert np.abs(loaded["u"] - plan).max() <= 1e-5 * scale  # finite differences in time
+    assert np.abs(bare["u"] - plan).max() > 1e-2 * scale
