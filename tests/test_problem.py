@@ -293,3 +293,20 @@ def test_independent_check_carries_the_payload(pendulum, tmp_path):
     scale = np.abs(plan).max()
     assert np.abs(loaded["u"] - plan).max() <= 1e-5 * scale  # finite differences in time
     assert np.abs(bare["u"] - plan).max() > 1e-2 * scale
+
+
+def test_designed_stiffness_plan_holds_on_the_continuous_motion(pendulum, tmp_path):
+    """With K a decision variable the refinement checks the rows with the plan's K; Pinocchio
+    with that K confirms the limits on the 20x finer grid."""
+    from ocp import pinocchio_check
+
+    robot, _ = pendulum
+    sea = ocp.SEAParameters(2, stiffness=50.0, motor_inertia=0.01, torque_limit=[0.9, 0.6],
+                            motor_velocity_limit=4.0, deflection_limit=0.05)
+    sol = ocp.PointToPoint(robot, sea, START, GOAL, N=12, design=("stiffness",),
+                           stiffness_bounds=(12.0, 200.0), velocity_limit=8.0,
+                           position_limits=([-3.0, -3.0], [3.0, 3.0]),
+                           guess_limits=(8.0, 40.0, 1000.0), cache_dir=tmp_path).solve()
+    report = pinocchio_check.relative_violations(sol)
+    assert sol.refinements >= 1  # constrained at the nodes only, u overshoots by 84 % here
+    assert max(report.values()) <= 1e-3, (sol.refinements, report)
