@@ -210,7 +210,6 @@ class Problem:
     (docs: "Build your own OCP").
 
     Parameters
-
     ----------
     robot, sea
         The robot (a :class:`pga_casadi.RobotModel`) and its actuators (:class:`SEAParameters`,
