@@ -417,6 +417,7 @@ class Problem:
         self._point = flat_maps(robot, sea, self._id)
         # the user's terms (ocp.terms), in the order they were added
         self._path, self._at, self._integrals, self._via_q, self._goal_pose = [], [], [], [], None
+        self._end_terms = []
         self._check_data()
         self._solver = None
         self._coarse = {}  # the coarse-grid problems of coarse_guess, by N
@@ -664,13 +665,42 @@ class Problem:
         self._check_symbols(e, "integral")
         return {"integral": e}
 
+    def at_end(self, expr) -> dict:
+        """The term ``expr(T)``, a scalar expression of the state at T, for :meth:`minimize`
+        (e.g. ``ca.sumsqr(hand.velocity)`` at the end of a throw).
+
+        Parameters
+        ----------
+        expr : casadi.SX
+            A scalar expression of the stage point's signals that does not depend on the
+            fourth derivative of q (the state at T: q, dq, ddq, d3q and what follows from
+            them, e.g. tau, dtau, theta, dtheta, frames).
+
+        Returns
+        -------
+        dict
+            The term, to pass to :meth:`minimize`.
+
+        Raises
+        ------
+        ValueError
+            If ``expr`` is not a scalar SX of this problem's signals, or depends on d4q.
+        """
+        e = _scalar(expr, "at_end")
+        self._check_symbols(e, "at_end")
+        if ca.depends_on(e, self.point.d4q):
+            raise ValueError("at_end: the expression depends on d4q (jumps at T); use the state "
+                             "at T: q, dq, ddq, d3q and what follows from them")
+        return {"end": e}
+
     def minimize(self, term, weight: float = 1.0) -> None:
         """Add ``weight`` times a term to the objective.
 
         Parameters
         ----------
         term : {"time", "energy", "jerk"} or dict
-            A built-in term (as ``objective=``) or :meth:`integral` ``(expr)``.
+            A built-in term (as ``objective=``), :meth:`integral` ``(expr)`` or
+            :meth:`at_end` ``(expr)``.
         weight : float
             Its weight, finite and >= 0.
 
@@ -693,6 +723,9 @@ class Problem:
         elif isinstance(term, dict) and "integral" in term:
             if weight > 0:
                 self._integrals.append((weight, term["integral"]))
+        elif isinstance(term, dict) and "end" in term:
+            if weight > 0:
+                self._end_terms.append((weight, term["end"]))
         else:
             raise ValueError(f"minimize: unknown term {term!r}; use {OBJECTIVES} or "
                              "problem.integral(expr)")
@@ -1229,7 +1262,21 @@ class Problem:
             parts += [gap[:, k]] + ([start(X[:, 0])] if k == 0 else [])
             parts.append(R[self._selection(fns, k), k])
         g = ca.vertcat(*parts, goal(xN))
-        return self._time_term(X[:, 0]) + ca.sum2(E), g
+        return self._time_term(X[:, 0]) + ca.sum2(E) + self._end_term(xN), g
+
+    def _end_term(self, xN):
+        """The weighted end terms of :meth:`at_end` at the last node (0 without)."""
+        if not self._end_terms:
+            return 0
+        n, D, nd = self.n, self._D, self._n_design
+        x = ca.SX.sym("x", xN.shape[0])
+        z = D[:4 * n] * x[:4 * n]
+        T = D[4 * n] * x[4 * n] if self.T_fixed is None else ca.DM(self.T_fixed)
+        kd = 4 * n + int(self.T_fixed is None)
+        state = [z[:n]] + [z[r * n:(r + 1) * n] / T ** r for r in range(1, 4)]
+        own = ca.densify(ca.vertcat(*state, ca.SX.zeros(n, 1), D[kd:kd + nd] * x[kd:kd + nd]))
+        e = sum(w * ca.substitute(f, self.point.symbols, own) for w, f in self._end_terms)
+        return ca.Function("ocp_end", [x], [e])(xN)
 
     def _selection(self, fns, k: int) -> list:
         """Indices of the stage rows kept at stage k (``_stage_functions``)."""
@@ -1398,7 +1445,12 @@ class Problem:
             return ca.Function(f"{fun.name()}_hess", [xs, ls], [h])(x, lam)
 
         Hs[0] = Hs[0] + ca.diagcat(boundary_hess(start, X[:, 0], lam_start), ca.MX(nu, nu))
-        H = ca.diagcat(*Hs, boundary_hess(goal, xN, lam_goal))
+        H_goal = boundary_hess(goal, xN, lam_goal)
+        if self._end_terms:  # the end terms' Hessian, in the last node's block
+            xs = ca.SX.sym("x", nx)
+            H_end = ca.Function("ocp_end_hess", [xs], [ca.hessian(self._end_term(xs), xs)[0]])
+            H_goal = H_goal + lam_f * H_end(xN)
+        H = ca.diagcat(*Hs, H_goal)
         hess = ca.Function("nlp_hess_l", [V, p, lam_f, lam_g], [ca.triu(H)],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         extra = {"calc_lam_p": False}
@@ -1413,7 +1465,7 @@ class Problem:
             # Hessian function (which computes it anyway), the linear gaps and the boundary
             # rows from their Jacobian, the time term
             rest = ca.diagcat(*block_diagonal([ca.MX(Sel[k].shape[0], ns) for k in range(N)]))
-            time_term = self._time_term(X[:, 0])
+            time_term = self._time_term(X[:, 0]) + self._end_term(xN)
             grad_time = ca.gradient(time_term, V) if isinstance(time_term, ca.MX) else 0
             grad_lag = (lam_f * grad_time + ca.vertcat(ca.vec(G_stages), ca.MX(nx, 1))
                         + ca.mtimes((rest + shift).T, lam_g))
@@ -1482,6 +1534,7 @@ class Problem:
         other.weights = dict(self.weights)
         other._path, other._at = list(self._path), list(self._at)
         other._integrals, other._via_q = list(self._integrals), list(self._via_q)
+        other._end_terms = list(self._end_terms)
         other._goal_pose = self._goal_pose
         if self._goal_pose is not None:
             other.q_goal = self._goal_pose["q_guess"]

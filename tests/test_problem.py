@@ -155,7 +155,7 @@ def test_coarse_problem_is_built_from_its_arguments(pendulum):
 def _with_terms(problem):
     """Every kind of user term on the pendulum: path constraints on a frame's position and
     speed and on a flat-map signal, a point constraint, a via-point in joint space, an
-    integral in the objective."""
+    integral and an end term in the objective."""
     tip = problem.frame("link2")
     problem.subject_to(tip.position[1] >= -0.2, name="tip y")
     problem.subject_to(ca.sumsqr(tip.velocity) <= 0.3 ** 2, name="tip speed")
@@ -163,6 +163,7 @@ def _with_terms(problem):
     problem.subject_to(problem.q[0] >= 0.2, at=0.5, name="half way")
     problem.via(0.25, q=[0.3, -0.1], name="quarter")
     problem.minimize(problem.integral(ca.sumsqr(tip.acceleration)), 1e-3)
+    problem.minimize(problem.at_end(ca.sumsqr(tip.velocity) + problem.dtheta[0] ** 2), 0.1)
     return problem
 
 
@@ -310,3 +311,18 @@ def test_designed_stiffness_plan_holds_on_the_continuous_motion(pendulum, tmp_pa
     report = pinocchio_check.relative_violations(sol)
     assert sol.refinements >= 1  # constrained at the nodes only, u overshoots by 84 % here
     assert max(report.values()) <= 1e-3, (sol.refinements, report)
+
+
+def test_end_term_sets_the_final_velocity(pendulum, tmp_path):
+    """A fixed-duration motion with the velocity at T free: an end term pulls it to a target,
+    which the plan reaches (the term is zero there) while the limits hold."""
+    robot, sea = pendulum
+    problem = ocp.Problem(robot, sea, START, GOAL, N=16, T=1.5, objective="jerk",
+                          goal_derivatives=(None, None, None), cache_dir=tmp_path, **LIMITS)
+    target = np.array([0.3, -0.2])
+    problem.minimize(problem.at_end(ca.sumsqr(problem.dq - ca.DM(target))), 1e6)
+    sol = problem.solve()
+    np.testing.assert_allclose(sol.dq[-1], target, atol=1e-3)
+    assert max(sol.verify(20, relative=True).values()) <= 1e-3
+    with pytest.raises(ValueError, match="depends on d4q"):
+        problem.at_end(problem.u[0])
