@@ -51,8 +51,8 @@ intersphinx_mapping = {"python": ("https://docs.python.org/3", "_inventories/pyt
 # Docstring faults being fixed in another change; each is reported, not a failure, and the build
 # fails once the fault is gone until its entry is removed. PointToPoint: its "Solving:" paragraph
 # sits among the parameters (ocp/problem.py is being rewritten).
-pga_expected_docstring_faults = ["ocp.problem.PointToPoint"]
-pga_expected_render_faults = [("api/ocp.html", ":class:`OCPFailed"), ("api/ocp.html", ".`)")]
+pga_expected_docstring_faults = []
+pga_expected_render_faults = []
 
 # primes (tau', q'') stay primes: no curly quotes; dashes and ellipses are still typeset
 smartquotes_action = "De"

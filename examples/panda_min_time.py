@@ -17,7 +17,7 @@ and jerk limits of Franka's rigid-joint controller). Four steps:
    elastic plan with its theta(t); then both hold the goal. Reported: the peak of every limit
    during the motion (applied torque, motor velocity, deflection), the tracking error and the
    residual vibration after T;
-4. the elastic plan checked on a 10x finer grid (``Solution.verify``) and open loop on the
+4. the elastic plan checked on a 20x finer grid (``Solution.verify``) and open loop on the
    elastic robot with Pinocchio's ABA (``ocp.simulate``).
 
 Prints where each limit of the elastic plan is active. Writes active_limits.png,
@@ -172,10 +172,10 @@ def main(argv=None) -> dict:
     for key in executed["rigid"]:
         print(f"{key:<30} {executed['rigid'][key]:12.3g} {executed['elastic'][key]:13.3g}")
 
-    worst = elastic.verify(refine=10)
-    name = max(worst, key=lambda k: worst[k] / (np.max(elastic.limits[k][1])
-                                                 if k in elastic.limits and k != "q" else 1.0))
-    print(f"\nverify(refine=10): worst violation {worst[name]:.2e} ({name})")
+    worst = elastic.verify(refine=20, relative=True)  # in units of the bound crossed
+    name = max(worst, key=worst.get)
+    print(f"\nverify(refine=20): worst relative violation {worst[name]:.2e} ({name}; "
+          f"{elastic.refinements} refinements)")
     sim = ocp.simulate(elastic, hold=0.3)
     print(f"open loop on Pinocchio's ABA: max |q - q_plan| = {sim.deviation:.2e} rad, "
           f"max |theta - theta_plan| = {sim.deviation_theta:.2e} rad, residual after T "

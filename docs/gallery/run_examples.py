@@ -37,6 +37,8 @@ EXAMPLES: dict[str, tuple[str, dict[str, str]]] = {
         f"results/panda_min_time/{k}.png": f"panda_{k}.png"
         for k in ("active_limits", "q_theta", "motor_torque", "deflection", "motor_velocity", "execution")}),
     "panda_throw": ("python examples/panda_throw.py", {"results/panda_throw/throw.png": "panda_throw.png"}),
+    "panda_pick_place": ("python examples/panda_pick_place.py",
+                         {"results/panda_pick_place/path.png": "panda_pick_place.png"}),
     "panda_vibration": ("python examples/panda_vibration.py", {
         "results/panda_vibration/vibration.png": "panda_vibration.png",
         "results/panda_vibration/tracking.png": "panda_tracking.png"}),
