@@ -48,9 +48,8 @@ pga_autolink_skip = ["changelog"]  # it names the old names, which no longer exi
 
 intersphinx_mapping = {"python": ("https://docs.python.org/3", "_inventories/python.inv")}
 
-# Docstring faults being fixed in another change; each is reported, not a failure, and the build
-# fails once the fault is gone until its entry is removed. PointToPoint: its "Solving:" paragraph
-# sits among the parameters (ocp/problem.py is being rewritten).
+# Known docstring and render faults: each listed one is reported instead of failing the build,
+# and the build fails once the fault is gone until its entry is removed (none now).
 pga_expected_docstring_faults = []
 pga_expected_render_faults = []
 
