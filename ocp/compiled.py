@@ -27,6 +27,7 @@ import tempfile
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,8 +35,8 @@ import casadi as ca
 
 from pga_casadi.codegen import LIBRARY_FLAGS, CompilerError, compile_c, default_compiler
 
-__all__ = ["compile_functions", "CompiledFunctions", "CompileWarning", "cache_directory",
-           "ENV_CACHE", "DEFAULT_FLAGS"]
+__all__ = ["compile_functions", "compile_in_pieces", "build_report", "CompiledFunctions",
+           "CompileWarning", "cache_directory", "ENV_CACHE", "DEFAULT_FLAGS"]
 
 #: environment variable naming the cache directory (after the ``cache_dir`` argument)
 ENV_CACHE = "PGA_CASADI_CACHE"
@@ -63,12 +64,16 @@ class CompiledFunctions:
         True if this call ran the compiler (False: loaded from the cache, or the fallback).
     seconds : float
         Time spent generating, compiling and loading [s].
+    report : str
+        What the compiler built and how long it took (:func:`build_report`; empty when
+        nothing was compiled).
     """
 
     functions: dict
     path: Path | None
     compiled: bool
     seconds: float
+    report: str = ""
 
 
 def cache_directory(cache_dir: str | os.PathLike | None = None) -> Path:
@@ -141,25 +146,93 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
     digest = hashlib.sha256("\0".join([key, source, compiler, *flags, ca.__version__]).encode())
     directory = cache_directory(cache_dir)
     library = directory / f"{name}_{digest.hexdigest()[:20]}.so"
-    compiled = False
+    compiled, report = False, ""
     if not library.exists():
         functions = list(build())
-        generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        for f in functions:
-            generator.add(f)
+        generated = time.perf_counter() - start
         try:
             directory.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory(dir=directory) as tmp:
-                c_file = Path(tmp) / f"{name}.c"
-                c_file.write_text(generator.dump())
                 output = Path(tmp) / library.name
-                compile_c([c_file], output, flags=(*flags, *LIBRARY_FLAGS), compiler=compiler)
+                pieces, wall = compile_in_pieces(functions, output, compiler, flags)
                 os.replace(output, library)  # atomic: a concurrent build never sees half a file
             compiled = True
+            report = build_report(library, generated, pieces, wall, compiler, flags)
+            print(report, file=sys.stderr, flush=True)
         except (CompilerError, OSError) as exc:
             warnings.warn(f"could not compile {name} to C ({exc}); using CasADi's virtual "
                           "machine instead (same results, slower)", CompileWarning, stacklevel=2)
             return CompiledFunctions(dict(zip(names, functions)), None, False,
                                      time.perf_counter() - start)
     loaded = {fn: ca.external(fn, str(library)) for fn in names}
-    return CompiledFunctions(loaded, library, compiled, time.perf_counter() - start)
+    return CompiledFunctions(loaded, library, compiled, time.perf_counter() - start, report)
+
+
+# --- the compile step: what is generated and how it is compiled -------------------------------
+
+def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: str,
+                      flags: Sequence[str] = DEFAULT_FLAGS,
+                      workers: int | None = None) -> tuple[list[tuple[str, int, float]], float]:
+    """Compile ``functions`` into the shared library ``output``: one C file per function
+    (each with its own dependencies), compiled to objects by parallel compiler processes,
+    largest first, then linked.
+
+    The derivatives of a planner are a few long straight-line functions (the Panda's
+    Lagrangian Hessian has 1e5 instructions, its Jacobian half that): the compiler's time
+    grows with the size of each, so one process per function takes the wall time of the
+    largest instead of the sum.
+
+    Parameters
+    ----------
+    functions
+        The CasADi functions (distinct names).
+    output
+        The library to write; the C files and objects go next to it.
+    compiler, flags
+        The C compiler command and its optimisation flags.
+    workers
+        Parallel compiler processes (default: the number of CPUs, at most one per function).
+
+    Returns
+    -------
+    (pieces, wall)
+        ``(name, instructions, seconds)`` per function in the order compiled, and the wall
+        time of compiling and linking [s].
+
+    Raises
+    ------
+    CompilerError
+        If a compile or the link fails (with the command).
+    """
+    start = time.perf_counter()
+    order = sorted(functions, key=lambda f: -f.n_instructions())
+    jobs = []
+    for f in order:
+        generator = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
+        generator.add(f)
+        c_file = output.parent / f"{f.name()}.c"
+        c_file.write_text(generator.dump())
+        jobs.append((f, c_file, output.parent / f"{f.name()}.o"))
+
+    def compile_one(job):
+        f, c_file, obj = job
+        _, seconds = compile_c([c_file], obj, flags=(*flags, "-fPIC", "-c"), compiler=compiler,
+                               libraries=())
+        return f.name(), f.n_instructions(), seconds
+
+    workers = max(1, min(len(jobs), workers or os.cpu_count() or 1))
+    with ThreadPoolExecutor(workers) as pool:  # each thread waits on one compiler process
+        pieces = list(pool.map(compile_one, jobs))
+    compile_c([obj for _, _, obj in jobs], output, flags=LIBRARY_FLAGS, compiler=compiler)
+    return pieces, time.perf_counter() - start
+
+
+def build_report(library: Path, generated: float, pieces: Sequence[tuple[str, int, float]],
+                 wall: float, compiler: str, flags: Sequence[str]) -> str:
+    """One line: the library compiled, the time generating the functions took, and per
+    function its instructions and compile seconds."""
+    parts = ", ".join(f"{name} ({instructions} instructions) {seconds:.1f} s"
+                      for name, instructions, seconds in pieces)
+    return (f"compiled {library.name} in {wall:.1f} s ({compiler} {' '.join(flags)}, "
+            f"{len(pieces)} pieces in parallel: {parts}); generating the functions took "
+            f"{generated:.1f} s")
