@@ -1,29 +1,28 @@
-"""Benchmark: the elastic Panda minimum-time OCP, ``ocp.PointToPoint`` (IPOPT and fatrop)
-against the same task written directly with ``casadi.Opti``.
+"""Benchmark: the elastic Panda minimum-time OCPs, ``ocp.PointToPoint`` (IPOPT and fatrop)
+against the same task written directly with ``casadi.Opti`` and in rockit, and the main
+example's first run.
 
-    python -m benchmarks.ocp [--N 50 100 200] [--repeat 3] [--baseline-repeat 3]
-                             [--elastic-N 100] [--elastic-repeat 1]
+    python -m benchmarks.ocp [--sea-N 50 100 200] [--sea-repeat 3] [--baseline-repeat 2]
+                             [--rockit-N 50] [--cold-start | --no-cold-start]
+                             [--N 50 100 200] [--repeat 3]
 
-Task: ``ocp.franka.panda_point_to_point(N)`` (Franka's joint position, velocity, acceleration
-and jerk limits, |u| <= 87/12 Nm, |theta'| <= the joint velocity limit, |theta - q| <= 0.05
-rad, K = 3000/1000 Nm/rad, B of the FR3), rest to rest, minimum time.
+The SEA-bound task (default): ``ocp.elastic_panda.min_time_problem(N)``, the task of
+``examples/panda_min_time.py`` (motor velocity, motor torque and deflection limits active).
+Per N: ``PointToPoint`` with IPOPT and fatrop from each guess (linear, ruckig, coarse), the
+direct ``casadi.Opti`` formulation (:func:`benchmarks.ocp_baselines.opti_baseline`) and, at
+the ``--rockit-N``, rockit (:func:`benchmarks.ocp_baselines.rockit_baseline`), all in the same
+run. The cold start: the main example as a process with an empty cache (its derivatives
+generated and compiled) and again with the cache filled (process wall, import to plots).
 
-Reported per N and solver: the cached build (constructor + solver set-up, the compiled
-derivatives loaded from the cache), the solve time (median of ``--repeat`` solves from the
-same guess), iterations, ms per iteration, T, the worst ``verify(10)`` violation, and the solve
-time against the Opti baseline of the same N in the same run. The first build (derivatives
-generated and compiled, an empty cache) does not depend on N and is measured once. The
-guesses (linear, ruckig, coarse) and the solvers are compared in :data:`CASES`; with the
+The kinematics-bound task (``--N``): ``ocp.franka.panda_point_to_point(N)`` (Franka's joint
+position, velocity, acceleration and jerk limits, K = 3000/1000 Nm/rad), the planner's five
+(solver, guess) cases of :data:`CASES` and the Opti baseline.
+
+Reported per row: the cached build (constructor + solver set-up, the compiled derivatives
+loaded from the cache), the solve time (median of the repeats from the same guess; a failed
+solve is not repeated), iterations, ms per iteration, T, the worst ``verify(10)`` violation,
+and solve time and T against the Opti baseline of the same N in the same run. With the
 coarse guess the solve time includes the coarse grid's solve.
-
-A second table: the SEA-bound task ``ocp.elastic_panda.min_time_problem(N)`` (motor-side
-limits active), IPOPT and fatrop from the linear and the coarse guess: where the defaults are
-decided (fatrop does not converge on it).
-
-The baseline (:func:`opti_baseline`) is what a competent CasADi user writes in ~100 lines: the
-same variables (normalised time, scaled), the same exact chain, the same Bernstein bounds
-and the same motor-side rows, with ``casadi.Opti`` and ``expand``, and IPOPT with the same
-tolerances; its guess is the straight line with ruckig's duration.
 
 Writes benchmarks/results/ocp.md and ocp.json; benchmarks/results/ocp_previous.md holds the
 formulation before the stage-ordered NLP (same task, same machine).
@@ -36,6 +35,8 @@ import json
 import os
 import platform
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -46,72 +47,19 @@ import numpy as np
 import ocp
 import pga_casadi as pc
 from ocp import elastic_panda, franka
-from ocp.integrator_chain import transition
-from ocp.problem import DEFAULT_SOLVER_OPTIONS, bernstein_inner
-from ocp.sea import flat_map_expressions
+
+from .ocp_baselines import opti_baseline, rockit_baseline
 
 RESULTS = Path(__file__).resolve().parent / "results"
-#: (solver, guess) of the PointToPoint rows
+ROOT = Path(__file__).resolve().parent.parent
+#: (solver, guess) of the PointToPoint rows of the kinematics-bound task
 CASES = (("ipopt", "linear"), ("ipopt", "ruckig"), ("ipopt", "coarse"), ("fatrop", "linear"),
          ("fatrop", "coarse"))
-
-
-def opti_baseline(N: int, robot, sea, inverse_dynamics) -> tuple:
-    """The Panda task with ``casadi.Opti``: returns (opti, T variable, build seconds)."""
-    start = time.perf_counter()
-    n = robot.n
-    guess = ocp.RuckigTrajectory((franka.Q_START, np.zeros(n), np.zeros(n)),
-                                 (franka.Q_GOAL, np.zeros(n), np.zeros(n)),
-                                 franka.DQ_MAX, franka.DDQ_MAX, franka.D3Q_MAX)
-    T0 = guess.duration
-    samples = guess.sample(np.linspace(0, T0, 201))
-    scale = [1.0] + [max(1.0, np.abs(samples[:, r]).max() * T0 ** r) for r in (1, 2, 3)]
-    scale.append(max(1.0, np.abs(np.diff(samples[:, 3], axis=0)).max() / (T0 / 200) * T0 ** 4))
-    opti = ca.Opti()
-    P = [scale[r] * opti.variable(n, N + 1) for r in range(4)]  # p_r = T^r q^(r) at the nodes
-    W = scale[4] * opti.variable(n, N)  # T^4 q'''' per interval
-    T = T0 * opti.variable()
-    opti.minimize(T)
-    Phi, Gamma = transition(1.0 / N)
-    for i in range(4):  # exact chain in normalised time
-        nxt = sum(Phi[i, j] * P[j][:, :N] for j in range(i, 4)) + Gamma[i] * W
-        opti.subject_to(P[i][:, 1:] == nxt)
-    for k, q in ((0, franka.Q_START), (N, franka.Q_GOAL)):
-        opti.subject_to(P[0][:, k] == q)
-        for r in (1, 2, 3):
-            opti.subject_to(P[r][:, k] == 0)
-    limits = {1: franka.DQ_MAX, 2: franka.DDQ_MAX, 3: franka.D3Q_MAX}
-    opti.subject_to(opti.bounded(franka.Q_MIN, P[0][:, 1:N], franka.Q_MAX))
-    for r in range(4):  # node values and inner Bernstein coefficients, per unit of the limit
-        lim = limits.get(r)
-        for k in range(N):
-            if r > 0 and k > 0:
-                opti.subject_to(opti.bounded(-1, P[r][:, k] / (T ** r * lim), 1))
-            Y = [P[i][:, k] for i in range(4)] + [W[:, k]]
-            for row in bernstein_inner(r, N):
-                b = sum(row[i] * Y[i] for i in range(5))
-                if r == 0:
-                    opti.subject_to(opti.bounded(franka.Q_MIN, b, franka.Q_MAX))
-                else:
-                    opti.subject_to(opti.bounded(-1, b / (T ** r * lim), 1))
-    u_max, dth_max, defl_max = sea.torque_limit, sea.motor_velocity_limit, sea.deflection_limit
-    for k in range(N + 1):  # motor-side rows at the nodes, u on both sides of each node
-        for w, side in ((W[:, min(k, N - 1)], "right"), (W[:, k - 1] if k else None, "left")):
-            if w is None or (side == "right" and k == N):
-                continue
-            args = [P[0][:, k]] + [P[r][:, k] / T ** r for r in (1, 2, 3)] + [w / T ** 4]
-            out = flat_map_expressions(robot, sea, *args, inverse_dynamics=inverse_dynamics)
-            opti.subject_to(opti.bounded(-1, out["u"] / u_max, 1))
-            if side == "right" and 0 < k:
-                opti.subject_to(opti.bounded(-1, out["dtheta"] / dth_max, 1))
-                opti.subject_to(opti.bounded(-1, out["tau"] / (sea.stiffness * defl_max), 1))
-    s = np.linspace(0, 1, N + 1)
-    opti.set_initial(P[0], (franka.Q_START[:, None] + np.outer(franka.Q_GOAL - franka.Q_START, s)))
-    opti.set_initial(P[1], np.repeat((franka.Q_GOAL - franka.Q_START)[:, None], N + 1, 1))
-    opti.set_initial(T, T0)
-    opti.subject_to(opti.bounded(0.5 * T0, T, 20 * T0))
-    opti.solver("ipopt", {"expand": True, **DEFAULT_SOLVER_OPTIONS["ipopt"]})
-    return opti, T, time.perf_counter() - start
+#: (solver, guess) of the PointToPoint rows of the SEA-bound task
+SEA_CASES = tuple((solver, guess) for solver in ("ipopt", "fatrop")
+                  for guess in ("linear", "ruckig", "coarse"))
+#: rockit's solve stops after this wall time [s] (its first solve builds the expanded NLP)
+ROCKIT_WALL_LIMIT = 600.0
 
 
 def _median(values):
@@ -121,8 +69,8 @@ def _median(values):
 
 def run_planner(N: int, solver: str, guess: str, repeat: int, cache_dir, robot, sea, idf,
                 make=franka.panda_point_to_point):
-    """Build ``make(N, ...)`` and solve it ``repeat`` times from ``guess``. With
-    ``guess="coarse"`` the solve time includes the coarse grid's solve (``ms / iteration``
+    """Build ``make(N, ...)`` and solve it ``repeat`` times from ``guess`` (once if it fails).
+    With ``guess="coarse"`` the solve time includes the coarse grid's solve (``ms / iteration``
     is that of the fine solve alone) and the build the coarse problem's."""
     t0 = time.perf_counter()
     problem = make(N=N, robot=robot, sea=sea, solver=solver, cache_dir=cache_dir,
@@ -144,11 +92,13 @@ def run_planner(N: int, solver: str, guess: str, repeat: int, cache_dir, robot, 
             status, sol = exc.status, getattr(exc, "solution", None)
             times.append(float("nan"))
             fine.append(float("nan"))
+            break
     build += sum(c.build_time_s for c in problem._coarse.values())
     ok = sol is not None and sol.success
     solve = _median(times)
     return {"N": N, "method": f"PointToPoint {solver}", "guess": guess, "status": status,
             "build_s": build, "compiled_now": problem.compiled, "solve_s": solve,
+            "solve_times_s": times,
             "iterations": sol.iterations if sol is not None else -1,
             "coarse_iterations": coarse_iterations,
             "ms_per_iteration": 1e3 * _median(fine) / sol.iterations if ok else float("nan"),
@@ -156,8 +106,10 @@ def run_planner(N: int, solver: str, guess: str, repeat: int, cache_dir, robot, 
             "worst_verify": max(sol.verify(10).values()) if ok else float("nan")}
 
 
-def run_baseline(N: int, repeat: int, robot, sea, idf):
-    opti, T, build = opti_baseline(N, robot, sea, idf)
+def run_opti(problem, repeat: int, idf) -> dict:
+    """The Opti baseline of ``problem``'s task: one set-up solve (counted as build), then the
+    median of ``repeat`` solves."""
+    opti, T, build = opti_baseline(problem, idf)
     times, status, iters, value = [], None, -1, float("nan")
     for _ in range(repeat + 1):  # the first solve sets the solver up: it counts as build
         t0 = time.perf_counter()
@@ -171,15 +123,72 @@ def run_baseline(N: int, repeat: int, robot, sea, idf):
         iters = opti.stats()["iter_count"]
     solve = statistics.median(times[1:])
     build += times[0] - solve
-    return {"N": N, "method": "casadi.Opti baseline", "guess": "linear", "status": status,
-            "build_s": build, "compiled_now": False, "solve_s": solve, "iterations": iters,
+    return {"N": problem.N, "method": "casadi.Opti baseline", "guess": "linear",
+            "status": status, "build_s": build, "compiled_now": False, "solve_s": solve,
+            "solve_times_s": times[1:], "iterations": iters,
             "ms_per_iteration": 1e3 * solve / iters if iters > 0 else float("nan"), "T": value,
             "worst_verify": float("nan")}
 
 
+def run_rockit(problem, idf, solver: str = "ipopt") -> dict:
+    """rockit on ``problem``'s task: one solve (the first builds the expanded NLP; its
+    build is the set-up time CasADi reports, the solve the rest), at most
+    :data:`ROCKIT_WALL_LIMIT` seconds. rockit's fatrop route needs the fatropy bindings or a
+    CMake build of fatrop (not on PyPI); a row that cannot run says why in its status."""
+    row = {"N": problem.N, "method": f"rockit {solver}", "guess": "linear", "compiled_now": False,
+           "build_s": float("nan"), "solve_s": float("nan"), "solve_times_s": [],
+           "iterations": -1, "ms_per_iteration": float("nan"), "T": float("nan"),
+           "worst_verify": float("nan")}
+    limit = {"ipopt": {"ipopt.max_wall_time": ROCKIT_WALL_LIMIT},
+             "fatrop": {"structure_detection": "auto"}}[solver]
+    try:
+        task, T, build = rockit_baseline(problem, idf, solver, limit)
+        t0 = time.perf_counter()
+        sol = task.solve()
+        wall = time.perf_counter() - t0
+        stats = task._method.opti.stats()
+        row.update(status=stats.get("return_status", "Solve_Succeeded"), T=float(sol.value(T)))
+    except ImportError as exc:
+        row["status"] = f"not installed ({exc})"
+        return row
+    except RuntimeError as exc:
+        wall = time.perf_counter() - t0 if "t0" in locals() else float("nan")
+        message = str(exc).strip().splitlines()
+        stats = task._method.opti.stats() if "task" in locals() else {}
+        row["status"] = stats.get("return_status") or (message[-1][:120] if message else "error")
+        if not stats:
+            return row
+    iters = int(stats.get("iter_count", -1))
+    solve = float(stats.get("t_wall_total", np.nan))
+    row.update(build_s=build + wall - solve if np.isfinite(solve) else build, solve_s=solve,
+               solve_times_s=[solve], iterations=iters,
+               ms_per_iteration=1e3 * solve / iters if iters > 0 else float("nan"))
+    return row
+
+
+def cold_start(out: Path) -> dict:
+    """The main example as a process, with an empty cache and then with the cache it filled:
+    process wall time (import to plots) and the build report it prints."""
+    cache = tempfile.mkdtemp(prefix="pga-casadi-cold-")
+    env = {**os.environ, "PGA_CASADI_CACHE": cache,
+           "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    row = {}
+    for label in ("cold", "warm"):
+        t0 = time.perf_counter()
+        run = subprocess.run([sys.executable, str(ROOT / "examples" / "panda_min_time.py"),
+                              "--out", str(out / f"example_{label}")], env=env, cwd=ROOT,
+                             capture_output=True, text=True)
+        row[f"{label}_wall_s"] = time.perf_counter() - t0
+        row[f"{label}_status"] = run.returncode
+        row[f"{label}_build_report"] = [line for line in run.stdout.splitlines()
+                                        + run.stderr.splitlines() if line.startswith("compiled ")]
+    return row
+
+
 def _iterations(row) -> str:
     coarse = row.get("coarse_iterations", 0)
-    return f"{row['iterations']} + {coarse} coarse" if coarse else str(row["iterations"])
+    it = row["iterations"]
+    return f"{it} + {coarse} coarse" if coarse else str(it)
 
 
 def first_build(robot, sea, idf, cache) -> float:
@@ -194,95 +203,117 @@ def first_build(robot, sea, idf, cache) -> float:
     return time.perf_counter() - t0
 
 
+def _relative(rows):
+    base = {r["N"]: r for r in rows if r["method"].startswith("casadi.Opti")}
+    for r in rows:
+        b = base.get(r["N"])
+        r["solve_vs_opti"] = r["solve_s"] / b["solve_s"] if b else float("nan")
+        r["T_vs_opti"] = r["T"] / b["T"] if b else float("nan")
+
+
+def _table(rows) -> list:
+    lines = ["| N | method | guess | status | build s | solve s | iterations | ms / iteration | "
+             "T [s] | solve vs Opti | T / T Opti | worst verify(10) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(
+            f"| {r['N']} | {r['method']} | {r['guess']} | {r['status']} | "
+            f"{r['build_s']:.2f}{'*' if r['compiled_now'] else ''} | {r['solve_s']:.2f} | "
+            f"{_iterations(r)} | {r['ms_per_iteration']:.1f} | {r['T']:.7f} | "
+            f"{r['solve_vs_opti']:.3f}x | {r['T_vs_opti']:.7f} | {r['worst_verify']:.1e} |")
+    return lines
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--N", type=int, nargs="+", default=[50, 100, 200])
+    parser.add_argument("--sea-N", type=int, nargs="*", default=[50, 100, 200],
+                        help="N of the SEA-bound task (none: leave it out)")
+    parser.add_argument("--sea-repeat", type=int, default=3)
+    parser.add_argument("--baseline-repeat", type=int, default=2)
+    parser.add_argument("--rockit-N", type=int, nargs="*", default=[50],
+                        help="N at which rockit solves the SEA-bound task")
+    parser.add_argument("--cold-start", action=argparse.BooleanOptionalAction, default=True,
+                        help="time the main example as a process, cold and warm")
+    parser.add_argument("--N", type=int, nargs="*", default=[],
+                        help="N of the kinematics-bound task (default: leave it out)")
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--baseline-repeat", type=int, default=3)
-    parser.add_argument("--elastic-N", type=int, default=100,
-                        help="N of the SEA-bound task (0: leave it out)")
-    parser.add_argument("--elastic-repeat", type=int, default=1)
+    parser.add_argument("--cache", default=None,
+                        help="cache of the SEA-bound rows (default the user's; the cold start "
+                             "and the kinematic first build use empty ones)")
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    robot, sea = franka.panda_robot(), franka.panda_sea()
+    load_start = os.getloadavg()
+    robot = franka.panda_robot()
     idf = pc.inverse_dynamics(robot, order=2)
-    cache = tempfile.mkdtemp(prefix="pga-casadi-bench-")
-    first = first_build(robot, sea, idf, cache)
-    print(f"first build (empty cache, compiles): {first:.1f} s", flush=True)
-    rows = []
-    for N in args.N:
-        for solver, guess in CASES:
-            row = run_planner(N, solver, guess, args.repeat, cache, robot, sea, idf)
-            rows.append(row)
-            print(json.dumps(row), flush=True)
-        row = run_baseline(N, args.baseline_repeat, robot, sea, idf)
-        rows.append(row)
-        print(json.dumps(row), flush=True)
-    elastic = []
-    if args.elastic_N:
-        elastic_sea = elastic_panda.panda_sea()
-        for solver, guess in (("ipopt", "linear"), ("ipopt", "coarse"), ("fatrop", "linear"),
-                              ("fatrop", "coarse")):
-            row = run_planner(args.elastic_N, solver, guess, args.elastic_repeat, cache, robot,
-                              elastic_sea, idf, make=elastic_panda.min_time_problem)
-            elastic.append(row)
-            print(json.dumps(row), flush=True)
-    base = {r["N"]: r for r in rows if r["method"].startswith("casadi.Opti")}
-    for r in rows:
-        b = base[r["N"]]
-        r["solve_vs_opti"] = r["solve_s"] / b["solve_s"]
-        r["T_rel_diff_vs_opti"] = abs(r["T"] - b["T"]) / b["T"]
     machine = {"python": platform.python_version(), "casadi": ca.__version__,
                "cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
-               "load_average": os.getloadavg(), "repeat": args.repeat,
-               "baseline_repeat": args.baseline_repeat, "first_build_s": first}
-    (out / "ocp.json").write_text(json.dumps({"machine": machine, "rows": rows,
-                                              "elastic_rows": elastic}, indent=2) + "\n")
-    command = ("python -m benchmarks.ocp --N " + " ".join(map(str, args.N))
-               + f" --repeat {args.repeat} --baseline-repeat {args.baseline_repeat}"
-               + f" --elastic-N {args.elastic_N} --elastic-repeat {args.elastic_repeat}")
+               "load_average_start": load_start}
+    rows, sea_rows, cold = [], [], {}
+    if args.cold_start:
+        cold = cold_start(Path(tempfile.mkdtemp(prefix="pga-casadi-example-")))
+        print(json.dumps(cold), flush=True)
+    sea = elastic_panda.panda_sea()
+    for N in args.sea_N:
+        for solver, guess in SEA_CASES:
+            row = run_planner(N, solver, guess, args.sea_repeat, args.cache, robot, sea, idf,
+                              make=elastic_panda.min_time_problem)
+            sea_rows.append(row)
+            print(json.dumps(row), flush=True)
+        task = elastic_panda.min_time_problem(N, robot=robot, sea=sea, inverse_dynamics=idf)
+        sea_rows.append(run_opti(task, args.baseline_repeat, idf))
+        print(json.dumps(sea_rows[-1]), flush=True)
+        if N in args.rockit_N:
+            sea_rows.append(run_rockit(task, idf))
+            print(json.dumps(sea_rows[-1]), flush=True)
+    if args.N:
+        kin_sea = franka.panda_sea()
+        cache = tempfile.mkdtemp(prefix="pga-casadi-bench-")
+        machine["first_build_s"] = first_build(robot, kin_sea, idf, cache)
+        for N in args.N:
+            for solver, guess in CASES:
+                row = run_planner(N, solver, guess, args.repeat, cache, robot, kin_sea, idf)
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+            task = franka.panda_point_to_point(N, robot=robot, sea=kin_sea, inverse_dynamics=idf)
+            rows.append(run_opti(task, args.baseline_repeat, idf))
+            print(json.dumps(rows[-1]), flush=True)
+    _relative(rows)
+    _relative(sea_rows)
+    machine["load_average_end"] = os.getloadavg()
+    command = "python -m benchmarks.ocp" + "".join(
+        f" --{name} {' '.join(map(str, value))}" if isinstance(value, list) else ""
+        for name, value in (("sea-N", args.sea_N), ("rockit-N", args.rockit_N), ("N", args.N)))
+    command += (f" --sea-repeat {args.sea_repeat} --baseline-repeat {args.baseline_repeat}"
+                f" --repeat {args.repeat}" + ("" if args.cold_start else " --no-cold-start"))
+    (out / "ocp.json").write_text(json.dumps({"command": command, "machine": machine,
+                                              "sea_rows": sea_rows, "rows": rows,
+                                              "cold_start": cold}, indent=2) + "\n")
     lines = [
-        "# Panda minimum-time OCP (elastic joints): PointToPoint vs casadi.Opti",
+        "# Panda minimum-time OCPs (elastic joints): PointToPoint vs casadi.Opti and rockit",
         "",
         f"Command: `{command}`",
         "",
-        f"CasADi {ca.__version__}; {os.cpu_count()} cores, shared (load average at the end "
-        f"{os.getloadavg()[0]:.1f}): wall times are indicative, the ratios in the same run "
-        "are the measure. Solve: median of the repeats.",
-        f"First build (empty cache: point derivatives generated and compiled with gcc -O1): "
-        f"{first:.1f} s. Build below: with the cache filled.",
-        "",
-        "| N | method | guess | status | build s | solve s | iterations | ms / iteration | "
-        "T [s] | solve vs Opti | T vs Opti | worst verify(10) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        f"CasADi {ca.__version__}; {os.cpu_count()} cores, shared (load average "
+        f"{load_start[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end): wall times "
+        "are indicative, the ratios in the same run are the measure. Solve: median of the "
+        "repeats; a build marked * compiled the point derivatives.",
     ]
-    for r in rows:
-        lines.append(
-            f"| {r['N']} | {r['method']} | {r['guess']} | {r['status']} | {r['build_s']:.2f} | "
-            f"{r['solve_s']:.2f} | {_iterations(r)} | {r['ms_per_iteration']:.1f} | "
-            f"{r['T']:.7f} | {r['solve_vs_opti']:.3f}x | {r['T_rel_diff_vs_opti']:.1e} | "
-            f"{r['worst_verify']:.1e} |")
-    if elastic:
-        lines += [
-            "",
-            f"## The SEA-bound task: `ocp.elastic_panda.min_time_problem(N={args.elastic_N})`",
-            "",
-            "Motor torque, motor velocity and deflection limits active (docs/elastic-joint-"
-            f"planning.md); one solve per row (`--elastic-repeat {args.elastic_repeat}`); a "
-            "build marked * compiled this task's point derivatives (other actuators).",
-            "",
-            "| N | method | guess | status | build s | solve s | iterations | ms / iteration | "
-            "T [s] | worst verify(10) |",
-            "|---|---|---|---|---|---|---|---|---|---|",
-        ]
-        for r in elastic:
-            lines.append(
-                f"| {r['N']} | {r['method']} | {r['guess']} | {r['status']} | "
-                f"{r['build_s']:.2f}{'*' if r['compiled_now'] else ''} | {r['solve_s']:.2f} | "
-                f"{_iterations(r)} | "
-                f"{r['ms_per_iteration']:.1f} | {r['T']:.7f} | {r['worst_verify']:.1e} |")
+    if cold:
+        lines += ["", "## First run of `examples/panda_min_time.py` (process wall, import to plots)",
+                  "", "| cache | wall s | exit | compiled |", "|---|---|---|---|"]
+        for label in ("cold", "warm"):
+            report = "; ".join(cold[f"{label}_build_report"]) or "nothing"
+            lines.append(f"| {'empty' if label == 'cold' else 'filled'} | "
+                         f"{cold[f'{label}_wall_s']:.1f} | {cold[f'{label}_status']} | {report} |")
+    if sea_rows:
+        lines += ["", "## The SEA-bound task: `ocp.elastic_panda.min_time_problem(N)`", "",
+                  *_table(sea_rows)]
+    if rows:
+        lines += ["", "## The kinematics-bound task: `ocp.franka.panda_point_to_point(N)`", "",
+                  f"First build (empty cache: point derivatives generated and compiled): "
+                  f"{machine['first_build_s']:.1f} s.", "", *_table(rows)]
     (out / "ocp.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wrote {out / 'ocp.md'} and {out / 'ocp.json'}")

@@ -1,0 +1,114 @@
+"""The levers tried on the SEA-bound task, each against the defaults in the same run.
+
+    python -m benchmarks.sea_levers [--N 100] [--repeat 1] [--only LABEL ...]
+
+Task: ``ocp.elastic_panda.min_time_problem(N)`` (the main example's). Every lever is a
+(solver, guess, solver options, problem options) change of the defaults; the defaults
+(IPOPT, linear guess) are solved alternating with the levers, so that the ratio of solve times
+is measured under the same load. Iterations, status and T do not depend on the load.
+
+Writes benchmarks/results/sea_levers.md and .json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+from pathlib import Path
+
+import ocp
+from ocp import elastic_panda
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+#: label -> (solver, guess, solver options, problem options, what it tests)
+LEVERS = {
+    "ipopt, linear (default)": ("ipopt", "linear", {}, {}, "the defaults"),
+    "ipopt, ruckig": ("ipopt", "ruckig", {}, {}, "a guess that meets the boundary states"),
+    "ipopt, coarse": ("ipopt", "coarse", {}, {}, "the plan of N / 5 intervals as the guess"),
+    "ipopt, AMD ordering": ("ipopt", "linear", {"ipopt.mumps_pivot_order": 0}, {},
+                            "MUMPS's fill-reducing ordering AMD instead of its automatic choice"),
+    "ipopt, AMD ordering, ruckig": ("ipopt", "ruckig", {"ipopt.mumps_pivot_order": 0}, {},
+                                    "both"),
+    "ipopt, mu oracle probing": ("ipopt", "linear", {"ipopt.mu_oracle": "probing"}, {},
+                                 "Mehrotra's probing for the adaptive barrier parameter"),
+    "ipopt, mu oracle loqo": ("ipopt", "linear", {"ipopt.mu_oracle": "loqo"}, {},
+                              "LOQO's rule for the adaptive barrier parameter"),
+    "ipopt, no NLP scaling": ("ipopt", "linear", {"ipopt.nlp_scaling_method": "none"}, {},
+                              "IPOPT's gradient-based scaling off (the rows are normalised)"),
+    "fatrop, linear": ("fatrop", "linear", {}, {}, "fatrop with the planner's options"),
+    "fatrop, ruckig": ("fatrop", "ruckig", {}, {}, "fatrop from the ruckig guess"),
+    "fatrop, fatrop's own barrier defaults": (
+        "fatrop", "linear", {"fatrop.mu_init": 0.1, "fatrop.bound_push": 0.01,
+                             "fatrop.bound_frac": 0.01}, {},
+        "mu_init 0.1, bound push/frac 0.01 (fatrop's defaults)"),
+    "fatrop, slower mu decrease": (
+        "fatrop", "linear", {"fatrop.mu_superlinear_decrease_power": 1.2}, {},
+        "mu_k+1 = min(0.2 mu_k, mu_k^1.2) instead of mu_k^1.5"),
+    "fatrop, faster regularisation decrease": (
+        "fatrop", "linear", {"fatrop.kappa_wmin": 0.01}, {},
+        "the Hessian regularisation shrinks 100x per iteration instead of 3x"),
+    "fatrop, objective x 100": ("fatrop", "linear", {}, {"objective": {"time": 100.0}},
+                                "the time term weighted 100: the barrier weighs 100x less"),
+    "fatrop, objective x 1000": ("fatrop", "linear", {}, {"objective": {"time": 1000.0}},
+                                 "the time term weighted 1000"),
+}
+
+
+def _solve(problem, guess: str) -> dict:
+    try:
+        sol = problem.solve(guess)
+        return {"status": sol.status, "iterations": sol.iterations, "T": sol.T,
+                "solve_s": sol.solve_time_s}
+    except ocp.OCPFailed as exc:
+        return {"status": exc.status, "iterations": exc.iterations, "T": float("nan"),
+                "solve_s": float("nan")}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--N", type=int, default=100)
+    parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument("--only", nargs="*", default=None, help="labels of the levers to run")
+    parser.add_argument("--out", default=str(RESULTS))
+    args = parser.parse_args(argv)
+    labels = [label for label in LEVERS if args.only is None or label in args.only]
+    reference = elastic_panda.min_time_problem(args.N)
+    rows = []
+    for label in labels:
+        solver, guess, options, kwargs, what = LEVERS[label]
+        problem = elastic_panda.min_time_problem(args.N, solver=solver, solver_options=options,
+                                                 **kwargs)
+        runs, base = [], []
+        for _ in range(args.repeat):  # alternate with the defaults: the same load for both
+            runs.append(_solve(problem, guess))
+            base.append(_solve(reference, "linear"))
+        row = {"lever": label, "what": what, "solver": solver, "guess": guess,
+               "solver_options": options, "problem_options": kwargs, **runs[-1],
+               "solve_s": statistics.median(r["solve_s"] for r in runs),
+               "default_solve_s": statistics.median(r["solve_s"] for r in base),
+               "default_T": base[-1]["T"], "load_average": os.getloadavg()[0]}
+        row["solve_vs_default"] = row["solve_s"] / row["default_solve_s"]
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    command = f"python -m benchmarks.sea_levers --N {args.N} --repeat {args.repeat}"
+    (out / "sea_levers.json").write_text(json.dumps({"command": command, "N": args.N,
+                                                     "rows": rows}, indent=2) + "\n")
+    lines = [f"# Levers on the SEA-bound task (`min_time_problem(N={args.N})`)", "",
+             f"Command: `{command}`; each lever alternates with the defaults in the same run "
+             f"(load average {rows[-1]['load_average'] if rows else float('nan'):.1f} at the end).",
+             "", "| lever | what | status | iterations | T [s] | solve vs default |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['lever']} | {r['what']} | {r['status']} | {r['iterations']} | "
+                     f"{r['T']:.7f} | {r['solve_vs_default']:.2f}x |")
+    (out / "sea_levers.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
