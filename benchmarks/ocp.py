@@ -24,8 +24,9 @@ solve is not repeated), iterations, ms per iteration, T, the worst ``verify(10)`
 and solve time and T against the Opti baseline of the same N in the same run. With the
 coarse guess the solve time includes the coarse grid's solve.
 
-Writes benchmarks/results/ocp.md and ocp.json; benchmarks/results/ocp_previous.md holds the
-formulation before the stage-ordered NLP (same task, same machine).
+Writes benchmarks/results/ocp.md and ocp.json (the kinematics-bound task alone:
+ocp_kinematic.md and .json); benchmarks/results/ocp_previous.md holds the formulation before
+the stage-ordered NLP (same task, same machine).
 """
 
 from __future__ import annotations
@@ -287,9 +288,10 @@ def main(argv=None):
         for name, value in (("sea-N", args.sea_N), ("rockit-N", args.rockit_N), ("N", args.N)))
     command += (f" --sea-repeat {args.sea_repeat} --baseline-repeat {args.baseline_repeat}"
                 f" --repeat {args.repeat}" + ("" if args.cold_start else " --no-cold-start"))
-    (out / "ocp.json").write_text(json.dumps({"command": command, "machine": machine,
-                                              "sea_rows": sea_rows, "rows": rows,
-                                              "cold_start": cold}, indent=2) + "\n")
+    stem = "ocp" if sea_rows or cold else "ocp_kinematic"  # --sea-N with --no-cold-start
+    (out / f"{stem}.json").write_text(json.dumps({"command": command, "machine": machine,
+                                                  "sea_rows": sea_rows, "rows": rows,
+                                                  "cold_start": cold}, indent=2) + "\n")
     lines = [
         "# Panda minimum-time OCPs (elastic joints): PointToPoint vs casadi.Opti and rockit",
         "",
@@ -314,9 +316,9 @@ def main(argv=None):
         lines += ["", "## The kinematics-bound task: `ocp.franka.panda_point_to_point(N)`", "",
                   f"First build (empty cache: point derivatives generated and compiled): "
                   f"{machine['first_build_s']:.1f} s.", "", *_table(rows)]
-    (out / "ocp.md").write_text("\n".join(lines) + "\n")
+    (out / f"{stem}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    print(f"wrote {out / 'ocp.md'} and {out / 'ocp.json'}")
+    print(f"wrote {out / stem}.md and .json")
 
 
 if __name__ == "__main__":
