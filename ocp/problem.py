@@ -70,6 +70,7 @@ from .compiled import compile_functions
 from .errors import InfeasibleLimits, OCPFailed
 from .guess import Guess, linear_guess, ruckig_guess
 from .integrator_chain import transition
+from .objective_scale import objective_scale
 from .sea import FLAT_INPUTS, SEAParameters, check_sea, constraint_values, flat_map_expressions, flat_maps
 from .solution import Solution
 
@@ -98,7 +99,12 @@ DEFAULT_SOLVER_OPTIONS = {
     "fatrop": {
         "print_time": False,
         "fatrop.print_level": 0,
-        "fatrop.tol": 1e-9,  # its 1e-8 stops with T 1e-6 (relative) short of IPOPT's
+        # fatrop's barrier is monotone: the objective times 1000 keeps its first barrier
+        # problems near the optimum where thousands of rows are inequalities (ocp.objective_
+        # scale; the SEA-bound Panda task converges instead of stopping at max_iter), and its
+        # dual tolerance 1e-6 is then 1e-9 of the objective
+        "objective_scale": 1000.0,
+        "fatrop.tol": 1e-6,
         "fatrop.max_iter": 1000,
         # A small initial barrier parameter and slacks pushed little off their bounds keep a
         # good guess good (guess="coarse": 16 instead of 28 iterations on the Panda at N = 100)
@@ -213,10 +219,12 @@ class PointToPoint:
         docs/elastic-joint-planning.md for their speed).
     solver_options
         Options of ``casadi.nlpsol(solver)``, merged over :data:`DEFAULT_SOLVER_OPTIONS`.
-        One extra key: ``"structured_derivatives"`` (default True) assembles the exact
+        Two extra keys: ``"structured_derivatives"`` (default True) assembles the exact
         Jacobian and Hessian stage by stage from the derivatives of one sample point; False
         lets CasADi differentiate the whole expanded NLP (same numbers, far slower to build
-        for a 7-joint arm; used by the tests as the reference).
+        for a 7-joint arm; used by the tests as the reference). ``"objective_scale"``
+        multiplies the NLP objective (:mod:`ocp.objective_scale`; default 1000 with fatrop,
+        1 with IPOPT); the plan's ``objective`` is unscaled.
     compile
         Compile the stage functions to C (cached, :mod:`ocp.compiled`); False, or no working
         C compiler (then with a warning), runs them in CasADi's virtual machine.
@@ -824,7 +832,7 @@ class PointToPoint:
             parts += [gap[:, k]] + ([start(X[:, 0])] if k == 0 else [])
             parts.append(R[self._selection(fns, k), k])
         g = ca.vertcat(*parts, goal(xN))
-        return self._time_term(X[:, 0]) + ca.sum2(E), g
+        return self._objective_scale * (self._time_term(X[:, 0]) + ca.sum2(E)), g
 
     def _selection(self, fns, k: int) -> list:
         """Indices of the stage rows kept at stage k (``_stage_functions``)."""
@@ -861,6 +869,7 @@ class PointToPoint:
 
         opts = dict(self.solver_options)
         structured = opts.pop("structured_derivatives", True)
+        self._objective_scale = objective_scale(opts.pop("objective_scale", 1.0))
         if self.solver == "fatrop":
             opts.update(structure_detection="auto", equality=equality.tolist())
         self.compiled = False
@@ -966,7 +975,8 @@ class PointToPoint:
         Lam = ca.horzcat(*Lam)
         lam_start = lam_g[nx:nx + n_start]
         lam_goal = lam_g[g.shape[0] - goal.size1_out(0):]
-        H_stages, G_stages = maps["hess"](XU, Lam, ca.repmat(lam_f, 1, N))
+        sigma = self._objective_scale * lam_f  # the stages' objective terms are scaled too
+        H_stages, G_stages = maps["hess"](XU, Lam, ca.repmat(sigma, 1, N))
         Hs = ca.horzsplit(H_stages, list(range(0, N * ns + 1, ns)))
 
         def boundary_hess(fun, x, lam):
@@ -990,7 +1000,7 @@ class PointToPoint:
             # Hessian function (which computes it anyway), the linear gaps and the boundary
             # rows from their Jacobian, the time term
             rest = ca.diagcat(*block_diagonal([ca.MX(Sel[k].shape[0], ns) for k in range(N)]))
-            time_term = self._time_term(X[:, 0])
+            time_term = self._objective_scale * self._time_term(X[:, 0])
             grad_time = ca.gradient(time_term, V) if isinstance(time_term, ca.MX) else 0
             grad_lag = (lam_f * grad_time + ca.vertcat(ca.vec(G_stages), ca.MX(nx, 1))
                         + ca.mtimes((rest + shift).T, lam_g))
@@ -1170,7 +1180,7 @@ class PointToPoint:
         solve_time = time.perf_counter() - t0 + guess.solve_time_s
         stats = self._solver.stats()
         solution = self._solution(np.asarray(result["x"]).reshape(-1), stats, solve_time,
-                                  float(result["f"]))
+                                  float(result["f"]) / self._objective_scale)
         worst = solution.verify(refine=1)
         if not solution.success:
             err = OCPFailed(f"{self.solver} did not find a solution", solution.status, worst,

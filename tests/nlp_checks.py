@@ -54,9 +54,10 @@ def assert_stage_derivatives_equal_ad(make_problem) -> None:
 
     fatrop = make_problem("fatrop", {"structured_derivatives": True})
     fatrop._build()
+    c = fatrop._objective_scale  # fatrop's NLP objective is c times IPOPT's (the reference)
     J = reference.get_function("nlp_jac_g")(x, [])[1].full()
-    grad = reference.get_function("nlp_grad_f")(x, [])[1].full().reshape(-1)
-    H = reference.get_function("nlp_hess_l")(x, [], lam_f, lam).full()
+    grad = c * reference.get_function("nlp_grad_f")(x, [])[1].full().reshape(-1)
+    H = reference.get_function("nlp_hess_l")(x, [], c * lam_f, lam).full()
     H = H + np.triu(H, 1).T
     grad_lag, hess = fatrop._solver.get_function("nlp_hess_l")(x, [], lam_f, lam)
     _close(grad_lag.full().reshape(-1), lam_f * grad + J.T @ lam)

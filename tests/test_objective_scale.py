@@ -1,0 +1,56 @@
+"""fatrop's objective scale (ocp.objective_scale): the same plan as IPOPT's, the plan's
+objective unscaled, bad values rejected."""
+
+from __future__ import annotations
+
+import pytest
+
+import ocp
+import pga_casadi as pc
+from ocp.objective_scale import objective_scale
+from ocp.problem import DEFAULT_SOLVER_OPTIONS
+
+LIMITS = dict(position_limits=([-3.0, -3.0], [3.0, 3.0]), velocity_limit=4.0,
+              acceleration_limit=20.0, jerk_limit=200.0)
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    robot = pc.RobotModel.from_example_robot_data("double_pendulum")
+    # motor-side limits that bind: the task is decided by the drives, like the elastic Panda's
+    sea = ocp.SEAParameters(2, stiffness=50.0, motor_inertia=0.01, torque_limit=[0.9, 0.6],
+                            motor_velocity_limit=5.0, spring_torque_limit=3.0)
+    return robot, sea
+
+
+@pytest.mark.parametrize("value", [0.0, -2.0, float("inf"), float("nan"), "big", None])
+def test_bad_objective_scale_is_rejected(value):
+    with pytest.raises(ValueError, match="objective_scale"):
+        objective_scale(value)
+
+
+def test_fatrop_with_and_without_the_scale_reaches_ipopts_plan(pendulum, tmp_path):
+    robot, sea = pendulum
+    assert DEFAULT_SOLVER_OPTIONS["fatrop"]["objective_scale"] > 1
+    plans = {}
+    for solver, options in (("ipopt", {}), ("fatrop", {}), ("fatrop", {"objective_scale": 1.0,
+                                                                        "fatrop.tol": 1e-9})):
+        problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=20, solver=solver,
+                                   solver_options=options, inner_points=1, cache_dir=tmp_path,
+                                   **LIMITS)
+        sol = problem.solve()
+        assert sol.success, (solver, options, sol.status)
+        # the plan's objective is T whatever the NLP's scale
+        assert sol.objective == pytest.approx(sol.T, rel=1e-12)
+        plans[solver, problem._objective_scale] = sol
+    reference = plans["ipopt", 1.0]
+    for key, sol in plans.items():
+        assert sol.T == pytest.approx(reference.T, rel=1e-6), key
+
+
+def test_objective_scale_of_the_problem_is_checked(pendulum, tmp_path):
+    robot, sea = pendulum
+    problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=6, cache_dir=tmp_path,
+                               solver_options={"objective_scale": -1.0}, **LIMITS)
+    with pytest.raises(ValueError, match="objective_scale"):
+        problem.solve()
