@@ -80,6 +80,9 @@ MOTOR_SIDE = ("u", "dtheta", "spring_torque", "deflection")  # through the flat 
 SOLVERS = ("ipopt", "fatrop")
 DESIGN = ("stiffness",)  # SEA constants that can be decision variables
 GUESSES = ("linear", "ruckig", "coarse")
+# the guess of solve() without one, per solver: fatrop's monotone barrier needs a start that
+# meets the boundary states (from the linear guess it begins with a restoration phase)
+DEFAULT_GUESS = {"ipopt": "linear", "fatrop": "ruckig"}
 #: the coarse grid of ``guess="coarse"`` has ``max(2, round(N / COARSE_FACTOR))`` intervals
 COARSE_FACTOR = 5
 
@@ -1052,7 +1055,7 @@ class PointToPoint:
     def coarse_guess(self, N: int | None = None) -> Guess:
         """The plan of this problem on a coarser grid, sampled on this grid.
 
-        The same problem with ``N`` intervals is solved from its linear guess; its plan
+        The same problem with ``N`` intervals is solved from its default guess; its plan
         (exact polynomials between its nodes) gives the state at this grid's nodes and, on
         each interval, the fourth derivative of the coarse interval holding its midpoint.
         When this N is a multiple of the coarse one, the guess satisfies the chain exactly and
@@ -1092,7 +1095,7 @@ class PointToPoint:
             self._coarse[int(N)] = coarse
         t0 = time.perf_counter()
         try:
-            plan = coarse.solve("linear")
+            plan = coarse.solve()
         except OCPFailed as err:
             warnings.warn(f"the coarse grid (N = {N}) did not solve ({err.status}); starting "
                           "from the linear guess", stacklevel=2)
@@ -1127,7 +1130,7 @@ class PointToPoint:
                 T = max(T, 1e-2)
         return linear_guess(self.q_start, self.q_goal, self.N, T)
 
-    def solve(self, guess: str | Guess = "linear") -> Solution:
+    def solve(self, guess: str | Guess | None = None) -> Solution:
         """Solve the problem from an initial guess.
 
         The solver is built on the first call (``build_time_s``, ``compiled``).
@@ -1138,7 +1141,8 @@ class PointToPoint:
             The initial guess: :meth:`linear_guess`, :meth:`ruckig_guess`,
             :meth:`coarse_guess` (the plan of a coarser grid; its solve time is counted in the
             solution's ``solve_time_s``) or a :class:`Guess` on the problem's grid (N
-            intervals, n joints). The default is the faster one in ``benchmarks/ocp.py``.
+            intervals, n joints). Default :data:`DEFAULT_GUESS` of the solver: the faster
+            one on the SEA-bound task in ``benchmarks/ocp.py``.
 
         Returns
         -------
@@ -1157,6 +1161,8 @@ class PointToPoint:
         TypeError
             If ``guess`` is neither a string nor a :class:`Guess`.
         """
+        if guess is None:
+            guess = DEFAULT_GUESS[self.solver]
         if isinstance(guess, str):
             if guess == "ruckig":
                 guess = self.ruckig_guess()

@@ -1,5 +1,5 @@
 """fatrop's objective scale (ocp.objective_scale): the same plan as IPOPT's, the plan's
-objective unscaled, bad values rejected."""
+objective unscaled, bad values rejected; the solver's default guess."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 import ocp
 import pga_casadi as pc
 from ocp.objective_scale import objective_scale
-from ocp.problem import DEFAULT_SOLVER_OPTIONS
+from ocp.problem import DEFAULT_GUESS, DEFAULT_SOLVER_OPTIONS
 
 LIMITS = dict(position_limits=([-3.0, -3.0], [3.0, 3.0]), velocity_limit=4.0,
               acceleration_limit=20.0, jerk_limit=200.0)
@@ -46,6 +46,17 @@ def test_fatrop_with_and_without_the_scale_reaches_ipopts_plan(pendulum, tmp_pat
     reference = plans["ipopt", 1.0]
     for key, sol in plans.items():
         assert sol.T == pytest.approx(reference.T, rel=1e-6), key
+
+
+def test_the_default_guess_is_the_solvers(pendulum, tmp_path):
+    robot, sea = pendulum
+    assert DEFAULT_GUESS == {"ipopt": "linear", "fatrop": "ruckig"}
+    problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=12, solver="fatrop",
+                               cache_dir=tmp_path, **LIMITS)
+    default, ruckig = problem.solve(), problem.solve("ruckig")
+    assert default.iterations == ruckig.iterations and default.T == ruckig.T
+    linear = problem.solve("linear")
+    assert linear.T == pytest.approx(default.T, rel=1e-6)
 
 
 def test_objective_scale_of_the_problem_is_checked(pendulum, tmp_path):
