@@ -98,6 +98,10 @@ DEFAULT_SOLVER_OPTIONS = {
         "ipopt.constr_viol_tol": 1e-9,
         "ipopt.max_iter": 1000,
         "ipopt.mu_strategy": "adaptive",
+        # MUMPS with the AMD ordering instead of its automatic choice: on the SEA-bound Panda
+        # task (N = 100) 48 instead of 67 iterations and 0.64x the solve time, alternating in
+        # one run (benchmarks/results/sea_levers.md)
+        "ipopt.mumps_pivot_order": 0,
     },
     "fatrop": {
         "print_time": False,
