@@ -3,9 +3,10 @@
     python -m benchmarks.sea_levers [--N 100] [--repeat 1] [--only LABEL ...]
 
 Task: ``ocp.elastic_panda.min_time_problem(N)`` (the main example's). Every lever is a
-(solver, guess, solver options, problem options) change of the defaults; the defaults
-(IPOPT, linear guess) are solved alternating with the levers, so that the ratio of solve times
-is measured under the same load. Iterations, status and T do not depend on the load.
+(solver, guess, solver options, problem options) setting; the previous defaults (IPOPT with
+MUMPS's automatic ordering, linear guess) are solved alternating with each lever, so that the
+ratio of solve times is measured under the same load. Iterations, status and T do not depend
+on the load.
 
 Writes benchmarks/results/sea_levers.md and .json.
 """
@@ -23,37 +24,55 @@ from ocp import elastic_panda
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
+#: fatrop's options before the objective scale (the planner's defaults of the previous version)
+OLD_FATROP = {"objective_scale": 1.0, "fatrop.tol": 1e-9}
+#: IPOPT's options before the AMD ordering
+OLD_IPOPT = {"ipopt.mumps_pivot_order": 7}
+
 #: label -> (solver, guess, solver options, problem options, what it tests)
 LEVERS = {
-    "ipopt, linear (default)": ("ipopt", "linear", {}, {}, "the defaults"),
-    "ipopt, ruckig": ("ipopt", "ruckig", {}, {}, "a guess that meets the boundary states"),
-    "ipopt, coarse": ("ipopt", "coarse", {}, {}, "the plan of N / 5 intervals as the guess"),
-    "ipopt, AMD ordering": ("ipopt", "linear", {"ipopt.mumps_pivot_order": 0}, {},
-                            "MUMPS's fill-reducing ordering AMD instead of its automatic choice"),
-    "ipopt, AMD ordering, ruckig": ("ipopt", "ruckig", {"ipopt.mumps_pivot_order": 0}, {},
-                                    "both"),
-    "ipopt, mu oracle probing": ("ipopt", "linear", {"ipopt.mu_oracle": "probing"}, {},
-                                 "Mehrotra's probing for the adaptive barrier parameter"),
-    "ipopt, mu oracle loqo": ("ipopt", "linear", {"ipopt.mu_oracle": "loqo"}, {},
+    "ipopt, linear, automatic ordering": ("ipopt", "linear", OLD_IPOPT, {},
+                                          "the previous defaults"),
+    "ipopt, linear, AMD ordering (default)": (
+        "ipopt", "linear", {}, {},
+        "MUMPS's fill-reducing ordering AMD instead of its automatic choice"),
+    "ipopt, ruckig, AMD ordering": ("ipopt", "ruckig", {}, {},
+                                    "a guess that meets the boundary states"),
+    "ipopt, mu oracle probing": ("ipopt", "linear", {**OLD_IPOPT, "ipopt.mu_oracle": "probing"},
+                                 {}, "Mehrotra's probing for the adaptive barrier parameter"),
+    "ipopt, mu oracle loqo": ("ipopt", "linear", {**OLD_IPOPT, "ipopt.mu_oracle": "loqo"}, {},
                               "LOQO's rule for the adaptive barrier parameter"),
-    "ipopt, no NLP scaling": ("ipopt", "linear", {"ipopt.nlp_scaling_method": "none"}, {},
+    "ipopt, no NLP scaling": ("ipopt", "linear",
+                              {**OLD_IPOPT, "ipopt.nlp_scaling_method": "none"}, {},
                               "IPOPT's gradient-based scaling off (the rows are normalised)"),
-    "fatrop, linear": ("fatrop", "linear", {}, {}, "fatrop with the planner's options"),
-    "fatrop, ruckig": ("fatrop", "ruckig", {}, {}, "fatrop from the ruckig guess"),
+    "fatrop, previous options, linear": ("fatrop", "linear", OLD_FATROP, {},
+                                         "mu_init 1e-4, bound push/frac 1e-6, tol 1e-9"),
+    "fatrop, previous options, ruckig": ("fatrop", "ruckig", OLD_FATROP, {}, "the ruckig guess"),
     "fatrop, fatrop's own barrier defaults": (
-        "fatrop", "linear", {"fatrop.mu_init": 0.1, "fatrop.bound_push": 0.01,
+        "fatrop", "linear", {**OLD_FATROP, "fatrop.mu_init": 0.1, "fatrop.bound_push": 0.01,
                              "fatrop.bound_frac": 0.01}, {},
-        "mu_init 0.1, bound push/frac 0.01 (fatrop's defaults)"),
-    "fatrop, slower mu decrease": (
-        "fatrop", "linear", {"fatrop.mu_superlinear_decrease_power": 1.2}, {},
-        "mu_k+1 = min(0.2 mu_k, mu_k^1.2) instead of mu_k^1.5"),
+        "mu_init 0.1, bound push/frac 0.01"),
+    "fatrop, slow mu schedule, ruckig": (
+        "fatrop", "ruckig", {**OLD_FATROP, "fatrop.mu_init": 0.1, "fatrop.bound_push": 0.01,
+                             "fatrop.bound_frac": 0.01, "fatrop.mu_linear_decrease_factor": 0.5,
+                             "fatrop.mu_superlinear_decrease_power": 1.2}, {},
+        "mu_init 0.1, mu_k+1 = min(0.5 mu_k, mu_k^1.2)"),
     "fatrop, faster regularisation decrease": (
-        "fatrop", "linear", {"fatrop.kappa_wmin": 0.01}, {},
+        "fatrop", "linear", {**OLD_FATROP, "fatrop.kappa_wmin": 0.01}, {},
         "the Hessian regularisation shrinks 100x per iteration instead of 3x"),
-    "fatrop, objective x 100": ("fatrop", "linear", {}, {"objective": {"time": 100.0}},
-                                "the time term weighted 100: the barrier weighs 100x less"),
-    "fatrop, objective x 1000": ("fatrop", "linear", {}, {"objective": {"time": 1000.0}},
-                                 "the time term weighted 1000"),
+    "fatrop, mu_init 1e-6, linear": ("fatrop", "linear", {**OLD_FATROP, "fatrop.mu_init": 1e-6},
+                                     {}, "a small barrier parameter from the start"),
+    "fatrop, mu_init 1e-6, ruckig": ("fatrop", "ruckig", {**OLD_FATROP, "fatrop.mu_init": 1e-6},
+                                     {}, "the same from the ruckig guess"),
+    "fatrop, objective x 100, linear": ("fatrop", "linear", {**OLD_FATROP, "objective_scale": 100.0},
+                                        {}, "the barrier weighs 100x less"),
+    "fatrop, objective x 1000, tol 1e-9, linear": (
+        "fatrop", "linear", {**OLD_FATROP, "objective_scale": 1000.0}, {},
+        "the barrier weighs 1000x less; the dual tolerance 1e-12 of the objective"),
+    "fatrop, objective x 1000, tol 1e-6, ruckig (default)": (
+        "fatrop", "ruckig", {}, {}, "the dual tolerance 1e-9 of the objective"),
+    "fatrop, objective x 1000, tol 1e-6, coarse": ("fatrop", "coarse", {}, {},
+                                                   "the coarse plan as the guess"),
 }
 
 
@@ -75,7 +94,7 @@ def main(argv=None):
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args(argv)
     labels = [label for label in LEVERS if args.only is None or label in args.only]
-    reference = elastic_panda.min_time_problem(args.N)
+    reference = elastic_panda.min_time_problem(args.N, solver_options=OLD_IPOPT)
     rows = []
     for label in labels:
         solver, guess, options, kwargs, what = LEVERS[label]
