@@ -1,6 +1,6 @@
 """Minimum-time motion of a Franka Panda with series elastic actuators, where the springs decide.
 
-    python examples/panda_min_time.py [--N 100] [--solver ipopt] [--hold 0.6]
+    python examples/panda_min_time.py [--N 100] [--solver fatrop] [--hold 0.6]
         [--rigid-controller-limits] [--out results/panda_min_time]
 
 The elastic Panda of ``ocp.elastic_panda``: springs of K = 1000 Nm/rad (joints 1-4) and
@@ -130,7 +130,8 @@ def plot_execution(runs: dict, plans: dict, out: Path) -> Path:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--N", type=int, default=100, help="number of intervals (default 100)")
-    parser.add_argument("--solver", default="ipopt", choices=ocp.problem.SOLVERS)
+    # fatrop: on this task 0.41x IPOPT's solve time at N = 100 (benchmarks/results/sea_levers.md)
+    parser.add_argument("--solver", default="fatrop", choices=ocp.problem.SOLVERS)
     parser.add_argument("--hold", type=float, default=0.6, help="simulated time after T [s]")
     parser.add_argument("--rigid-controller-limits", action="store_true",
                         help="add Franka's acceleration and jerk limits")
