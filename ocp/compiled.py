@@ -230,7 +230,24 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
 def build_report(library: Path, generated: float, pieces: Sequence[tuple[str, int, float]],
                  wall: float, compiler: str, flags: Sequence[str]) -> str:
     """One line: the library compiled, the time generating the functions took, and per
-    function its instructions and compile seconds."""
+    function its instructions and compile seconds.
+
+    Parameters
+    ----------
+    library
+        The shared library built.
+    generated
+        Seconds spent building the functions (their derivatives) before the compile.
+    pieces, wall
+        What :func:`compile_in_pieces` returns.
+    compiler, flags
+        The compiler command and its optimisation flags.
+
+    Returns
+    -------
+    str
+        ``"compiled <library> in <wall> s (...)"``.
+    """
     parts = ", ".join(f"{name} ({instructions} instructions) {seconds:.1f} s"
                       for name, instructions, seconds in pieces)
     return (f"compiled {library.name} in {wall:.1f} s ({compiler} {' '.join(flags)}, "
