@@ -94,7 +94,7 @@ def main(argv=None):
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args(argv)
     labels = [label for label in LEVERS if args.only is None or label in args.only]
-    reference = elastic_panda.min_time_problem(args.N, solver_options=OLD_IPOPT)
+    reference = elastic_panda.min_time_problem(args.N, solver="ipopt", solver_options=OLD_IPOPT)
     rows = []
     for label in labels:
         solver, guess, options, kwargs, what = LEVERS[label]
