@@ -92,7 +92,9 @@ def min_time_problem(N: int = 100, robot: pc.RobotModel | None = None,
 
     Under the limits of a robot with SEA (module docstring): Franka's joint range and joint
     velocity limits on the link side, the SEA limits of ``sea``; one inner point per interval
-    for the motor-side constraints.
+    for the motor-side constraints. Solved with fatrop (from the ruckig guess): on this task
+    a sixth of the time of the same task written directly with casadi.Opti at N = 50, where
+    IPOPT takes half of it (benchmarks/results/ocp.md); ``solver="ipopt"`` overrides.
 
     Parameters
     ----------
@@ -105,7 +107,7 @@ def min_time_problem(N: int = 100, robot: pc.RobotModel | None = None,
     rigid_controller_limits : bool
         Add the acceleration and jerk limits of Franka's rigid-joint controller.
     **kwargs
-        Go to :class:`ocp.PointToPoint` (and override the options above).
+        Go to :class:`ocp.PointToPoint` (and override the options above, the solver too).
 
     Returns
     -------
@@ -113,7 +115,7 @@ def min_time_problem(N: int = 100, robot: pc.RobotModel | None = None,
         The problem, not solved yet.
     """
     options = dict(position_limits=(franka.Q_MIN, franka.Q_MAX), velocity_limit=franka.DQ_MAX,
-                   inner_points=1)
+                   inner_points=1, solver="fatrop")
     if rigid_controller_limits:
         options.update(acceleration_limit=franka.DDQ_MAX, jerk_limit=franka.D3Q_MAX)
     options.update(kwargs)

@@ -1,0 +1,26 @@
+"""The SEA-bound Panda task (the main example's) with its defaults: fatrop converges, to the
+T that IPOPT finds, with the motor-side rows active."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ocp import elastic_panda
+
+
+@pytest.mark.filterwarnings("ignore::ocp.compiled.CompileWarning")
+def test_fatrop_solves_the_sea_bound_panda_task_like_ipopt():
+    plans = {}
+    for solver in ("default", "ipopt"):
+        kwargs = {} if solver == "default" else {"solver": solver}
+        # the virtual machine: no compile in the test (the same plan, slower)
+        problem = elastic_panda.min_time_problem(N=10, compile=False, **kwargs)
+        plans[problem.solver] = problem.solve()
+    fatrop, ipopt = plans["fatrop"], plans["ipopt"]
+    assert fatrop.success and ipopt.success
+    assert fatrop.T == pytest.approx(ipopt.T, rel=1e-6)
+    # the motor side decides: some motor velocity or torque row is at its limit at a node
+    usage = max(np.max(np.abs(fatrop.evaluate(fatrop.t)[name]) / fatrop.limits[name][1])
+                for name in ("dtheta", "u"))
+    assert usage > 0.99
