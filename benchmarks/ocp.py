@@ -2,7 +2,7 @@
 against the same task written directly with ``casadi.Opti`` and in rockit, and the main
 example's first run.
 
-    python -m benchmarks.ocp [--sea-N 50 100 200] [--sea-repeat 3] [--baseline-repeat 2]
+    python -m benchmarks.ocp [--sea-N 50 100 200] [--sea-repeat 2] [--baseline-repeat 1]
                              [--rockit-N 50] [--cold-start | --no-cold-start]
                              [--N 50 100 200] [--repeat 3]
 
@@ -229,8 +229,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sea-N", type=int, nargs="*", default=[50, 100, 200],
                         help="N of the SEA-bound task (none: leave it out)")
-    parser.add_argument("--sea-repeat", type=int, default=3)
-    parser.add_argument("--baseline-repeat", type=int, default=2)
+    parser.add_argument("--sea-repeat", type=int, default=2)
+    parser.add_argument("--baseline-repeat", type=int, default=1)
     parser.add_argument("--rockit-N", type=int, nargs="*", default=[50],
                         help="N at which rockit solves the SEA-bound task")
     parser.add_argument("--cold-start", action=argparse.BooleanOptionalAction, default=True,
