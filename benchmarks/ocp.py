@@ -142,6 +142,7 @@ def run_rockit(problem, idf, solver: str = "ipopt") -> dict:
            "worst_verify": float("nan")}
     limit = {"ipopt": {"ipopt.max_wall_time": ROCKIT_WALL_LIMIT},
              "fatrop": {"structure_detection": "auto"}}[solver]
+    limit["record_time"] = True  # t_wall_total in the statistics
     try:
         task, T, build = rockit_baseline(problem, idf, solver, limit)
         t0 = time.perf_counter()
@@ -284,7 +285,7 @@ def main(argv=None):
     _relative(sea_rows)
     machine["load_average_end"] = os.getloadavg()
     command = "python -m benchmarks.ocp" + "".join(
-        f" --{name} {' '.join(map(str, value))}" if isinstance(value, list) else ""
+        f" --{name} {' '.join(map(str, value))}" if value else ""
         for name, value in (("sea-N", args.sea_N), ("rockit-N", args.rockit_N), ("N", args.N)))
     command += (f" --sea-repeat {args.sea_repeat} --baseline-repeat {args.baseline_repeat}"
                 f" --repeat {args.repeat}" + ("" if args.cold_start else " --no-cold-start"))
