@@ -81,8 +81,10 @@ from .compiled import compile_functions
 from .errors import InfeasibleLimits, OCPFailed
 from .guess import Guess, linear_guess, ruckig_guess
 from .integrator_chain import transition
+from .objective_scale import objective_scale
 from .sea import FLAT_INPUTS, SEAParameters, check_sea, constraint_values, flat_map_expressions, flat_maps
 from .solution import Solution
+from .solver_options import check_solver_options
 from .terms import SIGNALS, Frame, StagePoint, parse_constraint
 
 OBJECTIVES = ("time", "energy", "jerk")
@@ -90,6 +92,11 @@ KINEMATIC, MOTOR_SIDE = limit_tools.KINEMATIC, limit_tools.MOTOR_SIDE
 SOLVERS = ("ipopt", "fatrop")
 DESIGN = ("stiffness",)  # SEA constants that can be decision variables
 GUESSES = ("linear", "ruckig", "coarse")
+# the guess of solve() without one, per solver: fatrop's monotone barrier needs a start that
+# meets the boundary states (from the linear guess it begins with a restoration phase)
+DEFAULT_GUESS = {"ipopt": "linear", "fatrop": "ruckig"}
+#: keys of ``solver_options`` that the planner takes itself; the rest go to ``casadi.nlpsol``
+PLANNER_OPTIONS = ("structured_derivatives", "objective_scale")
 #: the coarse grid of ``guess="coarse"`` has ``max(2, round(N / COARSE_FACTOR))`` intervals
 COARSE_FACTOR = 5
 
@@ -105,11 +112,20 @@ DEFAULT_SOLVER_OPTIONS = {
         "ipopt.constr_viol_tol": 1e-9,
         "ipopt.max_iter": 1000,
         "ipopt.mu_strategy": "adaptive",
+        # MUMPS with the AMD ordering instead of its automatic choice: on the SEA-bound Panda
+        # task (N = 100) 48 instead of 67 iterations and 0.64x the solve time, alternating in
+        # one run (benchmarks/results/sea_levers.md)
+        "ipopt.mumps_pivot_order": 0,
     },
     "fatrop": {
         "print_time": False,
         "fatrop.print_level": 0,
-        "fatrop.tol": 1e-9,  # its 1e-8 stops with T 1e-6 (relative) short of IPOPT's
+        # fatrop's barrier is monotone: the objective times 1000 keeps its first barrier
+        # problems near the optimum where thousands of rows are inequalities (ocp.objective_
+        # scale; the SEA-bound Panda task converges instead of stopping at max_iter), and its
+        # dual tolerance 1e-6 is then 1e-9 of the objective
+        "objective_scale": 1000.0,
+        "fatrop.tol": 1e-6,
         "fatrop.max_iter": 1000,
         # A small initial barrier parameter and slacks pushed little off their bounds keep a
         # good guess good (guess="coarse": 16 instead of 28 iterations on the Panda at N = 100)
@@ -254,10 +270,12 @@ class Problem:
         docs/elastic-joint-planning.md for their speed).
     solver_options
         Options of ``casadi.nlpsol(solver)``, merged over :data:`DEFAULT_SOLVER_OPTIONS`.
-        One extra key: ``"structured_derivatives"`` (default True) assembles the exact
+        Two extra keys: ``"structured_derivatives"`` (default True) assembles the exact
         Jacobian and Hessian stage by stage from the derivatives of one sample point; False
         lets CasADi differentiate the whole expanded NLP (same numbers, far slower to build
-        for a 7-joint arm; used by the tests as the reference).
+        for a 7-joint arm; used by the tests as the reference). ``"objective_scale"``
+        multiplies the NLP objective (:mod:`ocp.objective_scale`; default 1000 with fatrop,
+        1 with IPOPT); the plan's ``objective`` is unscaled.
     compile
         Compile the stage functions to C (cached, :mod:`ocp.compiled`); False, or no working
         C compiler (then with a warning), runs them in CasADi's virtual machine.
@@ -392,6 +410,9 @@ class Problem:
         self.solver = solver
         self.solver_options = {**DEFAULT_SOLVER_OPTIONS[solver],
                                **dict(a["solver_options"] or {})}
+        # a typo surfaces here, naming the key, not at the first solve
+        check_solver_options(solver, {k: v for k, v in self.solver_options.items()
+                                      if k not in PLANNER_OPTIONS})
         self.compile, self.cache_dir = bool(a["compile"]), a["cache_dir"]
         threads = a["threads"]
         self.threads = int(threads) if threads is not None else (os.cpu_count() or 1)
@@ -1262,7 +1283,8 @@ class Problem:
             parts += [gap[:, k]] + ([start(X[:, 0])] if k == 0 else [])
             parts.append(R[self._selection(fns, k), k])
         g = ca.vertcat(*parts, goal(xN))
-        return self._time_term(X[:, 0]) + ca.sum2(E) + self._end_term(xN), g
+        f = self._time_term(X[:, 0]) + ca.sum2(E) + self._end_term(xN)
+        return self._objective_scale * f, g
 
     def _end_term(self, xN):
         """The weighted end terms of :meth:`at_end` at the last node (0 without)."""
@@ -1321,6 +1343,7 @@ class Problem:
 
         opts = dict(self.solver_options)
         structured = opts.pop("structured_derivatives", True)
+        self._objective_scale = objective_scale(opts.pop("objective_scale", 1.0))
         if self.solver == "fatrop":
             opts.update(structure_detection="auto", equality=equality.tolist())
         self.compiled = False
@@ -1436,7 +1459,8 @@ class Problem:
         Lam = ca.horzcat(*Lam)
         lam_start = lam_g[nx:nx + n_start]
         lam_goal = lam_g[g.shape[0] - goal.size1_out(0):]
-        H_stages, G_stages = maps["hess"](XU, Lam, ca.repmat(lam_f, 1, N))
+        sigma = self._objective_scale * lam_f  # the stages' objective terms are scaled too
+        H_stages, G_stages = maps["hess"](XU, Lam, ca.repmat(sigma, 1, N))
         Hs = ca.horzsplit(H_stages, list(range(0, N * ns + 1, ns)))
 
         def boundary_hess(fun, x, lam):
@@ -1449,7 +1473,7 @@ class Problem:
         if self._end_terms:  # the end terms' Hessian, in the last node's block
             xs = ca.SX.sym("x", nx)
             H_end = ca.Function("ocp_end_hess", [xs], [ca.hessian(self._end_term(xs), xs)[0]])
-            H_goal = H_goal + lam_f * H_end(xN)
+            H_goal = H_goal + sigma * H_end(xN)
         H = ca.diagcat(*Hs, H_goal)
         hess = ca.Function("nlp_hess_l", [V, p, lam_f, lam_g], [ca.triu(H)],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
@@ -1465,7 +1489,7 @@ class Problem:
             # Hessian function (which computes it anyway), the linear gaps and the boundary
             # rows from their Jacobian, the time term
             rest = ca.diagcat(*block_diagonal([ca.MX(Sel[k].shape[0], ns) for k in range(N)]))
-            time_term = self._time_term(X[:, 0]) + self._end_term(xN)
+            time_term = self._objective_scale * (self._time_term(X[:, 0]) + self._end_term(xN))
             grad_time = ca.gradient(time_term, V) if isinstance(time_term, ca.MX) else 0
             grad_lag = (lam_f * grad_time + ca.vertcat(ca.vec(G_stages), ca.MX(nx, 1))
                         + ca.mtimes((rest + shift).T, lam_g))
@@ -1543,7 +1567,7 @@ class Problem:
     def coarse_guess(self, N: int | None = None) -> Guess:
         """The plan of this problem on a coarser grid, sampled on this grid.
 
-        The same problem with ``N`` intervals is solved from its linear guess; its plan
+        The same problem with ``N`` intervals is solved from its default guess; its plan
         (exact polynomials between its nodes) gives the state at this grid's nodes and, on
         each interval, the fourth derivative of the coarse interval holding its midpoint.
         When this N is a multiple of the coarse one, the guess satisfies the chain exactly and
@@ -1582,7 +1606,7 @@ class Problem:
             self._coarse[int(N)] = coarse
         t0 = time.perf_counter()
         try:
-            plan = coarse.solve("linear", refine=False)
+            plan = coarse.solve(refine=False)
         except OCPFailed as err:
             warnings.warn(f"the coarse grid (N = {N}) did not solve ({err.status}); starting "
                           "from the linear guess", stacklevel=2)
@@ -1617,7 +1641,7 @@ class Problem:
                 T = max(T, 1e-2)
         return linear_guess(self.q_start, self.q_goal, self.N, T)
 
-    def solve(self, guess: str | Guess = "linear", refine: bool = True) -> Solution:
+    def solve(self, guess: str | Guess | None = None, refine: bool = True) -> Solution:
         """Solve the problem from an initial guess.
 
         The solver is built on the first call (``build_time_s``, ``compiled``).
@@ -1628,7 +1652,8 @@ class Problem:
             The initial guess: :meth:`linear_guess`, :meth:`ruckig_guess`,
             :meth:`coarse_guess` (the plan of a coarser grid; its solve time is counted in the
             solution's ``solve_time_s``) or a :class:`Guess` on the problem's grid (N
-            intervals, n joints). The default is the faster one in ``benchmarks/ocp.py``.
+            intervals, n joints). Default :data:`DEFAULT_GUESS` of the solver: the faster
+            one on the SEA-bound task in ``benchmarks/ocp.py``.
         refine : bool
             Keep the nonlinear path constraints (motor-side limits, the user's) on the
             continuous motion: after the solve, check them on a grid :data:`REFINE_GRID`
@@ -1657,6 +1682,8 @@ class Problem:
         if self.q_goal is None:
             raise ValueError("q_goal=None needs a Cartesian goal: call problem.goal(frame, "
                              "position) before solving")
+        if guess is None:
+            guess = DEFAULT_GUESS[self.solver]
         if isinstance(guess, str):
             if guess == "ruckig":
                 guess = self.ruckig_guess()
@@ -1681,7 +1708,7 @@ class Problem:
         iterations = int(stats.get("iter_count", -1))
         solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
                                   time.perf_counter() - t0 + guess.solve_time_s,
-                                  float(result["f"]))
+                                  float(result["f"]) / self._objective_scale)
         self._check_nodes(solution)
         self.refinements = 0
         while refine and self.refinements < MAX_REFINEMENTS:
@@ -1712,7 +1739,7 @@ class Problem:
                     raise err
             solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
                                       time.perf_counter() - t0 + guess.solve_time_s,
-                                      float(result["f"]))
+                                      float(result["f"]) / self._objective_scale)
             self._check_nodes(solution)
         solution.iterations = iterations
         solution.refinements = self.refinements

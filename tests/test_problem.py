@@ -326,3 +326,18 @@ def test_end_term_sets_the_final_velocity(pendulum, tmp_path):
     assert max(sol.verify(20, relative=True).values()) <= 1e-3
     with pytest.raises(ValueError, match="depends on d4q"):
         problem.at_end(problem.u[0])
+
+
+@pytest.mark.parametrize("solver, options, key", [
+    ("ipopt", {"ipopt.max_itr": 50}, "ipopt.max_itr"),
+    ("ipopt", {"ipopt.tol": "tight"}, "ipopt.tol"),
+    ("fatrop", {"fatrop.max_itr": 50}, "fatrop.max_itr"),
+])
+def test_a_solver_option_the_solver_refuses_raises_at_construction(pendulum, solver, options, key):
+    robot, sea = pendulum
+    with pytest.raises(ocp.solver_options.SolverOptionError, match=key.replace(".", r"\.")) as err:
+        ocp.Problem(robot, sea, START, GOAL, N=8, solver=solver, solver_options=options, **LIMITS)
+    assert err.value.key == key
+    # the planner's own keys are not passed to the solver's check
+    ocp.Problem(robot, sea, START, GOAL, N=8, solver=solver,
+                solver_options={"structured_derivatives": True, "objective_scale": 10.0}, **LIMITS)

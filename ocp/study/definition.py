@@ -37,7 +37,7 @@ import pga_casadi as pc
 from pga_casadi.validation import joint_vector
 
 from ..errors import InfeasibleLimits
-from ..problem import DEFAULT_SOLVER_OPTIONS, GUESSES, OBJECTIVES, PointToPoint
+from ..problem import DEFAULT_SOLVER_OPTIONS, GUESSES, OBJECTIVES, PLANNER_OPTIONS, PointToPoint
 from ..solver_options import check_solver_options
 from .execute import RunReport
 from .execute import run as run_study
@@ -317,8 +317,8 @@ class Study:
         """
         if self._validated:
             return
-        # structured_derivatives is the planner's own option, not the solver's
-        options = {k: v for k, v in self.solver.items() if k != "structured_derivatives"}
+        # the planner's own options are not the solver's
+        options = {k: v for k, v in self.solver.items() if k not in PLANNER_OPTIONS}
         try:
             check_solver_options("ipopt", {**DEFAULT_SOLVER_OPTIONS["ipopt"], **options})
         except ValueError as exc:
