@@ -18,6 +18,9 @@ the planner, not the planner's code: the rows are written here from the formulas
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.ocp_baselines")
+
 import time
 
 import casadi as ca

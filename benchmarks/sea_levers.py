@@ -13,6 +13,9 @@ Writes benchmarks/results/sea_levers.md and .json.
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.sea_levers")
+
 import argparse
 import json
 import os
