@@ -62,7 +62,7 @@ def plans() -> dict:
     q0, q1 = franka.Q_START, franka.Q_GOAL
     # the 9th-order rest-to-rest polynomial peaks at 2.4609 |q1 - q0| / T in velocity
     t_at = float(np.max(2.4609375 * np.abs(q1 - q0) / (0.98 * franka.DQ_MAX)))
-    return {"ocp_plan": franka.minimum_time_reference(t_start=T_REST),
+    return {"ocp_plan": franka.minimum_time_reference(franka.MIN_TIME_PLAN, t_start=T_REST),
             "below_limits": rest_to_rest(q0, q1, 2.5 * t_at, t_start=T_REST),
             "at_limits": rest_to_rest(q0, q1, t_at, t_start=T_REST)}
 

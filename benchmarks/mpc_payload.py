@@ -99,7 +99,7 @@ def main():
         if ctrls[flag].payload_input != flag \
                 or (ctrls[flag].substeps, ctrls[flag].delay) != (mpc.substeps, mpc.delay):
             raise RuntimeError(f"{lib} was built with other options; rerun without --reuse-build")
-    ref = franka.minimum_time_reference(t_start=0.1)
+    ref = franka.minimum_time_reference(franka.MIN_TIME_PLAN, t_start=0.1)
     t_final = ref.t[-1] + args.duration_pad
     rows = {}
     for case in ("unknown", "unknown_payload_input_zero", "known"):

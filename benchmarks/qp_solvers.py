@@ -599,7 +599,7 @@ def capture(path: Path = CAPTURE, t_final: float = T_FINAL) -> dict:
 
     mpc = franka.panda_tracking_mpc()
     plant = franka.mismatched_plant(mpc.robot, mpc.sea, payload=PAYLOAD, stiffness_error=STIFFNESS_ERROR)
-    ref = franka.minimum_time_reference()
+    ref = franka.minimum_time_reference(franka.MIN_TIME_PLAN)
     out = {k: [] for k in ("xhat", "vbar", "qref", "d", "regime", "t", "controller_status")}
     for regime, noise in REGIMES:
         rec = _RecordingMPC(mpc)

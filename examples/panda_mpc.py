@@ -13,7 +13,7 @@ polynomial motion instead.
 
     python examples/panda_mpc.py [--payload 1.0] [--stiffness-error -0.1]
         [--duration 1.2] [--noise Q THETA] [--encoder-bits 21] [--delay 1]
-        [--friction COULOMB VISCOUS LINK] [--no-shadow] [--out docs/figures]
+        [--friction COULOMB VISCOUS LINK] [--no-shadow] [--out results/panda_mpc]
         [--reuse-build] [--export-only]
 
 The elastic Panda of ``ocp.franka`` (the OCP example's): K = 3000/1000 Nm/rad, FR3 reflected
@@ -111,7 +111,8 @@ def main():
                          "friction [Nm s/rad] of the plant")
     ap.add_argument("--no-shadow", action="store_true", help="skip the Python controller")
     ap.add_argument("--build", type=str, default="build/panda_mpc", help="C output directory")
-    ap.add_argument("--out", type=str, default="docs/figures", help="figure directory")
+    ap.add_argument("--out", type=str, default="results/panda_mpc",
+                    help="figure directory (the docs' figures: --out docs/figures)")
     ap.add_argument("--reuse-build", action="store_true", help="load <build>/panda_mpc.so")
     ap.add_argument("--export-only", action="store_true",
                     help="write and compile <build>/panda_mpc.{c,h,so}, then stop")

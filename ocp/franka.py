@@ -20,6 +20,7 @@ velocity limit, the spring deflection limit 0.05 rad.
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -129,7 +130,8 @@ def panda_point_to_point(N: int = 60, robot: pc.RobotModel | None = None,
     return PointToPoint(robot, sea, Q_START, Q_GOAL, N=N, **options)
 
 
-#: where :func:`minimum_time_reference` keeps its plan (relative to the working directory)
+#: the cache of :func:`minimum_time_reference` the benchmarks and examples pass (relative to the
+#: working directory)
 MIN_TIME_PLAN = Path("results/panda_mpc/reference.npz")
 #: the flange of the Panda in the frame of joint 7 [m]
 FLANGE_OFFSET = (0.0, 0.0, 0.107)
@@ -222,15 +224,16 @@ def mismatched_plant(robot: pc.RobotModel, sea: SEAParameters, payload: float = 
                              motor_coulomb=motor_coulomb)
 
 
-def minimum_time_reference(path: str | Path = MIN_TIME_PLAN, t_start: float = 0.1) -> Reference:
+def minimum_time_reference(path: str | Path | None = None, t_start: float = 0.1) -> Reference:
     """The minimum-time plan of :func:`panda_point_to_point` (Franka's limits, the actuators of
     :func:`panda_sea`) as an exact MPC reference starting at ``t_start`` [s].
 
     Parameters
     ----------
-    path : str or pathlib.Path
-        Where the plan is kept (an ``.npz`` of :meth:`ocp.Solution.save`); solved and written
-        there first when the file is missing.
+    path : str or pathlib.Path, optional
+        A cache of the plan (an ``.npz`` of :meth:`ocp.Solution.save`, e.g.
+        :data:`MIN_TIME_PLAN`): read when it exists, else solved and written there. None: solved
+        and nothing written.
     t_start : float
         Time of the plan's start in the reference [s] (rest before it).
 
@@ -244,9 +247,14 @@ def minimum_time_reference(path: str | Path = MIN_TIME_PLAN, t_start: float = 0.
     OCPFailed
         If the plan has to be solved and the solver fails.
     """
-    path = Path(path)
-    if not path.exists():
-        problem = panda_point_to_point()
-        solution = problem.solve(problem.ruckig_guess())
-        solution.save(path)
-    return load_reference(path, t_start=t_start)
+    if path is not None and Path(path).exists():
+        return load_reference(path, t_start=t_start)
+    problem = panda_point_to_point()
+    solution = problem.solve(problem.ruckig_guess())
+    if path is not None:
+        solution.save(Path(path))
+        return load_reference(path, t_start=t_start)
+    with tempfile.TemporaryDirectory() as tmp:
+        file = Path(tmp) / "plan.npz"
+        solution.save(file)
+        return load_reference(file, t_start=t_start)

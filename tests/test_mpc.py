@@ -627,13 +627,13 @@ def test_warm_start_leaves_the_closed_loop_unchanged(small, velocity_limited, tm
     assert np.count_nonzero(it_c) > 10 and np.any(it_w != it_c), (it_w, it_c)
 
 
-def test_qp_time_budget_on_the_users_clock(small, tmp_path):
-    """A clock that advances one 'second' per call and a budget of 3.5 s: the QP starts at 1,
-    the checks before iterations 1..4 read 2..5, so the fourth stops it after 3 iterations
+def test_step_time_budget_on_the_users_clock(small, tmp_path):
+    """A clock that advances one 'second' per call and a budget of 3.5 s: the step starts at 1,
+    the checks before QP iterations 1..4 read 2..5, so the fourth stops it after 3 iterations
     (dualqp flag 4) and the step applies the shifted previous plan, the static torque g(q)
     (Pinocchio) at rest, as for the iteration budget. Without a clock there is no time budget."""
     robot, sea, _ = small
-    mpc = TrackingMPC(robot, sea, MPCOptions(horizon=4, qp_time_budget=3.5))
+    mpc = TrackingMPC(robot, sea, MPCOptions(horizon=4, step_time_budget=3.5))
     ctrl = CompiledMPC.build(mpc, tmp_path, "timed")
     q = np.array([0.3, -0.2])
     g = pin.computeGeneralizedGravity(robot.pinocchio_model, robot.pinocchio_model.createData(),
@@ -657,8 +657,8 @@ def test_qp_time_budget_on_the_users_clock(small, tmp_path):
     ctrl.set_clock(None)
     ctrl.reset()
     assert ctrl.step(y, window)[1] == MPCStatus.OK
-    with pytest.raises(ValueError, match="qp_time_budget"):
-        MPCOptions(qp_time_budget=0.0)
+    with pytest.raises(ValueError, match="step_time_budget"):
+        MPCOptions(step_time_budget=0.0)
 
 
 # -- the payload as a run-time input (MPCOptions(payload_input=True)) -----------------------------

@@ -5,7 +5,9 @@ the flat state ``x = (q, q', q'', q''')`` and the input ``v = q''''`` the dynami
 chain of four integrators per joint, the MPC's prediction model. The package, in the order
 data flows through it:
 
-* :mod:`ocp.mpc.flat_state`: the measurement ``(q, q', theta, theta')`` to the flat state;
+* :mod:`ocp.mpc.estimator`: the Kalman filter from the encoders ``y = (q, theta)`` (2n) to the
+  state estimate, :class:`EstimatorOptions` and :func:`encoder_noise` (its noise from data);
+* :mod:`ocp.mpc.flat_state`: the estimated state ``(q, q', theta, theta')`` to the flat state;
 * :mod:`ocp.mpc.reference`: reference trajectories (the exact piecewise quartic of a plan);
 * :mod:`ocp.mpc.formulation`: :class:`MPCOptions` and :class:`TrackingMPC`, its CasADi
   Functions and the condensed QP with a constant Hessian;
@@ -22,6 +24,7 @@ data flows through it:
 
 from .closed_loop import closed_loop, limit_report
 from .controller import MPCController
+from .estimator import EstimatorOptions, encoder_noise
 from .export import CompiledMPC, compile_mpc, dualqp_work_sizes, export_mpc
 from .flat_state import MEASUREMENT_NAMES, flat_state_expressions, flat_state_function
 from .formulation import MPCOptions, TrackingMPC, chain_matrices
@@ -29,7 +32,7 @@ from .reference import Reference, load_reference, rest_to_rest
 from .status import MPCStatus
 
 __all__ = [
-    "MPCOptions", "TrackingMPC", "MPCController", "MPCStatus", "CompiledMPC", "Reference",
+    "MPCOptions", "EstimatorOptions", "encoder_noise", "TrackingMPC", "MPCController", "MPCStatus", "CompiledMPC", "Reference",
     "export_mpc", "compile_mpc", "dualqp_work_sizes", "flat_state_function",
     "flat_state_expressions", "chain_matrices", "closed_loop", "limit_report",
     "load_reference", "rest_to_rest", "MEASUREMENT_NAMES",

@@ -73,13 +73,19 @@ def closed_loop(controller, plant, reference: Reference, t_final: float, dt: flo
     Raises
     ------
     ValueError
-        If ``noise`` is not 2 non-negative finite standard deviations (scalars or (n,) each),
+        If ``dt`` is not the controller's sample time, ``noise`` is not 2 non-negative finite
+        standard deviations (scalars or (n,) each),
         ``encoder_counts`` is not a positive integer or ``delay`` not a non-negative integer.
     RuntimeError
         If the plant simulation fails (with the time it failed at).
     """
     horizon, substeps = controller.horizon, controller.substeps
     n = plant.n
+    built_dt = getattr(controller, "dt", None)
+    if not (np.isfinite(dt) and dt > 0) or (built_dt is not None and
+                                              abs(dt - built_dt) > 1e-12 * built_dt):
+        raise ValueError(f"dt = {dt!r} s must be the sample time the controller was built for, "
+                         f"MPCOptions.dt = {built_dt!r} s")
     h = dt / substeps
     if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
         raise ValueError(f"delay must be a non-negative whole number of periods, got {delay!r}")

@@ -51,6 +51,7 @@ class MPCController:
     def __init__(self, mpc: TrackingMPC):
         self.mpc = mpc
         self.horizon, self.substeps, self.delay = mpc.horizon, mpc.substeps, mpc.delay
+        self.dt = mpc.dt
         self.reset()
 
     def reset(self) -> None:

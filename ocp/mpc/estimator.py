@@ -8,12 +8,19 @@ stiffness error kappa of every joint:
     M(q) q'' + c(q, q') + g(q) + d_l = K (1 + kappa) (theta - q)
     B theta'' + D theta' + K (1 + kappa) (theta - q) + d_m = u
 
-d_l, d_m and kappa are random walks. A stiffness error is a parameter, not a disturbance: as
-kappa its torque ``kappa K (theta - q)`` follows the spring deflection at once, where a random
-walk on d_l would follow it late (it moves with the fast spring mode).
+d_l and d_m are random walks; kappa reverts slowly to 0 (``kappa' = -kappa / T_k + w``), is
+clipped to ``|kappa| <= stiffness_limit`` and exists only on the joints of
+``stiffness_joints``. A stiffness error is a parameter, not a disturbance: as kappa its torque
+``kappa K (theta - q)`` follows the spring deflection at once, where a random walk on d_l would
+follow it late. At rest kappa K (theta - q) and d_l are one static torque; only motion (the
+spring mode) separates them, so a fast kappa fits encoder noise and a bounded, reverting one
+does not run away when the motion does not excite it.
 
 Input: the motor torque u acting on the robot over the last period (held constant); measurement
-``y = (q, theta)`` (2n), the encoders; no velocity and no differentiated encoder enters.
+``y = (q, theta)`` (2n), the encoders, with the noise ``R_j = diag(link_noise_j^2,
+motor_noise_j^2)``: the filter weighs a fine motor encoder more than a coarse link encoder
+and takes the link-side motion from the model through the spring. No velocity and no
+differentiated encoder enters.
 
 Every period h (the inner-loop period, e.g. 1 ms):
 
@@ -47,12 +54,15 @@ link inertia; nothing else.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 import pga_casadi as pc
+
+from pga_casadi.validation import joint_vector
 
 from ..sea import SEAParameters
 from .flat_state import bound_inverse_dynamics, cholesky, cholesky_solve
@@ -63,13 +73,19 @@ _TRI = [(i, j) for i in range(7) for j in range(i, 7)]
 
 @dataclass
 class EstimatorOptions:
-    """Tuning of the extended Kalman filter (standard deviations; the same for every joint).
+    """Tuning of the extended Kalman filter (standard deviations and intensities).
+
+    ``link_noise`` and ``motor_noise`` are the encoders' noise (white, quantisation included),
+    a scalar for every joint or one value per joint; :func:`encoder_noise` estimates them from
+    a stationary recording. The rest is the same for every joint.
 
     Parameters
     ----------
-    position_noise : float
-        [rad] of the q and theta measurements (encoder noise and quantisation; a 21-bit
-        encoder quantises to 3.0e-6 rad, i.e. 0.9e-6 rad RMS).
+    link_noise : float or (n,) array_like
+        [rad] standard deviation of the link encoder's q.
+    motor_noise : float or (n,) array_like
+        [rad] of the motor encoder's theta (joint side; motor encoders behind a gear are
+        typically ten to a hundred times finer).
     acceleration_noise : float
         [rad/s^2 / sqrt(s)] white noise on q'' and theta'' (model error).
     link_disturbance_rate : float
@@ -77,7 +93,18 @@ class EstimatorOptions:
     motor_disturbance_rate : float
         [Nm / sqrt(s)] random-walk intensity of d_m.
     stiffness_rate : float
-        [1 / sqrt(s)] random-walk intensity of kappa.
+        [1 / sqrt(s)] intensity of the white noise driving kappa.
+    stiffness_time_constant : float
+        [s] > 0, kappa reverts to 0 with this time constant (``kappa' = -kappa / T_k + w``, so
+        its stationary standard deviation is ``stiffness_rate sqrt(T_k / 2)``); inf: a random
+        walk.
+    stiffness_limit : float
+        kappa is clipped to ``[-stiffness_limit, stiffness_limit]`` after every correction,
+        in (0, 1): the spring stays a spring whatever the noise.
+    stiffness_joints : sequence of bool, optional
+        The joints with a stiffness-error state; kappa of the others is 0 with zero variance
+        (a joint whose spring torque carries no static load separates kappa from d_l only
+        through the fast spring mode, where it fits noise). None: every joint.
     initial_disturbance : float
         [Nm] initial standard deviation of d_l and d_m.
     initial_stiffness : float
@@ -86,24 +113,74 @@ class EstimatorOptions:
     Raises
     ------
     ValueError
-        Naming the option, if one is not finite and > 0.
+        Naming the option, if one is not finite and > 0 (``stiffness_time_constant`` may be
+        inf, ``stiffness_limit`` must be < 1); a wrong number of per-joint values is found by
+        :class:`Estimator`.
     """
 
-    position_noise: float = 1e-5
+    link_noise: float | Sequence[float] = 1e-5
+    motor_noise: float | Sequence[float] = 1e-5
     acceleration_noise: float = 50.0
     link_disturbance_rate: float = 200.0
     motor_disturbance_rate: float = 200.0
     stiffness_rate: float = 30.0
+    stiffness_time_constant: float = np.inf
+    stiffness_limit: float = 0.5
+    stiffness_joints: Sequence[bool] | None = None
     initial_disturbance: float = 5.0
     initial_stiffness: float = 0.2
 
     def __post_init__(self):
-        for name in ("position_noise", "acceleration_noise", "link_disturbance_rate",
-                     "motor_disturbance_rate", "stiffness_rate", "initial_disturbance",
-                     "initial_stiffness"):
+        for name in ("link_noise", "motor_noise"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.ndim > 1 or not np.all(np.isfinite(value) & (value > 0)):
+                raise ValueError(f"{name} must be finite and > 0 [rad] (a scalar or one per "
+                                 f"joint), got {getattr(self, name)!r}")
+        for name in ("acceleration_noise", "link_disturbance_rate", "motor_disturbance_rate",
+                     "stiffness_rate", "initial_disturbance", "initial_stiffness"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        if not (self.stiffness_time_constant > 0):
+            raise ValueError("stiffness_time_constant must be > 0 [s] (inf: a random walk), "
+                             f"got {self.stiffness_time_constant!r}")
+        if not (0 < self.stiffness_limit < 1):
+            raise ValueError(f"stiffness_limit must be in (0, 1), got {self.stiffness_limit!r}")
+
+
+def encoder_noise(recording, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Link and motor encoder noise from a stationary recording, for :class:`EstimatorOptions`.
+
+    The arm holds still (under any controller) while the encoders ``y = (q, theta)`` are
+    recorded every period. A slow drift cancels in the first differences, so the noise of each
+    encoder is ``std(diff(y)) / sqrt(2)`` (white noise; the quantisation of an encoder is part
+    of it).
+
+    Parameters
+    ----------
+    recording : (T, 2n) array_like
+        T >= 10 finite samples of ``[q, theta]`` [rad].
+    n : int
+        Number of joints.
+
+    Returns
+    -------
+    link_noise, motor_noise : (n,) arrays
+        [rad] standard deviations of q and of theta, per joint.
+
+    Raises
+    ------
+    ValueError
+        If ``recording`` is not (T, 2n) with T >= 10, or not finite.
+    """
+    y = np.asarray(recording, dtype=float)
+    if y.ndim != 2 or y.shape[1] != 2 * n or y.shape[0] < 10:
+        raise ValueError(f"recording must be (T >= 10, 2n = {2 * n}) samples of [q, theta], "
+                         f"got shape {y.shape}")
+    if not np.all(np.isfinite(y)):
+        raise ValueError("recording has NaN or Inf entries")
+    std = np.std(np.diff(y, axis=0), axis=0) / np.sqrt(2.0)
+    return std[:n], std[n:]
 
 
 def _mass_matrix(f0: ca.Function, q, dq, n: int):
@@ -124,14 +201,15 @@ def _inverse_diagonal(L: list, n: int) -> list:
     return out
 
 
-def _rhs(sea: SEAParameters, f0: ca.Function, xe, u, n: int):
-    """Time derivative of the estimator state under motor torque u (module docstring)."""
+def _rhs(sea: SEAParameters, f0: ca.Function, xe, u, n: int, reversion: float):
+    """Time derivative of the estimator state under motor torque u (module docstring);
+    ``reversion = 1 / stiffness_time_constant``."""
     q, dq, th, dth, dl, dm, kap = (xe[i * n:(i + 1) * n] for i in range(7))
     L = cholesky(_mass_matrix(f0, q, dq, n))
     spring = ca.DM(sea.stiffness) * (1 + kap) * (th - q)
     ddq = cholesky_solve(L, spring - f0(q, dq, ca.DM.zeros(n)) - dl)
     ddth = (u - ca.DM(sea.motor_damping) * dth - spring - dm) / ca.DM(sea.motor_inertia)
-    return ca.vertcat(dq, ddq, dth, ddth, ca.DM.zeros(3 * n))
+    return ca.vertcat(dq, ddq, dth, ddth, ca.DM.zeros(2 * n), -reversion * kap)
 
 
 def _rk4(f, x, u, h: float, *payload):
@@ -217,7 +295,18 @@ class Estimator:
         K, B, D = (np.asarray(v, dtype=float) for v in
                    (sea.stiffness, sea.motor_inertia, sea.motor_damping))
         xe, u, y = ca.SX.sym("xe", 7 * n), ca.SX.sym("u", n), ca.SX.sym("y", 2 * n)
-        f = ca.Function("f", [xe, u, *pay], [_rhs(sea, f0, xe, u, n)])
+        reversion = 1.0 / opt.stiffness_time_constant
+        f = ca.Function("f", [xe, u, *pay], [_rhs(sea, f0, xe, u, n, reversion)])
+        r_link = joint_vector(opt.link_noise, n, "link_noise") ** 2
+        r_motor = joint_vector(opt.motor_noise, n, "motor_noise") ** 2
+        if opt.stiffness_joints is None:
+            has_kappa = np.ones(n, dtype=bool)
+        else:
+            has_kappa = np.asarray(opt.stiffness_joints, dtype=bool).reshape(-1)
+            if has_kappa.shape != (n,):
+                raise ValueError(f"stiffness_joints must have {n} entries (one per joint), "
+                                 f"got {opt.stiffness_joints!r}")
+        self.stiffness_joints = has_kappa
         mean_next = _rk4(f, xe, u, h, *pay)
         self.predict = ca.Function("mpc_predict", [xe, u, *pay], [ca.cse(ca.densify(mean_next))],
                                    ["xe", "u", *pn], ["xe_next"])
@@ -227,9 +316,9 @@ class Estimator:
         q, dq, th, kap = x[:n], x[n:2 * n], x[2 * n:3 * n], x[6 * n:]
         Lc = cholesky(_mass_matrix(f0, q, dq, n))
         minv = _inverse_diagonal(Lc, n)
-        G = np.diag([0.0, opt.acceleration_noise**2, 0.0, opt.acceleration_noise**2,
-                     opt.link_disturbance_rate**2, opt.motor_disturbance_rate**2,
-                     opt.stiffness_rate**2])
+        G_joint = [np.diag([0.0, opt.acceleration_noise**2, 0.0, opt.acceleration_noise**2,
+                            opt.link_disturbance_rate**2, opt.motor_disturbance_rate**2,
+                            opt.stiffness_rate**2 if has_kappa[j] else 0.0]) for j in range(n)]
         x_pred = ca.Function("m", [xe, u, *pay], [mean_next])(x, u, *pay)
         p_pred = []
         for j in range(n):
@@ -240,6 +329,8 @@ class Estimator:
             A[1, 6] = K[j] * (th[j] - q[j]) * minv[j]
             A[3, 0], A[3, 2], A[3, 3], A[3, 5] = kj / B[j], -kj / B[j], -D[j] / B[j], -1 / B[j]
             A[3, 6] = -K[j] * (th[j] - q[j]) / B[j]
+            A[6, 6] = -reversion
+            G = G_joint[j]
             Ah = A * h
             Ah2 = ca.mtimes(Ah, Ah)
             Ah3 = ca.mtimes(Ah2, Ah)
@@ -254,14 +345,14 @@ class Estimator:
         # correction of the predicted filter state sp with y
         sp = ca.SX.sym("sp", 35 * n)
         xp, pp = sp[:7 * n], sp[7 * n:]
-        r = opt.position_noise**2
         x_new = [xp[i * n:(i + 1) * n] for i in range(7)]
         x_new = [[x_new[i][j] for j in range(n)] for i in range(7)]
         p_new = []
         for j in range(n):
             P = _unpack(pp[28 * j:28 * (j + 1)])
             PC = ca.horzcat(P[:, 0], P[:, 2])  # P C^T, 7x2
-            S = ca.vertcat(ca.horzcat(P[0, 0] + r, P[0, 2]), ca.horzcat(P[2, 0], P[2, 2] + r))
+            S = ca.vertcat(ca.horzcat(P[0, 0] + r_link[j], P[0, 2]),
+                           ca.horzcat(P[2, 0], P[2, 2] + r_motor[j]))
             det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
             Sinv = ca.vertcat(ca.horzcat(S[1, 1], -S[0, 1]), ca.horzcat(-S[1, 0], S[0, 0])) / det
             L = ca.mtimes(PC, Sinv)
@@ -269,6 +360,8 @@ class Estimator:
             dx = ca.mtimes(L, innov)
             for i in range(7):
                 x_new[i][j] = x_new[i][j] + dx[i]
+            # bounded: 1 + kappa stays a positive stiffness whatever the innovations
+            x_new[6][j] = ca.fmin(ca.fmax(x_new[6][j], -opt.stiffness_limit), opt.stiffness_limit)
             p_new.append(_pack(P - ca.mtimes(L, PC.T)))
         s_corr = ca.vertcat(*[ca.vertcat(*x_new[i]) for i in range(7)], *p_new)
         correct = ca.Function("c", [sp, y], [s_corr])
@@ -282,10 +375,13 @@ class Estimator:
         dl = spring - f0(qy, ca.DM.zeros(n), ca.DM.zeros(n))
         z = ca.DM.zeros(n)
         x0 = ca.vertcat(qy, z, thy, z, dl, z, z)
-        sy = opt.position_noise
-        P0 = np.diag([sy**2, 1e-4, sy**2, 1e-4, opt.initial_disturbance**2,
-                      opt.initial_disturbance**2, opt.initial_stiffness**2])
-        p0 = np.concatenate([[P0[i, j] for i, j in _TRI]] * n)
+        p0 = []
+        for j in range(n):
+            P0 = np.diag([r_link[j], 1e-4, r_motor[j], 1e-4, opt.initial_disturbance**2,
+                          opt.initial_disturbance**2,
+                          opt.initial_stiffness**2 if has_kappa[j] else 0.0])
+            p0.append([P0[a, b] for a, b in _TRI])
+        p0 = np.concatenate(p0)
         self.init = ca.Function("mpc_estimator_init", [y, *pay], [ca.cse(ca.vertcat(x0, p0)),
                                                                 ca.cse(spring)], ["y", *pn], ["s", "u"])
         # what the MPC plans from

@@ -150,8 +150,8 @@ def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc"
         "@ROWSLACK@": ", ".join(map(str, mpc.row_slack.tolist())),
         "@ROWSHIFT@": ", ".join(map(str, mpc.row_shift.tolist())),
         "@QPWARM@": str(int(bool(mpc.options.qp_warm_start))),
-        "@QPTIMEBUDGET@": ("INFINITY" if mpc.options.qp_time_budget is None
-                           else repr(float(mpc.options.qp_time_budget))),
+        "@STEPTIMEBUDGET@": ("INFINITY" if mpc.options.step_time_budget is None
+                             else repr(float(mpc.options.step_time_budget))),
         "@QLO@": _c_array(mpc.q_lower), "@QHI@": _c_array(mpc.q_upper),
         "@UMAX@": _c_array(mpc.u_max), "@HIN@": repr(float(mpc.inner_period)),
         "@NSUB@": str(mpc.substeps), "@DELAY@": str(mpc.delay),
@@ -183,7 +183,7 @@ def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc"
 
 
 def compile_mpc(c_path: str | os.PathLike, output: str | os.PathLike | None = None,
-                cc: str | None = None, extra_flags: Sequence[str] = ()) -> Path:
+                compiler: str | None = None, extra_flags: Sequence[str] = ()) -> Path:
     """Compile an exported controller into a shared library.
 
     The command is ``cc -std=c99 -Wall -Wextra -Werror -O2 [extra_flags] -fPIC -shared -o
@@ -195,7 +195,7 @@ def compile_mpc(c_path: str | os.PathLike, output: str | os.PathLike | None = No
         The C file written by :func:`export_mpc` (its header next to it).
     output : str or os.PathLike, optional
         The library to write; default the C file's name with ``.so``.
-    cc : str, optional
+    compiler : str, optional
         The compiler command (may carry flags, e.g. ``"gcc -m64"``); default ``$CC``, else
         ``cc``.
     extra_flags : sequence of str
@@ -213,7 +213,7 @@ def compile_mpc(c_path: str | os.PathLike, output: str | os.PathLike | None = No
     """
     c_path = Path(c_path)
     output = Path(output) if output is not None else c_path.with_suffix(".so")
-    compile_c([c_path], output, flags=(*CFLAGS, *extra_flags, *LIBRARY_FLAGS), compiler=cc)
+    compile_c([c_path], output, flags=(*CFLAGS, *extra_flags, *LIBRARY_FLAGS), compiler=compiler)
     return output
 
 
@@ -225,7 +225,7 @@ class CompiledMPC:
     controller's memory (``<name>_memory``, ``memory_bytes`` bytes) is a buffer owned by this
     object and initialised on construction (:meth:`reset`). The sizes (joints ``n``,
     ``horizon``, calls per sample ``substeps``, input ``delay``) are read from the library
-    (``<name>_dimensions``). :meth:`build` exports, compiles and loads in one call.
+    (``<name>_dimensions``), the sample time ``dt`` (``<name>_sample_time``). :meth:`build` exports, compiles and loads in one call.
 
     Parameters
     ----------
@@ -254,6 +254,9 @@ class CompiledMPC:
         out = (ctypes.c_int * 4)()
         dims(out)
         self.n, self.horizon, self.substeps, self.delay = (int(v) for v in out)
+        sample_time = getattr(self.lib, f"{name}_sample_time")
+        sample_time.restype = ctypes.c_double
+        self.dt = float(sample_time())
         self._step = getattr(self.lib, f"{name}_step")
         self._step.argtypes = [ctypes.c_void_p, dbl, dbl, dbl]
         self._step.restype = ctypes.c_int
@@ -333,7 +336,8 @@ class CompiledMPC:
         self.qp_flag = 0
 
     def set_clock(self, clock: Callable[[], float] | None) -> None:
-        """The clock of the QP time budget (``MPCOptions.qp_time_budget``), ``<name>_set_clock``.
+        """The clock of the step's time budget (``MPCOptions.step_time_budget``),
+        ``<name>_set_clock``.
 
         Parameters
         ----------

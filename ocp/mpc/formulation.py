@@ -125,10 +125,11 @@ class MPCOptions:
         solver adds those rows first while they are violated. The optimum is the same; only
         the iterations change. The Python twin always starts cold (DAQP finds the same unique
         optimum).
-    qp_time_budget : float, optional
-        [s] > 0: the exported C controller ends a QP that runs longer than this on the clock the
-        user gives (``<name>_set_clock``), with ``QP_BUDGET`` as for ``qp_max_iter``; None (the
-        default), or no clock given: no time budget. The Python twin has no time budget.
+    step_time_budget : float, optional
+        [s] > 0: the exported C controller ends the QP of a step that has run longer than this
+        since the step started, on the clock the user gives (``<name>_set_clock``), with
+        ``QP_BUDGET`` as for ``qp_max_iter``; None (the default), or no clock given: no time
+        budget. The Python twin has none.
     fallback_damping : float or (n,) array_like, optional
         ``D_fb`` [Nm s/rad] >= 0 of the fallback torque ``u = g(q) + d - D_fb theta'``; default
         ``motor_inertia / 0.05 s``.
@@ -161,7 +162,7 @@ class MPCOptions:
     ValueError
         Naming the option, if ``horizon``, ``dt``, ``qp_max_iter``, ``slack_weight``,
         ``slack_linear_weight``, ``joint_margin``, ``limit_margin``, ``inner_bandwidth``,
-        ``inner_period``, ``input_delay`` or ``qp_time_budget`` is outside its range above (the weights and
+        ``inner_period``, ``input_delay`` or ``step_time_budget`` is outside its range (the weights and
         ``fallback_damping`` are checked, per joint, by :class:`TrackingMPC`).
         ``payload_frame`` without ``payload_input`` is a ValueError too (an unknown frame is
         found by :class:`TrackingMPC`).
@@ -183,7 +184,7 @@ class MPCOptions:
     qp_max_iter: int = 200
     qp_tol: float = 1e-8
     qp_warm_start: bool = True
-    qp_time_budget: float | None = None
+    step_time_budget: float | None = None
     fallback_damping: float | Sequence[float] | None = None
     inner_bandwidth: float = 200.0
     inner_period: float = 0.001
@@ -201,11 +202,11 @@ class MPCOptions:
             raise ValueError(f"dt must be a positive sample time in seconds, got {self.dt!r}")
         if not (isinstance(self.qp_max_iter, (int, np.integer)) and self.qp_max_iter >= 1):
             raise ValueError(f"qp_max_iter must be a positive integer, got {self.qp_max_iter!r}")
-        if self.qp_time_budget is not None and not (
-                isinstance(self.qp_time_budget, (int, float, np.floating))
-                and np.isfinite(self.qp_time_budget) and self.qp_time_budget > 0):
-            raise ValueError("qp_time_budget must be None or a positive number of seconds, "
-                             f"got {self.qp_time_budget!r}")
+        if self.step_time_budget is not None and not (
+                isinstance(self.step_time_budget, (int, float, np.floating))
+                and np.isfinite(self.step_time_budget) and self.step_time_budget > 0):
+            raise ValueError("step_time_budget must be None or a positive number of seconds, "
+                             f"got {self.step_time_budget!r}")
         if not (np.isfinite(self.inner_period) and 0 < self.inner_period <= self.dt):
             raise ValueError(f"inner_period must be in (0, dt = {self.dt}] s, "
                              f"got {self.inner_period!r}")

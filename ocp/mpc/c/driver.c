@@ -13,8 +13,9 @@ static const int @NAME@_row_slack[@NCON@] = {@ROWSLACK@};
  * one stage later; -1: none), ocp.mpc.TrackingMPC.row_shift */
 static const int @NAME@_row_shift[@NCON@] = {@ROWSHIFT@};
 static const int @NAME@_qp_warm_start = @QPWARM@;
-/* time budget of one QP [s] on the user's clock (INFINITY: none), MPCOptions.qp_time_budget */
-static const double @NAME@_qp_time_budget = @QPTIMEBUDGET@;
+/* time budget of one step [s] on the user's clock (INFINITY: none), MPCOptions.step_time_budget:
+ * the QP stops when the step has run this long */
+static const double @NAME@_step_time_budget = @STEPTIMEBUDGET@;
 static const double @NAME@_q_lower[@NJ@] = {@QLO@};
 static const double @NAME@_q_upper[@NJ@] = {@QHI@};
 static const double @NAME@_u_max[@NJ@] = {@UMAX@};
@@ -118,7 +119,7 @@ int @NAME@_init(@NAME@_memory* m) {
   m->have_lam = 0;
   m->clock = 0;
   m->clock_context = 0;
-  m->qp_t0 = 0.0;
+  m->step_t0 = 0.0;
   return 0;
 }
 
@@ -127,10 +128,10 @@ void @NAME@_set_clock(@NAME@_memory* m, double (*clock)(void*), void* context) {
   m->clock_context = context;
 }
 
-/* dualqp's stop callback: the QP has run longer than its time budget on the user's clock */
+/* dualqp's stop callback: the step has run longer than its time budget on the user's clock */
 static int @NAME@_qp_stop(void* context) {
   @NAME@_memory* m = (@NAME@_memory*) context;
-  return m->clock(m->clock_context) - m->qp_t0 > @NAME@_qp_time_budget;
+  return m->clock(m->clock_context) - m->step_t0 > @NAME@_step_time_budget;
 }
 
 /* u = clip(g(q) + d_l + d_m - D_fb dtheta); dtheta = NULL means 0 */
@@ -186,6 +187,7 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   int i, clipped = 0, flag, status;
   const int finite = @NAME@_finite(y, 2 * n);
   const int warm = @NAME@_qp_warm_start && m->have_lam;
+  if (m->clock != 0) m->step_t0 = m->clock(m->clock_context);
   m->qp_iterations = 0;
   m->qp_flag = 0;
   m->have_lam = 0; /* set again only by an optimal QP of this step */
@@ -228,15 +230,14 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
   /* 4. one QP: the dual active-set solver with the constant inverse Hessian factor, warm
    * started from the last optimal QP's active set shifted by one stage (the sides it adds
    * first while they are violated; the optimum is the same), stopped by the iteration budget
-   * or the time budget on the user's clock */
+   * or the step's time budget on the user's clock */
   if (flag == 0) {
-    const int timed = m->clock != 0 && isfinite(@NAME@_qp_time_budget);
+    const int timed = m->clock != 0 && isfinite(@NAME@_step_time_budget);
     for (i = 0; i < @NCON@; ++i) {
       const int j = @NAME@_row_shift[i];
       const double l = warm && j >= 0 ? m->lam[j] : 0.0;
       m->qp_prio[i] = l > 0.0 ? 1 : (l < 0.0 ? -1 : 0);
     }
-    if (timed) m->qp_t0 = m->clock(m->clock_context);
     flag = dualqp_solve(@NVAR@, @NCON@, @NAME@_hessian_inverse_factor, m->g, @NAME@_at_colind,
                         @NAME@_at_row, m->at, m->lo, m->hi, @NAME@_row_slack, @QPMAXITER@,
                         @QPTOL@, warm ? m->qp_prio : 0, timed ? @NAME@_qp_stop : 0, m, m->dz,
@@ -313,6 +314,8 @@ void @NAME@_dimensions(int* out) {
   out[2] = @NSUB@;
   out[3] = @DELAY@;
 }
+
+double @NAME@_sample_time(void) { return @DT@; }
 
 int @NAME@_qp_iterations(const @NAME@_memory* m) { return m->qp_iterations; }
 
