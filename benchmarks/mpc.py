@@ -1,208 +1,280 @@
-"""Benchmark of the exported embedded MPC (ocp.mpc) on the elastic Panda, and its robustness.
+"""Benchmark of the exported embedded MPC on the elastic Panda: robustness map and call times.
 
-1. Export the controller as C and compile it (-O2, the flags of the C export), with the input
-   delay of the conditions (one 1 ms inner period).
-2. Closed loop of the compiled controller (ctypes) with the independently simulated plant
-   (ocp.franka.mismatched_plant: Pinocchio ABA, unmodelled 1 kg flange payload, stiffness error,
-   motor and link friction), 21-bit encoders with white noise, the torque acting one period
-   late: for every plan and condition of the table, every limit checked on the plant at every
-   period, the tracking error and the statuses recorded.
-3. Replay of the recorded inputs of the first run in a C loop (benchmarks/mpc_replay.c,
-   clock_gettime around each call, from a fresh init: the controller sees exactly the
-   closed-loop sequence); several runs, per-call minimum over runs; median and worst step (MPC
-   sample: estimate + QP) and inner call (estimate + torque).
-4. The Python controller on the same inputs: its torques against the C torques, and its time.
+1. Export the Panda controller (ocp.franka.panda_tracking_mpc) as C and compile it (-O2), for
+   the known input delays of the map (1, 2, 3 inner periods of 1 ms).
+2. Robustness map: the compiled controller (ctypes) in the independent closed loop of
+   benchmarks/mpc_loop.py (own RK4 plant at 25 us, Pinocchio ABA, every limit checked at every
+   RK4 step) on the minimum-time plan, condition by condition, over several noise seeds:
+   holds (no fallback status, no limit exceeded, every torque finite), worst limit use,
+   tracking RMS / max, fallback steps.
+3. Call times: the recorded calls of the first seed of the envelope condition (link noise
+   1e-4 rad) replayed in a C loop (benchmarks/mpc_replay.c, clock_gettime around every call,
+   per-call minimum over runs), without a clock (every QP to its end; the replay must give the
+   closed loop's torques) and with the clock of the step time budget; p50 / p99 / worst step
+   against the 1 ms inner period, and the instruction counts of every step under callgrind
+   (load-independent).
+4. The Python controller on the same inputs: its torques against the C torques.
 
-Writes benchmarks/results/mpc.json and prints it.
+Writes benchmarks/results/mpc.json and mpc.md.
 
-    python -m benchmarks.mpc [--duration-pad 0.4] [--runs 3] [--reuse-build] [--quick]
+    nice python -m benchmarks.mpc [--seeds 3] [--runs 5] [--reuse-build] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import glob
 import json
+import os
 import platform
+import re
+import shutil
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-import numpy as np
+if __package__ in (None, ""):
+    sys.exit("run it as a module from the repository root: python -m benchmarks.mpc")
 
-from ocp import franka
-from ocp.mpc import (
-    CompiledMPC,
-    MPCController,
-    MPCStatus,
-    closed_loop,
-    compile_mpc,
-    export_mpc,
-    limit_report,
-    rest_to_rest,
-)
-from ocp.mpc.dualqp import CFLAGS
+import numpy as np  # noqa: E402
+
+from ocp import franka  # noqa: E402
+from ocp.mpc import CompiledMPC, MPCController, compile_mpc, export_mpc  # noqa: E402
+from ocp.mpc.dualqp import CFLAGS  # noqa: E402
+
+from .mpc_loop import Condition, panda_limits, run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 NAME = "panda_mpc"
-T_REST = 0.1
+T_REST, T_PAD = 0.1, 0.3
 #: unmodelled friction of the plant: motor Coulomb [Nm], motor viscous and link viscous
 #: [Nm s/rad], per joint (larger on the big drives 1-4)
 FRICTION = dict(motor_coulomb=[0.5] * 4 + [0.2] * 3, motor_viscous=[0.5] * 4 + [0.1] * 3,
                 link_damping=[0.2] * 4 + [0.05] * 3)
-NOISE = 1e-5  # [rad] on every encoder reading
-ENCODER_COUNTS = 2**21
-DELAY = 1  # inner periods (1 ms)
 
 
-def plans() -> dict:
-    """The three references: the OCP example's plan, a slow rest-to-rest motion well below the
-    limits and a fast one whose peak joint velocity is 98 % of the limit on its fastest
-    joint."""
-    q0, q1 = franka.Q_START, franka.Q_GOAL
-    # the 9th-order rest-to-rest polynomial peaks at 2.4609 |q1 - q0| / T in velocity
-    t_at = float(np.max(2.4609375 * np.abs(q1 - q0) / (0.98 * franka.DQ_MAX)))
-    return {"ocp_plan": franka.minimum_time_reference(franka.MIN_TIME_PLAN, t_start=T_REST),
-            "below_limits": rest_to_rest(q0, q1, 2.5 * t_at, t_start=T_REST),
-            "at_limits": rest_to_rest(q0, q1, t_at, t_start=T_REST)}
+def conditions() -> list[Condition]:
+    """The map. Base: link noise 1e-5 rad, motor noise 1e-6 rad, 21-bit encoders, a known
+    1 ms delay, the plant the model's; each row changes what its name says."""
+    C = Condition
+    rows = [C(f"link noise {v:.0e} rad", link_noise=v) for v in (1e-5, 3e-5, 1e-4, 3e-4)]
+    rows += [C(f"{b}-bit link encoder, no other noise", link_noise=0.0, motor_noise=0.0,
+               link_bits=b, motor_bits=21) for b in (21, 19, 17)]
+    rows += [C(f"known delay {d} ms", known_delay=d) for d in (2, 3)]
+    rows += [C(f"unknown delay {d} ms", unknown_delay=d) for d in (1, 3)]
+    rows += [C(f"stiffness {100 * k:+.0f} %", stiffness_error=k) for k in (-0.2, 0.2)]
+    rows += [C(f"payload {m:g} kg unknown", payload=m) for m in (1.0, 2.0)]
+    rows += [C("friction", **FRICTION)]
+    rows += [C("envelope: link 1e-4 rad, 19-bit link, 21-bit motor, known 1 ms",
+               link_noise=1e-4, link_bits=19),
+             C("link 5e-5 rad, friction, stiffness -20 %, 2 kg unknown", link_noise=5e-5,
+               link_bits=19, stiffness_error=-0.2, payload=2.0, **FRICTION),
+             C("combination: link 1e-4 rad 19-bit, unknown 1 ms, stiffness -20 %, 2 kg, friction",
+               link_noise=1e-4, link_bits=19, unknown_delay=1, stiffness_error=-0.2,
+               payload=2.0, **FRICTION)]
+    return rows
 
 
-def conditions(quick: bool) -> list:
-    """(name, plant keyword arguments, noise) of the table."""
-    rows = []
-    for k in (-0.2, 0.2):
-        for scale in (1, 3):
-            rows.append((f"1 kg, stiffness {100 * k:+.0f} %, friction, noise x{scale}",
-                         dict(payload=1.0, stiffness_error=k, **FRICTION), scale * NOISE))
-    return rows[:1] if quick else rows
+ENVELOPE = "envelope: link 1e-4 rad, 19-bit link, 21-bit motor, known 1 ms"
 
 
-def replay_in_c(build: Path, res: dict, substeps: int, dt: float, runs: int):
-    """Per-call times [us], QP iterations and torques of the C controller on recorded inputs."""
-    exe = build / "mpc_replay"
-    src = ROOT / "benchmarks" / "mpc_replay.c"
+def build(build_dir: Path, delays, reuse: bool) -> dict:
+    """{delay: (TrackingMPC, CompiledMPC)}, exported and compiled in parallel."""
+    mpcs = {d: franka.panda_tracking_mpc(input_delay=d) for d in delays}
+
+    def one(d):
+        out = build_dir / f"delay{d}"
+        lib = out / f"{NAME}.so"
+        t0 = time.perf_counter()
+        if not (reuse and lib.exists()):
+            lib = compile_mpc(export_mpc(mpcs[d], out, NAME)["c"])
+        return d, lib, time.perf_counter() - t0
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        built = list(pool.map(one, delays))
+    return {d: (mpcs[d], CompiledMPC(lib, NAME), seconds) for d, lib, seconds in built}
+
+
+def replay_binary(build_dir: Path, callgrind: bool = False) -> Path:
+    lib_dir = build_dir / "delay1"
+    exe = lib_dir / ("mpc_replay_cg" if callgrind else "mpc_replay")
     cmd = ["cc", *CFLAGS, f"-DMPC_HEADER=\"{NAME}.h\"", f"-DPREFIX={NAME}",
-           f"-DUPREFIX={NAME.upper()}", f"-I{build}", str(src), str(build / f"{NAME}.so"),
-           f"-Wl,-rpath,{build}", "-o", str(exe), "-lm"]  # the same -O2 build as in the loop
+           f"-DUPREFIX={NAME.upper()}", *(["-DMPC_CALLGRIND"] if callgrind else []),
+           f"-I{lib_dir}", str(ROOT / "benchmarks" / "mpc_replay.c"), str(lib_dir / f"{NAME}.so"),
+           f"-Wl,-rpath,{lib_dir}", "-o", str(exe), "-lm"]  # the same -O2 build as in the loop
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"compiling the replay loop failed: {' '.join(cmd)}\n{proc.stderr}")
-    Y, W = res["y_fine"], res["windows"]
-    calls = Y.shape[0]
-    j = np.arange(calls) % substeps
-    flag = (j == 0).astype(float)
-    t = j * (dt / substeps)  # as closed_loop computes it (j h), to the last bit
-    windows = W[np.arange(calls) // substeps].reshape(calls, -1)
-    data = np.column_stack([flag, t, Y, windows])
-    inp, outp = build / "replay_in.bin", build / "replay_out.bin"
-    data.astype(np.float64).tofile(inp)
-    proc = subprocess.run([str(exe), str(inp), str(outp), str(calls), str(runs)],
+    return exe
+
+
+def replay(exe: Path, calls: np.ndarray, runs: int, clock: bool, n: int) -> dict:
+    """Per-call times [us] (minimum over runs), iterations, statuses, flags and torques."""
+    inp, outp = exe.parent / "replay_in.bin", exe.parent / "replay_out.bin"
+    calls.astype(np.float64).tofile(inp)
+    proc = subprocess.run([str(exe), str(inp), str(outp), str(len(calls)), str(runs),
+                           str(int(clock))], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"replay failed ({proc.returncode}): {proc.stderr}")
+    raw = np.fromfile(outp, dtype=np.float64).reshape(runs, len(calls), 4 + n)
+    return {"us": raw[:, :, 0].min(axis=0) * 1e6, "us_all": raw[:, :, 0] * 1e6,
+            "iterations": raw[0, :, 1], "status": raw[:, :, 2], "flag": raw[:, :, 3],
+            "u": raw[0, :, 4:]}
+
+
+def callgrind_steps(exe: Path, calls: np.ndarray) -> np.ndarray | None:
+    """Instructions of every step under callgrind (one dump per step), None without valgrind."""
+    if shutil.which("valgrind") is None:
+        return None
+    inp, outp = exe.parent / "replay_in_cg.bin", exe.parent / "replay_out_cg.bin"
+    calls.astype(np.float64).tofile(inp)
+    prefix = exe.parent / "callgrind.out"
+    for f in glob.glob(f"{prefix}*"):
+        os.remove(f)
+    proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={prefix}",
+                           str(exe), str(inp), str(outp), str(len(calls)), "1", "0"],
                           capture_output=True, text=True)
     if proc.returncode != 0:
-        raise RuntimeError(f"replay failed: {proc.stderr}")
-    n = Y.shape[1] // 2
-    raw = np.fromfile(outp, dtype=np.float64).reshape(runs, calls, 2 + n)
-    return raw[:, :, 0].min(axis=0) * 1e6, raw[0, :, 1], raw[0, :, 2:], flag.astype(bool)
+        raise RuntimeError(f"callgrind failed: {proc.stderr[-2000:]}")
+    counts = {}
+    for f in glob.glob(f"{prefix}.*"):
+        m = re.search(r"\.(\d+)$", f)
+        text = Path(f).read_text()
+        tot = re.search(r"^(?:summary|totals):\s*(\d+)", text, flags=re.M)
+        if m and tot and "Client Request" in text:  # a dump after a step, not the one at exit
+            counts[int(m.group(1))] = int(tot.group(1))
+    n_steps = int(np.sum(calls[:, 0] != 0))
+    values = [counts[k] for k in sorted(counts)][:n_steps]
+    return np.array(values, dtype=float) if len(values) == n_steps else None
 
 
-def python_on_the_same_inputs(mpc, res: dict, substeps: int, dt: float):
-    """The Python controller replayed on the recorded calls: its torques and step times."""
-    ctrl = MPCController(mpc)
-    Y, W = res["y_fine"], res["windows"]
-    u, t_step = [], []
-    for k in range(Y.shape[0]):
-        j = k % substeps
-        if j == 0:
-            t0 = time.perf_counter()
-            uk, _ = ctrl.step(Y[k], W[k // substeps])
-            t_step.append(time.perf_counter() - t0)
-        else:
-            uk = ctrl.torque(Y[k], j * (dt / substeps))
-        u.append(uk)
-    return np.array(u), np.array(t_step)
+def summarise(cond: Condition, runs: list) -> dict:
+    use = [r["worst_limit_use"] for r in runs]
+    worst = runs[int(np.argmax(use))]
+    holds = all(r["fallback_steps"] == 0 and r["worst_limit_use"] <= 1.0 + 1e-9
+                and r["all_torques_finite"] for r in runs)
+    rms = [r["tracking_rms_mrad"] for r in runs]
+    return {"condition": cond.name, "holds": holds, "seeds": len(runs),
+            "worst_limit_use": max(use), "worst_limit": worst["worst_limit"],
+            "tracking_rms_mrad": [min(rms), max(rms)],
+            "tracking_max_mrad": max(r["tracking_max_mrad"] for r in runs),
+            "fallback_steps": sum(r["fallback_steps"] for r in runs),
+            "longest_fallback_run": max(r["longest_fallback_run"] for r in runs),
+            "qp_iterations_max": max(r["qp_iterations_max"] for r in runs),
+            "kappa_final": worst.get("kappa_final"), "runs": runs}
+
+
+def markdown(table: list, timing: dict) -> str:
+    lines = ["| condition | holds | worst limit use | tracking RMS / max [mrad] | fallback steps |"
+             " max QP iterations |", "|---|---|---|---|---|---|"]
+    for r in table:
+        lo, hi = r["tracking_rms_mrad"]
+        lines.append(f"| {r['condition']} | {'yes' if r['holds'] else '**no**'} | "
+                     f"{r['worst_limit_use']:.3f} ({r['worst_limit']}) | {lo:.2f}-{hi:.2f} / "
+                     f"{r['tracking_max_mrad']:.1f} | {r['fallback_steps']} | "
+                     f"{r['qp_iterations_max']} |")
+    return "\n".join(lines) + "\n\n```json\n" + json.dumps(timing, indent=2) + "\n```\n"
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration-pad", type=float, default=0.4,
-                    help="closed-loop time after the plan's end [s]")
-    ap.add_argument("--runs", type=int, default=3, help="replay runs for the timing")
+    ap.add_argument("--seeds", type=int, default=3, help="noise seeds per condition")
+    ap.add_argument("--runs", type=int, default=5, help="replay runs for the timing")
     ap.add_argument("--build", type=str, default=str(ROOT / "build" / "mpc_bench"))
     ap.add_argument("--reuse-build", action="store_true",
-                    help="load build/panda_mpc.so of an earlier run instead of exporting again")
-    ap.add_argument("--quick", action="store_true", help="one condition, the OCP plan only")
+                    help="load the libraries of an earlier run instead of exporting again")
+    ap.add_argument("--quick", action="store_true",
+                    help="the envelope condition only, one seed (a smoke run)")
+    ap.add_argument("--timing-only", action="store_true",
+                    help="the envelope condition's first seed and the replay")
     args = ap.parse_args()
-    build = Path(args.build)
-    mpc = franka.panda_tracking_mpc(input_delay=DELAY)
-    robot, sea = mpc.robot, mpc.sea
-    t0 = time.perf_counter()
-    lib = build / f"{NAME}.so"
-    t_build = None
-    if not (args.reuse_build and lib.exists()):
-        paths = export_mpc(mpc, build, NAME)
-        lib = compile_mpc(paths["c"])
-        t_build = time.perf_counter() - t0
-    ctrl = CompiledMPC(lib, NAME)
-    if (ctrl.substeps, ctrl.delay) != (mpc.substeps, mpc.delay):
-        raise RuntimeError(f"{lib} was built with other options; rerun without --reuse-build")
-    table, first = [], None
-    refs = plans()
-    if args.quick:
-        refs = {"ocp_plan": refs["ocp_plan"]}
-    for plan_name, ref in refs.items():
-        for cond, plant_kw, noise in conditions(args.quick):
-            plant = franka.mismatched_plant(robot, sea, **plant_kw)
+    build_dir = Path(args.build)
+    rows = conditions()
+    if args.quick or args.timing_only:
+        rows = [c for c in rows if c.name == ENVELOPE]
+    seeds = 1 if args.quick or args.timing_only else args.seeds
+    delays = sorted({c.known_delay for c in rows})
+    ctrls = build(build_dir, delays, args.reuse_build)
+    ref = franka.minimum_time_reference(franka.MIN_TIME_PLAN, t_start=T_REST)
+    mpc1 = ctrls[1][0]
+    limits = panda_limits(mpc1.sea, mpc1.robot)
+    pin_model = mpc1.robot.pinocchio_model
+    t_final = ref.t[-1] + T_PAD
+    table, recorded = [], None
+    for cond in rows:
+        mpc, ctrl, _ = ctrls[cond.known_delay]
+        runs = []
+        for seed in range(1, seeds + 1):
             ctrl.reset()
-            t_final = ref.t[-1] + args.duration_pad
-            res = closed_loop(ctrl, plant, ref, t_final, mpc.dt, noise=(noise, noise),
-                              seed=1, encoder_counts=ENCODER_COUNTS, delay=DELAY)
-            rep = limit_report(mpc, plant, res)
-            row = {"plan": plan_name, "plan_duration_s": round(ref.duration, 4),
-                   "condition": cond,
-                   "statuses": {s.name: int(np.sum(res["status"] == s)) for s in MPCStatus
-                                if np.any(res["status"] == s)},
-                   "tracking_rms_mrad": 1e3 * rep["tracking_rms_rad"],
-                   "tracking_max_mrad": 1e3 * rep["tracking_max_rad"],
-                   "worst_limit_use": max(rep["limits"].values()),
-                   "limit_use": rep["limits"],
-                   "qp_iterations_max": int(np.max(res["qp_iterations"]))}
-            table.append(row)
-            print(json.dumps(row))
-            if first is None:
-                first = res
-    # timing and the Python twin on the first run's recorded inputs
-    per_call, iters, u_c, is_step = replay_in_c(build, first, mpc.substeps, mpc.dt, args.runs)
-    du = np.abs(u_c[is_step] - first["u"])
-    if not np.all(du <= 1e-12):
-        bad = np.nonzero(np.any(du > 1e-12, axis=1))[0]
-        raise RuntimeError("the C replay did not reproduce the closed-loop torques: "
-                           f"max |du| = {du.max():.3e} Nm, first at step {bad[0]} of {len(du)}")
-    u_py, t_py = python_on_the_same_inputs(mpc, first, mpc.substeps, mpc.dt)
-    step_us, inner_us = per_call[is_step], per_call[~is_step]
-    result = {
-        "robot": "panda", "horizon": mpc.horizon, "sample_time_s": mpc.dt,
-        "inner_period_s": mpc.inner_period, "input_delay_periods": mpc.delay,
-        "n_qp_variables": mpc.n_var, "n_qp_constraints": mpc.n_con,
-        "sensors": f"encoders q and theta, {ENCODER_COUNTS} counts/rev, white noise "
-                   f"{NOISE} rad (x3 where the table says so)",
-        "friction": FRICTION, "payload_offset_m": list(franka.FLANGE_OFFSET),
-        "table": table,
-        "timing_run": table[0]["plan"] + ", " + table[0]["condition"],
-        "median_step_us": float(np.median(step_us)), "worst_step_us": float(np.max(step_us)),
-        "median_inner_call_us": float(np.median(inner_us)),
-        "worst_inner_call_us": float(np.max(inner_us)),
-        "qp_iterations_median": float(np.median(iters[is_step])),
-        "qp_iterations_max": int(np.max(iters[is_step])),
-        "controller_memory_bytes": ctrl.memory_bytes,
-        "c_vs_python_max_du_nm": float(np.max(np.abs(u_py - u_c))),
-        "python_median_step_us": float(1e6 * np.median(t_py)),
-        "export_and_compile_s": t_build,
+            record = cond.name == ENVELOPE and seed == 1
+            r = run(ctrl, pin_model, mpc.sea, limits, ref, t_final, mpc.dt, cond, seed, record)
+            if record:
+                recorded = {"calls": r.pop("calls"), "u": r.pop("u")}
+            runs.append(r)
+        row = summarise(cond, runs)
+        table.append(row)
+        print(json.dumps({k: v for k, v in row.items() if k != "runs"}), flush=True)
+    # call times on the recorded envelope run
+    n = mpc1.n
+    calls = recorded["calls"]
+    is_step = calls[:, 0] != 0
+    exe = replay_binary(build_dir)
+    free = replay(exe, calls, args.runs, clock=False, n=n)
+    du = float(np.max(np.abs(free["u"] - recorded["u"])))
+    if du > 1e-12:
+        raise RuntimeError(f"the C replay did not reproduce the closed loop's torques: {du:.3e} Nm")
+    timed = replay(exe, calls, args.runs, clock=True, n=n)
+    ir = callgrind_steps(replay_binary(build_dir, callgrind=True), calls)
+    mpc_py = franka.panda_tracking_mpc(input_delay=1)
+    py = MPCController(mpc_py)
+    u_py = []
+    for c in calls:
+        y, window = c[2:2 + 2 * n], c[2 + 2 * n:].reshape(mpc_py.horizon + 1, n)
+        u_py.append(py.step(y, window)[0] if c[0] else py.torque(y, c[1]))
+    step_free, step_timed = free["us"][is_step], timed["us_all"][:, is_step]
+    it = free["iterations"][is_step]
+    active = it > 0
+
+    def pct(v, p):
+        return float(np.percentile(v, p))
+    timing = {
+        "replayed": ENVELOPE + ", seed 1", "steps": int(is_step.sum()),
+        "inner_period_us": 1e6 * mpc1.inner_period,
+        "step_time_budget_us": None if mpc1.options.step_time_budget is None
+        else 1e6 * mpc1.options.step_time_budget,
+        "no_clock_step_us_p50_p99_max": [pct(step_free, 50), pct(step_free, 99),
+                                         float(step_free.max())],
+        "no_clock_active_step_us_p50_max": [pct(step_free[active], 50),
+                                            float(step_free[active].max())] if active.any()
+        else None,
+        "no_clock_inner_call_us_p50_max": [pct(free["us"][~is_step], 50),
+                                           float(free["us"][~is_step].max())],
+        "qp_iterations_p50_max": [pct(it, 50), int(it.max())],
+        "steps_with_active_rows": int(active.sum()),
+        "clock_step_us_p99_max_every_run": [[pct(s, 99), float(s.max())] for s in step_timed],
+        "clock_budget_stops_every_run": [int(np.sum(f[is_step] == 4)) for f in timed["flag"]],
+        "callgrind_step_instructions_p50_p99_max": None if ir is None
+        else [pct(ir, 50), pct(ir, 99), float(ir.max())],
+        "callgrind_active_step_instructions_max": None if ir is None or not active.any()
+        else float(ir[active].max()),
+        "c_vs_python_max_du_nm": float(np.max(np.abs(np.array(u_py) - recorded["u"]))),
+        "controller_memory_bytes": ctrls[1][1].memory_bytes,
+        "export_and_compile_s": {d: round(v[2], 1) for d, v in ctrls.items()},
+        "uptime": subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip(),
         "machine": platform.processor() or platform.machine(),
         "command": "python -m benchmarks.mpc " + " ".join(sys.argv[1:]),
     }
-    out = ROOT / "benchmarks" / "results" / "mpc.json"
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps({k: v for k, v in result.items() if k != "table"}, indent=2))
+    result = {"robot": "panda", "horizon": mpc1.horizon, "sample_time_s": mpc1.dt,
+              "plan": "minimum time (ocp.franka.minimum_time_reference), "
+                      f"{T_REST} s rest before, {T_PAD} s after",
+              "friction": FRICTION, "table": table, "timing": timing}
+    name = "mpc_quick" if args.quick or args.timing_only else "mpc"
+    out = ROOT / "benchmarks" / "results"
+    (out / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / f"{name}.md").write_text(markdown(table, timing))
+    print(json.dumps(timing, indent=2))
 
 
 if __name__ == "__main__":

@@ -86,14 +86,16 @@ class Plant:
 
 
 def run(controller, pin_model, sea, limits: dict, reference, t_final: float, dt: float,
-        cond: Condition, seed: int) -> dict:
+        cond: Condition, seed: int, record: bool = False) -> dict:
     """The closed loop of ``controller`` (``step``/``torque``, e.g. ocp.mpc.CompiledMPC built
     with ``input_delay = cond.known_delay``) and the plant of ``cond`` for ``t_final`` seconds.
 
     ``limits``: ``u`` [Nm], ``dtheta`` [rad/s], ``deflection`` [rad], ``dq`` [rad/s] (n,) each
     and ``q`` as (lower, upper). Returns the worst use of each limit over every RK4 step, the
     tracking error over every period, the statuses of the steps and whether every torque was
-    finite.
+    finite; with ``record`` also ``calls``: per call (flag 1 step / 0 torque, time since the
+    step, y, reference window) as one row, the input of benchmarks/mpc_replay.c, and ``u`` the
+    torque of every call.
     """
     n = pin_model.nv
     plant = Plant(pin_model, sea.stiffness, sea.motor_inertia, cond)
@@ -112,6 +114,7 @@ def run(controller, pin_model, sea, limits: dict, reference, t_final: float, dt:
     mid, half = 0.5 * (lo_q + hi_q), 0.5 * (hi_q - lo_q)
     use = dict(u=0.0, dtheta=0.0, deflection=0.0, q=0.0, dq=0.0)
     statuses, iters, err2, err_max, finite, count = [], [], 0.0, 0.0, True, 0
+    calls, torques = [], []
     steps = int(round(t_final / dt))
     for k in range(steps):
         t = k * dt
@@ -126,6 +129,9 @@ def run(controller, pin_model, sea, limits: dict, reference, t_final: float, dt:
             else:
                 u = controller.torque(y, j * h)
             finite &= bool(np.all(np.isfinite(u)))
+            if record:
+                calls.append(np.concatenate([[float(j == 0), j * h], y, window.reshape(-1)]))
+                torques.append(np.array(u, dtype=float))
             pipe.append(np.array(u, dtype=float))
             ua = pipe.pop(0)
             use["u"] = max(use["u"], float(np.max(np.abs(ua) / limits["u"])))
@@ -156,7 +162,10 @@ def run(controller, pin_model, sea, limits: dict, reference, t_final: float, dt:
     for s in statuses:
         run_len = run_len + 1 if s >= 2 else 0
         longest = max(longest, run_len)
-    return {"condition": cond.name, "seed": seed, "limit_use": use,
+    out = {} if not record else {"calls": np.array(calls), "u": np.array(torques)}
+    if hasattr(controller, "estimate"):  # the stiffness errors the filter ends with
+        out["kappa_final"] = [float(v) for v in controller.estimate[6 * n:7 * n]]
+    return out | {"condition": cond.name, "seed": seed, "limit_use": use,
             "worst_limit_use": max(use.values()),
             "worst_limit": max(use, key=use.get),
             "tracking_rms_mrad": 1e3 * np.sqrt(err2 / max(count, 1)),

@@ -37,7 +37,7 @@ __all__ = [
     "panda_robot", "panda_sea", "panda_point_to_point", "panda_tracking_mpc", "mismatched_plant",
     "minimum_time_reference", "Q_MIN", "Q_MAX", "DQ_MAX", "DDQ_MAX", "D3Q_MAX", "TAU_MAX",
     "MOTOR_INERTIA", "STIFFNESS", "DEFLECTION_MAX", "Q_START", "Q_GOAL", "MIN_TIME_PLAN",
-    "FLANGE_OFFSET", "PANDA_MPC_OPTIONS",
+    "FLANGE_OFFSET", "PANDA_MPC_OPTIONS", "PANDA_LINK_NOISE", "PANDA_MOTOR_NOISE",
 ]
 
 #: lower joint position limits [rad]
@@ -137,18 +137,34 @@ MIN_TIME_PLAN = Path("results/panda_mpc/reference.npz")
 FLANGE_OFFSET = (0.0, 0.0, 0.107)
 
 
+#: [rad] link-encoder noise of a Panda-class arm: its link-side encoders resolve 2e-5 to 1e-4 rad
+#: (``docs/embedded-mpc.md``); the envelope the Panda's MPC is set up for
+PANDA_LINK_NOISE = 1e-4
+#: [rad] motor-encoder noise, joint side (a 21-bit encoder behind the gear)
+PANDA_MOTOR_NOISE = 1e-6
+
 #: The Panda's MPC settings for encoder-only state estimation (``docs/embedded-mpc.md``).
-#: Joint 7 has K/M = 1.5e5 s^-2, so the flat state's jerk ``q3 = K/M (theta' - q') + ...`` turns a
-#: deflection-rate error of 1e-3 rad/s into 150 rad/s^3. The estimator's default process noise
-#: makes it a near-differentiator: 0.02 rad/s and 2000-5000 rad/s^3 on joint 7 from 1e-5 rad of
-#: encoder noise; this tuning (small process noise, the stiffness error an almost constant
-#: parameter) gives 1e-3..4e-3 rad/s and about 800 rad/s^3. The inner loop's default four poles
-#: at -200 rad/s (gain 4 w = 800 /s on the jerk error) still turn that into tens of Nm and
-#: saturate the drives within 2 ms; with poles at -50 rad/s the loop holds.
+#: Joint 7 has K/M = 1.5e5 s^-2, so the flat state's jerk ``q3 = K/M (theta' - q') + ...`` turns
+#: a deflection-rate error of 1e-3 rad/s into 150 rad/s^3. The filter weighs the encoders by
+#: their noise, the link encoder's at three times :data:`PANDA_LINK_NOISE` (measured: set at the
+#: noise itself the loop breaks when the noise triples), and has almost no process noise on the
+#: link acceleration, so the link motion comes from the fine motor encoder through the model
+#: and the spring rather than from differentiated link readings; the motor's acceleration noise
+#: is larger, so the motor's motion comes from its fine encoder (which keeps an unknown delay
+#: of 3 ms harmless). The stiffness error is a bounded, almost constant parameter; the initial
+#: disturbance and stiffness deviations are small, since init takes them from the static
+#: deflection (larger ones let the first innovations of a noisy link encoder kick the arm). The inner loop's poles at -50 rad/s (the general default -200
+#: turns the estimate's jerk error into tens of Nm). The step's time budget keeps every call
+#: inside the 1 ms inner period (with a clock given, ``CompiledMPC.set_clock`` or
+#: ``<name>_set_clock``).
 PANDA_MPC_OPTIONS = dict(
     inner_bandwidth=50.0,
-    estimator=EstimatorOptions(acceleration_noise=0.01, link_disturbance_rate=0.5,
-                               motor_disturbance_rate=2.0, stiffness_rate=0.001),
+    step_time_budget=0.9e-3,
+    estimator=EstimatorOptions(link_noise=3 * PANDA_LINK_NOISE, motor_noise=PANDA_MOTOR_NOISE,
+                               acceleration_noise=0.01, motor_acceleration_noise=10.0,
+                               link_disturbance_rate=0.5, motor_disturbance_rate=2.0,
+                               stiffness_rate=0.001, stiffness_limit=0.3,
+                               initial_disturbance=1.0, initial_stiffness=0.05),
 )
 
 

@@ -818,3 +818,147 @@ def test_bad_payload(small, payload_mpc, compiled):
         MPCOptions(payload_input="yes")
     with pytest.raises(ValueError, match="'tool' is not a frame"):
         TrackingMPC(robot, sea, MPCOptions(horizon=8, payload_input=True, payload_frame="tool"))
+
+
+# -- encoders as they are: link and motor noise, and an independent closed loop -------------------
+
+def _rk4_loop(ctrl, pin_model, K, B, limits, ref, t_final, link_noise, motor_noise, link_bits,
+              motor_bits, delay, seed, h_plant=25e-6, stop_at_fallback=False):
+    """The closed loop with its own plant, written here: Pinocchio's ABA on the link side, the
+    motor and spring equations, a fixed-step RK4 of 25 us, every limit checked at every RK4
+    step; encoders with white noise quantised to whole counts; the torque acts ``delay``
+    periods late. Returns the statuses, the worst use of each limit and whether every torque was
+    finite (``stop_at_fallback``: up to the first step that is not OK)."""
+    n = pin_model.nv
+    data = pin_model.createData()
+
+    def rhs(x, u):
+        q, dq, th, dth = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+        spring = K * (th - q)
+        return np.concatenate([dq, pin.aba(pin_model, data, q, dq, spring), dth, (u - spring) / B])
+
+    q0 = ref.q[0]
+    x = np.concatenate([q0, 0 * q0, q0 + pin.computeGeneralizedGravity(pin_model, data, q0) / K,
+                        0 * q0])
+    rng = np.random.default_rng(seed)
+    std = np.repeat([link_noise, motor_noise], n)
+    quantum = np.repeat([2 * np.pi / 2**link_bits, 2 * np.pi / 2**motor_bits], n)
+    h = ctrl.dt / ctrl.substeps
+    pipe = [K * (x[2 * n:3 * n] - x[:n])] * delay
+    use = {name: 0.0 for name in limits}
+    statuses, finite = [], True
+    for k in range(int(round(t_final / ctrl.dt))):
+        window = ref.window(k * ctrl.dt + delay * h, ctrl.horizon, ctrl.dt)
+        for j in range(ctrl.substeps):
+            y = np.concatenate([x[:n], x[2 * n:3 * n]]) + std * rng.standard_normal(2 * n)
+            y = np.round(y / quantum) * quantum
+            if j == 0:
+                u, status = ctrl.step(y, window)
+                statuses.append(int(status))
+                if stop_at_fallback and status != MPCStatus.OK:
+                    return np.array(statuses), use, finite
+            else:
+                u = ctrl.torque(y, j * h)
+            finite &= bool(np.all(np.isfinite(u)))
+            pipe.append(np.asarray(u, dtype=float))
+            ua = pipe.pop(0)
+            use["u"] = max(use["u"], float(np.max(np.abs(ua) / limits["u"])))
+            for _ in range(int(round(h / h_plant))):
+                k1 = rhs(x, ua)
+                k2 = rhs(x + 0.5 * h_plant * k1, ua)
+                k3 = rhs(x + 0.5 * h_plant * k2, ua)
+                k4 = rhs(x + h_plant * k3, ua)
+                x = x + h_plant / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                use["dtheta"] = max(use["dtheta"], float(np.max(np.abs(x[3 * n:]) / limits["dtheta"])))
+                use["dq"] = max(use["dq"], float(np.max(np.abs(x[n:2 * n]) / limits["dq"])))
+                use["spring"] = max(use["spring"], float(np.max(
+                    np.abs(K * (x[2 * n:3 * n] - x[:n])) / limits["spring"])))
+    return np.array(statuses), use, finite
+
+
+def test_panda_with_link_encoder_noise_independent_loop():
+    """The Panda's MPC (ocp.franka settings, Python twin of the C controller) for 0.3 s of a
+    fast rest-to-rest motion in the loop above: link noise 1e-4 rad on a 19-bit link encoder,
+    1e-6 rad on a 21-bit motor encoder, a known 1 ms delay. Every step OK, every limit kept,
+    every torque finite. The filter that weighs both encoders alike (the tuning of a single
+    position noise of 1e-5 rad) differentiates the link noise into the plan: the same loop falls
+    back (QP_BUDGET) or breaks a limit."""
+    from ocp import franka
+
+    sea = franka.panda_sea()
+    limits = {"u": franka.TAU_MAX, "dtheta": franka.DQ_MAX, "dq": franka.DQ_MAX,
+              "spring": sea.stiffness * franka.DEFLECTION_MAX}
+    ref = rest_to_rest(franka.Q_START, franka.Q_GOAL, 1.6, t_start=0.05)
+    model = franka.panda_robot().pinocchio_model
+    results = {}
+    for name, est in (("panda", franka.PANDA_MPC_OPTIONS["estimator"]),
+                      ("alike", ocp.mpc.EstimatorOptions(
+                          link_noise=1e-5, motor_noise=1e-5, acceleration_noise=0.01,
+                          link_disturbance_rate=0.5, motor_disturbance_rate=2.0,
+                          stiffness_rate=0.001))):
+        mpc = franka.panda_tracking_mpc(input_delay=1, estimator=est)
+        results[name] = _rk4_loop(MPCController(mpc), model, sea.stiffness, sea.motor_inertia,
+                                  limits, ref, 0.3, 1e-4, 1e-6, 19, 21, 1, seed=3,
+                                  stop_at_fallback=name == "alike")
+    statuses, use, finite = results["panda"]
+    assert finite and np.all(statuses == MPCStatus.OK), statuses
+    assert max(use.values()) <= 1.0, use
+    statuses, use, _ = results["alike"]
+    assert np.any(statuses != MPCStatus.OK) or max(use.values()) > 1.0, (statuses, use)
+
+
+def test_encoder_noise_from_a_stationary_recording():
+    """White noise of known standard deviations on a slowly drifting arm, quantised to 2^21
+    counts: the estimate is within 5 % of the noise (with the quantisation's 1/sqrt(12) count
+    added in quadrature), per encoder."""
+    rng = np.random.default_rng(0)
+    T, n = 4000, 3
+    link, motor = np.array([1e-4, 3e-5, 2e-5]), np.array([1e-6, 2e-6, 5e-6])
+    drift = 1e-3 * np.sin(np.linspace(0, 1, T))[:, None]
+    q = 0.3 + drift + link * rng.standard_normal((T, n))
+    theta = 0.31 + drift + motor * rng.standard_normal((T, n))
+    quantum = 2 * np.pi / 2**21
+    y = np.round(np.hstack([q, theta]) / quantum) * quantum
+    est_link, est_motor = ocp.mpc.encoder_noise(y, n)
+    expected = np.sqrt(np.concatenate([link, motor])**2 + quantum**2 / 12)
+    np.testing.assert_allclose(np.concatenate([est_link, est_motor]), expected, rtol=0.05)
+    with pytest.raises(ValueError, match="recording"):
+        ocp.mpc.encoder_noise(y[:, :5], n)
+    with pytest.raises(ValueError, match="NaN"):
+        ocp.mpc.encoder_noise(np.where(y > 0.3, np.nan, y), n)
+
+
+def test_stiffness_error_only_where_selected_and_bounded(small):
+    """kappa of a joint left out of stiffness_joints stays exactly 0 under any measurement;
+    where it is estimated, a measurement that pulls it far stops at the limit. Bad options name
+    themselves."""
+    robot, sea, _ = small
+    est = ocp.mpc.EstimatorOptions(stiffness_joints=[True, False], stiffness_limit=0.25,
+                                   stiffness_rate=1e3, initial_stiffness=1.0)
+    mpc = TrackingMPC(robot, sea, MPCOptions(horizon=4, estimator=est))
+    ctrl = MPCController(mpc)
+    rng = np.random.default_rng(1)
+    q = np.array([0.3, -0.2])
+    for _ in range(200):  # motor encoders far from what the spring torque allows
+        y = np.concatenate([q, q + 0.3 * rng.standard_normal(2)])
+        ctrl.torque(y, 0.001)
+        kappa = ctrl.estimate[12:14]
+        assert kappa[1] == 0.0 and abs(kappa[0]) <= 0.25
+    assert abs(kappa[0]) == pytest.approx(0.25)  # it was pulled to the bound
+    for bad in (dict(link_noise=-1e-5), dict(motor_noise=[1e-6, np.nan]), dict(stiffness_limit=1.0),
+                dict(stiffness_time_constant=0.0)):
+        name = next(iter(bad))
+        with pytest.raises(ValueError, match=name):
+            ocp.mpc.EstimatorOptions(**bad)
+    with pytest.raises(ValueError, match="stiffness_joints"):
+        TrackingMPC(robot, sea, MPCOptions(horizon=4, estimator=ocp.mpc.EstimatorOptions(
+            stiffness_joints=[True])))
+
+
+def test_closed_loop_refuses_another_sample_time(small, compiled):
+    robot, sea, mpc = small
+    plant = ocp.ElasticJointPlant(robot, sea)
+    ref = rest_to_rest(np.zeros(2), 0.5 * np.ones(2), 0.6)
+    for ctrl in (MPCController(mpc), compiled):
+        with pytest.raises(ValueError, match="dt = 0.02"):
+            closed_loop(ctrl, plant, ref, 0.1, 0.02)

@@ -32,7 +32,8 @@ from .reference import Reference, load_reference, rest_to_rest
 from .status import MPCStatus
 
 __all__ = [
-    "MPCOptions", "EstimatorOptions", "encoder_noise", "TrackingMPC", "MPCController", "MPCStatus", "CompiledMPC", "Reference",
+    "MPCOptions", "EstimatorOptions", "encoder_noise", "TrackingMPC", "MPCController",
+    "MPCStatus", "CompiledMPC", "Reference",
     "export_mpc", "compile_mpc", "dualqp_work_sizes", "flat_state_function",
     "flat_state_expressions", "chain_matrices", "closed_loop", "limit_report",
     "load_reference", "rest_to_rest", "MEASUREMENT_NAMES",

@@ -61,7 +61,6 @@ import casadi as ca
 import numpy as np
 
 import pga_casadi as pc
-
 from pga_casadi.validation import joint_vector
 
 from ..sea import SEAParameters
@@ -87,7 +86,11 @@ class EstimatorOptions:
         [rad] of the motor encoder's theta (joint side; motor encoders behind a gear are
         typically ten to a hundred times finer).
     acceleration_noise : float
-        [rad/s^2 / sqrt(s)] white noise on q'' and theta'' (model error).
+        [rad/s^2 / sqrt(s)] white noise on q'' (model error of the link side).
+    motor_acceleration_noise : float, optional
+        The same on theta''; None: ``acceleration_noise``. With a fine motor encoder a large
+        value lets the filter take the motor's motion from its encoder rather than from the
+        torque it believes acted (an unknown delay, a torque error).
     link_disturbance_rate : float
         [Nm / sqrt(s)] random-walk intensity of d_l.
     motor_disturbance_rate : float
@@ -121,6 +124,7 @@ class EstimatorOptions:
     link_noise: float | Sequence[float] = 1e-5
     motor_noise: float | Sequence[float] = 1e-5
     acceleration_noise: float = 50.0
+    motor_acceleration_noise: float | None = None
     link_disturbance_rate: float = 200.0
     motor_disturbance_rate: float = 200.0
     stiffness_rate: float = 30.0
@@ -141,6 +145,10 @@ class EstimatorOptions:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        if self.motor_acceleration_noise is not None and not (
+                np.isfinite(self.motor_acceleration_noise) and self.motor_acceleration_noise > 0):
+            raise ValueError("motor_acceleration_noise must be None or finite and > 0, got "
+                             f"{self.motor_acceleration_noise!r}")
         if not (self.stiffness_time_constant > 0):
             raise ValueError("stiffness_time_constant must be > 0 [s] (inf: a random walk), "
                              f"got {self.stiffness_time_constant!r}")
@@ -316,7 +324,9 @@ class Estimator:
         q, dq, th, kap = x[:n], x[n:2 * n], x[2 * n:3 * n], x[6 * n:]
         Lc = cholesky(_mass_matrix(f0, q, dq, n))
         minv = _inverse_diagonal(Lc, n)
-        G_joint = [np.diag([0.0, opt.acceleration_noise**2, 0.0, opt.acceleration_noise**2,
+        a_motor = (opt.acceleration_noise if opt.motor_acceleration_noise is None
+                   else opt.motor_acceleration_noise)
+        G_joint = [np.diag([0.0, opt.acceleration_noise**2, 0.0, a_motor**2,
                             opt.link_disturbance_rate**2, opt.motor_disturbance_rate**2,
                             opt.stiffness_rate**2 if has_kappa[j] else 0.0]) for j in range(n)]
         x_pred = ca.Function("m", [xe, u, *pay], [mean_next])(x, u, *pay)

@@ -225,7 +225,8 @@ class CompiledMPC:
     controller's memory (``<name>_memory``, ``memory_bytes`` bytes) is a buffer owned by this
     object and initialised on construction (:meth:`reset`). The sizes (joints ``n``,
     ``horizon``, calls per sample ``substeps``, input ``delay``) are read from the library
-    (``<name>_dimensions``), the sample time ``dt`` (``<name>_sample_time``). :meth:`build` exports, compiles and loads in one call.
+    (``<name>_dimensions``), the sample time ``dt`` (``<name>_sample_time``). :meth:`build`
+    exports, compiles and loads in one call.
 
     Parameters
     ----------

@@ -1,6 +1,7 @@
-"""The measured state of the elastic-joint robot to the flat state of the MPC.
+"""The state of the elastic-joint robot to the flat state of the MPC.
 
-The measurement is ``y = (q, q', theta, theta')``. The link side gives
+The state ``(q, q', theta, theta')`` is the Kalman filter's estimate (:mod:`ocp.mpc.estimator`,
+from the encoders ``y = (q, theta)``, 2n). The link side gives
 ``M(q) q'' = K (theta - q) - h(q, q')`` with ``h = tau(q, q', 0)``, and differentiating it,
 ``tau'(q, q', q'', q''') = M(q) q''' + r(q, q', q'')`` with ``r = tau'(q, q', q'', 0)``, so
 ``M q''' = K (theta' - q') - r``. M is the exact Jacobian ``d tau / d q''`` of our own inverse
@@ -16,9 +17,8 @@ import pga_casadi as pc
 
 from ..sea import SEAParameters, check_sea
 
-#: Names of the four blocks of the measurement ``y = (q, q', theta, theta')`` (n entries each,
-#: in this order): the inputs of :func:`flat_state_function` and the layout of the 4n-vector
-#: that :meth:`MPCController.step` takes.
+#: Names of the four blocks of the state ``(q, q', theta, theta')`` (n entries each, in this
+#: order): the inputs of :func:`flat_state_function`.
 MEASUREMENT_NAMES = ["q", "dq", "theta", "dtheta"]
 
 
@@ -88,7 +88,7 @@ def bound_inverse_dynamics(robot: pc.RobotModel, order: int, payload=None,
 
 def flat_state_expressions(robot: pc.RobotModel, sea: SEAParameters, q, dq, theta, dtheta,
                            inverse_dynamics_1=None, disturbance=None):
-    """The joint acceleration and jerk ``(q'', q''')`` of a measured state, as SX expressions.
+    """The joint acceleration and jerk ``(q'', q''')`` of a state, as SX expressions.
 
     With a constant disturbance torque d acting on the links with the spring (the estimate of
     the model error), the link dynamics and their time derivative are::
@@ -106,13 +106,13 @@ def flat_state_expressions(robot: pc.RobotModel, sea: SEAParameters, q, dq, thet
     sea : SEAParameters
         Its actuators; only the stiffness K [Nm/rad] enters.
     q : casadi.SX
-        (n, 1) measured joint positions [rad].
+        (n, 1) joint positions [rad].
     dq : casadi.SX
-        (n, 1) measured joint velocities [rad/s].
+        (n, 1) joint velocities [rad/s].
     theta : casadi.SX
-        (n, 1) measured motor positions [rad] (motor side referred to the joint).
+        (n, 1) motor positions [rad] (motor side referred to the joint).
     dtheta : casadi.SX
-        (n, 1) measured motor velocities [rad/s].
+        (n, 1) motor velocities [rad/s].
     inverse_dynamics_1 : casadi.Function or callable, optional
         A prebuilt ``pc.inverse_dynamics(robot, order=1)`` or a :func:`bound_inverse_dynamics`
         of order 1 (e.g. with a payload input); built here, without payload, if None.
@@ -147,7 +147,7 @@ def flat_state_expressions(robot: pc.RobotModel, sea: SEAParameters, q, dq, thet
 
 def flat_state_function(robot: pc.RobotModel, sea: SEAParameters, payload_input: bool = False,
                         payload_frame: str | None = None) -> ca.Function:
-    """The measured state of the elastic-joint robot to the flat state, as a ``casadi.Function``.
+    """The (estimated) state of the elastic-joint robot to the flat state, as a ``casadi.Function``.
 
     ``(q, dq, theta, dtheta, d[, payload]) -> x`` with the flat state ``x = [q; q'; q''; q''']`` (4n;
     module docstring, :func:`flat_state_expressions`) and a constant disturbance torque d

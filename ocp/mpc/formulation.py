@@ -1,67 +1,31 @@
 """The tracking MPC's formulation: its options, the stage functions and the condensed QP.
 
-Flat state and model
-    With the flat state ``x = (q, q', q'', q''')`` (4n) and the input ``v = q''''`` (n), the
-    dynamics of the elastic-joint robot are the exact, linear, decoupled chain of four
-    integrators per joint. With v held constant over a sample of length h,
+Model: with the flat state ``x = (q, q', q'', q''')`` (4n) and ``v = q''''`` held over a
+sample h, the elastic-joint robot is the exact linear chain ``x_(k+1) = A x_k + B v_k``
+(:func:`chain_matrices`); only constraints and torque cost are nonlinear, through the flat maps
+``u(x, v)``, ``theta'(x)``, ``tau(x)`` of :mod:`ocp.sea`.
 
-        x_{k+1} = A x_k + B v_k,   A = kron(A1, I_n),   B = kron(b1, I_n),
-        A1 = [[1, h, h^2/2, h^3/6], [0, 1, h, h^2/2], [0, 0, 1, h], [0, 0, 0, 1]],
-        b1 = [h^4/24, h^3/6, h^2/2, h],
+QP of one real-time iteration, in deviations ``dv`` from the previous plan shifted by one
+sample and rolled out from the estimated flat state, in units of the horizon ``T = N h``:
 
-    so the prediction model is exact; only the constraints and the torque cost are nonlinear,
-    through the flat maps ``u(x, v)``, ``theta'(x)``, ``tau(x)`` of :mod:`ocp.sea`.
+    min  sum_k  w_q |q_k - q_ref,k|^2 + w_dq |T (q'_k - q'_ref,k)|^2 + w_d4q |T^4 (v_k - v_ref,k)|^2
+              + w_u |u_k / u_max|^2 + w_s s_k^2 + w_s1 s_k   +  LQR cost-to-go at k = N
+    s.t. |u_k| <= u_max (hard, k < N);  theta'_k, tau_k + d_l, q_k, q'_k within their limits,
+         relaxed by one slack s_k >= 0 per stage (k = 1..N); the rate limits tightened by
+         ``limit_margin`` (they are imposed at the samples only).
 
-Real-time iteration
-    One QP per sample, in deviations ``dv`` from a guess: the previous solution's ``v`` shifted
-    by one sample and rolled out from the measured flat state (so the guess satisfies the
-    dynamics and ``dx_0 = 0``). With the horizon length ``T = N h`` as time unit (the QP
-    variables are ``x~ = [q, T q', T^2 q'', T^3 q^(3)]`` and ``v~ = T^4 v``, which makes the QP
-    well scaled), the QP is the model at the guess of
+Condensed in ``z = [dv~ (nN), s (N)]``: the Hessian is constant (the Gauss-Newton term of the
+small torque cost stays in the gradient), so its inverse Cholesky factor ``J0`` is computed
+once; the rows are the flat maps' Jacobians at the guess times the condensing matrices.
 
-        sum_k  w_q |q_k - q_ref,k|^2 + w_dq |T (q'_k - q'_ref,k)|^2
-             + w_d4q |T^4 (v_k - v_ref,k)|^2 + w_u |u_k / u_max|^2
-             + w_s |s_k|^2 + w_s1 s_k     +   LQR cost-to-go of the chain at k = N
-
-    subject to hard motor-torque limits ``|u_k| <= u_max`` (k = 0..N-1) and soft limits on
-    ``theta'_k``, the spring torque ``tau_k + d`` (deflection limits are spring-torque limits
-    ``K * deflection``), ``q_k`` and ``q'_k`` (k = 1..N), all rows of stage k relaxed by one
-    slack ``s_k >= 0`` in units of the limit. The rate limits (theta', spring torque, q') are
-    tightened by ``limit_margin`` (5 %) because they are imposed at the samples only. ``q'_ref``
-    and the reference snap ``v_ref`` are differences of the reference window. The torque limit
-    at stage 0 is exact: with x_0 fixed, u_0 is affine in v_0 (``tau''`` is ``M(q) v +`` terms
-    in x). The states are soft so that the QP stays feasible when model mismatch or noise puts
-    the measured state at a limit; every QP is feasible (each stage's snap moves its torque
-    through the invertible ``B K^-1 M(q)``).
-
-Condensed QP
-    The chain is linear, so ``x~_k = x~guess_k + G_k dv~`` with constant G_k, and the QP is
-    written in ``z = [dv~ (nN), s (N)]`` alone: the Hessian
-    ``sum G_k' D G_k + w_d4q I + G_N' P_N G_N`` (and ``w_s I`` for the slacks) is constant, and
-    so is its inverse Cholesky factor J0 (``H^-1 = J0 J0'``), computed once. The Gauss-Newton
-    term of the torque cost (``w_u = 1e-6``) is left out of H and kept in the gradient, so
-    fixed points of the iteration are still stationary points of the cost above. The rows
-    are the Jacobians of u, theta', tau at the guess times G_k, built inside the stage
-    functions as the columns of A' in compressed-column form. Only a few of the rows are
-    active at a time: the dual active-set method of :mod:`ocp.mpc.dualqp` (Goldfarb and Idnani
-    1983) starts from the unconstrained minimum ``-J0 J0' g`` and works only with them.
-
-Inner loop (the ``torque`` Function)
-    Between samples (e.g. every ms) the torque is the flat map at the measured flat state with
-    the plan's snap plus a feedback on the flat error to the plan's own state at that time,
-    ``v = v_0 + sum_m k_m (x_plan^(m)(t) - x^(m))`` with ``x_plan(t)`` the chain from the plan's
-    initial state and gains ``k = (w^4, 4 w^3, 6 w^2, 4 w)`` (four poles at ``-w``,
-    ``w = inner_bandwidth``, 200 rad/s). Nominally the feedback vanishes. It is what keeps the
-    spring modes stable under model errors: with the model stiffer than the robot by ``dK``
-    the deflection of a joint of link inertia m and motor inertia B obeys
-    ``delta'' = dK (1/m + 1/B) delta + (m/K) v``, a positive feedback (unstable, 150 1/s on the
-    Panda's last joint for dK = 10 %) that the q'' gain ``6 w^2`` must exceed.
-
-State estimate
-    The flat state of every step and inner-loop call comes from the extended Kalman filter of
-    :mod:`ocp.mpc.estimator` (q, q', theta, theta', the disturbance torques d_l, d_m and the
-    stiffness error kappa), predicted over the known input delay: the flat state of
-    ``(q, q', theta_s, theta_s')`` with ``theta_s = q + (1 + kappa)(theta - q)`` and d_l.
+Inner loop (``torque``, every inner period): the flat map at the estimated flat state with the
+plan's snap plus ``sum_m k_m (x_plan^(m)(t) - x^(m))``, ``k = (w^4, 4 w^3, 6 w^2, 4 w)`` (four
+poles at ``-w``, ``w = inner_bandwidth``, 200 rad/s by default, 50 on the Panda). Nominally
+zero, it corrects model errors between the samples; its jerk gain ``4 w`` multiplies the
+estimate's jerk error, which encoder noise sets. It does not by itself stabilise a stiffness
+error: with the model stiffer by dK the deflection feeds back at the squared rate
+``dK (1/m + 1/B)``, 2.25e4 s^-2 on the Panda's joint 7 for 10 %, above its ``6 w^2`` = 1.5e4;
+the estimator's kappa and d_l take that error up (measured in ``docs/embedded-mpc.md``).
 """
 
 from __future__ import annotations
@@ -84,91 +48,56 @@ from .flat_state import bound_inverse_dynamics, flat_state_function
 
 @dataclass
 class MPCOptions:
-    """Horizon, weights and solver settings of the tracking MPC (module docstring for the cost).
+    """Horizon, weights and solver settings of the tracking MPC (the cost: module docstring).
 
-    The weights are per joint (a scalar is broadcast to every joint) and act on the scaled
-    variables of the QP, with the horizon length ``T = horizon dt`` as time unit.
+    Weights are per joint (a scalar for all), on the QP's variables scaled by ``T = horizon dt``.
 
     Parameters
     ----------
-    horizon : int
-        Number of samples N of the horizon, >= 2 (default 20).
-    dt : float
-        Sample time h [s], > 0 (default 10 ms); :meth:`MPCController.step` is called every dt.
-    weight_q : float or (n,) array_like
-        ``w_q`` >= 0, on the tracking error ``q - q_ref`` [rad].
-    weight_dq : float or (n,) array_like
-        ``w_dq`` >= 0, on ``T (q' - q'_ref)``.
-    weight_d4q : float or (n,) array_like
-        ``w_d4q`` >= 0, on ``T^4 (v - v_ref)``: the snap's deviation from the reference's snap.
-    weight_u : float or (n,) array_like
-        ``w_u`` >= 0, on ``u / u_max``.
-    slack_weight : float
-        ``w_s`` > 0, the quadratic cost of the slacks of the soft limits (in units of the
-        limit).
-    slack_linear_weight : float
-        ``w_s1`` >= 0, their linear cost.
+    horizon, dt : int, float
+        N >= 2 samples of h > 0 s; ``step`` is called every dt.
+    weight_q, weight_dq, weight_d4q, weight_u : float or (n,) array_like
+        >= 0, on ``q - q_ref``, ``T (q' - q'_ref)``, ``T^4 (v - v_ref)`` and ``u / u_max``.
+    slack_weight, slack_linear_weight : float
+        ``w_s`` > 0 and ``w_s1`` >= 0, the costs of the soft limits' slacks (units of the limit).
     joint_margin : float
-        [rad or m] >= 0, shrinks the joint range used both for the soft constraints and for
-        clipping the reference.
+        >= 0 [rad or m], shrinks the joint range of the soft rows and of the reference clipping.
     limit_margin : float
-        Fraction in [0, 1), tightens the rate limits (motor velocity, spring torque, joint
-        velocity) that are imposed only at the samples.
-    qp_max_iter : int
-        Iteration budget of the QP solver, >= 1; reaching it applies the shifted previous plan
-        (``QP_BUDGET``, :mod:`ocp.mpc.status`).
-    qp_tol : float
-        Tolerance of the QP solver: the distance of the solution to a violated row.
+        In [0, 1), tightens the rate limits imposed at the samples only.
+    qp_max_iter, qp_tol : int, float
+        The QP solver's iteration budget (spent: ``QP_BUDGET``, the shifted previous plan) and
+        its tolerance (the distance of the solution to a violated row).
     qp_warm_start : bool
-        The exported C controller starts each QP's active-set search from the previous
-        solution's active set, shifted by one stage (:attr:`TrackingMPC.row_shift`): the
-        solver adds those rows first while they are violated. The optimum is the same; only
-        the iterations change. The Python twin always starts cold (DAQP finds the same unique
-        optimum).
+        The C solver adds the previous optimum's active rows, shifted by one stage, first; the
+        optimum is the same, the iterations change. The Python twin starts cold.
     step_time_budget : float, optional
-        [s] > 0: the exported C controller ends the QP of a step that has run longer than this
-        since the step started, on the clock the user gives (``<name>_set_clock``), with
-        ``QP_BUDGET`` as for ``qp_max_iter``; None (the default), or no clock given: no time
-        budget. The Python twin has none.
+        [s] > 0: the C step's QP stops once the step has run this long on the user's clock
+        (``<name>_set_clock``), with ``QP_BUDGET``; None, or no clock: no time budget.
     fallback_damping : float or (n,) array_like, optional
-        ``D_fb`` [Nm s/rad] >= 0 of the fallback torque ``u = g(q) + d - D_fb theta'``; default
+        ``D_fb`` >= 0 [Nm s/rad] of the fallback ``u = g(q) + d - D_fb theta'``; default
         ``motor_inertia / 0.05 s``.
     inner_bandwidth : float
-        w [rad/s] >= 0: the four poles ``-w`` of the inner loop's flat-error feedback (module
-        docstring, "Inner loop").
+        w >= 0 [rad/s], the inner loop's four poles ``-w``.
     inner_period : float
-        [s] in (0, dt]: the period of the inner loop and of the state estimator
-        (:mod:`ocp.mpc.estimator`); ``dt`` must be a whole multiple of it. The controller must
-        be called (``step`` at the samples, ``torque`` in between) exactly every
-        ``inner_period``.
+        [s] in (0, dt], dividing dt: the period of every call and of the state estimator.
     input_delay : int
-        The known delay >= 0, in inner periods, from returning a torque to its acting on the
-        robot; the estimate is predicted over it before every torque is computed.
+        >= 0 inner periods from returning a torque to its acting (the estimate is predicted
+        over it).
     estimator : EstimatorOptions
-        The state estimator's tuning (:class:`ocp.mpc.estimator.EstimatorOptions`).
+        The Kalman filter's tuning (:mod:`ocp.mpc.estimator`).
     payload_input : bool
-        Make a rigid payload a run-time input of the model: its 10 inertial parameters
-        (Pinocchio's order, :mod:`pga_casadi.parameters`) become the last input ``payload`` of
-        every Function with the dynamics (flat state, stage, terminal, QP data, update, torque,
-        fallback and the estimator's init, filter, propagate and predict), held in the
-        controller's memory (:meth:`MPCController.set_payload`, C ``<name>_set_payload``;
-        0 after init). False (default): the robot's inertias alone, folded into constants.
+        A rigid payload's 10 inertial parameters become the last input ``payload`` of every
+        Function with the dynamics, held in the controller's memory (``set_payload``; 0 after
+        init); False: the robot's inertias folded into constants.
     payload_frame : str, optional
-        The frame the payload's parameters are given in (a frame or joint name of the robot,
-        :func:`pga_casadi.parameters.payload_attachment`); None: the last link's body frame.
+        The payload's frame (:func:`pga_casadi.parameters.payload_attachment`); None: the last
+        link's body frame. Needs ``payload_input``.
 
     Raises
     ------
-    ValueError
-        Naming the option, if ``horizon``, ``dt``, ``qp_max_iter``, ``slack_weight``,
-        ``slack_linear_weight``, ``joint_margin``, ``limit_margin``, ``inner_bandwidth``,
-        ``inner_period``, ``input_delay`` or ``step_time_budget`` is outside its range (the weights and
-        ``fallback_damping`` are checked, per joint, by :class:`TrackingMPC`).
-        ``payload_frame`` without ``payload_input`` is a ValueError too (an unknown frame is
-        found by :class:`TrackingMPC`).
-    TypeError
-        If ``estimator`` is not an :class:`EstimatorOptions`, ``payload_input`` not a bool or
-        ``payload_frame`` neither None nor a string.
+    ValueError, TypeError
+        Naming the option that is outside its range or of the wrong type (weights and
+        ``fallback_damping`` are checked per joint by :class:`TrackingMPC`).
     """
 
     horizon: int = 20
@@ -252,28 +181,11 @@ def _limit_or(limit, default: float, n: int) -> np.ndarray:
 
 
 def row_shift(n: int, horizon: int, n_soft: int) -> np.ndarray:
-    """The row of the previous sample's condensed QP that is the same constraint as each row now.
+    """Row i of a sample's condensed QP is row ``row_shift[i]`` of the previous one (-1: none).
 
-    The QP of a sample is condensed at the previous plan shifted by one sample, so its stage k
-    is the previous QP's stage k + 1. The rows are ordered (:meth:`TrackingMPC._build_qp`):
-    torque rows of stage k = 0..N-1 at ``k n + c`` (c < n), soft rows of stage k = 1..N at
-    ``n N + (k-1) n_soft + c`` (c < n_soft), then the slack rows ``s_k >= 0`` of stage
-    k = 1..N at ``n N + N n_soft + k - 1``. Row (stage k, c) maps to (stage k + 1, c); the
-    last stage's rows have no predecessor (-1).
-
-    Parameters
-    ----------
-    n : int
-        Number of joints.
-    horizon : int
-        Number of samples N.
-    n_soft : int
-        Soft rows per stage.
-
-    Returns
-    -------
-    (n N + N n_soft + N,) int array
-        The previous row of each row, or -1.
+    The QP is condensed at the previous plan shifted by one sample, so stage k now is stage
+    k + 1 then. Row order: torque rows ``k n + c`` (k < N), soft rows ``n N + (k-1) n_soft + c``
+    (k = 1..N), slack rows ``n N + N n_soft + k - 1``.
     """
     def block(stages: int, width: int, start: int) -> np.ndarray:
         idx = start + np.arange(stages * width).reshape(stages, width)
@@ -287,27 +199,9 @@ def row_shift(n: int, horizon: int, n_soft: int) -> np.ndarray:
 
 
 def chain_matrices(n: int, dt: float):
-    """Exact zero-order-hold discretisation ``(A, B)`` of the chain of four integrators.
-
-    ``x' = (q', q'', q''', v)`` for the flat state ``x = (q, q', q'', q''')`` stacked
-    joint-block-wise (4n) and ``v = q''''`` (n) held over the step: ``x_(k+1) = A x_k + B v_k``
-    with ``A = kron(A1, I_n)``, ``B = kron(b1, I_n)`` and the one-joint step
-    ``(A1, b1)`` of :func:`ocp.integrator_chain.transition` (module docstring).
-
-    Parameters
-    ----------
-    n : int
-        Number of joints.
-    dt : float
-        Step length h [s].
-
-    Returns
-    -------
-    A : (4n, 4n) array
-        State transition, ``kron(A1, I_n)``.
-    B : (4n, n) array
-        Input matrix, ``kron(b1, I_n)``, ``b1 = [h^4/24, h^3/6, h^2/2, h]``.
-    """
+    """``(A, B)`` of ``x_(k+1) = A x_k + B v_k``: the chain of four integrators per joint, exact
+    for v held over dt; ``A = kron(A1, I_n)``, ``B = kron(b1, I_n)``, ``b1 = [h^4/24, h^3/6,
+    h^2/2, h]`` (:func:`ocp.integrator_chain.transition`), x stacked block-wise (4n)."""
     Phi, Gamma = transition(dt)
     return np.kron(Phi, np.eye(n)), np.kron(Gamma[:, None], np.eye(n))
 
@@ -315,86 +209,44 @@ def chain_matrices(n: int, dt: float):
 class TrackingMPC:
     """The tracking MPC of ``robot`` with actuators ``sea``: its CasADi Functions and QP solver.
 
-    Limits: motor torque ``sea.torque_limit`` (the URDF effort limit if None; required),
+    Limits: motor torque ``sea.torque_limit`` (else the URDF effort limit; required),
     ``sea.motor_velocity_limit``, spring torque ``min(sea.spring_torque_limit,
-    K sea.deflection_limit)``, joint range ``robot.lower/upper`` shrunk by
-    ``options.joint_margin``, joint velocity ``robot.velocity_limit``; each optional one is
-    left out where absent or infinite.
-
-    The disturbance ``d`` of the Functions is ``(d_l, d_m)`` (2n), the estimator's link- and
-    motor-side disturbance torques: the spring torque is ``tau + d_l`` and the motor torque
-    ``u + d_l + d_m``.
-
-    Parameters
-    ----------
-    robot : pga_casadi.RobotModel
-        The serial robot, n joints (its limits, and its inverse dynamics in every Function).
-    sea : SEAParameters
-        Its actuators: stiffness, motor inertia and damping, and their limits.
-    options : MPCOptions, optional
-        Horizon, weights, solver and estimator settings; default ``MPCOptions()``.
+    K sea.deflection_limit)``, joint range (shrunk by ``joint_margin``) and joint velocity of
+    ``robot``; an absent or infinite one has no rows. ``d = (d_l, d_m)`` (2n) are the
+    estimator's disturbance torques: spring torque ``tau + d_l``, motor torque
+    ``u + d_l + d_m``. With ``payload_input`` every Function with the dynamics takes
+    ``payload`` (10) last.
 
     Attributes
     ----------
     flat_state : casadi.Function
-        ``(q, dq, theta, dtheta, d) -> x``, the estimate to the flat state
-        (:func:`flat_state_function`). With ``options.payload_input`` this and every other
-        Function below that uses the dynamics (all but ``reference_qp_data``) take the
-        payload's 10 inertial parameters as their last input ``payload``.
+        ``(q, dq, theta, dtheta, d) -> x`` (:func:`flat_state_function`).
     qp_data : casadi.Function
-        ``(xhat, vbar, qref, d) -> (g, at, lo, hi)``: the condensed QP's gradient, transposed
-        rows and row bounds at the shifted guess (module docstring, "Condensed QP").
+        ``(xhat, vbar, qref, d) -> (g, at, lo, hi)``: gradient, rows (columns of A^T) and bounds.
     update : casadi.Function
-        ``(xhat, vbar, dz, d) -> (u, vbar_next, v0)``: the torque of the new plan, the plan
-        shifted by one sample as the next guess, and its first snap.
-    torque : casadi.Function
-        ``(x, x0, v, t, d) -> u``, the inner-loop torque (module docstring, "Inner loop").
-    fallback : casadi.Function
-        ``(q, dtheta, d) -> u = g(q) + d_l + d_m - D_fb theta'``, clipped to ``|u| <= u_max``.
+        ``(xhat, vbar, dz, d) -> (u, vbar_next, v0)``: the new plan's torque, the shifted plan
+        and its first snap.
+    torque, fallback : casadi.Function
+        ``(x, x0, v, t, d) -> u`` (inner loop); ``(q, dtheta, d) -> g(q) + d_l + d_m - D_fb
+        theta'``, clipped.
     estimator : ocp.mpc.estimator.Estimator
-        The state estimator's CasADi Functions and constants (:mod:`ocp.mpc.estimator`),
-        written as C by :func:`export_mpc`.
-    hessian : (n_var, n_var) array
-        The condensed QP's constant Hessian H.
-    hessian_inverse_factor : (n_var, n_var) array
-        Its inverse Cholesky factor J0, ``H^-1 = J0 J0^T``.
-    row_slack : (n_con,) int array
-        The slack variable of each row, -1 for a hard row.
-    row_shift : (n_con,) int array
-        For each row of a sample's QP, the row of the previous sample's QP that is the same
-        constraint (one stage later there, since the QP is condensed at the guess shifted by one
-        sample), -1 for the last stage's rows (:func:`row_shift`); the C controller's warm start.
+        The Kalman filter's Functions.
+    hessian, hessian_inverse_factor : (n_var, n_var) arrays
+        H and J0 with ``H^-1 = J0 J0^T``.
+    row_slack, row_shift : (n_con,) int arrays
+        Each row's slack variable (-1: hard) and its row in the previous sample's QP
+        (:func:`row_shift`, -1: none).
     qp : casadi.Function
-        DAQP through CasADi, the Python controller's solver, with ``reference_qp_data``
-        (a casadi.Function: the rows in its one-sided form).
-    n : int
-        Number of joints.
-    horizon : int
-        Number of samples N.
-    dt : float
-        Sample time [s].
-    substeps : int
-        Inner periods per sample, ``dt / inner_period``.
-    delay : int
-        The input delay in inner periods.
-    n_var : int
-        Number of QP variables, ``nN + N`` (scaled snaps and one slack per stage).
-    n_con : int
-        Number of QP rows (torque rows, soft rows, ``s_k >= 0``).
-    u_max : (n,) array
-        The motor torque limit [Nm].
-    payload_input : bool
-        ``options.payload_input``.
+        DAQP, the Python twin's solver, on ``reference_qp_data``'s one-sided rows.
+    n, horizon, dt, substeps, delay, n_var, n_con, u_max, payload_input
+        Joints, N, h, inner periods per sample, input delay, QP sizes, torque limit [Nm].
 
     Raises
     ------
-    TypeError
-        If ``sea`` is not an :class:`ocp.SEAParameters`.
-    ValueError
-        If ``sea`` is for another number of joints, there is no finite positive motor torque
-        limit, ``options.joint_margin`` leaves no range for a joint (naming it), or a weight
-        or ``fallback_damping`` is negative or of the wrong size (naming it), or
-        ``options.payload_frame`` is not a frame of the robot.
+    TypeError, ValueError
+        A ``sea`` of another type or size, no finite torque limit, a ``joint_margin`` that
+        leaves no range, a bad weight or ``fallback_damping``, an unknown ``payload_frame``
+        (each naming it).
     """
 
     def __init__(self, robot: pc.RobotModel, sea: SEAParameters,
@@ -790,69 +642,22 @@ class TrackingMPC:
 
     # -- helpers --------------------------------------------------------------------------
     def clip_reference(self, q_ref: np.ndarray):
-        """The reference window clipped into the joint range (shrunk by ``joint_margin``).
-
-        Parameters
-        ----------
-        q_ref : (horizon + 1, n) array
-            The reference window [rad].
-
-        Returns
-        -------
-        clipped : (horizon + 1, n) array
-            ``q_ref`` clipped to ``[q_lower, q_upper]`` joint by joint.
-        was_clipped : bool
-            True if any entry changed (the step's status is then ``REFERENCE_CLIPPED``).
-        """
+        """``(q_ref clipped to [q_lower, q_upper], whether anything changed)`` for a
+        (horizon + 1, n) window [rad]."""
         clipped = np.clip(q_ref, self.q_lower, self.q_upper)
         return clipped, bool(np.any(clipped != q_ref))
 
     def check_payload(self, payload) -> np.ndarray:
-        """The payload as the 10 floats the Functions take.
-
-        Parameters
-        ----------
-        payload : array_like
-            The payload's 10 inertial parameters in ``payload_frame``: ``[m, m c_x, m c_y,
-            m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` [kg, kg m, kg m^2 about the frame
-            origin] (:func:`pga_casadi.parameters.payload_parameters`).
-
-        Returns
-        -------
-        (10,) array
-            ``payload`` as floats.
-
-        Raises
-        ------
-        ValueError
-            If the MPC was built without ``payload_input``, or ``payload`` is not 10 finite
-            numbers of a physical rigid body (negative mass, inertia not positive
-            semidefinite or breaking the triangle inequality;
-            :func:`pga_casadi.parameters.check_physical`).
-        """
+        """The 10 payload parameters as floats; ValueError without ``payload_input`` or for
+        a body that is not physical (:func:`pga_casadi.parameters.check_physical`)."""
         if not self.payload_input:
             raise ValueError("this MPC has no payload input: build it with "
                              "MPCOptions(payload_input=True)")
         return check_physical(payload, "payload")
 
     def check_window(self, q_ref) -> np.ndarray:
-        """The reference window as a float array of the shape the MPC needs.
-
-        Parameters
-        ----------
-        q_ref : array_like
-            The reference window [rad], shape (horizon + 1, n).
-
-        Returns
-        -------
-        (horizon + 1, n) array
-            ``q_ref`` as floats (NaN and Inf are left for the controller's status).
-
-        Raises
-        ------
-        ValueError
-            If ``q_ref`` has another shape.
-        """
+        """``q_ref`` as a float (horizon + 1, n) array (NaN/Inf left for the status);
+        ValueError naming the shape otherwise."""
         q_ref = np.asarray(q_ref, dtype=float)
         if q_ref.shape != (self.horizon + 1, self.n):
             raise ValueError("q_ref must have shape (horizon + 1, n) = "
@@ -861,23 +666,8 @@ class TrackingMPC:
         return q_ref
 
     def check_measurement(self, y) -> np.ndarray:
-        """The measurement as a flat float array of the size the MPC needs.
-
-        Parameters
-        ----------
-        y : array_like
-            The encoders ``[q, theta]`` [rad], 2n entries (any shape).
-
-        Returns
-        -------
-        (2n,) array
-            ``y`` flattened, as floats (NaN and Inf are left for the controller's status).
-
-        Raises
-        ------
-        ValueError
-            If ``y`` has not 2n entries.
-        """
+        """The encoders ``y = [q, theta]`` as a flat float array of 2n entries (NaN/Inf left
+        for the status); ValueError naming the size otherwise."""
         y = np.asarray(y, dtype=float).reshape(-1)
         if y.shape != (2 * self.n,):
             raise ValueError(f"measurement must have 2n = {2 * self.n} entries [q, theta] "
