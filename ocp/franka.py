@@ -153,10 +153,10 @@ PANDA_MOTOR_NOISE = 1e-6
 #: is larger, so the motor's motion comes from its fine encoder (which keeps an unknown delay
 #: of 3 ms harmless). The stiffness error is a bounded, almost constant parameter; the initial
 #: disturbance and stiffness deviations are small, since init takes them from the static
-#: deflection (larger ones let the first innovations of a noisy link encoder kick the arm). The inner loop's poles at -50 rad/s (the general default -200
-#: turns the estimate's jerk error into tens of Nm). The step's time budget keeps every call
-#: inside the 1 ms inner period (with a clock given, ``CompiledMPC.set_clock`` or
-#: ``<name>_set_clock``).
+#: deflection (larger ones let the first innovations of a noisy link encoder kick the arm).
+#: The inner loop's poles at -50 rad/s (the general default -200 turns the estimate's jerk
+#: error into tens of Nm). The step's time budget keeps every call inside the 1 ms inner
+#: period (with a clock given, ``CompiledMPC.set_clock`` or ``<name>_set_clock``).
 PANDA_MPC_OPTIONS = dict(
     inner_bandwidth=50.0,
     step_time_budget=0.9e-3,
