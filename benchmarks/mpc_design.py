@@ -1,0 +1,87 @@
+"""How the Panda's state estimator was chosen: filter tunings side by side in the independent loop.
+
+Each tuning of the Kalman filter (ocp.mpc.EstimatorOptions; everything else as
+ocp.franka.PANDA_MPC_OPTIONS) runs the Python twin of the C controller (the same CasADi
+Functions, no compile) in the independent closed loop of benchmarks/mpc_loop.py on the
+minimum-time plan, under the conditions that decided the design: link noise at the envelope
+(1e-4 rad), beyond it (3e-4 rad) and an unknown 3 ms delay. Writes
+benchmarks/results/mpc_design.json and mpc_design.md.
+
+    nice python -m benchmarks.mpc_design [--seeds 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+if __package__ in (None, ""):
+    sys.exit("run it as a module from the repository root: python -m benchmarks.mpc_design")
+
+from ocp import franka  # noqa: E402
+from ocp.mpc import MPCController  # noqa: E402
+
+from .mpc_loop import Condition, panda_limits, run  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+FINAL = franka.PANDA_MPC_OPTIONS["estimator"]
+ONE_NOISE = dict(link_noise=1e-5, motor_noise=1e-5, motor_acceleration_noise=None,
+                 initial_disturbance=5.0, initial_stiffness=0.2)
+TUNINGS = {
+    "one position noise 1e-5 rad on both encoders": ONE_NOISE,
+    "weighted: link 1e-4, motor 1e-6 rad": dict(ONE_NOISE, link_noise=1e-4, motor_noise=1e-6),
+    "weighted: link 3e-4, motor 1e-6 rad": dict(ONE_NOISE, link_noise=3e-4, motor_noise=1e-6),
+    "+ calm start (d 1 Nm, kappa 0.05)": dict(link_noise=3e-4, motor_acceleration_noise=None),
+    "+ motor acceleration noise 10 (the Panda's)": {},
+    "the Panda's, motor acceleration noise 100": dict(motor_acceleration_noise=100.0),
+    "the Panda's, link acceleration noise 1": dict(acceleration_noise=1.0),
+}
+CONDITIONS = [Condition("link 1e-4 rad, 19-bit", link_noise=1e-4, link_bits=19),
+              Condition("link 3e-4 rad, 19-bit", link_noise=3e-4, link_bits=19),
+              Condition("unknown delay 3 ms", unknown_delay=3)]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=1)
+    args = ap.parse_args()
+    ref = franka.minimum_time_reference(franka.MIN_TIME_PLAN, t_start=0.1)
+    rows = []
+    for name, change in TUNINGS.items():
+        est = dataclasses.replace(FINAL, **change)
+        mpc = franka.panda_tracking_mpc(input_delay=1, estimator=est)
+        limits = panda_limits(mpc.sea, mpc.robot)
+        for cond in CONDITIONS:
+            for seed in range(1, args.seeds + 1):
+                r = run(MPCController(mpc), mpc.robot.pinocchio_model, mpc.sea, limits, ref,
+                        ref.t[-1] + 0.3, mpc.dt, cond, seed)
+                row = {"tuning": name, **{k: r[k] for k in (
+                    "condition", "seed", "worst_limit_use", "worst_limit", "tracking_rms_mrad",
+                    "tracking_max_mrad", "fallback_steps", "statuses")}}
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+    out = ROOT / "benchmarks" / "results"
+    (out / "mpc_design.json").write_text(json.dumps(
+        {"rows": rows, "command": "python -m benchmarks.mpc_design " + " ".join(sys.argv[1:])},
+        indent=2) + "\n")
+    lines = ["| filter tuning | " + " | ".join(c.name for c in CONDITIONS) + " |",
+             "|---|" + "---|" * len(CONDITIONS)]
+    for name in TUNINGS:
+        cells = []
+        for cond in CONDITIONS:
+            rs = [r for r in rows if r["tuning"] == name and r["condition"] == cond.name]
+            fb = sum(r["fallback_steps"] for r in rs)
+            use = max(r["worst_limit_use"] for r in rs)
+            ok = fb == 0 and use <= 1.0 + 1e-9
+            cells.append(f"{'holds' if ok else '**breaks**'}: use {use:.2f}, "
+                         f"{max(r['tracking_max_mrad'] for r in rs):.0f} mrad, {fb} fallbacks")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    (out / "mpc_design.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
