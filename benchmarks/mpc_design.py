@@ -35,8 +35,8 @@ TUNINGS = {
     "weighted: link 1e-4, motor 1e-6 rad": dict(ONE_NOISE, link_noise=1e-4, motor_noise=1e-6),
     "weighted: link 3e-4, motor 1e-6 rad": dict(ONE_NOISE, link_noise=3e-4, motor_noise=1e-6),
     "+ calm start (d 1 Nm, kappa 0.05)": dict(link_noise=3e-4, motor_acceleration_noise=None),
-    "+ motor acceleration noise 10 (the Panda's)": {},
-    "the Panda's, motor acceleration noise 100": dict(motor_acceleration_noise=100.0),
+    "+ motor acceleration noise 3 (the Panda's)": {},
+    "the Panda's, motor acceleration noise 10": dict(motor_acceleration_noise=10.0),
     "the Panda's, link acceleration noise 1": dict(acceleration_noise=1.0),
 }
 CONDITIONS = [Condition("link 1e-4 rad, 19-bit", link_noise=1e-4, link_bits=19),
