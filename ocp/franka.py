@@ -137,10 +137,11 @@ MIN_TIME_PLAN = Path("results/panda_mpc/reference.npz")
 FLANGE_OFFSET = (0.0, 0.0, 0.107)
 
 
-#: [rad] link-encoder noise of a Panda-class arm: its link-side encoders resolve 2e-5 to 1e-4 rad
-#: (``docs/embedded-mpc.md``); the envelope the Panda's MPC is set up for
+#: [rad] the link-encoder noise the Panda's MPC is set up for (its envelope, no published value:
+#: measure an arm's with :func:`ocp.mpc.encoder_noise` from a recording at rest)
 PANDA_LINK_NOISE = 1e-4
-#: [rad] motor-encoder noise, joint side (a 21-bit encoder behind the gear)
+#: [rad] the motor-encoder noise, joint side (a 21-bit encoder behind the gear: its quantum
+#: 3.0e-6 rad is 0.9e-6 rad RMS)
 PANDA_MOTOR_NOISE = 1e-6
 
 #: The Panda's MPC settings for encoder-only state estimation (``docs/embedded-mpc.md``).
