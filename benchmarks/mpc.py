@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import glob
 import json
+import multiprocessing
 import os
 import platform
 import re
@@ -32,7 +33,7 @@ import shutil
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
 if __package__ in (None, ""):
@@ -80,21 +81,33 @@ def conditions() -> list[Condition]:
 ENVELOPE = "envelope: link 1e-4 rad, 19-bit link, 21-bit motor, known 1 ms"
 
 
-def build(build_dir: Path, delays, reuse: bool) -> dict:
-    """{delay: (TrackingMPC, CompiledMPC)}, exported and compiled in parallel."""
-    mpcs = {d: franka.panda_tracking_mpc(input_delay=d) for d in delays}
-
+def build(build_dir: Path, delays, reuse: bool, pool: ThreadPoolExecutor) -> dict:
+    """{delay: future of (library path, seconds)}: exported and compiled two at a time."""
     def one(d):
         out = build_dir / f"delay{d}"
         lib = out / f"{NAME}.so"
         t0 = time.perf_counter()
         if not (reuse and lib.exists()):
-            lib = compile_mpc(export_mpc(mpcs[d], out, NAME)["c"])
-        return d, lib, time.perf_counter() - t0
+            lib = compile_mpc(export_mpc(franka.panda_tracking_mpc(input_delay=d), out, NAME)["c"])
+        return lib, time.perf_counter() - t0
 
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        built = list(pool.map(one, delays))
-    return {d: (mpcs[d], CompiledMPC(lib, NAME), seconds) for d, lib, seconds in built}
+    return {d: pool.submit(one, d) for d in delays}
+
+
+_WORKER = {}
+
+
+def _worker_run(lib: str, cond: Condition, seed: int, record: bool) -> dict:
+    """One closed loop in a worker process (spawned: it loads the library and the model)."""
+    if "ref" not in _WORKER:
+        _WORKER["ref"] = franka.minimum_time_reference(franka.MIN_TIME_PLAN, t_start=T_REST)
+        _WORKER["robot"], _WORKER["sea"] = franka.panda_robot(), franka.panda_sea()
+    if lib not in _WORKER:
+        _WORKER[lib] = CompiledMPC(lib, NAME)
+    ctrl, ref, robot, sea = _WORKER[lib], _WORKER["ref"], _WORKER["robot"], _WORKER["sea"]
+    ctrl.reset()
+    return run(ctrl, robot.pinocchio_model, sea, panda_limits(sea, robot), ref,
+               ref.t[-1] + T_PAD, ctrl.dt, cond, seed, record)
 
 
 def replay_binary(build_dir: Path, callgrind: bool = False) -> Path:
@@ -196,26 +209,34 @@ def main():
         rows = [c for c in rows if c.name == ENVELOPE]
     seeds = 1 if args.quick or args.timing_only else args.seeds
     delays = sorted({c.known_delay for c in rows})
-    ctrls = build(build_dir, delays, args.reuse_build)
-    ref = franka.minimum_time_reference(franka.MIN_TIME_PLAN, t_start=T_REST)
-    mpc1 = ctrls[1][0]
-    limits = panda_limits(mpc1.sea, mpc1.robot)
-    pin_model = mpc1.robot.pinocchio_model
-    t_final = ref.t[-1] + T_PAD
+    t_start = time.perf_counter()
+    threads = ThreadPoolExecutor(max_workers=2)
+    libs = build(build_dir, delays, args.reuse_build, threads)
+    franka.minimum_time_reference(franka.MIN_TIME_PLAN)  # solved here once if missing
+    mpc1 = franka.panda_tracking_mpc(input_delay=1)
+    # the map in two worker processes, each condition as soon as its library is built
+    procs = ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
+    jobs, pending = {}, list(rows)
+    while pending:
+        for cond in [c for c in pending if libs[c.known_delay].done()]:
+            lib = str(libs[cond.known_delay].result()[0])
+            for seed in range(1, seeds + 1):
+                jobs[(cond.name, seed)] = procs.submit(_worker_run, lib, cond, seed,
+                                                       cond.name == ENVELOPE and seed == 1)
+            pending.remove(cond)
+        time.sleep(1.0)
     table, recorded = [], None
     for cond in rows:
-        mpc, ctrl, _ = ctrls[cond.known_delay]
-        runs = []
-        for seed in range(1, seeds + 1):
-            ctrl.reset()
-            record = cond.name == ENVELOPE and seed == 1
-            r = run(ctrl, pin_model, mpc.sea, limits, ref, t_final, mpc.dt, cond, seed, record)
-            if record:
-                recorded = {"calls": r.pop("calls"), "u": r.pop("u")}
-            runs.append(r)
+        runs = [jobs[(cond.name, seed)].result() for seed in range(1, seeds + 1)]
+        if cond.name == ENVELOPE:
+            recorded = {"calls": runs[0].pop("calls"), "u": runs[0].pop("u")}
         row = summarise(cond, runs)
         table.append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "runs"}), flush=True)
+    procs.shutdown()
+    threads.shutdown()
+    map_minutes = (time.perf_counter() - t_start) / 60
+    ctrls = {d: (None, CompiledMPC(f.result()[0], NAME), f.result()[1]) for d, f in libs.items()}
     # call times on the recorded envelope run
     n = mpc1.n
     calls = recorded["calls"]
@@ -262,6 +283,7 @@ def main():
         "c_vs_python_max_du_nm": float(np.max(np.abs(np.array(u_py) - recorded["u"]))),
         "controller_memory_bytes": ctrls[1][1].memory_bytes,
         "export_and_compile_s": {d: round(v[2], 1) for d, v in ctrls.items()},
+        "map_and_builds_minutes": round(map_minutes, 1),
         "uptime": subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip(),
         "machine": platform.processor() or platform.machine(),
         "command": "python -m benchmarks.mpc " + " ".join(sys.argv[1:]),
