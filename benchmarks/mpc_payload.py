@@ -1,12 +1,13 @@
 """The embedded MPC on the elastic Panda with its 1 kg flange payload unknown and known.
 
-The plant and sensors are those of the first row of benchmarks/mpc.py: the OCP example's plan,
-ocp.franka.mismatched_plant with a 1 kg point mass at the flange (ocp.franka.FLANGE_OFFSET in
-joint 7's frame), the stiffness 20 % below the model's, motor and link friction, 21-bit encoders
-with 1e-5 rad white noise, the torque acting one 1 ms period late. Two compiled controllers,
+The project's simulator (ocp.mpc.closed_loop) on the OCP example's plan, with
+ocp.franka.mismatched_plant: a 1 kg point mass at the flange (ocp.franka.FLANGE_OFFSET in
+joint 7's frame), the stiffness 20 % below the model's, the motor and link friction of
+benchmarks/mpc.py, 21-bit encoders with white noise of 1e-4 rad (link) and 1e-6 rad (motor),
+the torque acting one 1 ms period late. Two compiled controllers,
 each from a fresh init:
 
-- unknown: the controller of benchmarks/mpc.py (no payload input, the robot's inertias folded);
+- unknown: the Panda's controller (no payload input, the robot's inertias folded);
   the estimator's link disturbance d_l has to take up the payload's torque;
 - unknown_payload_input_zero: the controller exported with ``MPCOptions(payload_input=True)``,
   its payload left at 0 (the same model: a check that the input changes nothing else);
@@ -34,7 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 import pga_casadi as pc
-from benchmarks.mpc import DELAY, ENCODER_COUNTS, FRICTION, NOISE
+from benchmarks.mpc import FRICTION
 from ocp import franka
 from ocp.mpc import CompiledMPC, MPCStatus, closed_loop, compile_mpc, export_mpc, limit_report
 from pga_casadi.parameters import payload_parameters
@@ -43,6 +44,9 @@ ROOT = Path(__file__).resolve().parents[1]
 NAMES = {False: "panda_mpc_folded", True: "panda_mpc_payload"}
 MASS = 1.0  # [kg], the plant's flange payload
 STIFFNESS_ERROR = -0.2
+NOISE = (1e-4, 1e-6)  # [rad] white noise of the link and the motor encoders
+ENCODER_COUNTS = 2**21
+DELAY = 1  # inner periods (1 ms), known to the controller
 
 
 def check_payload_vector(robot, plant_model, payload, seed: int = 0) -> float:
@@ -107,7 +111,7 @@ def main():
         ctrl.reset()  # the payload is 0 after init
         if case == "known":
             ctrl.set_payload(payload)
-        res = closed_loop(ctrl, plant, ref, t_final, mpc.dt, noise=(NOISE, NOISE), seed=1,
+        res = closed_loop(ctrl, plant, ref, t_final, mpc.dt, noise=NOISE, seed=1,
                           encoder_counts=ENCODER_COUNTS, delay=DELAY)
         rep = limit_report(mpc, plant, res)
         rows[case] = {
@@ -125,7 +129,8 @@ def main():
         "plan": "ocp_plan", "plan_duration_s": round(ref.duration, 4),
         "condition": f"{MASS:g} kg at the flange, stiffness {100 * STIFFNESS_ERROR:+.0f} %, "
                      "friction, noise x1",
-        "sensors": f"encoders q and theta, {ENCODER_COUNTS} counts/rev, white noise {NOISE} rad",
+        "sensors": f"encoders q and theta, {ENCODER_COUNTS} counts/rev, white noise {NOISE} rad "
+                   "(link, motor)",
         "input_delay_periods": DELAY, "friction": FRICTION,
         "payload_parameters": payload.tolist(), "payload_frame": "last link's body (joint 7)",
         "payload_vector_vs_plant_max_dtau_nm": mismatch,
