@@ -200,8 +200,18 @@ def row_shift(n: int, horizon: int, n_soft: int) -> np.ndarray:
 
 def chain_matrices(n: int, dt: float):
     """``(A, B)`` of ``x_(k+1) = A x_k + B v_k``: the chain of four integrators per joint, exact
-    for v held over dt; ``A = kron(A1, I_n)``, ``B = kron(b1, I_n)``, ``b1 = [h^4/24, h^3/6,
-    h^2/2, h]`` (:func:`ocp.integrator_chain.transition`), x stacked block-wise (4n)."""
+    for v held over dt (:func:`ocp.integrator_chain.transition`), x stacked block-wise.
+
+    Parameters
+    ----------
+    n, dt : int, float
+        Joints and step length h [s].
+
+    Returns
+    -------
+    A, B : (4n, 4n) and (4n, n) arrays
+        ``kron(A1, I_n)`` and ``kron(b1, I_n)``, ``b1 = [h^4/24, h^3/6, h^2/2, h]``.
+    """
     Phi, Gamma = transition(dt)
     return np.kron(Phi, np.eye(n)), np.kron(Gamma[:, None], np.eye(n))
 
@@ -216,6 +226,13 @@ class TrackingMPC:
     estimator's disturbance torques: spring torque ``tau + d_l``, motor torque
     ``u + d_l + d_m``. With ``payload_input`` every Function with the dynamics takes
     ``payload`` (10) last.
+
+    Parameters
+    ----------
+    robot, sea : pga_casadi.RobotModel, SEAParameters
+        The robot (n joints) and its actuators, with their limits.
+    options : MPCOptions, optional
+        Default ``MPCOptions()``.
 
     Attributes
     ----------
@@ -642,22 +659,61 @@ class TrackingMPC:
 
     # -- helpers --------------------------------------------------------------------------
     def clip_reference(self, q_ref: np.ndarray):
-        """``(q_ref clipped to [q_lower, q_upper], whether anything changed)`` for a
-        (horizon + 1, n) window [rad]."""
+        """The reference window clipped into the joint range (shrunk by ``joint_margin``).
+
+        Parameters
+        ----------
+        q_ref : (horizon + 1, n) array
+            The window [rad].
+
+        Returns
+        -------
+        clipped, was_clipped : (horizon + 1, n) array, bool
+            The clipped window, and whether anything changed (status ``REFERENCE_CLIPPED``).
+        """
         clipped = np.clip(q_ref, self.q_lower, self.q_upper)
         return clipped, bool(np.any(clipped != q_ref))
 
     def check_payload(self, payload) -> np.ndarray:
-        """The 10 payload parameters as floats; ValueError without ``payload_input`` or for
-        a body that is not physical (:func:`pga_casadi.parameters.check_physical`)."""
+        """The payload as the 10 floats the Functions take.
+
+        Parameters
+        ----------
+        payload : array_like
+            ``[m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` in ``payload_frame``.
+
+        Returns
+        -------
+        (10,) array
+
+        Raises
+        ------
+        ValueError
+            Without ``payload_input``, or for a body that is not physical
+            (:func:`pga_casadi.parameters.check_physical`).
+        """
         if not self.payload_input:
             raise ValueError("this MPC has no payload input: build it with "
                              "MPCOptions(payload_input=True)")
         return check_physical(payload, "payload")
 
     def check_window(self, q_ref) -> np.ndarray:
-        """``q_ref`` as a float (horizon + 1, n) array (NaN/Inf left for the status);
-        ValueError naming the shape otherwise."""
+        """The reference window as floats (NaN/Inf are left for the status).
+
+        Parameters
+        ----------
+        q_ref : array_like
+            (horizon + 1, n) [rad].
+
+        Returns
+        -------
+        (horizon + 1, n) array
+
+        Raises
+        ------
+        ValueError
+            Naming the shape, if it is another.
+        """
         q_ref = np.asarray(q_ref, dtype=float)
         if q_ref.shape != (self.horizon + 1, self.n):
             raise ValueError("q_ref must have shape (horizon + 1, n) = "
@@ -666,8 +722,22 @@ class TrackingMPC:
         return q_ref
 
     def check_measurement(self, y) -> np.ndarray:
-        """The encoders ``y = [q, theta]`` as a flat float array of 2n entries (NaN/Inf left
-        for the status); ValueError naming the size otherwise."""
+        """The encoders ``y = [q, theta]`` as a flat float array (NaN/Inf left for the status).
+
+        Parameters
+        ----------
+        y : array_like
+            2n entries [rad], any shape.
+
+        Returns
+        -------
+        (2n,) array
+
+        Raises
+        ------
+        ValueError
+            Naming the size, if it is another.
+        """
         y = np.asarray(y, dtype=float).reshape(-1)
         if y.shape != (2 * self.n,):
             raise ValueError(f"measurement must have 2n = {2 * self.n} entries [q, theta] "
