@@ -82,7 +82,7 @@ ENVELOPE = "envelope: link 1e-4 rad, 19-bit link, 21-bit motor, known 1 ms"
 
 
 def build(build_dir: Path, delays, reuse: bool, pool: ThreadPoolExecutor) -> dict:
-    """{delay: future of (library path, seconds)}: exported and compiled two at a time."""
+    """{delay: future of (library path, seconds)}: exported and compiled in parallel."""
     def one(d):
         out = build_dir / f"delay{d}"
         lib = out / f"{NAME}.so"
@@ -210,7 +210,7 @@ def main():
     seeds = 1 if args.quick or args.timing_only else args.seeds
     delays = sorted({c.known_delay for c in rows})
     t_start = time.perf_counter()
-    threads = ThreadPoolExecutor(max_workers=2)
+    threads = ThreadPoolExecutor(max_workers=3)
     libs = build(build_dir, delays, args.reuse_build, threads)
     franka.minimum_time_reference(franka.MIN_TIME_PLAN)  # solved here once if missing
     mpc1 = franka.panda_tracking_mpc(input_delay=1)

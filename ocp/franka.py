@@ -152,8 +152,9 @@ PANDA_MOTOR_NOISE = 1e-6
 #: link acceleration, so the link motion comes from the fine motor encoder through the model
 #: and the spring rather than from differentiated link readings; the motor's acceleration noise
 #: is larger, so the motor's motion comes partly from its fine encoder (which keeps an unknown
-#: delay of 3 ms harmless; too large, 10, and link noise of 3e-4 rad reaches the motor
-#: velocity through the covariance). The stiffness error is a bounded, almost constant parameter; the initial
+#: delay of 3 ms harmless); much larger (1 and more) and the filter explains an unknown payload
+#: or friction by motor motion rather than by the disturbance torques (measured,
+#: ``benchmarks/mpc_design.py``). The stiffness error is a bounded, almost constant parameter; the initial
 #: disturbance and stiffness deviations are small, since init takes them from the static
 #: deflection (larger ones let the first innovations of a noisy link encoder kick the arm).
 #: The inner loop's poles at -50 rad/s (the general default -200 turns the estimate's jerk
@@ -163,7 +164,7 @@ PANDA_MPC_OPTIONS = dict(
     inner_bandwidth=50.0,
     step_time_budget=0.9e-3,
     estimator=EstimatorOptions(link_noise=3 * PANDA_LINK_NOISE, motor_noise=PANDA_MOTOR_NOISE,
-                               acceleration_noise=0.01, motor_acceleration_noise=3.0,
+                               acceleration_noise=0.01, motor_acceleration_noise=0.3,
                                link_disturbance_rate=0.5, motor_disturbance_rate=2.0,
                                stiffness_rate=0.001, stiffness_limit=0.3,
                                initial_disturbance=1.0, initial_stiffness=0.05),
