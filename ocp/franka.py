@@ -20,6 +20,7 @@ velocity limit, the spring deflection limit 0.05 rad.
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +37,7 @@ __all__ = [
     "panda_robot", "panda_sea", "panda_point_to_point", "panda_tracking_mpc", "mismatched_plant",
     "minimum_time_reference", "Q_MIN", "Q_MAX", "DQ_MAX", "DDQ_MAX", "D3Q_MAX", "TAU_MAX",
     "MOTOR_INERTIA", "STIFFNESS", "DEFLECTION_MAX", "Q_START", "Q_GOAL", "MIN_TIME_PLAN",
-    "FLANGE_OFFSET", "PANDA_MPC_OPTIONS",
+    "FLANGE_OFFSET", "PANDA_MPC_OPTIONS", "PANDA_LINK_NOISE", "PANDA_MOTOR_NOISE",
 ]
 
 #: lower joint position limits [rad]
@@ -129,24 +130,44 @@ def panda_point_to_point(N: int = 60, robot: pc.RobotModel | None = None,
     return PointToPoint(robot, sea, Q_START, Q_GOAL, N=N, **options)
 
 
-#: where :func:`minimum_time_reference` keeps its plan (relative to the working directory)
+#: the cache of :func:`minimum_time_reference` the benchmarks and examples pass (relative to the
+#: working directory)
 MIN_TIME_PLAN = Path("results/panda_mpc/reference.npz")
 #: the flange of the Panda in the frame of joint 7 [m]
 FLANGE_OFFSET = (0.0, 0.0, 0.107)
 
 
+#: [rad] the link-encoder noise the Panda's MPC is set up for (its envelope, no published value:
+#: measure an arm's with :func:`ocp.mpc.encoder_noise` from a recording at rest)
+PANDA_LINK_NOISE = 1e-4
+#: [rad] the motor-encoder noise, joint side (a 21-bit encoder behind the gear: its quantum
+#: 3.0e-6 rad is 0.9e-6 rad RMS)
+PANDA_MOTOR_NOISE = 1e-6
+
 #: The Panda's MPC settings for encoder-only state estimation (``docs/embedded-mpc.md``).
-#: Joint 7 has K/M = 1.5e5 s^-2, so the flat state's jerk ``q3 = K/M (theta' - q') + ...`` turns a
-#: deflection-rate error of 1e-3 rad/s into 150 rad/s^3. The estimator's default process noise
-#: makes it a near-differentiator: 0.02 rad/s and 2000-5000 rad/s^3 on joint 7 from 1e-5 rad of
-#: encoder noise; this tuning (small process noise, the stiffness error an almost constant
-#: parameter) gives 1e-3..4e-3 rad/s and about 800 rad/s^3. The inner loop's default four poles
-#: at -200 rad/s (gain 4 w = 800 /s on the jerk error) still turn that into tens of Nm and
-#: saturate the drives within 2 ms; with poles at -50 rad/s the loop holds.
+#: Joint 7 has K/M = 1.5e5 s^-2, so the flat state's jerk ``q3 = K/M (theta' - q') + ...`` turns
+#: a deflection-rate error of 1e-3 rad/s into 150 rad/s^3. The filter weighs the encoders by
+#: their noise, the link encoder's at three times :data:`PANDA_LINK_NOISE` (measured: set at the
+#: noise itself the loop breaks when the noise triples), and has almost no process noise on the
+#: link acceleration, so the link motion comes from the fine motor encoder through the model
+#: and the spring rather than from differentiated link readings; the motor's acceleration noise
+#: is larger, so the motor's motion comes partly from its fine encoder (which keeps an unknown
+#: delay of 3 ms harmless); much larger (1 and more) and the filter explains an unknown payload
+#: or friction by motor motion rather than by the disturbance torques (measured,
+#: ``benchmarks/mpc_design.py``). The stiffness error is a bounded, almost constant parameter; the initial
+#: disturbance and stiffness deviations are small, since init takes them from the static
+#: deflection (larger ones let the first innovations of a noisy link encoder kick the arm).
+#: The inner loop's poles at -50 rad/s (the general default -200 turns the estimate's jerk
+#: error into tens of Nm). The step's time budget keeps every call inside the 1 ms inner
+#: period (with a clock given, ``CompiledMPC.set_clock`` or ``<name>_set_clock``).
 PANDA_MPC_OPTIONS = dict(
     inner_bandwidth=50.0,
-    estimator=EstimatorOptions(acceleration_noise=0.01, link_disturbance_rate=0.5,
-                               motor_disturbance_rate=2.0, stiffness_rate=0.001),
+    step_time_budget=0.9e-3,
+    estimator=EstimatorOptions(link_noise=3 * PANDA_LINK_NOISE, motor_noise=PANDA_MOTOR_NOISE,
+                               acceleration_noise=0.01, motor_acceleration_noise=0.3,
+                               link_disturbance_rate=0.5, motor_disturbance_rate=2.0,
+                               stiffness_rate=0.001, stiffness_limit=0.3,
+                               initial_disturbance=1.0, initial_stiffness=0.05),
 )
 
 
@@ -222,15 +243,16 @@ def mismatched_plant(robot: pc.RobotModel, sea: SEAParameters, payload: float = 
                              motor_coulomb=motor_coulomb)
 
 
-def minimum_time_reference(path: str | Path = MIN_TIME_PLAN, t_start: float = 0.1) -> Reference:
+def minimum_time_reference(path: str | Path | None = None, t_start: float = 0.1) -> Reference:
     """The minimum-time plan of :func:`panda_point_to_point` (Franka's limits, the actuators of
     :func:`panda_sea`) as an exact MPC reference starting at ``t_start`` [s].
 
     Parameters
     ----------
-    path : str or pathlib.Path
-        Where the plan is kept (an ``.npz`` of :meth:`ocp.Solution.save`); solved and written
-        there first when the file is missing.
+    path : str or pathlib.Path, optional
+        A cache of the plan (an ``.npz`` of :meth:`ocp.Solution.save`, e.g.
+        :data:`MIN_TIME_PLAN`): read when it exists, else solved and written there. None: solved
+        and nothing written.
     t_start : float
         Time of the plan's start in the reference [s] (rest before it).
 
@@ -244,9 +266,14 @@ def minimum_time_reference(path: str | Path = MIN_TIME_PLAN, t_start: float = 0.
     OCPFailed
         If the plan has to be solved and the solver fails.
     """
-    path = Path(path)
-    if not path.exists():
-        problem = panda_point_to_point()
-        solution = problem.solve(problem.ruckig_guess())
-        solution.save(path)
-    return load_reference(path, t_start=t_start)
+    if path is not None and Path(path).exists():
+        return load_reference(path, t_start=t_start)
+    problem = panda_point_to_point()
+    solution = problem.solve(problem.ruckig_guess())
+    if path is not None:
+        solution.save(Path(path))
+        return load_reference(path, t_start=t_start)
+    with tempfile.TemporaryDirectory() as tmp:
+        file = Path(tmp) / "plan.npz"
+        solution.save(file)
+        return load_reference(file, t_start=t_start)
