@@ -442,9 +442,7 @@ def _out_default(path):
     return None
 
 
-@pytest.mark.parametrize("example", [pytest.param(p.name, marks=pytest.mark.xfail(
-    strict=True, reason="its default --out is being moved to results/ with the MPC's changes"))
-    if p.name == "panda_mpc.py" else p.name for p in sorted((REPO / "examples").glob("*.py"))])
+@pytest.mark.parametrize("example", [p.name for p in sorted((REPO / "examples").glob("*.py"))])
 def test_examples_write_under_results_by_default(example):
     """An example run with its defaults writes under results/, never into docs/ (whose figures
     are the committed copies)."""
