@@ -1,13 +1,14 @@
 """Optimal control of a robot with series elastic actuators (IPOPT or fatrop): ``Problem``, the
-composable description with its transcription, and the ``PointToPoint`` preset.
+composable description, and the ``PointToPoint`` preset.
 
 A :class:`Problem` holds the description (boundary data, built-in limits, objective, and the
 user's terms of :mod:`ocp.terms`: path and point constraints, via-points, a Cartesian goal,
-integrals); its transcription is the stage-ordered NLP below, whose nonlinear rows (motor-side
-and user) come from one point function compiled with its derivatives
-(:mod:`ocp.transcription`, :mod:`ocp.compiled`); the solver backends are IPOPT and fatrop
-through ``casadi.nlpsol``. After a solve, the nonlinear path constraints are checked on a
-finer grid and refined where they are exceeded (:meth:`Problem.solve`).
+integrals) and its point function. The layers below it, each in its own module: the
+transcription, the stage-ordered NLP described here (one stage: :mod:`ocp.stages`; the NLP with
+its banded derivatives: :mod:`ocp.nlp`; the point derivatives, compiled and cached:
+:mod:`ocp.transcription`, :mod:`ocp.compiled`), and the solver back-ends, IPOPT and fatrop
+through ``casadi.nlpsol`` (:mod:`ocp.backends`). After a solve, the nonlinear path constraints
+are checked on a finer grid and refined where they are exceeded (:meth:`Problem.solve`).
 
 The link positions q are flat outputs of Spong's elastic-joint model (see :mod:`ocp.sea`), so
 the OCP is posed on q alone: the state is ``x = (q, q', q'', q''')`` per joint, the control is
@@ -33,7 +34,7 @@ Path constraints, each normalised by its limit so that every row is O(1):
 
 * joint position, velocity, acceleration and jerk limits on the whole of every interval: the
   polynomial d^r q / dt^r lies in the convex hull of its Bernstein coefficients, which are
-  linear in (p, w) (:func:`bernstein_inner`); bounding them is sufficient. The first and the
+  linear in (p, w) (:func:`ocp.nlp.bernstein_inner`); bounding them is sufficient. The first and the
   last coefficient are node values: they are rows (simple bounds for q) at the inner nodes
   only, since the boundary conditions fix the nodes 0 and N;
 * motor velocity |theta'| and spring torque |tau| or deflection |theta - q| = |tau| / K at
@@ -44,7 +45,7 @@ Path constraints, each normalised by its limit so that every row is O(1):
 
 The motor-side rows are the expensive part (the flat map, i.e. inverse dynamics of order 2, at
 2N points or more). Their exact Jacobian and Hessian are assembled stage by stage from the
-derivatives of one sample point (:meth:`PointToPoint._stage_functions`), compiled to C once
+derivatives of one sample point (:func:`ocp.stages.stage_functions`), compiled to C once
 and cached on disk (:mod:`ocp.compiled`), and evaluated on all stages in parallel
 (``casadi.Function.map(..., "thread")``).
 
@@ -66,7 +67,6 @@ import time
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
-from math import comb, factorial
 
 import casadi as ca
 import numpy as np
@@ -75,12 +75,12 @@ import pga_casadi as pc
 from pga_casadi import parameters as inertial
 from pga_casadi.validation import joint_vector
 
+from . import backends, nlp, stages
 from . import limits as limit_tools
-from . import transcription
-from .compiled import compile_functions
+from .backends import SOLVERS, WARM_OPTIONS  # noqa: F401 (re-exported: ocp.problem.WARM_OPTIONS)
 from .errors import InfeasibleLimits, OCPFailed
 from .guess import Guess, linear_guess, ruckig_guess
-from .integrator_chain import transition
+from .nlp import bernstein_inner  # noqa: F401 (re-exported: ocp.problem.bernstein_inner)
 from .objective_scale import objective_scale
 from .sea import FLAT_INPUTS, SEAParameters, check_sea, constraint_values, flat_map_expressions, flat_maps
 from .solution import Solution
@@ -89,7 +89,6 @@ from .terms import SIGNALS, Frame, StagePoint, parse_constraint
 
 OBJECTIVES = ("time", "energy", "jerk")
 KINEMATIC, MOTOR_SIDE = limit_tools.KINEMATIC, limit_tools.MOTOR_SIDE
-SOLVERS = ("ipopt", "fatrop")
 DESIGN = ("stiffness",)  # SEA constants that can be decision variables
 GUESSES = ("linear", "ruckig", "coarse")
 # the guess of solve() without one, per solver: fatrop's monotone barrier needs a start that
@@ -145,8 +144,6 @@ REFINE_GRID = 20
 REFINE_TRIGGER = 1e-4
 REFINE_FACTOR = 1.2  # the bound moves by this times the overshoot between the points
 MAX_REFINEMENTS = 6
-WARM_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
-                "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9}
 
 
 def _objective_weights(objective) -> dict:
@@ -977,207 +974,11 @@ class Problem:
         return [j / (m + 1) for j in range(m + 1)], c / (3.0 * (m + 1))
 
     def _stage_functions(self) -> dict:
-        """Everything about one stage k < N, in the scaled variables ``v = (x_k, u_k)``.
-
-        Returns a dict with the gap matrix ``A`` (``x_{k+1} = A v``, exact chain), the row
-        bounds, ``select``: the rows kept at stage 0, at the stages in between and at the last
-        one (module docstring), and the Functions ``eval`` (v -> rows, e), ``jac`` (v -> rows, e,
-        d rows / dv, de/dv) and ``hess`` (v, lam, sigma -> Hessian of lam^T rows + sigma e),
-        with e the stage's share of the jerk and energy terms of the objective.
-
-        The sample points of the interval see ``y_j = S_j v + c_j`` (affine: the exact chain),
-        so with r(y) the rows of one point the stage Jacobian is ``dr/dy(y_j) S_j`` and the
-        Hessian ``sum_j S_j^T H(y_j) S_j``: CasADi differentiates one point symbolically and
-        the stage functions call those derivatives, instead of differentiating every point's
-        expanded graph.
-        """
-        n, N, lim = self.n, self.N, self.limits
-        has_T, nd = self.T_fixed is None, self._n_design
-        nz, nx, nu = 4 * n, 4 * n + int(has_T) + nd, n
-        kd = nz + int(has_T)  # the designed stiffnesses K_g: x[kd:nx], copied like T
-        D = self._D
-        In = np.eye(n)
-        v = ca.SX.sym("v", nx + nu)
-        z, w = D[:nz] * v[:nz], D[nx:] * v[nx:]
-        T = D[nz] * v[nz] if has_T else ca.DM(self.T_fixed)
-
-        # the gap x_{k+1} = A v (exact chain in normalised time; T_{k+1} = T_k)
-        Phi, Gamma = transition(1.0 / N)
-        A = np.zeros((nx, nx + nu))
-        A[:nz, :nz] = np.kron(Phi, In) * D[None, :nz] / D[:nz, None]
-        A[:nz, nx:] = np.kron(Gamma[:, None], In) * D[None, nx:] / D[:nz, None]
-        if has_T:
-            A[nz, nz] = 1.0
-        A[kd:nx, kd:nx] = np.eye(nd)
-
-        # kinematic rows: node values (inner nodes) and inner Bernstein coefficients
-        rows, lo, hi, node_rows = [], [], [], []
-        Y = ca.vertcat(z, w)
-        size = 0
-        for r, name in enumerate(KINEMATIC):
-            if name not in lim:
-                continue
-            if r == 0:
-                joints = np.flatnonzero(np.isfinite(lim[name][0]) | np.isfinite(lim[name][1]))
-                scale, b_lo, b_hi = np.ones(n), lim[name][0], lim[name][1]
-            else:
-                joints, scale = np.arange(n), lim[name][1]
-                b_lo, b_hi = -np.ones(n), np.ones(n)
-                rows.append(z[r * n:(r + 1) * n] / (T ** r * ca.DM(scale)))
-                node_rows.extend(range(size, size + n))
-                lo.append(b_lo)
-                hi.append(b_hi)
-                size += n
-            for row in bernstein_inner(r, N):
-                coeff = ca.mtimes(np.kron(row[None, :], In), Y) / (T ** r * ca.DM(scale))
-                rows.append(coeff[joints.tolist()])
-                lo.append(b_lo[joints])
-                hi.append(b_hi[joints])
-                size += joints.size
-        r_kin = ca.vertcat(*rows) if rows else ca.SX(0, 1)
-        e_kin = ca.SX(0)
-        if "jerk" in self.weights:
-            a, b, h = z[3 * n:] / T ** 3, w / T ** 4, T / N
-            e_kin = self.weights["jerk"] * h * ca.sum1(a * a + a * b * h + b * b * h * h / 3)
-        n_kin = r_kin.shape[0]
-        lam_k, sigma = ca.SX.sym("lam", n_kin), ca.SX.sym("sigma")
-        kin = ca.Function("ocp_kinematic", [v], [r_kin, e_kin])
-        kin_jac = ca.Function("ocp_kinematic_jac", [v], [r_kin, e_kin, ca.jacobian(r_kin, v),
-                                                          ca.gradient(e_kin, v)])
-        H_kin, g_kin = ca.hessian(ca.dot(lam_k, r_kin) + sigma * e_kin, v)
-        kin_hess = ca.Function("ocp_kinematic_hess", [v, lam_k, sigma], [H_kin, g_kin])
-
-        # motor-side and user rows at the sample points: one point's function and its
-        # derivatives; the point's rows are [motor-side (names), user path rows, user point rows]
-        names = [name for name in MOTOR_SIDE if name in lim]
-        energy = self.weights.get("energy", 0.0)
-        sigmas, simpson = self._sample_points()
-        user = self._user_rows()
-        use_points = bool(names) or energy > 0 or user["n"] > 0 or bool(self._integrals)
-        points = sigmas + [1.0] if use_points else []
-        S, c = [], []
-        for s in points:
-            P, G = transition(s / N)
-            Sj = np.zeros((5 * n + 1 + nd, nx + nu))
-            Sj[:nz, :nz] = np.kron(P, In) * D[None, :nz]
-            Sj[:nz, nx:] = np.kron(G[:, None], In) * D[None, nx:]
-            Sj[nz:nz + n, nx:] = np.diag(D[nx:])
-            Sj[5 * n + 1:, kd:nx] = np.diag(D[kd:nx])
-            cj = np.zeros(5 * n + 1 + nd)
-            if has_T:
-                Sj[5 * n, nz] = D[nz]
-            else:
-                cj[5 * n] = self.T_fixed
-            S.append(ca.sparsify(ca.DM(Sj)))
-            c.append(ca.DM(cj))
-        has_e = energy > 0 or bool(self._integrals)
-        point = self._point_function(names, has_e)
-        n_p = point.size1_out(0)
-        n_m = n_p - user["n"]
-        n_u = n if "u" in names else 0  # u comes first in MOTOR_SIDE
-        for _ in points:
-            lo.append(np.concatenate([-np.ones(n_m), user["lower"]]))
-            hi.append(np.concatenate([np.ones(n_m), user["upper"]]))
-        # Rows kept per stage. At sigma = 1 only u and the user rows that depend on q''''
-        # (the others are those of sigma = 0 of the next stage), except at the last stage if
-        # the goal state is not fixed; at stage 0 not the node rows, and at sigma = 0 only
-        # what depends on q'''' (the rest are constants of the start state, checked before
-        # solving). With K free the motor-side rows at the nodes 0 and N depend on K.
-        J = len(sigmas)  # the point sigma = 1
-        path = [n_m + i for i in user["path"]]
-        path_varying = [n_m + i for i in user["path"] if user["varying"][i]]
-        motor_start = list(range(n_m)) if nd else list(range(n_u))
-        last_all = bool(self._goal_free.any() or nd or self._goal_pose is not None)
-
-        def block(j, idx):
-            return [n_kin + j * n_p + i for i in idx]
-
-        def at_node(k, varying_only):
-            return [n_m + i for i in user["at"].get(k, []) if user["varying"][i] or not varying_only]
-
-        select = []
-        for k in range(N):
-            kept = [i for i in range(n_kin) if not (k == 0 and i in node_rows)]
-            if use_points:
-                for j in range(J):
-                    if k == 0 and j == 0:
-                        kept += block(0, motor_start + path_varying + at_node(0, True))
-                    else:
-                        kept += block(j, list(range(n_m)) + path + (at_node(k, False) if j == 0
-                                                                      else []))
-                if k < N - 1:
-                    kept += block(J, list(range(n_u)) + path_varying)
-                else:
-                    kept += block(J, (list(range(n_m)) if last_all else list(range(n_u)))
-                                  + (path if last_all else path_varying)
-                                  + at_node(N, not last_all))
-            select.append(kept)
-        if not use_points:
-            select = [[i for i in range(n_kin) if not (k == 0 and i in node_rows)]
-                      for k in range(N)]
-        outer = energy if not self._integrals else 1.0  # integrals: weights inside e
-        weights = [outer * cj / N for cj in simpson]
-
-        def rows(vm, point, point_jac=None):
-            """The rows of a stage (and their Jacobian, given ``point_jac``)."""
-            with_jac = point_jac is not None
-            out = (kin_jac if with_jac else kin)(vm)
-            r_parts, j_parts = [out[0]], [out[2]] if with_jac else None
-            for Sj, cj in zip(S, c):
-                res = (point_jac if with_jac else point)(ca.mtimes(Sj, vm) + cj)
-                r_parts.append(res[0])
-                if with_jac:
-                    j_parts.append(ca.mtimes(res[1], Sj))
-            return (ca.vertcat(*r_parts), ca.vertcat(*j_parts)) if with_jac else ca.vertcat(*r_parts)
-
-        def objective(vm):
-            e = kin(vm)[1]
-            for j, (Sj, cj) in enumerate(zip(S, c)) if has_e else ():
-                e = e + weights[j] * point(ca.mtimes(Sj, vm) + cj)[1]
-            return e
-
-        physical = self._point_function(names, has_e, physical=True)
-        point_derivatives = transcription.point_builder(point, physical, n, nd, has_e)
-
-        def stage_functions(point, point_jac, point_hess) -> list:
-            """rows, (rows, Jacobian) and Lagrangian Hessian of a stage from the point's."""
-            vm = ca.MX.sym("v", nx + nu)
-            evaluate = ca.Function("ocp_stage", [vm], [rows(vm, point)], ["v"], ["rows"])
-            jac = ca.Function("ocp_stage_jac", [vm], list(rows(vm, point, point_jac)), ["v"],
-                              ["rows", "jac_rows"])
-            lam, sig = ca.MX.sym("lam", n_r), ca.MX.sym("sigma")
-            H, G = kin_hess(vm, lam[:n_kin], sig)
-            for j, (Sj, cj) in enumerate(zip(S, c)):
-                lam_j = lam[n_kin + j * n_p:n_kin + (j + 1) * n_p]
-                Hj, gj = point_hess(ca.mtimes(Sj, vm) + cj, lam_j, sig * weights[j])
-                H = H + ca.mtimes(Sj.T, ca.mtimes(Hj, Sj))
-                G = G + ca.mtimes(Sj.T, gj)
-            hess = ca.Function("ocp_stage_hess", [vm, lam, sig], [H, G], ["v", "lam", "sigma"],
-                               ["hess", "grad"])
-            return [evaluate, jac, hess]
-
-        # the stage in plain SX (every point inlined): the rows of the tests' reference NLP,
-        # and the objective, which CasADi differentiates (it is cheap: 0 for minimum time)
-        rows_sx = rows(v, point)
-        n_r = rows_sx.shape[0]
-        physical_rows = ca.Function("ocp_point_rows", [self.point.symbols], [ca.SX(0, 1)])
-        if use_points:
-            phys = self._point_function(names, False, physical=True)
-            physical_rows = ca.Function("ocp_point_rows", [self.point.symbols],
-                                        [phys(self.point.symbols)[0]])
-        return {"n_kin": n_kin, "n_point_rows": n_p if use_points else 0,
-                "path_rows": list(range(n_m)) + path if use_points else [],
-                "n_points": J if use_points else 0,
-                "point_lower": np.concatenate([-np.ones(n_m), user["lower"]]) if use_points else None,
-                "point_upper": np.concatenate([np.ones(n_m), user["upper"]]) if use_points else None,
-                "physical_rows": physical_rows,
-                "A": A, "lbg": np.concatenate(lo) if lo else np.zeros(0),
-                "ubg": np.concatenate(hi) if hi else np.zeros(0), "select": select,
-                "point": point, "physical": physical, "point_derivatives": point_derivatives,
-                "stage_functions": stage_functions,
-                "eval_sx": ca.Function("ocp_stage_sx", [v], [rows_sx]),
-                "objective": ca.Function("ocp_stage_objective", [v], [objective(v)]),
-                "nx": nx, "nu": nu, "n_rows": n_r}
+        """Everything about one stage k < N of this description (:func:`ocp.stages.stage_functions`)."""
+        return stages.stage_functions(
+            self.n, self.N, self._D, self.limits, self.weights, self.T_fixed, self._n_design,
+            self._sample_points(), self._user_rows(), self._point_function, self.point.symbols,
+            bool(self._integrals), bool(self._goal_free.any() or self._goal_pose is not None))
 
     def _point_function(self, names, energy: bool, physical: bool = False) -> ca.Function:
         """y = (z = (q, p1, p2, p3), w, T) -> (rows, e): the motor-side rows ``names`` stacked,
@@ -1250,41 +1051,10 @@ class Problem:
                 "scale": np.concatenate(scales) if scales else np.zeros(0)}
 
     def _boundary_functions(self, nx: int) -> tuple[ca.Function, ca.Function]:
-        """Rows ``x_0 - start`` and ``x_N - goal`` (scaled; zero when satisfied). With T free
-        the boundary p_i = T^i d^i q / dt^i depend on T."""
-        n, D = self.n, self._D
-        x = ca.SX.sym("x", nx)
-        z = D[:4 * n] * x[:4 * n]
-        T = D[4 * n] * x[4 * n] if self.T_fixed is None else ca.DM(self.T_fixed)
-
-        def rows(q, d, free, fixed_q=True):
-            out = [z[:n] - ca.DM(q)] if fixed_q else []
-            out += [(z[(i + 1) * n:(i + 2) * n] - T ** (i + 1) * ca.DM(d[i])) / D[(i + 1) * n]
-                    for i in range(3) if not free[i]]
-            return ca.vertcat(*out)
-
-        return (ca.Function("ocp_start", [x], [rows(self.q_start, self.start_derivatives,
-                                                    np.zeros(3, bool))]),
-                ca.Function("ocp_goal", [x], [rows(self.q_goal, self.goal_derivatives,
-                                                   self._goal_free, self._goal_pose is None)]))
-
-    def _nlp(self, V, stage_eval, fns, start, goal):
-        """Objective and constraints (stage order, module docstring) for the variables V;
-        ``stage_eval`` maps the stage rows over the N stages."""
-        N, nx, nu = self.N, fns["nx"], fns["nu"]
-        ns = nx + nu
-        XU = ca.reshape(V[:N * ns], ns, N)
-        X, xN = XU[:nx, :], V[N * ns:]
-        gap = ca.horzcat(X[:, 1:], xN) - ca.mtimes(ca.sparsify(ca.DM(fns["A"])), XU)
-        R = stage_eval(XU)
-        E = fns["objective"].map(N)(XU)
-        parts = []
-        for k in range(N):
-            parts += [gap[:, k]] + ([start(X[:, 0])] if k == 0 else [])
-            parts.append(R[self._selection(fns, k), k])
-        g = ca.vertcat(*parts, goal(xN))
-        f = self._time_term(X[:, 0]) + ca.sum2(E) + self._end_term(xN)
-        return self._objective_scale * f, g
+        """Rows ``x_0 - start`` and ``x_N - goal`` (:func:`ocp.nlp.boundary_functions`)."""
+        return nlp.boundary_functions(nx, self.n, self._D, self.T_fixed, self.q_start,
+                                      self.start_derivatives, self.q_goal, self.goal_derivatives,
+                                      self._goal_free, self._goal_pose is None)
 
     def _end_term(self, xN):
         """The weighted end terms of :meth:`at_end` at the last node (0 without)."""
@@ -1300,9 +1070,6 @@ class Problem:
         e = sum(w * ca.substitute(f, self.point.symbols, own) for w, f in self._end_terms)
         return ca.Function("ocp_end", [x], [e])(xN)
 
-    def _selection(self, fns, k: int) -> list:
-        """Indices of the stage rows kept at stage k (``_stage_functions``)."""
-        return fns["select"][k]
 
     def _time_term(self, x0):
         if "time" not in self.weights or self.T_fixed is not None:
@@ -1310,7 +1077,9 @@ class Problem:
         return self.weights["time"] * self._D[4 * self.n] * x0[4 * self.n]
 
     def _build(self):
-        """Variables, constraints, objective and derivatives of the NLP, built once."""
+        """Variables, constraints, objective and derivatives of the NLP, built once: the
+        stage functions of this description, the NLP of :mod:`ocp.nlp`, the solver of
+        :mod:`ocp.backends`."""
         t0 = time.perf_counter()
         if self.q_goal is None:
             raise ValueError("q_goal=None needs a Cartesian goal: call problem.goal(frame, "
@@ -1319,25 +1088,12 @@ class Problem:
         self._D = self._scale()  # from the description, on this grid
         fns = self._stage_functions()
         nx, nu = fns["nx"], fns["nu"]
-        ns = nx + nu
         start, goal = self._boundary_functions(nx)
-        n_start, n_goal = start.size1_out(0), goal.size1_out(0)
-        # bounds of g and which rows are equalities (for fatrop), in the order of _nlp
-        lb, ub, lo, hi, eq = fns["lbg"], fns["ubg"], [], [], []
-        self._g_index, offset = [], 0  # per stage: template row -> its index in g
-        for k in range(N):
-            sel = self._selection(fns, k)
-            n_eq = nx + (n_start if k == 0 else 0)
-            lo += [np.zeros(n_eq), lb[sel]]
-            hi += [np.zeros(n_eq), ub[sel]]
-            eq += [np.ones(n_eq, bool), lb[sel] == ub[sel]]
-            self._g_index.append({r: offset + n_eq + i for i, r in enumerate(sel)})
-            offset += n_eq + len(sel)
+        # bounds of g, which rows are equalities (for fatrop), per stage row -> index in g
+        self._lbg, self._ubg, equality, self._g_index = nlp.row_layout(
+            fns, N, start.size1_out(0), goal.size1_out(0))
         self._fns, self._warm = fns, None
         self._physical_rows = fns["physical_rows"]
-        self._lbg = np.concatenate([*lo, np.zeros(n_goal)])
-        self._ubg = np.concatenate([*hi, np.zeros(n_goal)])
-        equality = np.concatenate([*eq, np.ones(n_goal, bool)])
         # simple bounds: q at the inner nodes, T
         self._lbx, self._ubx = self._variable_bounds(nx, nu)
 
@@ -1346,32 +1102,25 @@ class Problem:
         self._objective_scale = objective_scale(opts.pop("objective_scale", 1.0))
         if self.solver == "fatrop":
             opts.update(structure_detection="auto", equality=equality.tolist())
+        end_term = self._end_term if self._end_terms else None
         self.compiled = False
         if not structured:
-            V = ca.SX.sym("V", N * ns + nx)
-            f, g = self._nlp(V, fns["eval_sx"].map(N), fns, start, goal)
-            nlp = {"x": V, "f": f, "g": g}
+            V = ca.SX.sym("V", N * (nx + nu) + nx)
+            f, g = nlp.stage_nlp(V, fns["eval_sx"].map(N), fns, start, goal, N, self._time_term,
+                                 end_term, self._objective_scale)
+            problem = {"x": V, "f": f, "g": g}
         else:
-            names = ("ocp_point", "ocp_point_jac", "ocp_point_hess")
-            if self.compile:
-                # the library's name: a hash of the point function's code (robot, actuators,
-                # limits, objective terms), whatever the grid
-                generator = ca.CodeGenerator("key.c")
-                generator.add(fns["point"])
-                generator.add(fns["physical"])
-                result = compile_functions(fns["point_derivatives"], names, generator.dump(),
-                                           "ocp_point", self.cache_dir)
-                self.compiled = result.compiled
-                functions = [result.functions[name] for name in names]
-            else:
-                functions = fns["point_derivatives"]()
+            functions, self.compiled = backends.point_functions(
+                fns["point"], fns["physical"], fns["point_derivatives"], self.compile, self.cache_dir)
             stage = dict(zip(("eval", "jac", "hess"), fns["stage_functions"](*functions)))
             maps = {name: (f.map(N, "thread", self.threads) if self.threads > 1 else f.map(N))
                     for name, f in stage.items()}
-            nlp, extra = self._structured(maps, fns, start, goal)
-            opts.update(extra)
-        self._solver = ca.nlpsol("point_to_point", self.solver, nlp, opts)
-        self._nlp_args = (nlp, opts)
+            problem, derivatives = nlp.structured_nlp(
+                maps, fns, start, goal, N, self._time_term, end_term, self._objective_scale,
+                lagrangian_gradient=self.solver == "fatrop")
+            opts.update(backends.derivative_options(self.solver, derivatives))
+        self._solver = backends.nlp_solver(self.solver, problem, opts)
+        self._nlp_args = (problem, opts)
         self.build_time_s = time.perf_counter() - t0
 
     def _variable_bounds(self, nx: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
@@ -1402,105 +1151,6 @@ class Problem:
         return (np.r_[np.hstack([lo_x[:N], lo_u]).reshape(-1), lo_x[N]],
                 np.r_[np.hstack([hi_x[:N], hi_u]).reshape(-1), hi_x[N]])
 
-    def _structured(self, maps, fns, start, goal):
-        """The NLP with hand-assembled derivatives: the stage functions (mapped over the N
-        stages) give the blocks, placed by stage (the Jacobian is block bidiagonal, the
-        Hessian block diagonal)."""
-        N, nx, nu, n_r = self.N, fns["nx"], fns["nu"], fns["n_rows"]
-        ns = nx + nu
-        V = ca.MX.sym("x", N * ns + nx)
-        p = ca.MX.sym("p", 0)
-        XU = ca.reshape(V[:N * ns], ns, N)
-        X, xN = XU[:nx, :], V[N * ns:]
-        f, g = self._nlp(V, maps["eval"], fns, start, goal)
-
-        _, J = maps["jac"](XU)
-        grad = ca.densify(ca.gradient(f, V))  # dense: the solvers copy a dense gradient
-        grad_f = ca.Function("nlp_grad_f", [V, p], [f, grad], ["x", "p"], ["f", "grad_f_x"])
-
-        A = -ca.sparsify(ca.DM(fns["A"]))
-
-        def selector(k):
-            sel = self._selection(fns, k)
-            return ca.DM(ca.Sparsity.triplet(len(sel), n_r, list(range(len(sel))), sel), 1.0)
-
-        Sel = [selector(k) for k in range(N)]
-        blocks = ca.horzsplit(J, list(range(0, N * ns + 1, ns)))
-        n_start = start.size1_out(0)
-
-        def jacobian(fun):
-            xs = ca.SX.sym("x", fun.size1_in(0))
-            return ca.Function(f"{fun.name()}_jac", [xs], [ca.jacobian(fun(xs), xs)])
-
-        start_jac, goal_jac = jacobian(start), jacobian(goal)
-
-        def block_diagonal(stage_rows):
-            """The diagonal blocks of the Jacobian: per stage its gap, (stage 0) its start
-            rows, then ``stage_rows[k]``; the goal rows last."""
-            diag = [ca.vertcat(A, ca.horzcat(start_jac(X[:, 0]), ca.MX(n_start, nu)),
-                               stage_rows[0])]
-            diag += [ca.vertcat(A, stage_rows[k]) for k in range(1, N)]
-            return diag + [goal_jac(xN)]
-
-        diag = block_diagonal([ca.mtimes(Sel[k], blocks[k]) for k in range(N)])
-        Jg = ca.diagcat(*diag)
-        # the +I of x_{k+1} in the gap of stage k; offsets of the stages' rows
-        row0 = np.cumsum([0] + [block.shape[0] for block in diag[:-1]])
-        rows = [int(r) + i for r in row0[:N] for i in range(nx)]
-        cols = [(k + 1) * ns + i for k in range(N) for i in range(nx)]
-        shift = ca.DM(ca.Sparsity.triplet(Jg.shape[0], Jg.shape[1], rows, cols), 1.0)
-        jac_g = ca.Function("nlp_jac_g", [V, p], [g, Jg + shift], ["x", "p"], ["g", "jac_g_x"])
-
-        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
-        Lam = []
-        for k in range(N):  # the multipliers of stage k's rows, in the layout of the stage
-            o = int(row0[k]) + nx + (n_start if k == 0 else 0)
-            Lam.append(ca.mtimes(Sel[k].T, lam_g[o:o + Sel[k].shape[0]]))
-        Lam = ca.horzcat(*Lam)
-        lam_start = lam_g[nx:nx + n_start]
-        lam_goal = lam_g[g.shape[0] - goal.size1_out(0):]
-        sigma = self._objective_scale * lam_f  # the stages' objective terms are scaled too
-        H_stages, G_stages = maps["hess"](XU, Lam, ca.repmat(sigma, 1, N))
-        Hs = ca.horzsplit(H_stages, list(range(0, N * ns + 1, ns)))
-
-        def boundary_hess(fun, x, lam):
-            xs, ls = ca.SX.sym("x", fun.size1_in(0)), ca.SX.sym("l", fun.size1_out(0))
-            h = ca.hessian(ca.dot(ls, fun(xs)), xs)[0]
-            return ca.Function(f"{fun.name()}_hess", [xs, ls], [h])(x, lam)
-
-        Hs[0] = Hs[0] + ca.diagcat(boundary_hess(start, X[:, 0], lam_start), ca.MX(nu, nu))
-        H_goal = boundary_hess(goal, xN, lam_goal)
-        if self._end_terms:  # the end terms' Hessian, in the last node's block
-            xs = ca.SX.sym("x", nx)
-            H_end = ca.Function("ocp_end_hess", [xs], [ca.hessian(self._end_term(xs), xs)[0]])
-            H_goal = H_goal + sigma * H_end(xN)
-        H = ca.diagcat(*Hs, H_goal)
-        hess = ca.Function("nlp_hess_l", [V, p, lam_f, lam_g], [ca.triu(H)],
-                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-        extra = {"calc_lam_p": False}
-        if self.solver == "ipopt":
-            extra.update(grad_f=grad_f, jac_g=jac_g, hess_lag=hess, no_nlp_grad=True)
-        else:
-            # fatrop's interface has no options for derivatives, but takes the functions it
-            # would generate from the cache, by name and signature: the gradient alone, the
-            # Lagrangian's gradient with the full (symmetric) Hessian, and nlp_grad for the
-            # multipliers at the end
-            # the Lagrangian's gradient: the stages' rows and objective terms from the stage
-            # Hessian function (which computes it anyway), the linear gaps and the boundary
-            # rows from their Jacobian, the time term
-            rest = ca.diagcat(*block_diagonal([ca.MX(Sel[k].shape[0], ns) for k in range(N)]))
-            time_term = self._objective_scale * (self._time_term(X[:, 0]) + self._end_term(xN))
-            grad_time = ca.gradient(time_term, V) if isinstance(time_term, ca.MX) else 0
-            grad_lag = (lam_f * grad_time + ca.vertcat(ca.vec(G_stages), ca.MX(nx, 1))
-                        + ca.mtimes((rest + shift).T, lam_g))
-            extra["cache"] = {
-                "nlp_grad_f": ca.Function("nlp_grad_f", [V, p], [grad]),
-                "nlp_jac_g": jac_g,
-                "nlp_hess_l": ca.Function("nlp_hess_l", [V, p, lam_f, lam_g], [grad_lag, H]),
-                "nlp_grad": ca.Function("nlp_grad", [V, p, lam_f, lam_g],
-                                        [f, g, grad_lag, ca.MX(0, 1)]),
-            }
-        return {"x": V, "f": f, "g": g}, extra
 
     # --- solving ------------------------------------------------------------------------------
 
@@ -1746,11 +1396,7 @@ class Problem:
         return solution
 
     def _status(self, stats: dict) -> str:
-        status = stats.get("return_status", "unknown")
-        if self.solver == "fatrop":  # an integer code, 0 on success
-            success = bool(stats.get("success", False))
-            status = "Solve_Succeeded" if success else f"fatrop_error_{status}"
-        return status
+        return backends.solver_status(self.solver, stats)
 
     def _check_nodes(self, solution: Solution) -> None:
         """Raise OCPFailed unless the solver succeeded and the plan keeps every constraint at
@@ -1822,12 +1468,9 @@ class Problem:
 
     def _warm_solver(self):
         """The solver of the re-solves: the same NLP, started from the previous solution and
-        its multipliers (IPOPT: warm start, a small barrier parameter)."""
+        its multipliers (:func:`ocp.backends.nlp_solver`)."""
         if self._warm is None:
-            nlp, opts = self._nlp_args
-            if self.solver == "ipopt":
-                opts = {**opts, **WARM_OPTIONS}
-            self._warm = ca.nlpsol("point_to_point_warm", self.solver, nlp, opts)
+            self._warm = backends.nlp_solver(self.solver, *self._nlp_args, warm=True)
         return self._warm
 
     def _limit_scale(self, name: str) -> float:
@@ -1855,17 +1498,9 @@ class Problem:
         return np.concatenate([np.repeat(order[:4], n), T, K, np.full(n, order[4])])
 
     def _initial_point(self, guess: Guess) -> np.ndarray:
-        """The guess as the solver's (scaled, stage-ordered) variables."""
-        n, N = self.n, self.N
-        D = self._D
-        T = guess.T if self.T_fixed is None else self.T_fixed
-        Z = (guess.x * (T ** np.arange(4))[None, :, None]).reshape(N + 1, 4 * n)
-        Tcol = np.full((N + 1, 1), T) if self.T_fixed is None else np.zeros((N + 1, 0))
-        Kcol = np.tile(self._stiffness_start(), (N + 1, 1)) if self._n_design else \
-            np.zeros((N + 1, 0))
-        X = np.hstack([Z, Tcol, Kcol]) / D[None, :4 * n + Tcol.shape[1] + Kcol.shape[1]]
-        U = guess.d4q * T ** 4 / D[None, X.shape[1]:]
-        return np.r_[np.hstack([X[:N], U]).reshape(-1), X[N]]
+        """The guess as the solver's (scaled, stage-ordered) variables (:func:`ocp.nlp.initial_point`)."""
+        K_start = self._stiffness_start() if self._n_design else None
+        return nlp.initial_point(guess.x, guess.d4q, guess.T, self._D, self.T_fixed, K_start)
 
     def _solution(self, V: np.ndarray, stats: dict, solve_time: float, objective: float):
         n, N = self.n, self.N
@@ -1938,22 +1573,3 @@ class PointToPoint(Problem):
         if unknown:
             raise TypeError(f"PointToPoint got unexpected arguments {sorted(unknown)}")
         super().__init__(robot, sea, q_start, q_goal, N, **options)
-
-
-def bernstein_inner(r: int, N: int) -> np.ndarray:
-    """Matrix mapping ``(p0, p1, p2, p3, w)`` at the start of an interval (normalised time,
-    interval length 1/N) to the inner Bernstein coefficients of ``p_r`` on that interval.
-
-    On the interval, ``p_r(sigma) = sum_i a_i sigma^i`` with ``a_i = p_{r+i} / (N^i i!)``
-    (``p_4 = w``), a polynomial of degree d = 4 - r in sigma in [0, 1]. Its Bernstein
-    coefficients are ``b_j = sum_{i<=j} C(j, i) / C(d, i) a_i``; b_0 and b_d are the values at
-    the ends (the nodes); the d - 1 inner ones are returned (shape (d - 1, 5)). The polynomial
-    lies in the convex hull of all d + 1 of them.
-    """
-    d = 4 - r
-    E = np.zeros((d + 1, 5))
-    for i in range(d + 1):
-        E[i, r + i] = 1.0 / (N ** i * factorial(i))
-    Bmat = np.array([[comb(j, i) / comb(d, i) if i <= j else 0.0 for i in range(d + 1)]
-                     for j in range(d + 1)])
-    return (Bmat @ E)[1:d]

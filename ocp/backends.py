@@ -1,0 +1,83 @@
+"""The solver back-ends of the planner: IPOPT and fatrop through ``casadi.nlpsol``.
+
+What is solver-specific lives here: the compiled point derivatives the structured NLP is
+assembled from (:mod:`ocp.transcription`, cached by :mod:`ocp.compiled`), how each solver is
+given the hand-assembled derivatives of :func:`ocp.nlp.structured_nlp` (IPOPT as options,
+fatrop through its function cache), the warm solver of the re-solves, and the status a
+solver reports, in one spelling.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import casadi as ca
+
+from .compiled import compile_functions
+
+SOLVERS = ("ipopt", "fatrop")
+#: the options of the warm re-solves (IPOPT): start at the previous solution and its
+#: multipliers, with a small barrier parameter
+WARM_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
+                "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9}
+#: the names of the point function and its derivatives (:func:`ocp.transcription.point_derivatives`)
+POINT_FUNCTIONS = ("ocp_point", "ocp_point_jac", "ocp_point_hess")
+
+
+def point_functions(point: ca.Function, physical: ca.Function, build: Callable[[], Sequence[ca.Function]],
+                    compile: bool, cache_dir: str | Path | None) -> tuple[list, bool]:
+    """The point function with its Jacobian and Hessian: from the compiled library (built
+    on a cache miss), or the CasADi functions of ``build()`` with ``compile=False``.
+
+    The library is named after the C code of ``point`` and ``physical`` (robot, actuators,
+    limits, objective terms), whatever the grid, and the source of ``build``'s module
+    (:mod:`ocp.transcription`). Returns the three functions and whether a library was
+    compiled now.
+    """
+    if not compile:
+        return list(build()), False
+    generator = ca.CodeGenerator("key.c")
+    generator.add(point)
+    generator.add(physical)
+    result = compile_functions(build, POINT_FUNCTIONS, generator.dump(), "ocp_point", cache_dir)
+    return [result.functions[name] for name in POINT_FUNCTIONS], result.compiled
+
+
+def derivative_options(solver: str, derivatives: dict) -> dict:
+    """The options that hand the structured NLP's derivatives (:func:`ocp.nlp.structured_nlp`)
+    to ``solver``."""
+    extra = {"calc_lam_p": False}
+    if solver == "ipopt":
+        extra.update(grad_f=derivatives["grad_f"], jac_g=derivatives["jac_g"],
+                     hess_lag=derivatives["hess_lag"], no_nlp_grad=True)
+    else:
+        # fatrop's interface has no options for derivatives, but takes the functions it
+        # would generate from the cache, by name and signature: the gradient alone, the
+        # Lagrangian's gradient with the full (symmetric) Hessian, and nlp_grad for the
+        # multipliers at the end
+        extra["cache"] = {"nlp_grad_f": derivatives["grad"], "nlp_jac_g": derivatives["jac_g"],
+                          "nlp_hess_l": derivatives["grad_lag_hess"],
+                          "nlp_grad": derivatives["grad_lag"]}
+    return extra
+
+
+def nlp_solver(solver: str, nlp: dict, options: dict, warm: bool = False) -> ca.Function:
+    """``casadi.nlpsol`` of ``nlp`` with ``solver`` and ``options``; ``warm``: the solver of
+    the re-solves, started from the previous solution and its multipliers (IPOPT:
+    :data:`WARM_OPTIONS`)."""
+    if warm:
+        if solver == "ipopt":
+            options = {**options, **WARM_OPTIONS}
+        return ca.nlpsol("point_to_point_warm", solver, nlp, options)
+    return ca.nlpsol("point_to_point", solver, nlp, options)
+
+
+def solver_status(solver: str, stats: dict) -> str:
+    """The solver's return status; fatrop's integer code as ``Solve_Succeeded`` on success,
+    else ``fatrop_error_<code>``."""
+    status = stats.get("return_status", "unknown")
+    if solver == "fatrop":  # an integer code, 0 on success
+        success = bool(stats.get("success", False))
+        status = "Solve_Succeeded" if success else f"fatrop_error_{status}"
+    return status

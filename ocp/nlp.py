@@ -1,0 +1,234 @@
+"""The transcription's NLP: the stage-ordered constraints and objective of the planner, and
+their banded Jacobian and Hessian assembled from the stage functions.
+
+The variables are ``V = (x_0, u_0, ..., x_{N-1}, u_{N-1}, x_N)``; the constraints of stage k
+are its gap ``x_{k+1} - A (x_k, u_k)``, (stage 0) the start rows, then its kept path rows; the
+goal rows come last (module docstring of :mod:`ocp.problem`). ``fns`` is the stage
+description the planner builds (``Problem._stage_functions``): the gap matrix ``A``, the rows
+kept per stage ``select``, the row bounds, the objective per stage and the sizes. The functions
+here take everything else they need as arguments; the solver back-ends that consume the
+result are in :mod:`ocp.backends`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from math import comb, factorial
+
+import casadi as ca
+import numpy as np
+
+
+def bernstein_inner(r: int, N: int) -> np.ndarray:
+    """Matrix mapping ``(p0, p1, p2, p3, w)`` at the start of an interval (normalised time,
+    interval length 1/N) to the inner Bernstein coefficients of ``p_r`` on that interval.
+
+    On the interval, ``p_r(sigma) = sum_i a_i sigma^i`` with ``a_i = p_{r+i} / (N^i i!)``
+    (``p_4 = w``), a polynomial of degree d = 4 - r in sigma in [0, 1]. Its Bernstein
+    coefficients are ``b_j = sum_{i<=j} C(j, i) / C(d, i) a_i``; b_0 and b_d are the values at
+    the ends (the nodes); the d - 1 inner ones are returned (shape (d - 1, 5)). The polynomial
+    lies in the convex hull of all d + 1 of them.
+    """
+    d = 4 - r
+    E = np.zeros((d + 1, 5))
+    for i in range(d + 1):
+        E[i, r + i] = 1.0 / (N ** i * factorial(i))
+    Bmat = np.array([[comb(j, i) / comb(d, i) if i <= j else 0.0 for i in range(d + 1)]
+                     for j in range(d + 1)])
+    return (Bmat @ E)[1:d]
+
+
+def row_layout(fns: dict, N: int, n_start: int, n_goal: int) -> tuple:
+    """The bounds of g in the order of :func:`stage_nlp`, which of its rows are equalities
+    (fatrop wants them), and per stage the map template row -> its index in g.
+
+    Returns ``(lbg, ubg, equality, g_index)``.
+    """
+    nx, lb, ub = fns["nx"], fns["lbg"], fns["ubg"]
+    lo, hi, eq = [], [], []
+    g_index, offset = [], 0
+    for k in range(N):
+        sel = fns["select"][k]
+        n_eq = nx + (n_start if k == 0 else 0)
+        lo += [np.zeros(n_eq), lb[sel]]
+        hi += [np.zeros(n_eq), ub[sel]]
+        eq += [np.ones(n_eq, bool), lb[sel] == ub[sel]]
+        g_index.append({r: offset + n_eq + i for i, r in enumerate(sel)})
+        offset += n_eq + len(sel)
+    return (np.concatenate([*lo, np.zeros(n_goal)]), np.concatenate([*hi, np.zeros(n_goal)]),
+            np.concatenate([*eq, np.ones(n_goal, bool)]), g_index)
+
+
+def boundary_functions(nx: int, n: int, D: np.ndarray, T_fixed: float | None, q_start,
+                       start_derivatives, q_goal, goal_derivatives, goal_free,
+                       goal_q_fixed: bool) -> tuple[ca.Function, ca.Function]:
+    """Rows ``x_0 - start`` and ``x_N - goal`` (scaled by ``D``; zero when satisfied). With T
+    free (``T_fixed`` None) the boundary p_i = T^i d^i q / dt^i depend on T.
+
+    ``*_derivatives``: the first three derivatives of q at the start and the goal;
+    ``goal_free``: which of the three are free at the goal; ``goal_q_fixed``: whether q_goal is
+    imposed (not with a Cartesian goal). Returns the Functions ``ocp_start`` and ``ocp_goal``
+    of a node's x.
+    """
+    x = ca.SX.sym("x", nx)
+    z = D[:4 * n] * x[:4 * n]
+    T = D[4 * n] * x[4 * n] if T_fixed is None else ca.DM(T_fixed)
+
+    def rows(q, d, free, fixed_q=True):
+        out = [z[:n] - ca.DM(q)] if fixed_q else []
+        out += [(z[(i + 1) * n:(i + 2) * n] - T ** (i + 1) * ca.DM(d[i])) / D[(i + 1) * n]
+                for i in range(3) if not free[i]]
+        return ca.vertcat(*out)
+
+    return (ca.Function("ocp_start", [x], [rows(q_start, start_derivatives, np.zeros(3, bool))]),
+            ca.Function("ocp_goal", [x], [rows(q_goal, goal_derivatives, goal_free, goal_q_fixed)]))
+
+
+def initial_point(x: np.ndarray, d4q: np.ndarray, T: float, D: np.ndarray, T_fixed: float | None,
+                  K_start: np.ndarray | None = None) -> np.ndarray:
+    """A guess as the solver's (scaled, stage-ordered) variables V.
+
+    ``x``: (N + 1, 4, n) node states (q and its first three derivatives), ``d4q``: (N, n) the
+    fourth derivative per interval, ``T`` its duration (``T_fixed`` replaces it when given),
+    ``D`` the scale of one stage's variables, ``K_start``: the designed stiffnesses' start
+    (None without).
+    """
+    N, n = x.shape[0] - 1, x.shape[2]
+    T = T if T_fixed is None else T_fixed
+    Z = (x * (T ** np.arange(4))[None, :, None]).reshape(N + 1, 4 * n)
+    Tcol = np.full((N + 1, 1), T) if T_fixed is None else np.zeros((N + 1, 0))
+    Kcol = np.tile(K_start, (N + 1, 1)) if K_start is not None else np.zeros((N + 1, 0))
+    X = np.hstack([Z, Tcol, Kcol]) / D[None, :4 * n + Tcol.shape[1] + Kcol.shape[1]]
+    U = d4q * T ** 4 / D[None, X.shape[1]:]
+    return np.r_[np.hstack([X[:N], U]).reshape(-1), X[N]]
+
+
+def _terms(time_term: Callable, end_term: Callable | None, x0, xN):
+    """The objective's time term at the first node and end term at the last (0 without)."""
+    return time_term(x0), (end_term(xN) if end_term is not None else 0)
+
+
+def stage_nlp(V, stage_eval: ca.Function, fns: dict, start: ca.Function, goal: ca.Function,
+              N: int, time_term: Callable, end_term: Callable | None,
+              objective_scale: float) -> tuple:
+    """Objective and constraints (stage order) for the variables V; ``stage_eval`` maps the
+    stage rows over the N stages, ``start``/``goal`` give the boundary rows of x_0 and x_N,
+    ``time_term(x_0)`` and ``end_term(x_N)`` the objective's terms outside the stages (the
+    latter None without end terms). Returns ``(objective_scale * f, g)``."""
+    nx, nu = fns["nx"], fns["nu"]
+    ns = nx + nu
+    XU = ca.reshape(V[:N * ns], ns, N)
+    X, xN = XU[:nx, :], V[N * ns:]
+    gap = ca.horzcat(X[:, 1:], xN) - ca.mtimes(ca.sparsify(ca.DM(fns["A"])), XU)
+    R = stage_eval(XU)
+    E = fns["objective"].map(N)(XU)
+    parts = []
+    for k in range(N):
+        parts += [gap[:, k]] + ([start(X[:, 0])] if k == 0 else [])
+        parts.append(R[fns["select"][k], k])
+    g = ca.vertcat(*parts, goal(xN))
+    t_term, e_term = _terms(time_term, end_term, X[:, 0], xN)
+    f = t_term + ca.sum2(E) + e_term
+    return objective_scale * f, g
+
+
+def structured_nlp(maps: dict, fns: dict, start: ca.Function, goal: ca.Function, N: int,
+                   time_term: Callable, end_term: Callable | None, objective_scale: float,
+                   lagrangian_gradient: bool = False) -> tuple[dict, dict]:
+    """The NLP with hand-assembled derivatives: the stage functions (``maps``: ``eval``,
+    ``jac``, ``hess`` mapped over the N stages) give the blocks, placed by stage (the Jacobian
+    is block bidiagonal, the Hessian block diagonal).
+
+    Returns the NLP ``{"x", "f", "g"}`` and its derivative Functions: ``grad_f``
+    (``nlp_grad_f``: f and its gradient), ``jac_g`` (``nlp_jac_g``), ``hess_lag``
+    (``nlp_hess_l``: the Lagrangian's Hessian, upper triangle) and, with
+    ``lagrangian_gradient``, ``grad`` (the gradient alone), ``grad_lag_hess`` (the
+    Lagrangian's gradient with the full Hessian) and ``grad_lag`` (``nlp_grad``).
+    """
+    nx, nu, n_r = fns["nx"], fns["nu"], fns["n_rows"]
+    ns = nx + nu
+    V = ca.MX.sym("x", N * ns + nx)
+    p = ca.MX.sym("p", 0)
+    XU = ca.reshape(V[:N * ns], ns, N)
+    X, xN = XU[:nx, :], V[N * ns:]
+    f, g = stage_nlp(V, maps["eval"], fns, start, goal, N, time_term, end_term, objective_scale)
+
+    _, J = maps["jac"](XU)
+    grad = ca.densify(ca.gradient(f, V))  # dense: the solvers copy a dense gradient
+    grad_f = ca.Function("nlp_grad_f", [V, p], [f, grad], ["x", "p"], ["f", "grad_f_x"])
+
+    A = -ca.sparsify(ca.DM(fns["A"]))
+
+    def selector(k):
+        sel = fns["select"][k]
+        return ca.DM(ca.Sparsity.triplet(len(sel), n_r, list(range(len(sel))), sel), 1.0)
+
+    Sel = [selector(k) for k in range(N)]
+    blocks = ca.horzsplit(J, list(range(0, N * ns + 1, ns)))
+    n_start = start.size1_out(0)
+
+    def jacobian(fun):
+        xs = ca.SX.sym("x", fun.size1_in(0))
+        return ca.Function(f"{fun.name()}_jac", [xs], [ca.jacobian(fun(xs), xs)])
+
+    start_jac, goal_jac = jacobian(start), jacobian(goal)
+
+    def block_diagonal(stage_rows):
+        """The diagonal blocks of the Jacobian: per stage its gap, (stage 0) its start
+        rows, then ``stage_rows[k]``; the goal rows last."""
+        diag = [ca.vertcat(A, ca.horzcat(start_jac(X[:, 0]), ca.MX(n_start, nu)),
+                           stage_rows[0])]
+        diag += [ca.vertcat(A, stage_rows[k]) for k in range(1, N)]
+        return diag + [goal_jac(xN)]
+
+    diag = block_diagonal([ca.mtimes(Sel[k], blocks[k]) for k in range(N)])
+    Jg = ca.diagcat(*diag)
+    # the +I of x_{k+1} in the gap of stage k; offsets of the stages' rows
+    row0 = np.cumsum([0] + [block.shape[0] for block in diag[:-1]])
+    rows = [int(r) + i for r in row0[:N] for i in range(nx)]
+    cols = [(k + 1) * ns + i for k in range(N) for i in range(nx)]
+    shift = ca.DM(ca.Sparsity.triplet(Jg.shape[0], Jg.shape[1], rows, cols), 1.0)
+    jac_g = ca.Function("nlp_jac_g", [V, p], [g, Jg + shift], ["x", "p"], ["g", "jac_g_x"])
+
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+    Lam = []
+    for k in range(N):  # the multipliers of stage k's rows, in the layout of the stage
+        o = int(row0[k]) + nx + (n_start if k == 0 else 0)
+        Lam.append(ca.mtimes(Sel[k].T, lam_g[o:o + Sel[k].shape[0]]))
+    Lam = ca.horzcat(*Lam)
+    lam_start = lam_g[nx:nx + n_start]
+    lam_goal = lam_g[g.shape[0] - goal.size1_out(0):]
+    sigma = objective_scale * lam_f  # the stages' objective terms are scaled too
+    H_stages, G_stages = maps["hess"](XU, Lam, ca.repmat(sigma, 1, N))
+    Hs = ca.horzsplit(H_stages, list(range(0, N * ns + 1, ns)))
+
+    def boundary_hess(fun, x, lam):
+        xs, ls = ca.SX.sym("x", fun.size1_in(0)), ca.SX.sym("l", fun.size1_out(0))
+        h = ca.hessian(ca.dot(ls, fun(xs)), xs)[0]
+        return ca.Function(f"{fun.name()}_hess", [xs, ls], [h])(x, lam)
+
+    Hs[0] = Hs[0] + ca.diagcat(boundary_hess(start, X[:, 0], lam_start), ca.MX(nu, nu))
+    H_goal = boundary_hess(goal, xN, lam_goal)
+    if end_term is not None:  # the end terms' Hessian, in the last node's block
+        xs = ca.SX.sym("x", nx)
+        H_end = ca.Function("ocp_end_hess", [xs], [ca.hessian(end_term(xs), xs)[0]])
+        H_goal = H_goal + sigma * H_end(xN)
+    H = ca.diagcat(*Hs, H_goal)
+    hess = ca.Function("nlp_hess_l", [V, p, lam_f, lam_g], [ca.triu(H)],
+                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    derivatives = {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess}
+    if lagrangian_gradient:
+        # the Lagrangian's gradient: the stages' rows and objective terms from the stage
+        # Hessian function (which computes it anyway), the linear gaps and the boundary
+        # rows from their Jacobian, the time term
+        rest = ca.diagcat(*block_diagonal([ca.MX(Sel[k].shape[0], ns) for k in range(N)]))
+        t_term, e_term = _terms(time_term, end_term, X[:, 0], xN)
+        outside = objective_scale * (t_term + e_term)
+        grad_time = ca.gradient(outside, V) if isinstance(outside, ca.MX) else 0
+        grad_lag = (lam_f * grad_time + ca.vertcat(ca.vec(G_stages), ca.MX(nx, 1))
+                    + ca.mtimes((rest + shift).T, lam_g))
+        derivatives.update(
+            grad=ca.Function("nlp_grad_f", [V, p], [grad]),
+            grad_lag_hess=ca.Function("nlp_hess_l", [V, p, lam_f, lam_g], [grad_lag, H]),
+            grad_lag=ca.Function("nlp_grad", [V, p, lam_f, lam_g], [f, g, grad_lag, ca.MX(0, 1)]))
+    return {"x": V, "f": f, "g": g}, derivatives
