@@ -222,6 +222,10 @@ class Problem:
     ``problem.u``, ..., :meth:`frame`), :meth:`subject_to`, :meth:`via`, :meth:`minimize`
     (docs: "Build your own OCP").
 
+    Solving: :meth:`solve` returns a :class:`Solution` or raises :class:`OCPFailed`.
+    After the first solve, ``build_time_s`` is the time spent building the solver and
+    ``compiled`` tells whether the compiler ran (False: loaded from the cache, or fallback).
+
     Parameters
     ----------
     robot, sea
@@ -301,10 +305,6 @@ class Problem:
     payload_frame
         A frame of the robot's Pinocchio model or a joint name; default the last link's body
         frame.
-
-    Solving: :meth:`solve` returns a :class:`Solution` or raises :class:`OCPFailed`.
-    After the first solve, ``build_time_s`` is the time spent building the solver and
-    ``compiled`` tells whether the compiler ran (False: loaded from the cache, or fallback).
 
     Raises
     ------
