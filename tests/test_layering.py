@@ -109,3 +109,31 @@ def test_the_core_exports_its_interface_not_its_validators():
     assert not {"check_order", "joint_vector", "validation"} & set(pc.__all__)
     assert not hasattr(pc, "check_order") and not hasattr(pc, "joint_vector")
     assert all(hasattr(pc, name) for name in pc.__all__)
+
+
+def _reaches(graph: dict[str, set[str]], start: str) -> set[str]:
+    """Every module ``start`` imports, directly or through others."""
+    seen, todo = set(), [start]
+    while todo:
+        for d in graph.get(todo.pop(), set()) - seen:
+            seen.add(d)
+            todo.append(d)
+    return seen
+
+
+def test_the_planners_layers_point_down():
+    """Description -> transcription -> solver back-ends: the transcription (``ocp.stages``,
+    ``ocp.nlp``, ``ocp.transcription``) and the back-ends (``ocp.backends``) do not import the
+    problem description, and the transcription does not import the back-ends."""
+    # ``from . import x`` names the package too; it is x that is imported
+    graph = {m: deps - {"ocp"} for m, deps in _graph("ocp").items()}
+    description = {"ocp.problem", "ocp.terms", "ocp.solution", "ocp.guess"}
+    for layer in ("ocp.stages", "ocp.nlp", "ocp.transcription", "ocp.backends"):
+        assert not _reaches(graph, layer) & description, layer
+    for layer in ("ocp.stages", "ocp.nlp", "ocp.transcription"):
+        assert "ocp.backends" not in _reaches(graph, layer), layer
+    assert {"ocp.stages", "ocp.nlp", "ocp.backends"} <= graph["ocp.problem"]
+
+
+def test_reaches_follows_imports_through_modules():
+    assert _reaches({"a": {"b"}, "b": {"c"}, "c": set(), "d": {"a"}}, "a") == {"b", "c"}
