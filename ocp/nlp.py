@@ -4,10 +4,11 @@ their banded Jacobian and Hessian assembled from the stage functions.
 The variables are ``V = (x_0, u_0, ..., x_{N-1}, u_{N-1}, x_N)``; the constraints of stage k
 are its gap ``x_{k+1} - A (x_k, u_k)``, (stage 0) the start rows, then its kept path rows; the
 goal rows come last (module docstring of :mod:`ocp.problem`). ``fns`` is the stage
-description the planner builds (``Problem._stage_functions``): the gap matrix ``A``, the rows
-kept per stage ``select``, the row bounds, the objective per stage and the sizes. The functions
-here take everything else they need as arguments; the solver back-ends that consume the
-result are in :mod:`ocp.backends`.
+description of :func:`ocp.stages.stage_functions`: the gap matrix ``A``, the rows
+kept per stage ``select``, the row bounds, the objective per stage and the sizes. Here too:
+the boundary rows, the guess in the solver's variables, and the bounds moved by the adaptive
+refinement (:func:`tighten`). The functions take everything else they need as arguments; the
+solver back-ends that consume the result are in :mod:`ocp.backends`.
 """
 
 from __future__ import annotations
@@ -232,3 +233,45 @@ def structured_nlp(maps: dict, fns: dict, start: ca.Function, goal: ca.Function,
             grad_lag_hess=ca.Function("nlp_hess_l", [V, p, lam_f, lam_g], [grad_lag, H]),
             grad_lag=ca.Function("nlp_grad", [V, p, lam_f, lam_g], [f, g, grad_lag, ca.MX(0, 1)]))
     return {"x": V, "f": f, "g": g}, derivatives
+
+
+def tighten(rows: np.ndarray, fns: dict, g_index: list, lbg: np.ndarray, ubg: np.ndarray,
+            R: int, trigger: float, factor: float) -> bool:
+    """Move the bounds of the nonlinear path rows inwards where the motion exceeds them
+    between the points (the adaptive refinement of ``Problem.solve``), in place.
+
+    ``rows``: (N, R + 1, n_point_rows) the point rows (scaled) on a grid R times finer than
+    the intervals, ``fns`` the stage description, ``g_index`` per stage the map template row
+    -> index in g (:func:`row_layout`). Where a path row of interval k leaves its bound by more
+    than ``trigger`` (in units of the bound), that row's bounds at the points of interval k
+    (its stage's, and the next stage's first) move inwards by ``factor`` times the overshoot
+    measured between the points (at least by the excess). Returns whether any bound moved.
+    """
+    n_p, n_kin, J = fns["n_point_rows"], fns["n_kin"], fns["n_points"]
+    N = rows.shape[0]
+    lo, hi = fns["point_lower"], fns["point_upper"]
+    # the fine samples that are constrained points: sigma_j = j / J and sigma = 1
+    sampled = rows[:, [round(j * R / J) for j in range(J)] + [R], :]
+    with np.errstate(invalid="ignore"):
+        above = np.max(rows, axis=1) - hi[None, :]  # (N, n_p)
+        below = lo[None, :] - np.min(rows, axis=1)
+        over_hi = np.max(rows, axis=1) - np.max(sampled, axis=1)  # overshoot between points
+        over_lo = np.min(sampled, axis=1) - np.min(rows, axis=1)
+    moved = False
+    path = np.zeros(n_p, bool)
+    path[fns["path_rows"]] = True  # not the point constraints (rows at one node only)
+    violated = ((above > trigger) | (below > trigger)) & path[None, :]
+    for k, r in zip(*np.nonzero(violated)):
+        # the rows of interval k: its points, and the next stage's first (its end node)
+        targets = [g_index[k].get(n_kin + j * n_p + r) for j in range(J + 1)]
+        if k + 1 < N:
+            targets.append(g_index[k + 1].get(n_kin + r))
+        for g in (g for g in targets if g is not None):
+            if above[k, r] > trigger:
+                ubg[g] = min(ubg[g] - above[k, r], hi[r] - factor * over_hi[k, r])
+            if below[k, r] > trigger:
+                lbg[g] = max(lbg[g] + below[k, r], lo[r] + factor * over_lo[k, r])
+            if lbg[g] > ubg[g]:  # a band narrower than the overshoot: its middle
+                lbg[g] = ubg[g] = 0.5 * (lbg[g] + ubg[g])
+            moved = True
+    return moved

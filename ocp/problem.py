@@ -1424,10 +1424,11 @@ class Problem:
 
         The points between which the motion overshoots its sampled values are where the
         limit binds; tightening them by the measured overshoot keeps the continuous motion
-        within the limit after the warm re-solve (the overshoot changes little).
+        within the limit after the warm re-solve (the overshoot changes little). The plan's
+        rows on the fine grid come from here, the bounds move in :func:`ocp.nlp.tighten`.
         """
         fns = self._fns
-        n_p, n_kin, J = fns["n_point_rows"], fns["n_kin"], fns["n_points"]
+        n_p, J = fns["n_point_rows"], fns["n_points"]
         if n_p == 0 or J == 0:
             return False
         R = REFINE_GRID
@@ -1439,32 +1440,7 @@ class Problem:
             inputs = np.hstack([inputs, np.tile(K_g, (inputs.shape[0], 1))])
         rows = np.asarray(self._physical_rows.map(inputs.shape[0])(inputs.T)).T
         rows = rows.reshape(N, R + 1, n_p)
-        lo, hi = fns["point_lower"], fns["point_upper"]
-        # the fine samples that are constrained points: sigma_j = j / J and sigma = 1
-        sampled = rows[:, [round(j * R / J) for j in range(J)] + [R], :]
-        with np.errstate(invalid="ignore"):
-            above = np.max(rows, axis=1) - hi[None, :]  # (N, n_p)
-            below = lo[None, :] - np.min(rows, axis=1)
-            over_hi = np.max(rows, axis=1) - np.max(sampled, axis=1)  # overshoot between points
-            over_lo = np.min(sampled, axis=1) - np.min(rows, axis=1)
-        moved = False
-        path = np.zeros(n_p, bool)
-        path[fns["path_rows"]] = True  # not the point constraints (rows at one node only)
-        violated = ((above > REFINE_TRIGGER) | (below > REFINE_TRIGGER)) & path[None, :]
-        for k, r in zip(*np.nonzero(violated)):
-            # the rows of interval k: its points, and the next stage's first (its end node)
-            targets = [self._g_index[k].get(n_kin + j * n_p + r) for j in range(J + 1)]
-            if k + 1 < N:
-                targets.append(self._g_index[k + 1].get(n_kin + r))
-            for g in (g for g in targets if g is not None):
-                if above[k, r] > REFINE_TRIGGER:
-                    ubg[g] = min(ubg[g] - above[k, r], hi[r] - REFINE_FACTOR * over_hi[k, r])
-                if below[k, r] > REFINE_TRIGGER:
-                    lbg[g] = max(lbg[g] + below[k, r], lo[r] + REFINE_FACTOR * over_lo[k, r])
-                if lbg[g] > ubg[g]:  # a band narrower than the overshoot: its middle
-                    lbg[g] = ubg[g] = 0.5 * (lbg[g] + ubg[g])
-                moved = True
-        return moved
+        return nlp.tighten(rows, fns, self._g_index, lbg, ubg, R, REFINE_TRIGGER, REFINE_FACTOR)
 
     def _warm_solver(self):
         """The solver of the re-solves: the same NLP, started from the previous solution and
