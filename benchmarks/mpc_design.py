@@ -12,6 +12,9 @@ benchmarks/results/mpc_design.json and mpc_design.md.
 
 from __future__ import annotations
 
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.mpc_design")
+
 import argparse
 import dataclasses
 import json
@@ -20,13 +23,10 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-if __package__ in (None, ""):
-    sys.exit("run it as a module from the repository root: python -m benchmarks.mpc_design")
+from ocp import franka
+from ocp.mpc import MPCController
 
-from ocp import franka  # noqa: E402
-from ocp.mpc import MPCController  # noqa: E402
-
-from .mpc_loop import Condition, panda_limits, run  # noqa: E402
+from .mpc_loop import Condition, panda_limits, run
 
 ROOT = Path(__file__).resolve().parents[1]
 FINAL = franka.PANDA_MPC_OPTIONS["estimator"]

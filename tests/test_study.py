@@ -26,7 +26,7 @@ import pytest
 import ocp
 import pga_casadi as pc
 from ocp import franka
-from ocp.problem import DEFAULT_SOLVER_OPTIONS
+from ocp.problem import DEFAULT_SOLVER_OPTIONS, PLANNER_OPTIONS
 from ocp.solver_options import SolverOptionError, check_solver_options
 from ocp.study import Study
 from ocp.study.cli import main as study_main
@@ -419,7 +419,10 @@ def test_bad_values_and_environments_are_refused_before_dispatch(tmp_path, capsy
 
 
 def test_solver_options_are_checked_by_the_solver_plugin():
-    for solver, options in DEFAULT_SOLVER_OPTIONS.items():
+    # the planner's defaults, less its own keys, are what it hands the solver
+    solver_defaults = {solver: {k: v for k, v in options.items() if k not in PLANNER_OPTIONS}
+                       for solver, options in DEFAULT_SOLVER_OPTIONS.items()}
+    for solver, options in solver_defaults.items():
         check_solver_options(solver, options)
         check_solver_options(solver, {})
     check_solver_options("ipopt", {"ipopt.max_iter": 10, "ipopt.linear_solver": "mumps",
@@ -430,7 +433,7 @@ def test_solver_options_are_checked_by_the_solver_plugin():
              "expects an integer"),
             ("ipopt", {"ipopt.mu_strategy": "bogus"}, "ipopt.mu_strategy", "Invalid options"),
             ("ipopt", {"max_itr": 5}, "max_itr", "Unknown option"),
-            ("fatrop", {**DEFAULT_SOLVER_OPTIONS["fatrop"], "fatrop.max_itr": 5},
+            ("fatrop", {**solver_defaults["fatrop"], "fatrop.max_itr": 5},
              "fatrop.max_itr", "not supported"),
             ("fatrop", {"fatrop.tol": "small"}, "fatrop.tol", "expects a number")]:
         with pytest.raises(SolverOptionError, match=words) as info:
