@@ -5,7 +5,7 @@ ocp.franka.PANDA_MPC_OPTIONS) runs the Python twin of the C controller (the same
 Functions, no compile) in the independent closed loop of benchmarks/mpc_loop.py on the
 minimum-time plan, under the conditions that decided the design: link noise at the envelope
 (1e-4 rad), beyond it (3e-4 rad), an unknown 3 ms delay and an unknown 1 kg payload. Writes
-benchmarks/results/mpc_design.json and mpc_design.md.
+benchmarks/results/mpc_filter_tunings.json and .md.
 
     nice python -m benchmarks.mpc_design [--seeds 1]
 """
@@ -79,7 +79,7 @@ def main():
     for row in rows:
         print(json.dumps(row))
     out = ROOT / "benchmarks" / "results"
-    (out / "mpc_design.json").write_text(json.dumps(
+    (out / "mpc_filter_tunings.json").write_text(json.dumps(
         {"rows": rows, "command": "python -m benchmarks.mpc_design " + " ".join(sys.argv[1:])},
         indent=2) + "\n")
     lines = ["| filter tuning | " + " | ".join(c.name for c in CONDITIONS) + " |",
@@ -94,7 +94,7 @@ def main():
             cells.append(f"{'holds' if ok else '**breaks**'}: use {use:.2f}, "
                          f"{max(r['tracking_max_mrad'] for r in rs):.0f} mrad, {fb} fallbacks")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    (out / "mpc_design.md").write_text("\n".join(lines) + "\n")
+    (out / "mpc_filter_tunings.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
