@@ -191,9 +191,10 @@ def _payload(robot: pc.RobotModel, payload, frame: str | None) -> tuple:
     ----------
     robot : pga_casadi.RobotModel
         The robot carrying it.
-    payload : None, (10,) array_like or (mass, offset)
-        Pinocchio's dynamic parameters ``[m, m c, I about the frame origin]`` (kg, kg m,
-        kg m^2), or a point mass ``mass`` [kg] at ``offset`` ((3,) [m]) in ``frame``.
+    payload : None, pga_casadi.Payload, (10,) array_like or (mass, offset)
+        A :class:`pga_casadi.Payload` (its own frame), Pinocchio's dynamic parameters
+        ``[m, m c, I about the frame origin]`` (kg, kg m, kg m^2), or a point mass ``mass``
+        [kg] at ``offset`` ((3,) [m]) in ``frame``.
     frame : str, optional
         A frame of the robot's Pinocchio model or a joint name; default the body frame of
         the last link (:func:`pga_casadi.parameters.payload_attachment`).
@@ -207,7 +208,12 @@ def _payload(robot: pc.RobotModel, payload, frame: str | None) -> tuple:
         if frame is not None:
             raise ValueError("payload_frame needs a payload")
         return None, None
-    if isinstance(payload, (tuple, list)) and len(payload) == 2:
+    if isinstance(payload, pc.Payload):
+        if frame is not None and frame != payload.frame:
+            raise ValueError(f"payload_frame {frame!r} differs from the payload's frame "
+                             f"{payload.frame!r}: give one of them")
+        pi, frame = payload.parameters(), payload.frame
+    elif isinstance(payload, (tuple, list)) and len(payload) == 2:
         mass, offset = payload
         pi = inertial.payload_parameters(float(mass), offset)
     else:

@@ -164,6 +164,7 @@ def test_fatrop_solves_the_design_problem(robot, designed, tmp_path):
     (dict(payload=[-0.1] + [0.0] * 9), "payload: mass must be non-negative"),
     (dict(payload=[0.1, 0.0, 0.0]), "payload must have 10 entries"),
     (dict(payload=(0.1, (0.0, 0.0, 0.1)), payload_frame="nowhere"), "payload_frame 'nowhere'"),
+    (dict(payload=pc.Payload(0.1), payload_frame="elsewhere"), "differs from the payload's frame"),
 ])
 def test_bad_design_and_payload_inputs_raise_clear_errors(robot, kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -208,3 +209,12 @@ def test_payload_is_saved_and_loaded(payload_plans, tmp_path, robot):
     again = ocp.Solution.load(tmp_path / "plan", robot)
     np.testing.assert_allclose(again.payload["parameters"], loaded.payload["parameters"])
     np.testing.assert_allclose(again.u, loaded.u, atol=1e-12)
+
+
+def test_a_payload_object_plans_as_its_point_mass(robot, payload_plans):
+    """``pc.Payload(mass, centre)`` is the same payload as ``(mass, offset)``: same plan."""
+    _, loaded = payload_plans
+    plan = ocp.PointToPoint(robot, sea(50.0), START, GOAL, N=16, payload=pc.Payload(MASS, OFFSET),
+                            **LIMITS).solve()
+    np.testing.assert_allclose(plan.payload["parameters"], loaded.payload["parameters"], atol=1e-15)
+    assert abs(plan.T - loaded.T) <= 1e-9 * loaded.T
