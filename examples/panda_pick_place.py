@@ -29,11 +29,11 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
 import ocp
 from ocp import elastic_panda
 from ocp.animation import write_animation
+from ocp.pinocchio_check import frame_values
 from ocp.solution import write_results
 
 TASK = elastic_panda.PICK_PLACE
@@ -46,18 +46,9 @@ PLACE = np.array([*TASK["place"], TABLE_TOP + TASK["pose_height"]])
 def tool_by_pinocchio(solution: ocp.Solution, samples: int = 20) -> dict:
     """The tool's position and speed along the plan by Pinocchio (independent of the
     planner's kinematics), on a grid ``samples`` times finer."""
-    model = solution.robot.pinocchio_model
-    data = model.createData()
-    fid = model.getFrameId(FRAME)
-    fine = solution.on_intervals(samples)
-    position, speed = [], []
-    for q, dq in zip(fine["q"], fine["dq"], strict=True):
-        pin.forwardKinematics(model, data, q, dq)
-        pin.updateFramePlacements(model, data)
-        position.append(data.oMf[fid].translation.copy())
-        v = pin.getFrameVelocity(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        speed.append(float(np.linalg.norm(v.linear)))
-    return {"t": fine["t"], "position": np.array(position), "speed": np.array(speed)}
+    tool = frame_values(solution, FRAME, samples)
+    return {"t": tool["t"], "position": tool["position"],
+            "speed": np.linalg.norm(tool["velocity"], axis=1)}
 
 
 def plot_tool(tool: dict, out: Path) -> Path:

@@ -94,9 +94,8 @@ def min_time_problem(N: int = 100, robot: pc.RobotModel | None = None,
 
     Under the limits of a robot with SEA (module docstring): Franka's joint range and joint
     velocity limits on the link side, the SEA limits of ``sea``; one inner point per interval
-    for the motor-side constraints. Solved with fatrop (from the ruckig guess): on this task
-    a sixth of the time of the same task written directly with casadi.Opti at N = 50, where
-    IPOPT takes half of it (benchmarks/results/ocp.md); ``solver="ipopt"`` overrides.
+    for the motor-side constraints. Solved with fatrop (from the ruckig guess), the faster
+    solver on this task (docs/elastic-joint-planning.md); ``solver="ipopt"`` overrides.
 
     Parameters
     ----------
