@@ -416,6 +416,7 @@ class Problem:
         # a typo surfaces here, naming the key, not at the first solve
         check_solver_options(solver, {k: v for k, v in self.solver_options.items()
                                       if k not in PLANNER_OPTIONS})
+        objective_scale(self.solver_options.get("objective_scale", 1.0))
         self.compile, self.cache_dir = bool(a["compile"]), a["cache_dir"]
         threads = a["threads"]
         self.threads = int(threads) if threads is not None else (os.cpu_count() or 1)

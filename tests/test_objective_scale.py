@@ -61,7 +61,7 @@ def test_the_default_guess_is_the_solvers(pendulum, tmp_path):
 
 def test_objective_scale_of_the_problem_is_checked(pendulum, tmp_path):
     robot, sea = pendulum
-    problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=6, cache_dir=tmp_path,
-                               solver_options={"objective_scale": -1.0}, **LIMITS)
-    with pytest.raises(ValueError, match="objective_scale"):
-        problem.solve()
+    for bad in (0.0, -1.0, float("nan"), "big"):  # refused when the problem is made
+        with pytest.raises(ValueError, match="objective_scale must be a positive number"):
+            ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=6, cache_dir=tmp_path,
+                             solver_options={"objective_scale": bad}, **LIMITS)

@@ -341,3 +341,4 @@ def test_a_solver_option_the_solver_refuses_raises_at_construction(pendulum, sol
     # the planner's own keys are not passed to the solver's check
     ocp.Problem(robot, sea, START, GOAL, N=8, solver=solver,
                 solver_options={"structured_derivatives": True, "objective_scale": 10.0}, **LIMITS)
+
