@@ -90,14 +90,14 @@ def run_planner(N: int, solver: str, guess: str, repeat: int, cache_dir, robot, 
         try:
             sol = problem.solve(start)
             status = sol.status
-            times.append(sol.solve_time_s)
-            fine.append(sol.solve_time_s - getattr(start, "solve_time_s", 0.0))
+            times.append(sol.solve_seconds)
+            fine.append(sol.solve_seconds - getattr(start, "solve_seconds", 0.0))
         except ocp.OCPFailed as exc:
             status, sol = exc.status, getattr(exc, "solution", None)
             times.append(float("nan"))
             fine.append(float("nan"))
             break
-    build += sum(c.build_time_s for c in problem._coarse.values())
+    build += sum(c.build_seconds for c in problem._coarse.values())
     ok = sol is not None and sol.success
     solve = _median(times)
     return {"N": N, "method": f"PointToPoint {solver}", "guess": guess, "status": status,
@@ -241,7 +241,7 @@ def pick_place_row(N: int, cache) -> dict:
     sol = problem.solve()
     return {"N": N, "method": "Problem ipopt (pick and place)", "guess": "linear",
             "status": sol.status, "build_s": build, "compiled_now": problem.compiled,
-            "solve_s": sol.solve_time_s, "iterations": sol.iterations,
+            "solve_s": sol.solve_seconds, "iterations": sol.iterations,
             "refinements": sol.refinements, "T": sol.T,
             "worst_verify_relative": max(sol.verify(20, relative=True).values())}
 

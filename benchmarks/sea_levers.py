@@ -83,7 +83,7 @@ def _solve(problem, guess: str) -> dict:
     try:
         sol = problem.solve(guess)
         return {"status": sol.status, "iterations": sol.iterations, "T": sol.T,
-                "solve_s": sol.solve_time_s}
+                "solve_s": sol.solve_seconds}
     except ocp.OCPFailed as exc:
         return {"status": exc.status, "iterations": exc.iterations, "T": float("nan"),
                 "solve_s": float("nan")}

@@ -15,8 +15,8 @@ run on this machine:
 
 Reported: wall time, tasks per minute, speedup over ``dask 1`` and over the loop, the median
 time of one task (it grows when other programs share the cores), and where
-the worker time goes: the share of ``wall x workers`` spent in IPOPT (``solve_time_s``), in
-building the NLPs (``build_time_s``) and the models (``model_time_s``), and the rest
+the worker time goes: the share of ``wall x workers`` spent in IPOPT (``solve_seconds``), in
+building the NLPs (``build_seconds``) and the models (``model_seconds``), and the rest
 (verification, saving, scheduling, cluster start-up, idle workers at the end). Writes
 benchmarks/results/study.md and study.json.
 """
@@ -81,14 +81,14 @@ def loop(study: Study, out: Path) -> dict:
             failed += 1
             continue
         finally:
-            build += getattr(problem, "build_time_s", 0.0)
-        solve += sol.solve_time_s
+            build += getattr(problem, "build_seconds", 0.0)
+        solve += sol.solve_seconds
         sol.save(out / task["id"] / "solution")
         task_times.append(time.perf_counter() - t_task)
     wall = time.perf_counter() - t0
-    return {"run": "loop", "workers": 1, "wall_s": wall, "failed": failed,
-            "solve_s": solve, "build_s": build, "model_s": model_time,
-            "median_task_s": statistics.median(task_times)}
+    return {"run": "loop", "workers": 1, "wall_seconds": wall, "failed": failed,
+            "solve_seconds": solve, "build_seconds": build, "model_seconds": model_time,
+            "median_task_seconds": statistics.median(task_times)}
 
 
 def dask_run(study: Study, workers: int, out: Path) -> dict:
@@ -99,10 +99,10 @@ def dask_run(study: Study, workers: int, out: Path) -> dict:
     if not report.complete:
         raise RuntimeError(f"the benchmark run lost tasks: {report}")
     total = lambda key: sum(r[key] for r in rows if isinstance(r.get(key), float))  # noqa: E731
-    return {"run": f"dask {workers}", "workers": workers, "wall_s": wall,
-            "failed": len(report.failed), "solve_s": total("solve_time_s"),
-            "build_s": total("build_time_s"), "model_s": total("model_time_s"),
-            "median_task_s": statistics.median(r["task_time_s"] for r in rows)}
+    return {"run": f"dask {workers}", "workers": workers, "wall_seconds": wall,
+            "failed": len(report.failed), "solve_seconds": total("solve_seconds"),
+            "build_seconds": total("build_seconds"), "model_seconds": total("model_seconds"),
+            "median_task_seconds": statistics.median(r["task_seconds"] for r in rows)}
 
 
 def main(argv=None) -> list:
@@ -122,15 +122,15 @@ def main(argv=None) -> list:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     load_end = os.getloadavg()[0]
-    base = {r["run"]: r["wall_s"] for r in runs}
+    base = {r["run"]: r["wall_seconds"] for r in runs}
     for r in runs:
-        busy = r["wall_s"] * r["workers"]
-        r.update(tasks=n_tasks, tasks_per_minute=60.0 * n_tasks / r["wall_s"],
-                 speedup_vs_dask1=base["dask 1"] / r["wall_s"],
-                 speedup_vs_loop=base["loop"] / r["wall_s"],
-                 share_ipopt=r["solve_s"] / busy, share_build=r["build_s"] / busy,
-                 share_model=r["model_s"] / busy,
-                 share_outside_solving=1.0 - r["solve_s"] / busy)
+        busy = r["wall_seconds"] * r["workers"]
+        r.update(tasks=n_tasks, tasks_per_minute=60.0 * n_tasks / r["wall_seconds"],
+                 speedup_vs_dask1=base["dask 1"] / r["wall_seconds"],
+                 speedup_vs_loop=base["loop"] / r["wall_seconds"],
+                 share_ipopt=r["solve_seconds"] / busy, share_build=r["build_seconds"] / busy,
+                 share_model=r["model_seconds"] / busy,
+                 share_outside_solving=1.0 - r["solve_seconds"] / busy)
     command = "python -m benchmarks.study " + " ".join(
         [f"--robot {args.robot}", f"--N {args.N}", f"--tasks {args.tasks}",
          "--scales " + " ".join(map(str, args.scales))])
@@ -146,7 +146,7 @@ def main(argv=None) -> list:
                      f"{r['share_ipopt']:.0%} | {r['share_build']:.0%} | {r['share_model']:.0%} | "
                      f"{r['share_outside_solving']:.0%} |")
     lines += ["", "Shares are of wall time x workers. Outside solving = 1 - IPOPT share. Median "
-              "task: one task's time in its process (loop) or worker (task_time_s)."]
+              "task: one task's time in its process (loop) or worker (task_seconds)."]
     RESULTS.mkdir(exist_ok=True)
     name = "study" if args.robot == "panda" else f"study_{args.robot}"
     (RESULTS / f"{name}.md").write_text("\n".join(lines) + "\n")

@@ -147,8 +147,8 @@ def main(argv=None) -> dict:
     problem = elastic_panda.min_time_problem(args.N, sea=sea, **options)
     elastic = problem.solve()
     print(f"elastic plan: T = {elastic.T:.4f} s ({args.solver}: {elastic.status}, "
-          f"{elastic.iterations} iterations, {elastic.solve_time_s:.2f} s; build "
-          f"{problem.build_time_s:.1f} s)")
+          f"{elastic.iterations} iterations, {elastic.solve_seconds:.2f} s; build "
+          f"{problem.build_seconds:.1f} s)")
     rigid_problem = elastic_panda.min_time_problem(args.N, sea=elastic_panda.rigid_sea(),
                                                    **options)
     rigid = rigid_problem.solve()
@@ -173,9 +173,9 @@ def main(argv=None) -> dict:
     for key in executed["rigid"]:
         print(f"{key:<30} {executed['rigid'][key]:12.3g} {executed['elastic'][key]:13.3g}")
 
-    worst = elastic.verify(refine=20, relative=True)  # in units of the bound crossed
+    worst = elastic.verify(samples=20, relative=True)  # in units of the bound crossed
     name = max(worst, key=worst.get)
-    print(f"\nverify(refine=20): worst relative violation {worst[name]:.2e} ({name}; "
+    print(f"\nverify(samples=20): worst relative violation {worst[name]:.2e} ({name}; "
           f"{elastic.refinements} refinements)")
     sim = ocp.simulate(elastic, hold=0.3)
     print(f"open loop on Pinocchio's ABA: max |q - q_plan| = {sim.deviation:.2e} rad, "
@@ -187,11 +187,11 @@ def main(argv=None) -> dict:
              *plot_solution(elastic, out, title=title), plot_execution(runs, plans, out),
              write_animation(robot, *_motion(elastic, args.hold), out / "animation.html")]
     check = {"T": elastic.T, "T_rigid": rigid.T, "iterations": elastic.iterations,
-             "solver": args.solver, "solve_time_s": elastic.solve_time_s,
-             "build_time_s": problem.build_time_s, "active_limits": table,
+             "solver": args.solver, "solve_seconds": elastic.solve_seconds,
+             "build_seconds": problem.build_seconds, "active_limits": table,
              "executed": executed, "verify": worst, "simulate_deviation": sim.deviation,
              "simulate_deviation_theta": sim.deviation_theta,
-             "simulate_residual": sim.residual, "wall_time_s": time.perf_counter() - t0}
+             "simulate_residual": sim.residual, "wall_seconds": time.perf_counter() - t0}
     write_results(elastic, out, check, paths)
     return check
 

@@ -89,7 +89,7 @@ def main(argv=None) -> dict:
     problem = elastic_panda.pick_place_problem(args.N)
     solution = problem.solve()
     print(f"minimum time T = {solution.T:.4f} s ({solution.iterations} iterations, "
-          f"{solution.refinements} refinements, {solution.solve_time_s:.1f} s)")
+          f"{solution.refinements} refinements, {solution.solve_seconds:.1f} s)")
     tool = tool_by_pinocchio(solution)
     height = float(tool["position"][:, 2].min() - TABLE_TOP)
     speed = float(tool["speed"].max())
@@ -97,7 +97,7 @@ def main(argv=None) -> dict:
           f"table (>= {100 * CLEARANCE:.0f} cm), top speed {speed:.4f} m/s (<= {SPEED_LIMIT})")
     report = solution.verify(20, relative=True)
     name = max(report, key=report.get)
-    print(f"verify(refine=20): worst relative violation {report[name]:.2e} ({name})")
+    print(f"verify(samples=20): worst relative violation {report[name]:.2e} ({name})")
     print("active limits (>= 99 % used), per limit: joints, spans, time in all:")
     spans = {}
     for row in solution.active_limits(0.99, samples=20):

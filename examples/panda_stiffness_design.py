@@ -42,7 +42,7 @@ def main(argv=None) -> dict:
     K = best.design["stiffness"]
     report = {"N": args.N, "bounds": [lo.tolist(), hi.tolist()],
               "optimum": {"K": K.tolist(), "T": best.T, "iterations": best.iterations,
-                          "solve_time_s": best.solve_time_s, "build_time_s": problem.build_time_s,
+                          "solve_seconds": best.solve_seconds, "build_seconds": problem.build_seconds,
                           "worst_verify": best.verify(10)}}
     print(json.dumps(report["optimum"]), flush=True)
     fixed = elastic_panda.min_time_problem(args.N, robot=robot, sea=best.sea,

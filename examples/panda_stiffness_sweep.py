@@ -52,7 +52,7 @@ def main(argv=None) -> list:
         usage = {k: float(np.max(np.abs(values[k]) / hi)) for k, (lo, hi) in sol.limits.items()
                  if k != "q"}
         row.update(status=sol.status, T=sol.T, iterations=sol.iterations,
-                   solve_time_s=sol.solve_time_s, usage=usage,
+                   solve_seconds=sol.solve_seconds, usage=usage,
                    worst_verify=max(sol.verify(10).values()))
         rows.append(row)
         print(json.dumps(row), flush=True)

@@ -81,7 +81,7 @@ def main(argv=None) -> dict:
     j, sea = elastic_panda.THROW_JOINT, problem.sea
     limit = sea.motor_velocity_limit[j]
     print(f"throw plan: T = {solution.T:.4f} s ({solution.status}, {solution.iterations} "
-          f"iterations, {solution.solve_time_s:.2f} s)")
+          f"iterations, {solution.solve_seconds:.2f} s)")
     print(f"planned link speed of joint 4 at T: {solution.dq[-1, j]:.4f} rad/s = "
           f"{solution.dq[-1, j] / limit:.3f} x the motor velocity limit {limit:.4f} rad/s "
           f"(motor at T: {solution.dtheta[-1, j]:.4f} rad/s)")
@@ -89,8 +89,8 @@ def main(argv=None) -> dict:
     speed = float(sim.dq[-1, j])
     print(f"simulated (Pinocchio ABA, the plan's motor torque open loop): {speed:.6f} rad/s "
           f"= {speed / limit:.3f} x the motor limit; max |q - q_plan| = {sim.deviation:.2e} rad")
-    worst = solution.verify(refine=10)
-    print("verify(refine=10): " + ", ".join(f"{k} {v:.2e}" for k, v in worst.items()))
+    worst = solution.verify(samples=10)
+    print("verify(samples=10): " + ", ".join(f"{k} {v:.2e}" for k, v in worst.items()))
     usage = solution.limit_usage(10)[1]
     peaks = {k: float(np.nanmax(u[:, j])) for k, u in usage.items()}
     print("joint 4 peak usage of its limits: "

@@ -49,27 +49,26 @@ def main(argv=None) -> dict:
                                T=args.T, acceleration_limit=8.0, jerk_limit=200.0)
     solution = problem.solve("ruckig")
     print(f"IPOPT: {solution.status}, {solution.iterations} iterations, "
-          f"{solution.solve_time_s:.2f} s (NLP built in {problem.build_time_s:.1f} s)")
+          f"{solution.solve_seconds:.2f} s (NLP built in {problem.build_seconds:.1f} s)")
     print(f"motor energy int u^T u dt = {solution.objective:.2f} N^2 m^2 s over T = {solution.T} s")
     # the ruckig guess, for comparison: same T, no knowledge of the elasticity
-    guess = ocp.Solution(robot, sea, problem.limits, problem.T_fixed, problem.ruckig_guess().x,
-                         problem.ruckig_guess().d4q)
+    guess = ocp.Solution(robot, sea, problem.limits, problem.ruckig_guess().trajectory)
     fine = guess.on_intervals(20)
     simpson = np.ones(21)
     simpson[1:-1:2], simpson[2:-1:2] = 4.0, 2.0
     w = np.tile(simpson / 3, guess.N) * guess.h / 20
     guess_energy = float(np.sum(w[:, None] * fine["u"] ** 2))
     print(f"the ruckig trajectory stretched to T needs int u^T u dt = {guess_energy:.2f}")
-    worst = solution.verify(refine=10)
+    worst = solution.verify(samples=10)
     name = max(worst, key=worst.get)
-    print(f"verify(refine=10): worst violation {worst[name]:.2e} ({name})")
+    print(f"verify(samples=10): worst violation {worst[name]:.2e} ({name})")
     sim = ocp.simulate(solution, hold=0.3)
     print(f"open-loop simulation: max |q - q_plan| = {sim.deviation:.2e} rad")
     paths = plot_solution(solution, out, title=f"elastic UR5, minimum energy, T = {solution.T} s")
     t = np.linspace(0.0, solution.T, int(np.ceil(solution.T * 100)) + 1)
     paths.append(write_animation(robot, t, solution.evaluate(t)["q"], out / "animation.html"))
     check = {"energy": solution.objective, "ruckig_energy": guess_energy, "T": solution.T,
-             "iterations": solution.iterations, "solve_time_s": solution.solve_time_s,
+             "iterations": solution.iterations, "solve_seconds": solution.solve_seconds,
              "verify": worst, "simulate_deviation": sim.deviation,
              "simulate_residual": sim.residual}
     write_results(solution, out, check, paths)

@@ -20,17 +20,18 @@ from .mpc import (
 )
 from .plant import ElasticJointPlant, payload_model, with_payload
 from .problem import PointToPoint, Problem
-from .sea import SEAParameters, check_sea, flat_map_expressions, flat_maps
+from .sea import SEAParameters, flat_map_expressions, flat_maps
 from .simulate import SimulationResult, simulate
 from .solution import Solution
 from .study import Study
 from .terms import Frame, StagePoint, bounded
+from .trajectory import QuarticTrajectory
 
 __all__ = [
-    "SEAParameters", "check_sea", "flat_maps", "flat_map_expressions", "ElasticJointPlant", "with_payload",
+    "SEAParameters", "flat_maps", "flat_map_expressions", "ElasticJointPlant", "with_payload",
     "payload_model",
     "Problem", "PointToPoint", "bounded", "Frame", "StagePoint", "limits",
-    "Solution", "Guess", "RuckigTrajectory", "ruckig_guess", "linear_guess",
+    "Solution", "QuarticTrajectory", "Guess", "RuckigTrajectory", "ruckig_guess", "linear_guess",
     "simulate", "SimulationResult", "OCPFailed", "InfeasibleLimits",
     "TrackingMPC", "MPCController", "MPCOptions", "MPCStatus", "CompiledMPC", "Reference",
     "export_mpc", "compile_mpc", "flat_state_function", "closed_loop", "limit_report",

@@ -16,42 +16,43 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .trajectory import QuarticTrajectory
+
 
 @dataclass
 class Guess:
-    """A trajectory sampled on the grid ``t_k = k T / N`` (k = 0..N): the initial guess of a plan.
+    """The initial guess of a plan: a trajectory on the grid ``t_k = k T / N`` and its origin.
 
     Parameters
     ----------
-    T : float
-        Duration [s].
-    x : numpy.ndarray, shape (N+1, 4, n)
-        The state at the nodes, ``x[k] = (q, q', q'', q''')(t_k)`` [rad, rad/s, rad/s^2,
-        rad/s^3; m for a prismatic joint].
-    d4q : numpy.ndarray, shape (N, n)
-        ``d4q[k]`` is q'''' on interval k [rad/s^4].
+    trajectory : QuarticTrajectory
+        The node states ``(q, q', q'', q''')(t_k)`` and q'''' per interval, on the uniform grid
+        from 0 to T (:meth:`ocp.trajectory.QuarticTrajectory.on_grid`).
     source : str
         Where it came from (``"ruckig"``, ``"linear"``, ``"coarse"``).
-    solve_time_s : float
+    solve_seconds : float
         Solver time spent to obtain it [s] (the coarse grid's solve of
         :meth:`ocp.PointToPoint.coarse_guess`; 0 for the others).
     """
 
-    T: float
-    x: np.ndarray
-    d4q: np.ndarray
+    trajectory: QuarticTrajectory
     source: str
-    solve_time_s: float = 0.0
+    solve_seconds: float = 0.0
+
+    @property
+    def T(self) -> float:
+        """Duration [s]."""
+        return self.trajectory.T
 
     @property
     def N(self) -> int:
-        """Number of intervals N of the grid (the rows of ``d4q``)."""
-        return self.d4q.shape[0]
+        """Number of intervals N of the grid."""
+        return self.trajectory.N
 
     @property
     def t(self) -> np.ndarray:
         """The grid times ``t_k = k T / N`` [s], shape (N+1,)."""
-        return np.linspace(0.0, self.T, self.N + 1)
+        return self.trajectory.t
 
 
 class RuckigTrajectory:
@@ -205,8 +206,7 @@ def ruckig_guess(start: Sequence, goal: Sequence, N: int, velocity_limit, accele
     Returns
     -------
     Guess
-        ``T`` the duration of the ruckig trajectory, ``x`` of shape (N+1, 4, n), ``d4q`` of
-        shape (N, n), ``source = "ruckig"``.
+        On N intervals of the ruckig trajectory's duration, ``source = "ruckig"``.
 
     Raises
     ------
@@ -222,7 +222,7 @@ def ruckig_guess(start: Sequence, goal: Sequence, N: int, velocity_limit, accele
     x = traj.sample(t)
     x[-1, 3] = 0.0  # the jerk after the end is zero; the OCP asks for rest
     d4q = np.diff(x[:, 3], axis=0) / (T / N)
-    return Guess(T=T, x=x, d4q=d4q, source="ruckig")
+    return Guess(QuarticTrajectory.on_grid(T, x, d4q), source="ruckig")
 
 
 def linear_guess(q_start, q_goal, N: int, T: float) -> Guess:
@@ -243,7 +243,7 @@ def linear_guess(q_start, q_goal, N: int, T: float) -> Guess:
     Returns
     -------
     Guess
-        ``x`` of shape (N+1, 4, n), ``d4q`` zeros of shape (N, n), ``source = "linear"``.
+        q'''' zero, ``source = "linear"``.
 
     Raises
     ------
@@ -261,4 +261,4 @@ def linear_guess(q_start, q_goal, N: int, T: float) -> Guess:
     x = np.zeros((N + 1, 4, q0.size))
     x[:, 0] = q0 + s * (q1 - q0)
     x[:, 1] = (q1 - q0) / T
-    return Guess(T=T, x=x, d4q=np.zeros((N, q0.size)), source="linear")
+    return Guess(QuarticTrajectory.on_grid(T, x, np.zeros((N, q0.size))), source="linear")

@@ -156,8 +156,9 @@ def usage(values: np.ndarray, lower, upper) -> np.ndarray:
     """
     lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     finite = np.isfinite(lower) & np.isfinite(upper)
-    mid = np.where(finite, (upper + lower) / 2, 0.0)
-    half = np.where(finite, (upper - lower) / 2, 1.0)
+    with np.errstate(invalid="ignore"):  # inf - inf where a side is unbounded: masked below
+        mid = np.where(finite, (upper + lower) / 2, 0.0)
+        half = np.where(finite, (upper - lower) / 2, 1.0)
     out = np.abs(np.asarray(values, dtype=float) - mid) / half
     return np.where(finite, out, np.nan)
 
@@ -181,6 +182,20 @@ def worst_usage(values: np.ndarray, lower, upper) -> float:
     return float(np.nanmax(u)) if np.isfinite(u).any() else float("nan")
 
 
+def _largest_excess(values, lower, upper, scale) -> float:
+    """``max(0, max((lower - x) / scale(lower), (x - upper) / scale(upper)))``, infinite bounds
+    ignored (0 for no values)."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return 0.0
+    lower = np.broadcast_to(np.asarray(lower, dtype=float), values.shape)
+    upper = np.broadcast_to(np.asarray(upper, dtype=float), values.shape)
+    with np.errstate(invalid="ignore"):
+        below = np.where(np.isfinite(lower), (lower - values) / scale(lower), -np.inf)
+        above = np.where(np.isfinite(upper), (values - upper) / scale(upper), -np.inf)
+    return float(max(0.0, np.max(np.maximum(below, above))))
+
+
 def violation(values: np.ndarray, lower, upper) -> float:
     """Largest amount by which ``values`` leave ``[lower, upper]``.
 
@@ -196,22 +211,13 @@ def violation(values: np.ndarray, lower, upper) -> float:
     float
         The violation in the quantity's unit, 0 if inside.
     """
-    values = np.asarray(values, dtype=float)
-    if values.size == 0:
-        return 0.0
-    excess = np.maximum(np.asarray(lower) - values, values - np.asarray(upper))
-    return float(max(0.0, np.max(excess)))
+    return _largest_excess(values, lower, upper, lambda bound: 1.0)
 
 
 def relative_violation(values: np.ndarray, lower, upper) -> float:
     """Largest violation divided by the magnitude of the bound crossed.
 
-    Parameters
-    ----------
-    values : array_like, shape (..., n)
-        The quantity.
-    lower, upper : array_like, shape (n,)
-        Its bounds (+-inf: none).
+    Parameters are those of :func:`violation`.
 
     Returns
     -------
@@ -219,20 +225,11 @@ def relative_violation(values: np.ndarray, lower, upper) -> float:
         The relative violation, 0 if inside; a zero bound counts as :data:`ZERO_BOUND_SCALE`
         (1e-6 absolute there is 1e-3).
     """
-    values = np.asarray(values, dtype=float)
-    if values.size == 0:
-        return 0.0
-    lower = np.broadcast_to(np.asarray(lower, dtype=float), values.shape)
-    upper = np.broadcast_to(np.asarray(upper, dtype=float), values.shape)
-
-    def scale(b):
+    def scale(bound):
         with np.errstate(invalid="ignore"):
-            return np.where(np.abs(b) > 0, np.abs(b), ZERO_BOUND_SCALE)
+            return np.where(np.abs(bound) > 0, np.abs(bound), ZERO_BOUND_SCALE)
 
-    with np.errstate(invalid="ignore"):
-        below = np.where(np.isfinite(lower), (lower - values) / scale(lower), -np.inf)
-        above = np.where(np.isfinite(upper), (values - upper) / scale(upper), -np.inf)
-    return float(max(0.0, np.max(np.maximum(below, above))))
+    return _largest_excess(values, lower, upper, scale)
 
 
 def family_scale(name: str, limits: Mapping) -> float:

@@ -25,7 +25,7 @@ __all__ = ["continuous_values", "relative_violations", "frame_values", "loaded_m
 
 def _polynomial(solution, k: int, s: np.ndarray) -> list:
     """q, q', q'', q''' at times s [s] from the start of interval k (numpy Taylor sums)."""
-    x, d4 = solution.nodes[k], solution.d4q[k]
+    x, d4 = solution.trajectory.nodes[k], solution.d4q[k]
     coeffs = [x[j] for j in range(4)] + [d4]
     out = []
     for r in range(4):

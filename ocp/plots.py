@@ -1,7 +1,7 @@
 """Matplotlib figures of a plan: link and motor angles, motor torque, deflection, motor velocity.
 
-Every curve is drawn from the exact polynomial state between the nodes (``samples`` points per
-interval), so the jumps of u at the nodes and any overshoot between them are visible.
+Every curve is drawn from the exact polynomial state between the nodes (``samples + 1`` points
+per interval, ends included), so the jumps of u at the nodes and any overshoot between them are visible.
 """
 
 from __future__ import annotations
@@ -38,12 +38,13 @@ def _limit_lines(ax, limits, key, j, scale=1.0):
                 ax.axhline(v * scale, color="r", lw=0.8, ls="--")
 
 
-def plot_solution(solution: Solution, out_dir, samples: int = 10, prefix: str = "",
+def plot_solution(solution: Solution, directory, samples: int = 10, prefix: str = "",
                   title: str | None = None) -> list:
     """Write ``q_theta.png``, ``motor_torque.png``, ``deflection.png`` and
-    ``motor_velocity.png`` (with ``prefix``) to ``out_dir``; returns their paths."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    ``motor_velocity.png`` (with ``prefix``) to ``directory`` (created if missing); returns their
+    paths."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
     v = solution.on_intervals(samples)
     t, names, lim = v["t"], solution.robot.joint_names, solution.limits
     title = title or f"{solution.robot.name}: T = {solution.T:.4f} s, N = {solution.N}"
@@ -76,7 +77,7 @@ def plot_solution(solution: Solution, out_dir, samples: int = 10, prefix: str = 
         for ax in axes[-2:]:
             ax.set_xlabel("t [s]")
         fig.tight_layout()
-        path = out_dir / f"{prefix}{fname}"
+        path = directory / f"{prefix}{fname}"
         fig.savefig(path, dpi=110)
         plt.close(fig)
         paths.append(path)
@@ -89,11 +90,12 @@ LIMIT_LABELS = {"q": "joint range |q - centre| / half range", "dq": "link veloci
                 "spring_torque": "spring torque |tau|", "deflection": "deflection |theta - q|"}
 
 
-def plot_active_limits(solution: Solution, out_dir, threshold: float = 0.99,
+def plot_active_limits(solution: Solution, directory, threshold: float = 0.99,
                        samples: int = 10, name: str = "active_limits.png",
                        title: str | None = None) -> Path:
     """One panel per limit: the usage (value / limit, :meth:`Solution.limit_usage`) of every
-    joint over time, the spans at or above ``threshold`` shaded. Returns the path."""
+    joint over time, the spans at or above ``threshold`` shaded, written to ``directory/name``.
+    Returns the path."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -117,7 +119,7 @@ def plot_active_limits(solution: Solution, out_dir, threshold: float = 0.99,
     axes[0, 0].legend(fontsize=7, ncol=min(solution.n, 7), loc="lower center")
     axes[-1, 0].set_xlabel("t [s]")
     fig.tight_layout()
-    path = Path(out_dir) / name
+    path = Path(directory) / name
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)

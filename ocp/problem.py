@@ -86,6 +86,7 @@ from .sea import FLAT_INPUTS, SEAParameters, check_sea, constraint_values, flat_
 from .solution import Solution
 from .solver_options import check_solver_options
 from .terms import SIGNALS, Frame, StagePoint, parse_constraint
+from .trajectory import QuarticTrajectory
 
 OBJECTIVES = ("time", "energy", "jerk")
 KINEMATIC, MOTOR_SIDE = limit_tools.KINEMATIC, limit_tools.MOTOR_SIDE
@@ -229,7 +230,7 @@ class Problem:
     (docs: "Build your own OCP").
 
     Solving: :meth:`solve` returns a :class:`Solution` or raises :class:`OCPFailed`.
-    After the first solve, ``build_time_s`` is the time spent building the solver and
+    After the first solve, ``build_seconds`` is the time spent building the solver and
     ``compiled`` tells whether the compiler ran (False: loaded from the cache, or fallback).
 
     Parameters
@@ -446,7 +447,7 @@ class Problem:
         self._check_data()
         self._solver = None
         self._coarse = {}  # the coarse-grid problems of coarse_guess, by N
-        self.build_time_s, self.compiled = float("nan"), False
+        self.build_seconds, self.compiled = float("nan"), False
         self.refinements = 0
 
     # --- signals and terms (the problem description) -----------------------------------------
@@ -1128,7 +1129,7 @@ class Problem:
             opts.update(backends.derivative_options(self.solver, derivatives))
         self._solver = backends.nlp_solver(self.solver, problem, opts)
         self._nlp_args = (problem, opts)
-        self.build_time_s = time.perf_counter() - t0
+        self.build_seconds = time.perf_counter() - t0
 
     def _variable_bounds(self, nx: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
         n, N = self.n, self.N
@@ -1245,7 +1246,7 @@ class Problem:
         Guess
             On this problem's grid with ``source = "coarse"``, or the linear guess (after a
             warning naming the coarse solver's status) if the coarse problem does not solve.
-            Its ``solve_time_s`` is the time of the coarse solve and the sampling [s].
+            Its ``solve_seconds`` is the time of the coarse solve and the sampling [s].
 
         Raises
         ------
@@ -1268,13 +1269,14 @@ class Problem:
             warnings.warn(f"the coarse grid (N = {N}) did not solve ({err.status}); starting "
                           "from the linear guess", stacklevel=2)
             guess = self.linear_guess()
-            guess.solve_time_s = time.perf_counter() - t0
+            guess.solve_seconds = time.perf_counter() - t0
             return guess
         t = np.linspace(0.0, plan.T, self.N + 1)
         nodes = plan.evaluate(t)
         d4q = plan.evaluate(0.5 * (t[:-1] + t[1:]))["d4q"]
         x = np.stack([nodes[name] for name in ("q", "dq", "ddq", "d3q")], axis=1)
-        return Guess(plan.T, x, d4q, "coarse", solve_time_s=time.perf_counter() - t0)
+        return Guess(QuarticTrajectory.on_grid(plan.T, x, d4q), "coarse",
+                     solve_seconds=time.perf_counter() - t0)
 
     def linear_guess(self, T: float | None = None) -> Guess:
         """Straight line from ``q_start`` to ``q_goal`` at constant velocity (:func:`ocp.linear_guess`).
@@ -1301,14 +1303,14 @@ class Problem:
     def solve(self, guess: str | Guess | None = None, refine: bool = True) -> Solution:
         """Solve the problem from an initial guess.
 
-        The solver is built on the first call (``build_time_s``, ``compiled``).
+        The solver is built on the first call (``build_seconds``, ``compiled``).
 
         Parameters
         ----------
         guess : {"linear", "ruckig", "coarse"} or Guess
             The initial guess: :meth:`linear_guess`, :meth:`ruckig_guess`,
             :meth:`coarse_guess` (the plan of a coarser grid; its solve time is counted in the
-            solution's ``solve_time_s``) or a :class:`Guess` on the problem's grid (N
+            solution's ``solve_seconds``) or a :class:`Guess` on the problem's grid (N
             intervals, n joints). Default :data:`DEFAULT_GUESS` of the solver: the faster
             one on the SEA-bound task in ``benchmarks/ocp.py``.
         refine : bool
@@ -1352,8 +1354,8 @@ class Problem:
                 raise ValueError(f"guess must be one of {GUESSES} or an ocp.Guess, got {guess!r}")
         if not isinstance(guess, Guess):
             raise TypeError(f"guess must be one of {GUESSES} or an ocp.Guess, got {type(guess)}")
-        if guess.N != self.N or guess.x.shape[2] != self.n:
-            raise ValueError(f"guess has N = {guess.N}, n = {guess.x.shape[2]}; the problem has "
+        if guess.N != self.N or guess.trajectory.n != self.n:
+            raise ValueError(f"guess has N = {guess.N}, n = {guess.trajectory.n}; the problem has "
                              f"N = {self.N}, n = {self.n}")
         if self._solver is None:
             self._build()
@@ -1364,7 +1366,7 @@ class Problem:
         stats = self._solver.stats()
         iterations = int(stats.get("iter_count", -1))
         solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
-                                  time.perf_counter() - t0 + guess.solve_time_s,
+                                  time.perf_counter() - t0 + guess.solve_seconds,
                                   float(result["f"]) / self._objective_scale)
         self._check_nodes(solution)
         self.refinements = 0
@@ -1395,7 +1397,7 @@ class Problem:
                     err.solution = solution
                     raise err
             solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
-                                      time.perf_counter() - t0 + guess.solve_time_s,
+                                      time.perf_counter() - t0 + guess.solve_seconds,
                                       float(result["f"]) / self._objective_scale)
             self._check_nodes(solution)
         solution.iterations = iterations
@@ -1408,7 +1410,7 @@ class Problem:
     def _check_nodes(self, solution: Solution) -> None:
         """Raise OCPFailed unless the solver succeeded and the plan keeps every constraint at
         the nodes (within :data:`NODE_TOLERANCE` of the limit)."""
-        worst = solution.verify(refine=1)
+        worst = solution.verify(samples=1)
         if not solution.success:
             err = OCPFailed(f"{self.solver} did not find a solution", solution.status, worst,
                             solution.iterations)
@@ -1473,9 +1475,9 @@ class Problem:
         n = self.n
         g = self.ruckig_guess()
         powers = g.T ** np.arange(5)
-        order = [max(1.0, float(np.max(np.abs(g.x[:, r]))) * powers[r]) if r else 1.0
+        order = [max(1.0, float(np.max(np.abs(g.trajectory.nodes[:, r]))) * powers[r]) if r else 1.0
                  for r in range(4)]
-        order.append(max(1.0, float(np.max(np.abs(g.d4q))) * powers[4]))
+        order.append(max(1.0, float(np.max(np.abs(g.trajectory.d4q))) * powers[4]))
         T = [g.T] if self.T_fixed is None else []
         K = self._stiffness_start() if self._n_design else []
         return np.concatenate([np.repeat(order[:4], n), T, K, np.full(n, order[4])])
@@ -1483,7 +1485,8 @@ class Problem:
     def _initial_point(self, guess: Guess) -> np.ndarray:
         """The guess as the solver's (scaled, stage-ordered) variables (:func:`ocp.nlp.initial_point`)."""
         K_start = self._stiffness_start() if self._n_design else None
-        return nlp.initial_point(guess.x, guess.d4q, guess.T, self._D, self.T_fixed, K_start)
+        return nlp.initial_point(guess.trajectory.nodes, guess.trajectory.d4q, guess.T, self._D, self.T_fixed,
+                                 K_start)
 
     def _solution(self, V: np.ndarray, stats: dict, solve_time: float, objective: float):
         n, N = self.n, self.N
@@ -1505,10 +1508,11 @@ class Problem:
         payload = None if self.payload is None else {"parameters": self.payload,
                                                      "frame": self.payload_frame}
         return Solution(
-            robot=self.robot, sea=sea, limits=self.limits, T=T, nodes=nodes,
-            d4q=XU[:, nx:] / T ** 4, status=status, success=success,
+            robot=self.robot, sea=sea, limits=self.limits,
+            trajectory=QuarticTrajectory.on_grid(T, nodes, XU[:, nx:] / T ** 4), status=status,
+            success=success,
             objective=objective, iterations=int(stats.get("iter_count", -1)),
-            solve_time_s=solve_time, point_function=point, payload=payload, design=design,
+            solve_seconds=solve_time, point_function=point, payload=payload, design=design,
             constraints=self._solution_constraints(X[0, kd:nx] if self._n_design else None),
         )
 

@@ -29,7 +29,7 @@ class SimulationResult(PlantTrajectory):
     """The simulated plant (a :class:`~ocp.plant.PlantTrajectory`) beside the plan, on the
     same times ``t`` (each (len(t), n)), and the largest deviations.
 
-    Returned by :func:`simulate`. The times run over [0, T], ``samples_per_interval + 1`` per
+    Returned by :func:`simulate`. The times run over [0, T], ``samples + 1`` per
     interval (so the nodes appear twice), then over the hold phase after T if one was simulated.
 
     Parameters
@@ -64,7 +64,7 @@ class SimulationResult(PlantTrajectory):
 
 
 def simulate(solution: Solution, plant: ElasticJointPlant | None = None, hold: float = 0.0,
-             samples_per_interval: int = 10, rtol: float = 1e-10, atol: float = 1e-10,
+             samples: int = 10, rtol: float = 1e-10, atol: float = 1e-10,
              method: str = "Radau") -> SimulationResult:
     """Integrate the elastic robot from the plan's initial state under the plan's u(t).
 
@@ -81,8 +81,8 @@ def simulate(solution: Solution, plant: ElasticJointPlant | None = None, hold: f
         Pass one with another Pinocchio model to study a mismatch.
     hold : float
         Duration [s] of the hold phase after T, with the static goal torque (default 0: none).
-    samples_per_interval : int
-        The comparison uses ``samples_per_interval + 1`` points per interval (ends included).
+    samples : int
+        The comparison uses ``samples + 1`` points per interval (ends included).
     rtol, atol : float
         Relative and absolute tolerances of the integrator.
     method : str
@@ -92,7 +92,7 @@ def simulate(solution: Solution, plant: ElasticJointPlant | None = None, hold: f
     -------
     SimulationResult
         Simulated and planned trajectories, each of shape (m, n) with
-        m = N (samples_per_interval + 1) plus the points of the hold phase, and the largest
+        m = N (samples + 1) plus the points of the hold phase, and the largest
         deviations from the plan.
 
     Raises
@@ -113,7 +113,7 @@ def simulate(solution: Solution, plant: ElasticJointPlant | None = None, hold: f
     h = solution.h
     start = solution.evaluate([0.0])
     x = np.concatenate([start["q"][0], start["dq"][0], start["theta"][0], start["dtheta"][0]])
-    s_eval = np.linspace(0.0, h, samples_per_interval + 1)
+    s_eval = np.linspace(0.0, h, samples + 1)
     parts = []
     for k in range(solution.N):  # u jumps at the nodes: one integration per interval
         def u_of_t(s, k=k):
@@ -133,7 +133,7 @@ def simulate(solution: Solution, plant: ElasticJointPlant | None = None, hold: f
     residual = 0.0
     if hold > 0:
         u_hold = solution.tau[-1]
-        t_hold = np.linspace(0.0, hold, max(2, int(np.ceil(hold / h)) * samples_per_interval + 1))
+        t_hold = np.linspace(0.0, hold, max(2, int(np.ceil(hold / h)) * samples + 1))
         after = plant.simulate(lambda s: u_hold, x, hold, t_eval=t_hold, method=method, rtol=rtol, atol=atol)
         residual = float(np.max(np.abs(after.q - solution.q[-1])))
         after.t = solution.T + after.t

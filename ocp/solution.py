@@ -23,6 +23,7 @@ from pga_casadi import parameters
 from . import limits as limit_tools
 from .integrator_chain import propagate
 from .sea import FLAT_INPUTS, FLAT_OUTPUTS, LIMIT_FIELDS, SEAParameters, constraint_values, flat_maps
+from .trajectory import QuarticTrajectory
 
 # Keys of the saved .npz: (N+1) x n arrays on the grid, and q'''' per interval (N x n).
 GRID_KEYS = ("q", "dq", "ddq", "d3q", "tau", "dtau", "ddtau", "theta", "dtheta", "u")
@@ -45,12 +46,9 @@ class Solution:
         Constraint name (``"q"``, ``"dq"``, ..., ``"u"``, ``"dtheta"``, ...) to its
         ``(lower, upper)`` bounds per joint, each shape (n,), in the constraint's unit
         (infinite: no bound).
-    T : float
-        Duration [s].
-    nodes : array_like, shape (N+1, 4, n)
-        ``(q, q', q'', q''')`` at the nodes ``t_k = k T / N``.
-    d4q : array_like, shape (N, n)
-        q'''' on each interval [rad/s^4].
+    trajectory : QuarticTrajectory
+        The plan: ``(q, q', q'', q''')`` at the nodes ``t_k = k T / N`` and q'''' on each
+        interval (:meth:`ocp.trajectory.QuarticTrajectory.on_grid`).
     status : str
         The solver's return status.
     success : bool
@@ -59,7 +57,7 @@ class Solution:
         The objective value at the solution.
     iterations : int
         Number of solver iterations (-1: unknown).
-    solve_time_s : float
+    solve_seconds : float
         Wall time of the solve [s].
     point_function : casadi.Function, optional
         The flat maps of one point; default ``flat_maps(robot, sea)`` (:func:`ocp.flat_maps`).
@@ -77,6 +75,10 @@ class Solution:
 
     Attributes
     ----------
+    T : float
+        Duration [s].
+    d4q : numpy.ndarray, shape (N, n)
+        q'''' on each interval [rad/s^4] (``trajectory.d4q``).
     q, dq, ddq, d3q, tau, dtau, ddtau, theta, dtheta, ddtheta, u : numpy.ndarray, shape (N+1, n)
         Every quantity on the grid: right limits ``x(t_k^+)`` for k < N and the left limit at
         k = N (u, tau'' and theta'' jump at the nodes).
@@ -87,25 +89,29 @@ class Solution:
 
     Raises
     ------
+    TypeError
+        If ``trajectory`` is not a :class:`~ocp.trajectory.QuarticTrajectory`.
     ValueError
-        If ``nodes`` does not have the shape (N+1, 4, n) that ``d4q`` implies.
+        If its grid is not ``t_k = k T / N`` from 0.
     """
 
-    def __init__(self, robot: pc.RobotModel, sea: SEAParameters, limits: dict, T: float,
-                 nodes: np.ndarray, d4q: np.ndarray, status: str = "", success: bool = False,
-                 objective: float = math.nan, iterations: int = -1, solve_time_s: float = math.nan,
+    def __init__(self, robot: pc.RobotModel, sea: SEAParameters, limits: dict,
+                 trajectory: QuarticTrajectory, status: str = "", success: bool = False,
+                 objective: float = math.nan, iterations: int = -1, solve_seconds: float = math.nan,
                  point_function: ca.Function | None = None, payload: dict | None = None,
                  design: dict | None = None, constraints: list | None = None):
         self.robot, self.sea, self.limits = robot, sea, dict(limits)
-        self.T = float(T)
-        self.nodes = np.asarray(nodes, dtype=float)  # (N+1, 4, n): q, q', q'', q''' at t_k
-        self.d4q = np.asarray(d4q, dtype=float)  # (N, n)
-        self.N, self.n = self.d4q.shape
-        if self.nodes.shape != (self.N + 1, 4, self.n):
-            raise ValueError(f"nodes must have shape {(self.N + 1, 4, self.n)}, "
-                             f"got {self.nodes.shape}")
+        if not isinstance(trajectory, QuarticTrajectory):
+            raise TypeError(f"trajectory must be an ocp.trajectory.QuarticTrajectory, got "
+                            f"{type(trajectory).__name__}")
+        self.trajectory = trajectory
+        self.T, self.N, self.n, self.d4q = trajectory.T, trajectory.N, trajectory.n, trajectory.d4q
+        if not np.allclose(trajectory.t, np.linspace(0.0, self.T, self.N + 1), rtol=0.0,
+                           atol=1e-12 * self.T):
+            raise ValueError("a plan's trajectory must be on the grid t_k = k T / N from 0")
+        self._nodes = trajectory.nodes  # (N+1, 4, n): q, q', q'', q''' at t_k
         self.status, self.success, self.objective = status, bool(success), float(objective)
-        self.iterations, self.solve_time_s = int(iterations), float(solve_time_s)
+        self.iterations, self.solve_seconds = int(iterations), float(solve_seconds)
         # the payload planned for ({"parameters": (10,) in "frame"}) and the designed SEA
         # constants ({"stiffness": (n_g,) [Nm/rad], "stiffness_groups": joint indices})
         self.payload = None if payload is None else {
@@ -162,7 +168,7 @@ class Solution:
         """
         k = np.asarray(k, dtype=int).reshape(-1)
         s = np.asarray(s, dtype=float).reshape(-1)
-        x = propagate(self.nodes[k], self.d4q[k], s)  # (m, 4, n)
+        x = propagate(self._nodes[k], self.d4q[k], s)  # (m, 4, n)
         d4q = self.d4q[k]
         inputs = [x[:, i].T for i in range(4)] + [d4q.T]
         outputs = self._flat_map(k.size)(*inputs)
@@ -228,15 +234,15 @@ class Solution:
 
     # --- checks -------------------------------------------------------------------------------
 
-    def verify(self, refine: int = 20, relative: bool = False) -> dict:
+    def verify(self, samples: int = 20, relative: bool = False) -> dict:
         """Worst violation of every constraint, from the exact polynomial state.
 
-        Checked on a grid ``refine`` times finer than the optimisation grid (both ends of every
-        interval included); a point constraint at its node.
+        Checked on a grid ``samples`` times finer than the optimisation grid (both ends of every
+        interval included, :meth:`on_intervals`); a point constraint at its node.
 
         Parameters
         ----------
-        refine : int
+        samples : int
             Subintervals per interval, >= 1.
         relative : bool
             Violations in units of the bound crossed (:func:`ocp.limits.relative_violation`;
@@ -252,7 +258,7 @@ class Solution:
             order i scaled by T^i so that every entry is in radians (absolute in both modes).
         """
         measure = limit_tools.relative_violation if relative else limit_tools.violation
-        fine = self.on_intervals(refine)
+        fine = self.on_intervals(samples)
         values = constraint_values(fine, self.sea)
         report = {name: measure(values[name], lo, hi) for name, (lo, hi) in self.limits.items()}
         for c in self.constraints:
@@ -262,9 +268,9 @@ class Solution:
                 k = min(c["node"], self.N - 1)
                 x = self.evaluate_interval([k], [self.h if c["node"] == self.N else 0.0])
             report[c["name"]] = measure(self.constraint_values(c, x), c["lower"], c["upper"])
-        end = propagate(self.nodes[:-1], self.d4q, self.h)
+        end = propagate(self._nodes[:-1], self.d4q, self.h)
         scale = (self.T ** np.arange(4))[None, :, None]
-        report["dynamics"] = float(np.max(np.abs((end - self.nodes[1:]) * scale)))
+        report["dynamics"] = float(np.max(np.abs((end - self._nodes[1:]) * scale)))
         return report
 
     @staticmethod
@@ -353,7 +359,7 @@ class Solution:
         Returns
         -------
         dict
-            ``status, success, objective, T, iterations, solve_time_s, n, N, joint_names,
+            ``status, success, objective, T, iterations, solve_seconds, n, N, joint_names,
             robot`` (its name), the SEA constants ``stiffness, motor_inertia, motor_damping``
             (lists of n floats) and ``limits``: name -> ``{"lower": [...], "upper": [...]}``
             (None for an infinite bound).
@@ -363,7 +369,7 @@ class Solution:
 
         return {
             "status": self.status, "success": self.success, "objective": self.objective,
-            "T": self.T, "iterations": self.iterations, "solve_time_s": self.solve_time_s,
+            "T": self.T, "iterations": self.iterations, "solve_seconds": self.solve_seconds,
             "n": self.n, "N": self.N, "joint_names": list(self.robot.joint_names),
             "robot": self.robot.name,
             "stiffness": self.sea.stiffness.tolist(),
@@ -447,16 +453,18 @@ class Solution:
                             info["motor_damping"],
                             **{field: limits[name][1] for name, field in LIMIT_FIELDS.items()
                                if name in limits})
-        return cls(robot, sea, limits, info["T"], nodes, data["d4q"], info["status"],
-                   info["success"], info["objective"], info["iterations"], info["solve_time_s"],
+        return cls(robot, sea, limits, QuarticTrajectory.on_grid(info["T"], nodes, data["d4q"]),
+                   info["status"],
+                   info["success"], info["objective"], info["iterations"],
+                   info.get("solve_seconds", info.get("solve_time_s", math.nan)),
                    payload=info.get("payload"), design=info.get("design"))
 
 
-def write_results(solution: Solution, out_dir, check: dict, plots=()) -> list:
+def write_results(solution: Solution, directory, check: dict, plots=()) -> list:
     """What an example leaves behind: ``solution.npz``/``solution.json`` and ``check.json``
-    (the example's own figures, ``check``) in ``out_dir``; prints and returns every path
+    (the example's own figures, ``check``) in ``directory``; prints and returns every path
     written, ``plots`` first."""
-    out = Path(out_dir)
+    out = Path(directory)
     npz, js = solution.save(out / "solution")
     (out / "check.json").write_text(json.dumps(check, indent=2) + "\n")
     paths = [*plots, npz, js, out / "check.json"]

@@ -32,7 +32,7 @@ from pga_casadi.kinematics import forward_recursion
 
 from .sea import FLAT_INPUTS, SEAParameters, constraint_values, flat_map_expressions
 
-__all__ = ["StagePoint", "Frame", "Constraint", "bounded", "parse_constraint"]
+__all__ = ["StagePoint", "Frame", "Constraint", "bounded"]
 
 #: the signals of a stage point besides the frames
 SIGNALS = ("q", "dq", "ddq", "d3q", "d4q", "tau", "dtau", "ddtau", "theta", "dtheta",
@@ -129,7 +129,7 @@ class StagePoint:
         """
         if name in self._frames:
             return self._frames[name]
-        link, R_f, t_f = frame_placement(self.robot, name)
+        link, R_f, t_f = self.robot.frame_placement(name)
         if self._twists is None:  # Algorithm 1 once for every frame: motors, V, V', V''
             _, body, _, twists = forward_recursion(self.robot, [self.q, self.dq, self.ddq,
                                                                 self.d3q], 2)
@@ -145,27 +145,6 @@ class StagePoint:
         frame = Frame(name, link, p, R, vel, w, acc, jerk)
         self._frames[name] = frame
         return frame
-
-
-def frame_placement(robot: pc.RobotModel, name) -> tuple[int, np.ndarray, np.ndarray]:
-    """``(link, R, t)``: the link carrying frame ``name`` and the frame's pose in that link's
-    body frame (``x_link = R x_frame + t``)."""
-    if not isinstance(name, str):
-        raise ValueError(f"frame must be a frame name, got {name!r}")
-    if name in robot.joint_names:
-        return robot.joint_names.index(name), np.eye(3), np.zeros(3)
-    model = robot.pinocchio_model
-    if model is None or not model.existFrame(name):
-        known = list(robot.joint_names) if model is None else [f.name for f in model.frames]
-        raise ValueError(f"frame '{name}' is not a frame of robot '{robot.name}'; its frames "
-                         f"are {known}")
-    placed = model.frames[model.getFrameId(name)]
-    joint = int(placed.parentJoint)
-    if joint == 0:
-        raise ValueError(f"frame '{name}' is fixed to the base of robot '{robot.name}': it does "
-                         "not move")
-    # RobotModel.from_pinocchio: Pinocchio joint j is our joint j - 1, body frame = joint frame
-    return joint - 1, np.array(placed.placement.rotation), np.array(placed.placement.translation)
 
 
 @dataclass

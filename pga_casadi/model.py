@@ -384,6 +384,46 @@ class RobotModel:
                 out[joint.idx_q] = q[i]
         return out
 
+    def frame_placement(self, name: str, argument: str = "frame") -> tuple[int, np.ndarray, np.ndarray]:
+        """The link that carries frame ``name`` and the frame's pose in that link's body frame.
+
+        Parameters
+        ----------
+        name : str
+            A joint name (the joint's own frame) or a frame of the Pinocchio model.
+        argument : str
+            The caller's argument name, for the error messages.
+
+        Returns
+        -------
+        link : int
+            The link, 0-based.
+        R, t : numpy.ndarray
+            Shapes (3, 3) and (3,): ``x_link = R x_frame + t``.
+
+        Raises
+        ------
+        ValueError
+            Naming the frame if it is not a string, not a frame of the robot (listing its
+            frames), or fixed to the base (it does not move).
+        """
+        if not isinstance(name, str):
+            raise ValueError(f"{argument} must be a frame name, got {name!r}")
+        if name in self.joint_names:
+            return self.joint_names.index(name), np.eye(3), np.zeros(3)
+        model = self.pinocchio_model
+        if model is None or not model.existFrame(name):
+            known = list(self.joint_names) if model is None else [f.name for f in model.frames]
+            raise ValueError(f"{argument} '{name}' is not a frame of robot '{self.name}'; its "
+                             f"frames are {known}")
+        placed = model.frames[model.getFrameId(name)]
+        joint = int(placed.parentJoint)
+        if joint == 0:
+            raise ValueError(f"{argument} '{name}' is fixed to the base of robot '{self.name}': "
+                             "it does not move")
+        # from_pinocchio: Pinocchio joint j is our joint j - 1, body frame = joint frame
+        return joint - 1, np.array(placed.placement.rotation), np.array(placed.placement.translation)
+
     def require_pinocchio(self):
         """The ``pinocchio.Model`` this robot was built from.
 

@@ -340,21 +340,8 @@ def payload_attachment(robot: RobotModel, frame: str | None = None) -> tuple:
     """
     if frame is None:
         return robot.n - 1, np.eye(10)
-    if not isinstance(frame, str):
-        raise ValueError(f"payload_frame must be a frame name, got {frame!r}")
-    if frame in robot.joint_names:
-        return robot.joint_names.index(frame), np.eye(10)
-    model = robot.pinocchio_model
-    if model is None or not model.existFrame(frame):
-        known = list(robot.joint_names) if model is None else [f.name for f in model.frames]
-        raise ValueError(f"payload_frame '{frame}' is not a frame of robot '{robot.name}'; "
-                         f"its frames are {known}")
-    placed = model.frames[model.getFrameId(frame)]
-    joint = int(placed.parentJoint)
-    if joint == 0:
-        raise ValueError(f"payload_frame '{frame}' is on the fixed base of robot '{robot.name}'")
-    # RobotModel.from_pinocchio: Pinocchio joint j is our joint j - 1, body frame = joint frame
-    return joint - 1, frame_change(placed.placement.rotation, placed.placement.translation)
+    link, R, t = robot.frame_placement(frame, "payload_frame")
+    return link, frame_change(R, t)
 
 
 def with_payload(robot: RobotModel, payload, frame: str | None = None) -> RobotModel:

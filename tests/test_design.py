@@ -23,16 +23,12 @@ LIMITS = dict(position_limits=([-3.0, -3.0], [3.0, 3.0]), velocity_limit=4.0, in
 START, GOAL = [0.0, 0.0], [1.0, -0.5]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def compiled_cache(tmp_path_factory):
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv(ocp.compiled.ENV_CACHE, str(tmp_path_factory.mktemp("cache")))
-        yield
+pytestmark = pytest.mark.usefixtures("compiled_cache")  # a fresh cache (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return pc.RobotModel.from_example_robot_data("double_pendulum")
+def robot(double_pendulum):
+    return double_pendulum
 
 
 def sea(K=50.0, **kwargs):

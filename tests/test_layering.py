@@ -111,6 +111,16 @@ def test_the_core_exports_its_interface_not_its_validators():
     assert all(hasattr(pc, name) for name in pc.__all__)
 
 
+
+def test_the_planner_exports_its_interface_not_its_validators():
+    import ocp
+    from ocp.sea import check_sea  # noqa: F401 (still importable)
+    from ocp.terms import parse_constraint  # noqa: F401
+
+    assert not {"check_sea", "parse_constraint"} & (set(ocp.__all__) | set(ocp.terms.__all__))
+    assert not hasattr(ocp, "check_sea")
+    assert all(hasattr(ocp, name) for name in ocp.__all__)
+
 def _reaches(graph: dict[str, set[str]], start: str) -> set[str]:
     """Every module ``start`` imports, directly or through others."""
     seen, todo = set(), [start]

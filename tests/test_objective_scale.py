@@ -6,21 +6,10 @@ from __future__ import annotations
 import pytest
 
 import ocp
-import pga_casadi as pc
 from ocp.objective_scale import objective_scale
 from ocp.problem import DEFAULT_GUESS, DEFAULT_SOLVER_OPTIONS
 
-LIMITS = dict(position_limits=([-3.0, -3.0], [3.0, 3.0]), velocity_limit=4.0,
-              acceleration_limit=20.0, jerk_limit=200.0)
-
-
-@pytest.fixture(scope="module")
-def pendulum():
-    robot = pc.RobotModel.from_example_robot_data("double_pendulum")
-    # motor-side limits that bind: the task is decided by the drives, like the elastic Panda's
-    sea = ocp.SEAParameters(2, stiffness=50.0, motor_inertia=0.01, torque_limit=[0.9, 0.6],
-                            motor_velocity_limit=5.0, spring_torque_limit=3.0)
-    return robot, sea
+from pendulum_setup import LIMITS
 
 
 @pytest.mark.parametrize("value", [0.0, -2.0, float("inf"), float("nan"), "big", None])

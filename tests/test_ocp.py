@@ -23,6 +23,7 @@ from ocp.problem import bernstein_inner
 from pga_casadi.testing.chains import random_chain
 
 from nlp_checks import DERIVATIVE_CASES, assert_stage_derivatives_equal_ad
+from pendulum_setup import LIMITS
 
 # --- flat maps against Spong's model -----------------------------------------------------------
 
@@ -147,16 +148,7 @@ def test_ruckig_jerk_is_the_derivative_of_its_acceleration():
 
 # --- a small OCP -------------------------------------------------------------------------------
 
-LIMITS = dict(position_limits=([-3.0, -3.0], [3.0, 3.0]), velocity_limit=4.0,
-              acceleration_limit=20.0, jerk_limit=200.0)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def compiled_cache(tmp_path_factory):
-    """The compiled functions of these tests go to a fresh directory, not the user's cache."""
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv(ocp.compiled.ENV_CACHE, str(tmp_path_factory.mktemp("cache")))
-        yield
+pytestmark = pytest.mark.usefixtures("compiled_cache")  # a fresh cache (tests/conftest.py)
 
 
 def worst_relative(sol) -> float:
@@ -164,14 +156,6 @@ def worst_relative(sol) -> float:
     report = sol.verify(10)
     return max(v / (np.max(sol.limits[k][1]) if k in sol.limits and k != "q" else 1.0)
                for k, v in report.items())
-
-
-@pytest.fixture(scope="module")
-def pendulum():
-    robot = pc.RobotModel.from_example_robot_data("double_pendulum")
-    sea = ocp.SEAParameters(2, stiffness=50.0, motor_inertia=0.01, torque_limit=[0.9, 0.6],
-                            motor_velocity_limit=5.0, spring_torque_limit=3.0)
-    return robot, sea
 
 
 @pytest.fixture(scope="module")
@@ -184,7 +168,7 @@ def min_time(pendulum):
 def test_min_time_solves_and_verifies_between_nodes(min_time):
     problem, sol = min_time
     assert sol.success and sol.status == "Solve_Succeeded"
-    report = sol.verify(refine=10)
+    report = sol.verify(samples=10)
     assert set(problem.limits) <= set(report)
     assert max(report.values()) <= 1e-6, report
     # minimum time pushes a limit: some constraint is active
@@ -226,7 +210,7 @@ def test_save_writes_npz_and_json(min_time, tmp_path):
         assert data[key].shape == (N + 1, n), key
     assert data["d4q"].shape == (N, n)
     info = json.loads(js.read_text())
-    for key in ("status", "success", "objective", "T", "iterations", "solve_time_s", "n", "N",
+    for key in ("status", "success", "objective", "T", "iterations", "solve_seconds", "n", "N",
                 "joint_names", "stiffness", "motor_inertia", "motor_damping", "limits"):
         assert key in info, key
     assert info["limits"]["u"]["upper"] == [0.9, 0.6]
@@ -354,7 +338,7 @@ def test_ipopt_and_fatrop_agree_from_every_guess(pendulum, tmp_path):
             sol = problem.solve(guess)
             assert sol.success and worst_relative(sol) <= 1e-8
             T[solver, getattr(guess, "source", guess)] = sol.T
-        assert guess.source == "coarse" and sol.solve_time_s > guess.solve_time_s > 0
+        assert guess.source == "coarse" and sol.solve_seconds > guess.solve_seconds > 0
     reference = T["ipopt", "linear"]
     for key, value in T.items():
         assert abs(value - reference) <= 1e-6 * reference, key
@@ -467,7 +451,7 @@ def test_plan_respects_its_limits_by_an_independent_evaluation(min_time):
     h, d = sol.h, 1e-3 * sol.h
     worst = {"u": 0.0, "dtheta": 0.0, "spring_torque": 0.0}
     for k in range(sol.N):
-        x, v = sol.nodes[k], sol.d4q[k]
+        x, v = sol.trajectory.nodes[k], sol.d4q[k]
         coeffs = [x[j] / np.prod(np.arange(1, j + 1)) for j in range(4)] + [v / 24]
         polys = [np.polynomial.Polynomial([c[i] for c in coeffs]) for i in range(sol.n)]
 
@@ -508,18 +492,19 @@ def test_coarse_guess_is_the_coarse_plan_on_the_fine_grid(pendulum, tmp_path):
                                **LIMITS)
     guess = problem.coarse_guess(6)
     coarse = problem._coarse[6].solve("linear")
-    assert guess.source == "coarse" and guess.N == 24 and guess.solve_time_s > 0
+    assert guess.source == "coarse" and guess.N == 24 and guess.solve_seconds > 0
     assert guess.T == coarse.T
     # every fourth node is a coarse node; between them the coarse polynomial (Taylor, numpy)
-    np.testing.assert_allclose(guess.x[::4], coarse.nodes, rtol=0, atol=1e-12)
+    x, d4q = guess.trajectory.nodes, guess.trajectory.d4q
+    np.testing.assert_allclose(x[::4], coarse.trajectory.nodes, rtol=0, atol=1e-12)
     h = guess.T / guess.N
     for k in range(guess.N):
-        np.testing.assert_allclose(guess.x[k + 1], _taylor_step(guess.x[k], guess.d4q[k], h),
+        np.testing.assert_allclose(x[k + 1], _taylor_step(x[k], d4q[k], h),
                                    rtol=1e-10, atol=1e-10)
-    np.testing.assert_array_equal(guess.d4q, np.repeat(coarse.d4q, 4, axis=0))
+    np.testing.assert_array_equal(d4q, np.repeat(coarse.d4q, 4, axis=0))
     # the coarse plan's kinematic limits hold on the fine guess between its nodes
     s = np.linspace(0.0, h, 11)
-    dq = np.array([_taylor_step(guess.x[k], guess.d4q[k], t)[1]
+    dq = np.array([_taylor_step(x[k], d4q[k], t)[1]
                    for k in range(guess.N) for t in s])
     assert np.abs(dq).max() <= problem.limits["dq"][1].max() * (1 + 1e-9)
 
@@ -539,7 +524,7 @@ def test_a_failing_coarse_grid_falls_back_to_the_linear_guess(pendulum, tmp_path
     with pytest.warns(UserWarning, match="Maximum_Iterations_Exceeded"):
         guess = problem.coarse_guess()
     assert guess.source == "linear"
-    np.testing.assert_array_equal(guess.x, problem.linear_guess().x)
+    np.testing.assert_array_equal(guess.trajectory.nodes, problem.linear_guess().trajectory.nodes)
     for bad in (1, 11, 2.5):
         with pytest.raises(ValueError, match="coarse grid"):
             problem.coarse_guess(bad)

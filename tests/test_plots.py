@@ -28,7 +28,7 @@ def solution():
               "dtheta": (np.array([-2.0, -np.inf]), np.array([2.0, np.inf])),  # joint 2 unbounded
               "deflection": (-sea.deflection_limit, sea.deflection_limit),
               "dq": (np.full(2, -0.75), np.full(2, 0.75))}
-    return ocp.Solution(robot, sea, limits, guess.T, guess.x, guess.d4q)
+    return ocp.Solution(robot, sea, limits, guess.trajectory)
 
 
 @pytest.fixture

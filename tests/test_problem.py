@@ -19,25 +19,9 @@ import ocp.compiled
 import pga_casadi as pc
 
 from nlp_checks import DERIVATIVE_CASES, assert_stage_derivatives_equal_ad
+from pendulum_setup import GOAL, LIMITS, START
 
-LIMITS = dict(position_limits=([-3.0, -3.0], [3.0, 3.0]), velocity_limit=4.0,
-              acceleration_limit=20.0, jerk_limit=200.0)
-START, GOAL = [0.0, 0.0], [1.0, -0.5]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def compiled_cache(tmp_path_factory):
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv(ocp.compiled.ENV_CACHE, str(tmp_path_factory.mktemp("cache")))
-        yield
-
-
-@pytest.fixture(scope="module")
-def pendulum():
-    robot = pc.RobotModel.from_example_robot_data("double_pendulum")
-    sea = ocp.SEAParameters(2, stiffness=50.0, motor_inertia=0.01, torque_limit=[0.9, 0.6],
-                            motor_velocity_limit=5.0, spring_torque_limit=3.0)
-    return robot, sea
+pytestmark = pytest.mark.usefixtures("compiled_cache")  # a fresh cache (tests/conftest.py)
 
 
 def _motion(n, seed):

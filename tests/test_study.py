@@ -32,7 +32,7 @@ from ocp.study import Study
 from ocp.study.cli import main as study_main
 from ocp.study.cluster import local_cluster, slurm_cluster
 from ocp.study.execute import solve_task
-from ocp.study.results import summary, write_plots
+from ocp.study.results import read_table, summary, write_plots, write_table
 from ocp.study.robots import loaded_robot
 from ocp.study.tasks import SelfCollision, holding_check
 from pga_casadi.cli import main as cli_main
@@ -193,23 +193,9 @@ def test_cli_runs_on_a_scheduler_and_reports_status(cluster, tmp_path, capsys):
     local, _ = cluster
     out = tmp_path / "out"
     toml = tmp_path / "study.toml"
-    toml.write_text(f"""
-name = "cli"
-output = "{out}"
-[robot]
-example_robot_data = "double_pendulum"
-[sea]
-stiffness = 50.0
-motor_inertia = 0.01
-torque_limit = [0.9, 0.6]
-[limits]
-position = {{lower = [-3.0, -inf], upper = [3.0, inf]}}
-velocity = 4.0
-[tasks]
-pairs = [[[0.0, 0.0], [1.0, -0.5]], [[0.0, 0.0], [1.0, -3.5]]]
-[problem]
-N = 10
-""")
+    # no limit on joint2: an inf in TOML
+    toml.write_text(_toml(out, [[[0.0, 0.0], [1.0, -0.5]], [[0.0, 0.0], [1.0, -3.5]]],
+                          position="{lower = [-3.0, -inf], upper = [3.0, inf]}"))
     scheduler_file = tmp_path / "scheduler.json"
     scheduler_file.write_text(json.dumps({"address": local.scheduler_address}))
     assert cli_main(["study", "run", str(toml), "--scheduler-file", str(scheduler_file),
@@ -282,17 +268,18 @@ def test_timeout_is_a_row_and_retry_failed_solves_only_the_failures(cluster, tmp
     assert first.run(client=client, progress=False).complete
     good_id = first.tasks()[0]["id"]
     before = _row_bytes(out, [good_id])
-    limited = {**pendulum_study(out, grid={}, tasks={"pairs": [good, slow]}), "timeout_s": 1e-3}
+    limited = {**pendulum_study(out, grid={}, tasks={"pairs": [good, slow]}),
+               "timeout_seconds": 1e-3}
     second = Study(limited).run(client=client, progress=False)
     assert second.skipped == [good_id] and len(second.ran) == 1 and second.failed == second.ran
     assert second.reasons == {"timeout": 1} and "1 x timeout" in str(second)
     row = json.loads((out / "tasks" / second.ran[0] / "row.json").read_text())
-    assert row["status"] == "timeout" and "timeout_s = 0.001 s" in row["reason"]
+    assert row["status"] == "timeout" and "timeout_seconds = 0.001 s" in row["reason"]
     assert row["reason"] in (out / "tasks" / row["id"] / "solver.log").read_text()
     status = ocp.study.status(out)
     assert list(status["failed_tasks"]) == second.ran and status["failed"] == {"timeout": 1}
     # the same tasks without the limit: a plain rerun keeps the failure, --retry-failed solves it
-    unlimited = Study({k: v for k, v in limited.items() if k != "timeout_s"})
+    unlimited = Study({k: v for k, v in limited.items() if k != "timeout_seconds"})
     assert unlimited.run(client=client, progress=False).ran == []
     again = unlimited.run(client=client, progress=False, retry_failed=True)
     assert again.ran == second.ran and again.skipped == [good_id] and not again.failed
@@ -360,7 +347,7 @@ def test_a_killed_client_leaves_the_table_of_finished_tasks(cluster, tmp_path):
     assert set(rerun.skipped) == done and set(rerun.ran) == {t["id"] for t in study.tasks()} - done
 
 
-def _toml(out, pairs, N=10, extra=""):
+def _toml(out, pairs, N=10, extra="", position="{lower = [-3.0, -3.0], upper = [3.0, 3.0]}"):
     return f"""
 name = "cli"
 output = "{out}"
@@ -371,7 +358,7 @@ stiffness = 50.0
 motor_inertia = 0.01
 torque_limit = [0.9, 0.6]
 [limits]
-position = {{lower = [-3.0, -3.0], upper = [3.0, 3.0]}}
+position = {position}
 velocity = 4.0
 [tasks]
 pairs = {json.dumps(pairs)}
@@ -641,6 +628,38 @@ def test_summary_and_figures_say_what_the_rows_say(tmp_path, monkeypatch):
     np.testing.assert_allclose(bars["dq"], [2 / 3, 0.0, 1.0, np.nan])
     np.testing.assert_allclose(bars["u"], [1 / 3, 0.5, 0.5, np.nan])
     np.testing.assert_allclose(bars["failed"], [0.0, 1 / 3, 0.0, 1.0])  # not run is not failed
+
+
+def test_a_directory_written_with_the_old_duration_names_reads_under_the_new_ones(tmp_path):
+    """A row and a table of a study run before the durations were named ``*_seconds``."""
+    out = tmp_path / "out"
+    study = Study(pendulum_study(out, grid={}, tasks={"pairs": [[[0.0, 0.0], [1.0, -0.5]]]}))
+    task = study.tasks()[0]
+    old = {"id": task["id"], "point": task["point"], "task": task["task"], "status": "Solve_Succeeded",
+           "success": True, "T": 1.0, "solve_time_s": 0.25, "build_time_s": 1.5, "model_time_s": 0.0,
+           "task_time_s": 2.0, "q_start": task["q_start"], "q_goal": task["q_goal"]}
+    (out / "tasks" / task["id"]).mkdir(parents=True)
+    (out / "tasks" / task["id"] / "row.json").write_text(json.dumps(old))
+    (out / "tasks.json").write_text(json.dumps(study.tasks()))
+    path, *_ = write_table(study.tasks(), out)
+    row, = _csv_rows(path)
+    assert {k: row[k] for k in ("solve_seconds", "build_seconds", "model_seconds", "task_seconds")} == {
+        "solve_seconds": "0.25", "build_seconds": "1.5", "model_seconds": "0.0", "task_seconds": "2.0"}
+    assert not any(k.endswith("_time_s") for k in row)
+    # an old results.csv read directly
+    with open(tmp_path / "old.csv", "w", newline="") as f:
+        csv.writer(f).writerows([["id", "solve_time_s", "task_time_s"], [task["id"], "0.25", "2.0"]])
+    assert read_table(tmp_path / "old.csv") == [{"id": task["id"], "solve_seconds": 0.25,
+                                                 "task_seconds": 2.0}]
+
+
+def test_the_old_timeout_key_is_deprecated_and_means_the_same(tmp_path):
+    good = pendulum_study(tmp_path)
+    with pytest.warns(DeprecationWarning, match="timeout_seconds"):
+        old = Study({**good, "timeout_s": 30})
+    assert old.timeout_seconds == Study({**good, "timeout_seconds": 30}).timeout_seconds == 30.0
+    with pytest.raises(ValueError, match=r"\[timeout_s\]: is the old name of timeout_seconds"):
+        Study({**good, "timeout_s": 30, "timeout_seconds": 30})
 
 
 def test_self_collision_filter_against_pinocchio_distances():

@@ -5,7 +5,7 @@ study runs on a laptop or on a cluster (abridged, one line per table)::
 
     name = "pendulum"
     output = "results/pendulum_study"        # relative to the working directory
-    timeout_s = 120                           # per task (default: from the task's size)
+    timeout_seconds = 120                     # per task (default: from the task's size)
     [robot]   example_robot_data = "double_pendulum"   # or urdf = "arm.urdf", or preset
     [sea]     stiffness = 50.0   motor_inertia = 0.01   torque_limit = [0.9, 0.6]
     [limits]  position = {lower = [-3, -3], upper = [3, 3]}   velocity = 4.0
@@ -28,6 +28,7 @@ import hashlib
 import itertools
 import json
 import sys
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -46,8 +47,8 @@ from .robots import SEA_FIELDS, load_robot, make_sea, position_bounds, study_pay
 from .tasks import generate_pairs
 
 SEA_SIGNS = {"motor_damping": "nonnegative"}  # every other field is positive
-SECTIONS = ("name", "output", "timeout_s", "robot", "sea", "limits", "payload", "grid", "tasks", "problem",
-            "solver")
+SECTIONS = ("name", "output", "timeout_seconds", "timeout_s", "robot", "sea", "limits", "payload", "grid",
+            "tasks", "problem", "solver")
 ROBOT_KEYS = ("preset", "example_robot_data", "urdf", "locked_joints")
 LIMIT_KEYS = ("position", "velocity", "acceleration", "jerk")
 PAYLOAD_KEYS = ("offset", "joint")
@@ -275,11 +276,17 @@ class Study:
         if not isinstance(definition.get("solver", {}), Mapping):
             _fail("solver", "must be a table of casadi/IPOPT options")
         self.task_options = _table(definition, "tasks", TASK_KEYS)
-        timeout = definition.get("timeout_s")
+        timeout = definition.get("timeout_seconds")
+        if "timeout_s" in definition:  # the key's name before durations were *_seconds
+            if timeout is not None:
+                _fail("timeout_s", "is the old name of timeout_seconds; give one of them")
+            warnings.warn("study key 'timeout_s' is deprecated; name it 'timeout_seconds'",
+                          DeprecationWarning, stacklevel=2)
+            timeout = definition["timeout_s"]
         if timeout is not None and (isinstance(timeout, bool) or not isinstance(timeout, (int, float))
                                     or not 0 < timeout < np.inf):
-            _fail("timeout_s", f"must be a number of seconds > 0, got {timeout!r}")
-        self.timeout_s = None if timeout is None else float(timeout)
+            _fail("timeout_seconds", f"must be a number of seconds > 0, got {timeout!r}")
+        self.timeout_seconds = None if timeout is None else float(timeout)
         self.definition = json.loads(json.dumps(definition))  # plain data, as given
         self._tasks = None
         self._validated = False
@@ -447,7 +454,7 @@ class Study:
         """Solve every task not yet done in the output directory, on Dask.
 
         The definition is checked first (:meth:`validate`); each task runs in its worker's
-        solver process with the time limit ``timeout_s`` (:mod:`ocp.study.solver_process`),
+        solver process with the time limit ``timeout_seconds`` (:mod:`ocp.study.solver_process`),
         and the table grows as the rows arrive.
 
         Parameters

@@ -55,24 +55,24 @@ def _publish(task_id: str, stage: str) -> None:
         pass
 
 
-def solve_task(task: dict, timeout_s: float | None = None) -> dict:
+def solve_task(task: dict, timeout_seconds: float | None = None) -> dict:
     """Run one task in this worker's solver process (:mod:`.solver_process`):
     ``{"row": dict, "files": {name: bytes}}`` with the solver's log as ``solver.log``; never
-    raises. ``timeout_s`` limits the solve (default :func:`default_timeout`)."""
+    raises. ``timeout_seconds`` limits the solve (default :func:`default_timeout`)."""
     global _CHILD
-    if timeout_s is None:
-        timeout_s = default_timeout(task)
+    if timeout_seconds is None:
+        timeout_seconds = default_timeout(task)
     t0 = time.perf_counter()
     with _LOCK:
         if _CHILD is None:
             _CHILD = SolverProcess()
         log = new_log_path()
         try:
-            result = _CHILD.run(task, timeout_s, log, lambda s: _publish(task["id"], s))
+            result = _CHILD.run(task, timeout_seconds, log, lambda s: _publish(task["id"], s))
         except TimeoutError as exc:
             row = base_row(task)
             row.update(status="timeout", success=False, reason=f"{exc} (while {exc.stage})",
-                       timeout_s=timeout_s, details={})
+                       timeout_seconds=timeout_seconds, details={})
             result = {"row": row, "files": {}}
         except ChildDied as exc:
             row = base_row(task)
@@ -84,7 +84,7 @@ def solve_task(task: dict, timeout_s: float | None = None) -> dict:
         if result["row"]["status"] in ("timeout", "solver_died"):
             text += f"\n{result['row']['reason']}\n".encode()
         result["files"]["solver.log"] = text
-        result["row"]["task_time_s"] = time.perf_counter() - t0
+        result["row"]["task_seconds"] = time.perf_counter() - t0
         return result
 
 
@@ -181,7 +181,7 @@ class RunReport:
     lost: list = field(default_factory=list)
     errors: dict = field(default_factory=dict)
     reasons: dict = field(default_factory=dict)
-    wall_time_s: float = 0.0
+    wall_seconds: float = 0.0
     workers: int = 0
     files: list = field(default_factory=list)
 
@@ -195,7 +195,7 @@ class RunReport:
                 f"now ({len(self.failed)} failed"
                 + "".join(f", {c} x {r}" for r, c in sorted(self.reasons.items()))
                 + f"), {len(self.lost)} lost, on {self.workers} workers in "
-                  f"{self.wall_time_s:.1f} s")
+                  f"{self.wall_seconds:.1f} s")
         if self.lost:
             groups = ", ".join(f"{c} x {r}" for r, c in sorted(self.errors.items()))
             text += f"; run the study again to solve the lost tasks ({groups})"
@@ -261,7 +261,7 @@ def run(study, client=None, workers: int | None = None, output=None, progress: b
             report.workers = len(info["workers"])
             bar.show(force=True)
             ticker.start()
-            futures = client.map(solve_task, pending, timeout_s=study.timeout_s, pure=False)
+            futures = client.map(solve_task, pending, timeout_seconds=study.timeout_seconds, pure=False)
             ids = {f.key: t["id"] for f, t in zip(futures, pending)}
             for future in as_completed(futures):
                 task_id = ids[future.key]
@@ -299,7 +299,7 @@ def run(study, client=None, workers: int | None = None, output=None, progress: b
             if cluster is not None:
                 client.close()
                 cluster.close()
-    report.wall_time_s = time.perf_counter() - t0
+    report.wall_seconds = time.perf_counter() - t0
     bar.show(final=True)
     atomic_write(output / "summary.md", summary(study, output).encode())
     report.files = [*write_table(tasks, output), output / "summary.md",

@@ -2,9 +2,9 @@
 
 ``<output>/results.csv`` has one row per task of the study (pandas reads it with
 ``pandas.read_csv``): the grid parameters, ``status``, ``success``, ``reason``, ``T`` [s],
-``objective``, ``iterations``, ``solve_time_s`` (IPOPT), ``build_time_s`` (the NLP),
-``model_time_s`` (robot and inverse dynamics, 0 when the worker had them cached),
-``task_time_s`` (all of it, in the worker), ``worst_violation`` (largest ``Solution.verify``
+``objective``, ``iterations``, ``solve_seconds`` (IPOPT), ``build_seconds`` (the NLP),
+``model_seconds`` (robot and inverse dynamics, 0 when the worker had them cached),
+``task_seconds`` (all of it, in the worker), ``worst_violation`` (largest ``Solution.verify``
 entry in units of its limit) and its name, ``active_limits`` (';'-separated), ``usage_<limit>``
 (largest use of each limit, 1 = on the bound), ``compiled`` (this task ran the compiler),
 start and goal (JSON lists). Tasks without a result have status ``not_run``. The table grows
@@ -24,10 +24,20 @@ import numpy as np
 from .storage import atomic_write, read_lost, task_dir
 
 FIRST = ["id", "point", "task"]
-RESULT = ["status", "success", "T", "objective", "iterations", "solve_time_s", "build_time_s",
-          "model_time_s", "task_time_s", "worst_violation", "worst_violation_name",
+RESULT = ["status", "success", "T", "objective", "iterations", "solve_seconds", "build_seconds",
+          "model_seconds", "task_seconds", "worst_violation", "worst_violation_name",
           "active_limits"]
 LAST = ["reason", "q_start", "q_goal", "worker"]
+# Columns of study directories written before the durations were named ``*_seconds``: read
+# under their current names, so an old directory resumes and reports like a new one.
+RENAMED = {"solve_time_s": "solve_seconds", "build_time_s": "build_seconds",
+           "model_time_s": "model_seconds", "task_time_s": "task_seconds",
+           "timeout_s": "timeout_seconds"}
+
+
+def current_names(row: dict) -> dict:
+    """``row`` with the columns of :data:`RENAMED` under their current names."""
+    return {RENAMED.get(key, key): value for key, value in row.items()}
 
 
 def rows(tasks: list, output: Path) -> list[dict]:
@@ -36,7 +46,7 @@ def rows(tasks: list, output: Path) -> list[dict]:
     for task in tasks:
         path = task_dir(output, task["id"]) / "row.json"
         if path.exists():
-            row = json.loads(path.read_text())
+            row = current_names(json.loads(path.read_text()))
         else:
             row = {"id": task["id"], "point": task["point"], "task": task["task"],
                    **task["grid"], "q_start": task["q_start"], "q_goal": task["q_goal"],
@@ -115,7 +125,7 @@ def read_table(path: str | Path) -> list[dict]:
                         r[k] = json.loads(v) if v[0] in "[{" else float(v)
                     except ValueError:
                         pass
-            out.append(r)
+            out.append(current_names(r))
         return out
 
 

@@ -47,7 +47,7 @@ def plan(robot: pc.RobotModel, sea: SEAParameters, task: dict,
          inverse_dynamics: ca.Function) -> tuple[Solution, float, bool]:
     """Solve one task with :class:`ocp.PointToPoint` (the one place that calls the planner).
 
-    Returns ``(solution, build_time_s, compiled)``; raises what ``PointToPoint`` raises
+    Returns ``(solution, build_seconds, compiled)``; raises what ``PointToPoint`` raises
     (:class:`ocp.OCPFailed`, :class:`ocp.InfeasibleLimits`, ``ValueError``).
     """
     limits, p = task["limits"], task["problem"]
@@ -59,7 +59,7 @@ def plan(robot: pc.RobotModel, sea: SEAParameters, task: dict,
         jerk_limit=limits["jerk"], solver_options={**LOG_OPTIONS["ipopt"], **task["solver"]},
         inverse_dynamics=inverse_dynamics, threads=1)  # the worker processes are the parallelism
     solution = problem.solve(guess=p["guess"])
-    return (solution, float(getattr(problem, "build_time_s", np.nan)),
+    return (solution, float(getattr(problem, "build_seconds", np.nan)),
             bool(getattr(problem, "compiled", False)))
 
 
@@ -79,11 +79,11 @@ def _structure(task: dict):
     return (*built, time.perf_counter() - t0)
 
 
-def usage(solution: Solution, refine: int = 10) -> dict:
+def usage(solution: Solution, samples: int = 10) -> dict:
     """How much of each limit the plan uses: ``max (x - mid) / half`` over the joints and a
-    grid ``refine`` times finer than the plan's, with ``mid, half`` the middle and half width
+    grid ``samples`` times finer than the plan's, with ``mid, half`` the middle and half width
     of the limit interval (1 = on the bound; symmetric limits: ``max |x| / limit``)."""
-    values = constraint_values(solution.on_intervals(refine), solution.sea)
+    values = constraint_values(solution.on_intervals(samples), solution.sea)
     out = {}
     for name, (lo, hi) in solution.limits.items():
         value = limit_tools.worst_usage(values[name], lo, hi)
@@ -125,16 +125,16 @@ def solve_in_process(task: dict, stage=None) -> dict:
     try:
         report("solving")
         robot, inverse_dynamics, model_time = _structure(task)
-        row["model_time_s"] = model_time
+        row["model_seconds"] = model_time
         sea = make_sea(task["sea"], robot.n)
         solution, build_time, compiled = plan(robot, sea, task, inverse_dynamics)
         report("verifying")
-        verified = solution.verify(refine=10)
+        verified = solution.verify(samples=10)
         worst, worst_name = worst_violation(verified, solution.limits)
         use = usage(solution)
         row.update(status=solution.status, success=True, reason="", T=solution.T,
                    objective=solution.objective, iterations=solution.iterations,
-                   solve_time_s=solution.solve_time_s, build_time_s=build_time,
+                   solve_seconds=solution.solve_seconds, build_seconds=build_time,
                    compiled=compiled, worst_violation=worst, worst_violation_name=worst_name,
                    active_limits=";".join(k for k, v in sorted(use.items())
                                           if v >= 1 - ACTIVE_TOLERANCE),
@@ -150,7 +150,7 @@ def solve_in_process(task: dict, stage=None) -> dict:
     except Exception as exc:  # any failure is a row with its reason, never dropped
         row.update(status="exception", success=False, reason=f"{type(exc).__name__}: {exc}")
         details["traceback"] = traceback.format_exc()
-    row["task_time_s"] = time.perf_counter() - t0
+    row["task_seconds"] = time.perf_counter() - t0
     row["details"] = details
     return {"row": row, "files": files}
 

@@ -7,7 +7,7 @@ hangs. So each worker process keeps one child, ``python -m ocp.study.solver_proc
 hands it one task at a time (:class:`SolverProcess`). The worker thread waits on a pipe (no
 GIL held); the child keeps the robot models and their compiled code between tasks, like the
 worker did. The child reports the stage it is in ("solving", "compiling", "compiled",
-"verifying"). The task has ``timeout_s`` seconds, counted from its start and again from the end
+"verifying"). The task has ``timeout_seconds`` seconds, counted from its start and again from the end
 of a compile (a compile, or the wait for another process's, is not limited: it happens once
 per cache key); then the child is killed, the task is a row with status ``timeout`` and the
 next task starts a fresh child. A child that crashes
@@ -88,14 +88,14 @@ class SolverProcess:
             self.process.wait()
             self.process = None
 
-    def run(self, task: dict, timeout_s: float, log_path: Path, on_stage=None) -> dict:
+    def run(self, task: dict, timeout_seconds: float, log_path: Path, on_stage=None) -> dict:
         """The child's result of ``task`` (``{"row", "files"}``, see
         :func:`ocp.study.solve.solve_in_process`).
 
         Raises
         ------
         TimeoutError
-            The solve took longer than ``timeout_s`` (the child is killed); ``.stage`` holds
+            The solve took longer than ``timeout_seconds`` (the child is killed); ``.stage`` holds
             the stage it was in.
         ChildDied
             The child ended without a reply; the message names its exit code or signal.
@@ -108,14 +108,14 @@ class SolverProcess:
         except (BrokenPipeError, OSError) as exc:
             self.stop()
             raise ChildDied(f"the solver process did not take the task ({exc})") from exc
-        stage, deadline = "starting", time.monotonic() + timeout_s + 60.0  # + the child's start
+        stage, deadline = "starting", time.monotonic() + timeout_seconds + 60.0  # + the child's start
         while True:
             try:
                 size, = _HEADER.unpack(_read_exact(fd, _HEADER.size, deadline))
                 kind, value = pickle.loads(_read_exact(fd, size, deadline))
             except TimeoutError:
                 self.stop()
-                error = TimeoutError(f"the solve took longer than timeout_s = {timeout_s:g} s "
+                error = TimeoutError(f"the solve took longer than timeout_seconds = {timeout_seconds:g} s "
                                      f"and was stopped")
                 error.stage = stage
                 raise error from None
@@ -131,7 +131,7 @@ class SolverProcess:
             if stage == "compiling":
                 deadline = None
             elif stage in ("solving", "compiled"):
-                deadline = time.monotonic() + timeout_s
+                deadline = time.monotonic() + timeout_seconds
             if on_stage is not None:
                 on_stage(stage)
 
