@@ -93,7 +93,7 @@ def loop(study: Study, out: Path) -> dict:
 
 def dask_run(study: Study, workers: int, out: Path) -> dict:
     t0 = time.perf_counter()
-    report = study.run(workers=workers, output=out, progress=False)
+    report = study.run(workers=workers, directory=out, progress=False)
     wall = time.perf_counter() - t0
     rows = read_table(out / "results.csv")
     if not report.complete:

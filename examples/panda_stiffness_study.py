@@ -43,7 +43,7 @@ def main(argv=None):
 
         client = Client(args.scheduler)
     try:
-        report = study.run(client=client, workers=args.workers, output=output)
+        report = study.run(client=client, workers=args.workers, directory=output)
     finally:
         if client is not None:
             client.close()

@@ -217,7 +217,12 @@ def violation(values: np.ndarray, lower, upper) -> float:
 def relative_violation(values: np.ndarray, lower, upper) -> float:
     """Largest violation divided by the magnitude of the bound crossed.
 
-    Parameters are those of :func:`violation`.
+    Parameters
+    ----------
+    values : array_like, shape (..., n)
+        The quantity.
+    lower, upper : array_like, shape (n,)
+        Its bounds (+-inf: none).
 
     Returns
     -------

@@ -79,6 +79,11 @@ class QuarticTrajectory:
         d4q : array_like, shape (N, n)
             q'''' on each interval [rad/s^4].
 
+        Returns
+        -------
+        QuarticTrajectory
+            With ``t = linspace(0, T, N + 1)``.
+
         Raises
         ------
         ValueError

@@ -139,7 +139,7 @@ def _run(args) -> int:
     if client is not None and client.dashboard_link:
         print(f"dashboard: {client.dashboard_link}", file=sys.stderr)
     try:
-        report = study.run(client=client, workers=args.workers, output=out,
+        report = study.run(client=client, workers=args.workers, directory=out,
                            progress=args.progress, retry_failed=args.retry_failed,
                            dashboard=args.dashboard)
     finally:

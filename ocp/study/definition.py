@@ -448,7 +448,7 @@ class Study:
             self._tasks = tasks
         return self._tasks
 
-    def run(self, client=None, workers: int | None = None, output: str | Path | None = None,
+    def run(self, client=None, workers: int | None = None, directory: str | Path | None = None,
             progress: bool = True, on_result=None, retry_failed: bool = False,
             dashboard: str | None = None) -> RunReport:
         """Solve every task not yet done in the output directory, on Dask.
@@ -465,7 +465,7 @@ class Study:
         workers
             Worker processes of the local cluster (default: one per core); ignored with a
             ``client``.
-        output
+        directory
             Output directory (default the study's ``output``).
         progress
             Print a progress line (tasks done, failed, ETA) to stderr.
@@ -481,15 +481,16 @@ class Study:
         -------
         ocp.study.execute.RunReport
         """
-        return run_study(self, client=client, workers=workers, output=output, progress=progress,
-                   on_result=on_result, retry_failed=retry_failed, dashboard=dashboard)
+        return run_study(self, client=client, workers=workers, directory=directory,
+                         progress=progress, on_result=on_result, retry_failed=retry_failed,
+                         dashboard=dashboard)
 
-    def rows(self, output: str | Path | None = None) -> list[dict]:
+    def rows(self, directory: str | Path | None = None) -> list[dict]:
         """The results table: one row per task.
 
         Parameters
         ----------
-        output : str or pathlib.Path, optional
+        directory : str or pathlib.Path, optional
             Output directory (default the study's ``output``).
 
         Returns
@@ -498,4 +499,4 @@ class Study:
             One row per task, in the order of :meth:`tasks`; status ``"not_run"`` where no
             result is written yet.
         """
-        return result_rows(self.tasks(), Path(output) if output is not None else self.output)
+        return result_rows(self.tasks(), Path(directory) if directory is not None else self.output)

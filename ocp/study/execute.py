@@ -202,7 +202,7 @@ class RunReport:
         return text
 
 
-def run(study, client=None, workers: int | None = None, output=None, progress: bool = True,
+def run(study, client=None, workers: int | None = None, directory=None, progress: bool = True,
         on_result=None, retry_failed: bool = False, dashboard: str | None = None) -> RunReport:
     """See :meth:`ocp.study.Study.run`."""
     from concurrent.futures import CancelledError
@@ -212,19 +212,19 @@ def run(study, client=None, workers: int | None = None, output=None, progress: b
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     if client is not None and workers is not None:
         raise ValueError("give client= (an existing cluster) or workers= (a local one), not both")
-    output = Path(output) if output is not None else study.output
-    if output.exists() and not output.is_dir():
-        raise ValueError(f"output '{output}' is a file, not a directory")
+    directory = Path(directory) if directory is not None else study.output
+    if directory.exists() and not directory.is_dir():
+        raise ValueError(f"output directory '{directory}' is a file, not a directory")
     study.validate()  # the whole definition, before anything is written or sent
     tasks = study.tasks()
-    output.mkdir(parents=True, exist_ok=True)
-    atomic_write(output / "study.json", (json.dumps(
+    directory.mkdir(parents=True, exist_ok=True)
+    atomic_write(directory / "study.json", (json.dumps(
         {"name": study.name, "definition": study.definition, "grid": study.grid,
          "generator": study.generator_report}, indent=1) + "\n").encode())
-    atomic_write(output / "tasks.json", (json.dumps(tasks) + "\n").encode())
+    atomic_write(directory / "tasks.json", (json.dumps(tasks) + "\n").encode())
     report = RunReport(total=len(tasks))
-    table = {r["id"]: r for r in rows(tasks, output)}
-    lost = read_lost(output)
+    table = {r["id"]: r for r in rows(tasks, directory)}
+    lost = read_lost(directory)
     pending = []
     for task in tasks:
         row = table[task["id"]]
@@ -236,7 +236,7 @@ def run(study, client=None, workers: int | None = None, output=None, progress: b
     t0 = time.perf_counter()
 
     def grow_table():  # every finished task in the table, as it finishes (atomic)
-        write_table(tasks, output, [table[t["id"]] for t in tasks])
+        write_table(tasks, directory, [table[t["id"]] for t in tasks])
 
     grow_table()  # from the start: a run killed before its first row leaves the table too
     if pending:
@@ -272,17 +272,17 @@ def run(study, client=None, workers: int | None = None, output=None, progress: b
                     reason = reason_name(exc)
                     report.errors[reason] = report.errors.get(reason, 0) + 1
                     lost[task_id] = f"{reason}: {' '.join(str(exc).split())}"
-                    atomic_write(output / "lost.json", (json.dumps(lost, indent=1) + "\n").encode())
+                    atomic_write(directory / "lost.json", (json.dumps(lost, indent=1) + "\n").encode())
                     bar.update(None, task_id)
                     continue
                 finally:
                     future.release()
-                write_result(output, result)
+                write_result(directory, result)
                 row = {k: v for k, v in result["row"].items() if k != "details"}
                 table[task_id] = row
                 grow_table()
                 if lost.pop(task_id, None) is not None:
-                    atomic_write(output / "lost.json", (json.dumps(lost, indent=1) + "\n").encode())
+                    atomic_write(directory / "lost.json", (json.dumps(lost, indent=1) + "\n").encode())
                 report.ran.append(task_id)
                 if not row["success"]:
                     report.failed.append(task_id)
@@ -301,9 +301,9 @@ def run(study, client=None, workers: int | None = None, output=None, progress: b
                 cluster.close()
     report.wall_seconds = time.perf_counter() - t0
     bar.show(final=True)
-    atomic_write(output / "summary.md", summary(study, output).encode())
-    report.files = [*write_table(tasks, output), output / "summary.md",
-                    *write_plots(study, output)]
+    atomic_write(directory / "summary.md", summary(study, directory).encode())
+    report.files = [*write_table(tasks, directory), directory / "summary.md",
+                    *write_plots(study, directory)]
     return report
 
 

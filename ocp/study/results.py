@@ -129,20 +129,20 @@ def read_table(path: str | Path) -> list[dict]:
         return out
 
 
-def status(output: str | Path) -> dict:
+def status(directory: str | Path) -> dict:
     """What a study directory holds: counts ``total``, ``succeeded``, ``failed`` (by status),
     ``not_run`` (tasks without a row, lost ones included), the first reason of each failure
     status, and the tasks by id: ``failed_tasks`` (id -> status and reason), ``lost_tasks``
     (id -> why its worker was lost; no row: the next run solves it) and ``not_run_tasks``
     (ids of the other tasks without a row: never run, or in flight when the client stopped)."""
-    output = Path(output)
-    path = output / "tasks.json"
-    if not output.is_dir():
-        raise ValueError(f"'{output}' is not a directory")
+    directory = Path(directory)
+    path = directory / "tasks.json"
+    if not directory.is_dir():
+        raise ValueError(f"'{directory}' is not a directory")
     if not path.exists():
-        raise ValueError(f"'{output}' is not a study directory (no tasks.json)")
-    table = rows(json.loads(path.read_text()), output)
-    lost = read_lost(output)
+        raise ValueError(f"'{directory}' is not a study directory (no tasks.json)")
+    table = rows(json.loads(path.read_text()), directory)
+    lost = read_lost(directory)
     failed, reasons, failed_tasks, lost_tasks, not_run = {}, {}, {}, {}, []
     for r in table:
         if r["status"] == "not_run":
