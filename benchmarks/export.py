@@ -115,12 +115,12 @@ def _export_row(label: str, target, build: Path, optimizations, name: str,
         "instructions": sum(sum(g.n_instructions() for g in f.find_functions()) if split
                             else f.n_instructions() for f in gen.functions),
         "source_kB": round(gen.source.stat().st_size / 1024, 1),
-        "codegen_s": round(gen.codegen_seconds, 3),
+        "codegen_seconds": round(gen.codegen_seconds, 3),
     }
     for opt in optimizations:
         library = build / name / f"lib{name}{opt}.so"
         _, seconds = compile_c([gen.source], library, flags=(opt, *LIBRARY_FLAGS))
-        row[f"compile{opt}_s"] = round(seconds, 2)
+        row[f"compile{opt}_seconds"] = round(seconds, 2)
         row[f"so{opt}_kB"] = round(library.stat().st_size / 1024, 1)
     return gen, row
 
@@ -227,9 +227,9 @@ def _markdown(report: dict) -> str:
         "|" + "---|" * (4 + 2 * len(opts)),
     ]
     for r in rows:
-        cells = [r["model"], str(r["instructions"]), str(r["source_kB"]), str(r["codegen_s"])]
+        cells = [r["model"], str(r["instructions"]), str(r["source_kB"]), str(r["codegen_seconds"])]
         for o in opts:
-            cells += [str(r.get(f"compile{o}_s", "not run")), str(r.get(f"so{o}_kB", "-"))]
+            cells += [str(r.get(f"compile{o}_seconds", "not run")), str(r.get(f"so{o}_kB", "-"))]
         lines.append("| " + " | ".join(cells) + " |")
     t = report["panda_order2_call"]
     lines += [
