@@ -6,7 +6,7 @@ example's first run.
                              [--rockit-N 50] [--cold-start | --no-cold-start]
                              [--N 50 100 200] [--repeat 3]
 
-The SEA-bound task (default): ``ocp.elastic_panda.min_time_problem(N)``, the task of
+The SEA-bound task (default): ``ocp.panda.min_time_problem(N)``, the task of
 ``examples/panda_min_time.py`` (motor velocity, motor torque and deflection limits active).
 Per N: ``PointToPoint`` with IPOPT and fatrop from each guess (linear, ruckig, coarse), the
 direct ``casadi.Opti`` formulation (:func:`benchmarks.ocp_baselines.opti_baseline`) and, at
@@ -14,7 +14,7 @@ the ``--rockit-N``, rockit (:func:`benchmarks.ocp_baselines.rockit_baseline`), a
 run. The cold start: the main example as a process with an empty cache (its derivatives
 generated and compiled) and again with the cache filled (process wall, import to plots).
 
-The kinematics-bound task (``--N``): ``ocp.franka.panda_point_to_point(N)`` (Franka's joint
+The kinematics-bound task (``--N``): ``ocp.panda.kinematics_bound_problem(N)`` (Franka's joint
 position, velocity, acceleration and jerk limits, K = 3000/1000 Nm/rad), the planner's five
 (solver, guess) cases of :data:`CASES` and the Opti baseline.
 
@@ -50,7 +50,7 @@ import numpy as np
 
 import ocp
 import pga_casadi as pc
-from ocp import elastic_panda, franka
+from ocp import panda
 
 from .ocp_baselines import opti_baseline, rockit_baseline
 
@@ -72,7 +72,7 @@ def _median(values):
 
 
 def run_planner(N: int, solver: str, guess: str, repeat: int, cache_dir, robot, sea, idf,
-                make=franka.panda_point_to_point):
+                make=panda.kinematics_bound_problem):
     """Build ``make(N, ...)`` and solve it ``repeat`` times from ``guess`` (once if it fails).
     With ``guess="coarse"`` the solve time includes the coarse grid's solve (``ms / iteration``
     is that of the fine solve alone) and the build the coarse problem's."""
@@ -200,7 +200,7 @@ def first_build(robot, sea, idf, cache) -> float:
     """Constructor + solver set-up with the empty cache ``cache`` (derivatives generated and
     compiled, which fills it)."""
     t0 = time.perf_counter()
-    problem = franka.panda_point_to_point(N=50, robot=robot, sea=sea, cache_dir=cache,
+    problem = panda.kinematics_bound_problem(N=50, robot=robot, sea=sea, cache_dir=cache,
                                           inverse_dynamics=idf)
     problem._build()
     if not problem.compiled:
@@ -230,12 +230,12 @@ def _table(rows) -> list:
 
 
 def pick_place_row(N: int, cache) -> dict:
-    """The pick-and-place task (``ocp.elastic_panda.pick_place_problem``: frame height and speed
+    """The pick-and-place task (``ocp.panda.pick_place_problem``: frame height and speed
     bounds, a via-point, a 1 kg payload), IPOPT from the linear guess, refined on the
     continuous motion: build, solve (with its warm re-solves), T, and the worst relative
     violation of every constraint on a 20x finer grid."""
     t0 = time.perf_counter()
-    problem = elastic_panda.pick_place_problem(N, cache_dir=cache)
+    problem = panda.pick_place_problem(N, cache_dir=cache)
     problem._build()
     build = time.perf_counter() - t0
     sol = problem.solve()
@@ -269,7 +269,7 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     load_start = os.getloadavg()
-    robot = franka.panda_robot()
+    robot = panda.panda_robot()
     idf = pc.inverse_dynamics(robot, order=2)
     machine = {"python": platform.python_version(), "casadi": ca.__version__,
                "cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
@@ -278,21 +278,21 @@ def main(argv=None):
     if args.cold_start:
         cold = cold_start(Path(tempfile.mkdtemp(prefix="pga-casadi-example-")))
         print(json.dumps(cold), flush=True)
-    sea = elastic_panda.panda_sea()
+    sea = panda.compliant_sea()
     for N in args.sea_N:
         for solver, guess in SEA_CASES:
             row = run_planner(N, solver, guess, args.sea_repeat, args.cache, robot, sea, idf,
-                              make=elastic_panda.min_time_problem)
+                              make=panda.min_time_problem)
             sea_rows.append(row)
             print(json.dumps(row), flush=True)
-        task = elastic_panda.min_time_problem(N, robot=robot, sea=sea, inverse_dynamics=idf)
+        task = panda.min_time_problem(N, robot=robot, sea=sea, inverse_dynamics=idf)
         sea_rows.append(run_opti(task, args.baseline_repeat, idf))
         print(json.dumps(sea_rows[-1]), flush=True)
         if N in args.rockit_N:
             sea_rows.append(run_rockit(task, idf))
             print(json.dumps(sea_rows[-1]), flush=True)
     if args.N:
-        kin_sea = franka.panda_sea()
+        kin_sea = panda.stiff_sea()
         cache = tempfile.mkdtemp(prefix="pga-casadi-bench-")
         machine["first_build_s"] = first_build(robot, kin_sea, idf, cache)
         for N in args.N:
@@ -300,7 +300,7 @@ def main(argv=None):
                 row = run_planner(N, solver, guess, args.repeat, cache, robot, kin_sea, idf)
                 rows.append(row)
                 print(json.dumps(row), flush=True)
-            task = franka.panda_point_to_point(N, robot=robot, sea=kin_sea, inverse_dynamics=idf)
+            task = panda.kinematics_bound_problem(N, robot=robot, sea=kin_sea, inverse_dynamics=idf)
             rows.append(run_opti(task, args.baseline_repeat, idf))
             print(json.dumps(rows[-1]), flush=True)
     pick_place = pick_place_row(args.pick_place_N, args.cache) if args.pick_place_N else None
@@ -338,15 +338,15 @@ def main(argv=None):
             lines.append(f"| {'empty' if label == 'cold' else 'filled'} | "
                          f"{cold[f'{label}_wall_s']:.1f} | {cold[f'{label}_status']} | {report} |")
     if sea_rows:
-        lines += ["", "## The SEA-bound task: `ocp.elastic_panda.min_time_problem(N)`", "",
+        lines += ["", "## The SEA-bound task: `ocp.panda.min_time_problem(N)`", "",
                   *_table(sea_rows)]
     if rows:
-        lines += ["", "## The kinematics-bound task: `ocp.franka.panda_point_to_point(N)`", "",
+        lines += ["", "## The kinematics-bound task: `ocp.panda.kinematics_bound_problem(N)`", "",
                   f"First build (empty cache: point derivatives generated and compiled): "
                   f"{machine['first_build_s']:.1f} s.", "", *_table(rows)]
     if pick_place:
         r = pick_place
-        lines += ["", f"## Pick and place: `ocp.elastic_panda.pick_place_problem(N={r['N']})`", "",
+        lines += ["", f"## Pick and place: `ocp.panda.pick_place_problem(N={r['N']})`", "",
                   "| N | method | status | build s | solve s | iterations | refinements | T [s] | "
                   "worst verify(20), relative |", "|---|---|---|---|---|---|---|---|---|",
                   f"| {r['N']} | {r['method']} | {r['status']} | {r['build_s']:.2f}"

@@ -2,7 +2,7 @@
 
     python -m benchmarks.sea_levers [--N 100] [--repeat 1] [--only LABEL ...]
 
-Task: ``ocp.elastic_panda.min_time_problem(N)`` (the main example's). Every lever is a
+Task: ``ocp.panda.min_time_problem(N)`` (the main example's). Every lever is a
 (solver, guess, solver options, problem options) setting; the previous defaults (IPOPT with
 MUMPS's automatic ordering, linear guess) are solved alternating with each lever, so that the
 ratio of solve times is measured under the same load. Iterations, status and T do not depend
@@ -23,7 +23,7 @@ import statistics
 from pathlib import Path
 
 import ocp
-from ocp import elastic_panda
+from ocp import panda
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -97,11 +97,11 @@ def main(argv=None):
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args(argv)
     labels = [label for label in LEVERS if args.only is None or label in args.only]
-    reference = elastic_panda.min_time_problem(args.N, solver="ipopt", solver_options=OLD_IPOPT)
+    reference = panda.min_time_problem(args.N, solver="ipopt", solver_options=OLD_IPOPT)
     rows = []
     for label in labels:
         solver, guess, options, kwargs, what = LEVERS[label]
-        problem = elastic_panda.min_time_problem(args.N, solver=solver, solver_options=options,
+        problem = panda.min_time_problem(args.N, solver=solver, solver_options=options,
                                                  **kwargs)
         runs, base = [], []
         for _ in range(args.repeat):  # alternate with the defaults: the same load for both

@@ -2,7 +2,7 @@
 
     python -m benchmarks.study [--N 20] [--tasks 6] [--scales 1.0 0.5] [--robot panda]
 
-The study: minimum-time motions of the elastic Panda (``ocp.franka``; ``--robot pendulum``:
+The study: minimum-time motions of the elastic Panda (``ocp.panda``, the study preset; ``--robot pendulum``:
 the double pendulum, where every solve takes ~0.1 s and overheads dominate) between
 ``--tasks`` seeded reachable start/goal pairs, at every stiffness scale. Side by side in one
 run on this machine:

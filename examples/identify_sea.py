@@ -45,7 +45,7 @@ from scipy.interpolate import CubicSpline
 
 import ocp
 import pga_casadi as pc
-from ocp import franka
+from ocp import panda
 from pga_casadi import parameters as P
 from pga_casadi.base_parameters import BaseParameters
 
@@ -66,13 +66,13 @@ class Excitation:
         rng = np.random.default_rng(seed)
         n, L = 7, HARMONICS
         self.w = 2 * np.pi / PERIOD
-        self.q0 = 0.5 * (franka.Q_MIN + franka.Q_MAX)
+        self.q0 = 0.5 * (panda.Q_MIN + panda.Q_MAX)
         a, b = rng.normal(size=(2, L, n)) / np.arange(1, L + 1)[:, None]
         self.a, self.b = a, b
         t = np.linspace(0.0, PERIOD, 2001)
         scale = np.inf * np.ones(n)
-        half_range = 0.5 * (franka.Q_MAX - franka.Q_MIN) - 0.1
-        for k, limit in enumerate((half_range, franka.DQ_MAX, franka.DDQ_MAX)):
+        half_range = 0.5 * (panda.Q_MAX - panda.Q_MIN) - 0.1
+        for k, limit in enumerate((half_range, panda.DQ_MAX, panda.DDQ_MAX)):
             peak = np.abs(self._series(t, k, 1.0)).max(axis=0)
             scale = np.minimum(scale, MARGIN * limit / peak)
         self.a, self.b = a * scale, b * scale
@@ -204,8 +204,8 @@ def predict_u(robot, base, est, q, dq, ddq, dtheta, ddtheta) -> np.ndarray:
 
 
 def run(periods: int = 4, validation_periods: int = 1, seed: int = 1) -> dict:
-    robot = franka.panda_robot()
-    sea_true = ocp.SEAParameters(7, stiffness=franka.STIFFNESS, motor_inertia=franka.MOTOR_INERTIA,
+    robot = panda.panda_robot()
+    sea_true = ocp.SEAParameters(7, stiffness=panda.K_STIFF, motor_inertia=panda.MOTOR_INERTIA,
                                  motor_damping=DAMPING)
     payload = P.payload_parameters(PAYLOAD_MASS, com=PAYLOAD_OFFSET)  # in joint 7's frame
     plant = ocp.ElasticJointPlant(robot, sea_true, pinocchio_model=ocp.with_payload(

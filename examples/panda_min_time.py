@@ -3,7 +3,7 @@
     python examples/panda_min_time.py [--N 100] [--solver fatrop] [--hold 0.6]
         [--rigid-controller-limits] [--out results/panda_min_time]
 
-The elastic Panda of ``ocp.elastic_panda``: springs of K = 1000 Nm/rad (joints 1-4) and
+The Panda of ``ocp.panda`` with its compliant drives: springs of K = 1000 Nm/rad (joints 1-4) and
 300 Nm/rad (joints 5-7) with |theta - q| <= 0.05 rad, Franka's motor torque limits and joint
 velocity limits for the motors, and on the link side only what a robot with SEA has: the
 joint range and the link velocity limit (``--rigid-controller-limits`` adds the acceleration
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 import ocp
-from ocp import elastic_panda, franka
+from ocp import panda
 from ocp.animation import write_animation
 from ocp.plots import plot_active_limits, plot_solution
 from ocp.simulate import track
@@ -103,7 +103,7 @@ def plot_execution(runs: dict, plans: dict, out: Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    sea = elastic_panda.panda_sea()
+    sea = panda.compliant_sea()
     for label, run in runs.items():
         axes[0].semilogy(run.t, np.max(np.abs(run.q - plans[label].q[-1]), axis=1) + 1e-16,
                          label=f"{label} plan (T = {plans[label].T:.3f} s)")
@@ -140,16 +140,16 @@ def main(argv=None) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    robot, sea = franka.panda_robot(), elastic_panda.panda_sea()
+    robot, sea = panda.panda_robot(), panda.compliant_sea()
     options = dict(robot=robot, solver=args.solver,
                    rigid_controller_limits=args.rigid_controller_limits)
 
-    problem = elastic_panda.min_time_problem(args.N, sea=sea, **options)
+    problem = panda.min_time_problem(args.N, sea=sea, **options)
     elastic = problem.solve()
     print(f"elastic plan: T = {elastic.T:.4f} s ({args.solver}: {elastic.status}, "
           f"{elastic.iterations} iterations, {elastic.solve_time_s:.2f} s; build "
           f"{problem.build_time_s:.1f} s)")
-    rigid_problem = elastic_panda.min_time_problem(args.N, sea=elastic_panda.rigid_sea(),
+    rigid_problem = panda.min_time_problem(args.N, sea=panda.rigid_sea(),
                                                    **options)
     rigid = rigid_problem.solve()
     print(f"rigid plan:   T = {rigid.T:.4f} s (the same task with rigid joints)")

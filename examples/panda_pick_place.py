@@ -2,9 +2,9 @@
 
     python examples/panda_pick_place.py [--N 60] [--out results/panda_pick_place]
 
-The elastic Panda of ``ocp.elastic_panda`` carries a 1 kg object at its tool centre point
+The Panda of ``ocp.panda`` with its compliant drives carries a 1 kg object at its tool centre point
 (``panda_hand_tcp``) from a pick pose to a place pose on a table. The task, written with
-``ocp.Problem`` (``ocp.elastic_panda.pick_place_problem``):
+``ocp.Problem`` (``ocp.panda.pick_place_problem``):
 
 * the tool points down at both poses, 6 cm above the table top (joint positions by the
   problem's inverse kinematics);
@@ -31,12 +31,12 @@ from pathlib import Path
 import numpy as np
 
 import ocp
-from ocp import elastic_panda
+from ocp import panda
 from ocp.animation import write_animation
 from ocp.pinocchio_check import frame_values
 from ocp.solution import write_results
 
-TASK = elastic_panda.PICK_PLACE
+TASK = panda.PICK_PLACE
 FRAME = TASK["frame"]
 TABLE_TOP, CLEARANCE, SPEED_LIMIT = TASK["table_top"], TASK["clearance"], TASK["speed_limit"]
 PICK = np.array([*TASK["pick"], TABLE_TOP + TASK["pose_height"]])
@@ -86,7 +86,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--out", type=Path, default=Path("results/panda_pick_place"))
     args = parser.parse_args(argv)
 
-    problem = elastic_panda.pick_place_problem(args.N)
+    problem = panda.pick_place_problem(args.N)
     solution = problem.solve()
     print(f"minimum time T = {solution.T:.4f} s ({solution.iterations} iterations, "
           f"{solution.refinements} refinements, {solution.solve_time_s:.1f} s)")

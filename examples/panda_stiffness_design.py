@@ -3,7 +3,7 @@
     python examples/panda_stiffness_design.py [--N 40] [--scales 3 1.5 1 0.75]
         [--out results/panda_stiffness_design]
 
-The task of ``examples/panda_stiffness_sweep.py`` (``ocp.elastic_panda``: the elastic Panda's
+The task of ``examples/panda_stiffness_sweep.py`` (``ocp.panda.min_time_problem``: the elastic Panda's
 SEA limits, minimum time, rest to rest), with the stiffness free: one K for joints 1-4 and one
 for joints 5-7 (``stiffness_groups``), within the box the sweep spans, K scaled by 0.75 to 3
 (750-3000 Nm/rad on joints 1-4, 225-900 Nm/rad on joints 5-7). The sweep's grid (K scaled on
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ocp import elastic_panda, franka
+from ocp import panda
 
 GROUPS = [[0, 1, 2, 3], [4, 5, 6]]
 
@@ -33,10 +33,10 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    robot = franka.panda_robot()
-    nominal = elastic_panda.STIFFNESS[[0, 4]]  # per group
+    robot = panda.panda_robot()
+    nominal = panda.K_COMPLIANT[[0, 4]]  # per group
     lo, hi = min(args.scales) * nominal, max(args.scales) * nominal
-    problem = elastic_panda.min_time_problem(args.N, robot=robot, design=("stiffness",),
+    problem = panda.min_time_problem(args.N, robot=robot, design=("stiffness",),
                                              stiffness_bounds=(lo, hi), stiffness_groups=GROUPS)
     best = problem.solve()
     K = best.design["stiffness"]
@@ -45,14 +45,14 @@ def main(argv=None) -> dict:
                           "solve_time_s": best.solve_time_s, "build_time_s": problem.build_time_s,
                           "worst_verify": best.verify(10)}}
     print(json.dumps(report["optimum"]), flush=True)
-    fixed = elastic_panda.min_time_problem(args.N, robot=robot, sea=best.sea,
+    fixed = panda.min_time_problem(args.N, robot=robot, sea=best.sea,
                                            compile=False).solve()
     report["fixed"] = {"T": fixed.T, "relative_difference": (fixed.T - best.T) / best.T}
     print(json.dumps(report["fixed"]), flush=True)
     grid = []
     for scale in args.scales:
-        sea = elastic_panda.panda_sea(stiffness=elastic_panda.STIFFNESS * scale)
-        sol = elastic_panda.min_time_problem(args.N, robot=robot, sea=sea, compile=False).solve()
+        sea = panda.panda_sea(panda.K_COMPLIANT * scale)
+        sol = panda.min_time_problem(args.N, robot=robot, sea=sea, compile=False).solve()
         grid.append({"scale": scale, "K": (nominal * scale).tolist(), "T": sol.T,
                      "T_vs_optimum": sol.T / best.T - 1})
         print(json.dumps(grid[-1]), flush=True)

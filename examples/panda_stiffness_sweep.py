@@ -3,7 +3,7 @@
     python examples/panda_stiffness_sweep.py [--N 40] [--scales 3 1.5 1 0.75 0.5]
         [--out results/panda_stiffness_sweep]
 
-The task of ``examples/panda_min_time.py`` (``ocp.elastic_panda``: SEA limits, no
+The task of ``examples/panda_min_time.py`` (``ocp.panda.min_time_problem``: SEA limits, no
 acceleration or jerk limits) with K scaled by each factor (K = 1000/300 Nm/rad at scale 1;
 the scales keep K in the SEA range 1e2-3e3 Nm/rad). For each: the minimum time, the
 iterations, and how close each family of limits comes to binding (max |value| / limit on a
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import ocp
-from ocp import elastic_panda, franka
+from ocp import panda
 from ocp.animation import write_animation
 from ocp.sea import constraint_values
 
@@ -34,13 +34,13 @@ def main(argv=None) -> list:
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    robot = franka.panda_robot()
+    robot = panda.panda_robot()
     rows, softest = [], None
     for scale in args.scales:
-        sea = elastic_panda.panda_sea(stiffness=elastic_panda.STIFFNESS * scale)
-        row = {"scale": scale, "K": (elastic_panda.STIFFNESS * scale).tolist()}
+        sea = panda.panda_sea(panda.K_COMPLIANT * scale)
+        row = {"scale": scale, "K": (panda.K_COMPLIANT * scale).tolist()}
         try:
-            sol = elastic_panda.min_time_problem(args.N, robot=robot, sea=sea,
+            sol = panda.min_time_problem(args.N, robot=robot, sea=sea,
                                                  compile=False).solve()
             softest = sol
         except ocp.OCPFailed as exc:

@@ -3,7 +3,7 @@ its motor.
 
     python examples/panda_throw.py [--N 60] [--factor 1.4] [--out results/panda_throw]
 
-The elastic Panda of ``ocp.elastic_panda`` (K = 1000 Nm/rad on joint 4, |theta - q| <= 0.05
+The Panda of ``ocp.panda`` with its compliant drives (K = 1000 Nm/rad on joint 4, |theta - q| <= 0.05
 rad, motor velocity limit 2.175 rad/s): in minimum time, joint 4 swings from the ready pose to
 q4 = -1.2 rad and arrives at ``--factor`` times its motor velocity limit (the other joints at
 rest; acceleration and jerk at the end free). Since theta' = q' + tau' / K, the link can only
@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 import ocp
-from ocp import elastic_panda
+from ocp import panda
 from ocp.animation import write_animation
 from ocp.solution import write_results
 
@@ -35,7 +35,7 @@ def plot_throw(solution: ocp.Solution, sim, out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    j, sea = elastic_panda.THROW_JOINT, solution.sea
+    j, sea = panda.THROW_JOINT, solution.sea
     v = solution.on_intervals(10)
     fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
     axes[0].plot(v["t"], v["dq"][:, j], label="link q' (plan)")
@@ -70,15 +70,15 @@ def plot_throw(solution: ocp.Solution, sim, out: Path) -> Path:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--N", type=int, default=60)
-    parser.add_argument("--factor", type=float, default=elastic_panda.THROW_SPEED_FACTOR,
+    parser.add_argument("--factor", type=float, default=panda.THROW_SPEED_FACTOR,
                         help="link speed at the end / motor velocity limit")
     parser.add_argument("--out", default="results/panda_throw")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    problem = elastic_panda.throw_problem(args.N, speed_factor=args.factor)
+    problem = panda.throw_problem(args.N, speed_factor=args.factor)
     solution = problem.solve("ruckig")  # from the linear guess IPOPT stops at "acceptable"
-    j, sea = elastic_panda.THROW_JOINT, problem.sea
+    j, sea = panda.THROW_JOINT, problem.sea
     limit = sea.motor_velocity_limit[j]
     print(f"throw plan: T = {solution.T:.4f} s ({solution.status}, {solution.iterations} "
           f"iterations, {solution.solve_time_s:.2f} s)")

@@ -32,7 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 import ocp
-from ocp import franka
+from ocp import panda
 from ocp.animation import write_animation
 from ocp.simulate import track
 
@@ -55,12 +55,12 @@ def main(argv=None) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    robot, sea = franka.panda_robot(), franka.panda_sea()
+    robot, sea = panda.panda_robot(), panda.stiff_sea()
     if args.plan:
         solution = ocp.Solution.load(args.plan, robot)
         print(f"loaded the optimal plan {args.plan}: T = {solution.T:.4f} s")
     else:
-        solution = franka.panda_point_to_point(N=args.N, robot=robot, sea=sea).solve()
+        solution = panda.kinematics_bound_problem(N=args.N, robot=robot, sea=sea).solve()
         print(f"optimal plan: T = {solution.T:.4f} s, {solution.iterations} iterations")
     solution.save(out / "solution")
     T, K = solution.T, sea.stiffness
@@ -72,18 +72,18 @@ def main(argv=None) -> dict:
         return pin.rnea(model, data, q, dq, ddq) + sea.motor_inertia * ddq
 
     # 1. rigid plan: ruckig + rigid inverse dynamics, theta_ref = q
-    traj = ocp.RuckigTrajectory((franka.Q_START, zero, zero), (franka.Q_GOAL, zero, zero),
-                                franka.DQ_MAX, franka.DDQ_MAX, franka.D3Q_MAX, minimum_duration=T)
-    g_goal = rigid_torque(franka.Q_GOAL, zero, zero)
+    traj = ocp.RuckigTrajectory((panda.Q_START, zero, zero), (panda.Q_GOAL, zero, zero),
+                                panda.DQ_MAX, panda.DDQ_MAX, panda.D3Q_MAX, minimum_duration=T)
+    g_goal = rigid_torque(panda.Q_GOAL, zero, zero)
 
     def rigid_reference(t):
         if t >= traj.duration:
-            return g_goal, franka.Q_GOAL, zero
+            return g_goal, panda.Q_GOAL, zero
         q, dq, ddq = (np.asarray(v) for v in traj.trajectory.at_time(float(t))[:3])
         return rigid_torque(q, dq, ddq), q, dq
 
-    g_start = rigid_torque(franka.Q_START, zero, zero)
-    x0 = np.concatenate([franka.Q_START, zero, franka.Q_START + g_start / K, zero])
+    g_start = rigid_torque(panda.Q_START, zero, zero)
+    x0 = np.concatenate([panda.Q_START, zero, panda.Q_START + g_start / K, zero])
     switches = sorted({float(t) for s in traj._switch for t in s if 0 < t < traj.duration})
     breaks_r = [0.0, *switches, traj.duration, traj.duration + args.hold]
     t_r, X_r = execute(plant, rigid_reference, x0, breaks_r)
@@ -107,8 +107,8 @@ def main(argv=None) -> dict:
 
     q_r, q_o = X_r[:, :7], X_o[:, :7]
     after_r, after_o = t_r >= traj.duration, t_o >= T
-    res_r = np.abs(q_r[after_r] - franka.Q_GOAL)
-    res_o = np.abs(q_o[after_o] - franka.Q_GOAL)
+    res_r = np.abs(q_r[after_r] - panda.Q_GOAL)
+    res_o = np.abs(q_o[after_o] - panda.Q_GOAL)
     # oscillation about the final value (the rigid plan also leaves a static offset g/K)
     osc_r = np.ptp(q_r[t_r >= traj.duration + args.hold / 2], axis=0) / 2
     osc_o = np.ptp(q_o[t_o >= T + args.hold / 2], axis=0) / 2
@@ -140,9 +140,9 @@ def main(argv=None) -> dict:
     axes = axes.ravel()
     for j in range(7):
         ax = axes[j]
-        ax.plot(t_r[after_r] - traj.duration, 1e3 * (q_r[after_r, j] - franka.Q_GOAL[j]),
+        ax.plot(t_r[after_r] - traj.duration, 1e3 * (q_r[after_r, j] - panda.Q_GOAL[j]),
                 label="rigid plan (ruckig + rigid torque)")
-        ax.plot(t_o[after_o] - T, 1e3 * (q_o[after_o, j] - franka.Q_GOAL[j]),
+        ax.plot(t_o[after_o] - T, 1e3 * (q_o[after_o, j] - panda.Q_GOAL[j]),
                 label="optimal elastic plan")
         ax.set_title(robot.joint_names[j], fontsize=9)
         ax.set_ylabel("q - q_goal [mrad]")

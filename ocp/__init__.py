@@ -1,6 +1,6 @@
 """Trajectory optimisation of robots with series elastic actuators, on the flat outputs q."""
 
-from . import animation, compiled, elastic_panda, franka, limits
+from . import animation, compiled, franka, limits, panda
 from .errors import InfeasibleLimits, OCPFailed
 from .guess import Guess, RuckigTrajectory, linear_guess, ruckig_guess
 from .mpc import (
@@ -35,5 +35,5 @@ __all__ = [
     "TrackingMPC", "MPCController", "MPCOptions", "MPCStatus", "CompiledMPC", "Reference",
     "export_mpc", "compile_mpc", "flat_state_function", "closed_loop", "limit_report",
     "load_reference", "rest_to_rest", "Study",
-    "compiled", "animation", "franka", "elastic_panda",
+    "compiled", "animation", "panda", "franka",
 ]

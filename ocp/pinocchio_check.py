@@ -138,7 +138,7 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
     from pga_casadi import RobotModel
 
-    from .franka import panda_robot
+    from .panda import panda_robot
     from .solution import Solution
 
     out = {}

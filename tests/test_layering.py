@@ -137,3 +137,21 @@ def test_the_planners_layers_point_down():
 
 def test_reaches_follows_imports_through_modules():
     assert _reaches({"a": {"b"}, "b": {"c"}, "c": set(), "d": {"a"}}, "a") == {"b", "c"}
+
+
+def test_the_panda_set_up_imports_no_controller_and_writes_nothing():
+    """``ocp.panda`` is data and planning tasks: it reaches no MPC module, and importing it in a
+    fresh process creates no file in the working directory."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    graph = {m: deps - {"ocp"} for m, deps in _graph("ocp").items()}
+    reached = _reaches(graph, "ocp.panda")
+    assert "ocp.problem" in reached
+    assert not {m for m in reached if m == "ocp.mpc" or m.startswith(("ocp.mpc.", "ocp.franka"))}
+    with tempfile.TemporaryDirectory() as cwd:
+        subprocess.run([sys.executable, "-c", "import ocp.panda"], cwd=cwd, check=True,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+        assert list(Path(cwd).iterdir()) == []

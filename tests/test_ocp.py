@@ -410,16 +410,16 @@ def test_given_boundary_derivatives(pendulum):
 def test_throw_outruns_the_motor_in_the_independent_simulation():
     """The explosive task of examples/panda_throw.py (coarse grid): joint 4 arrives faster than
     its motor can turn, in Pinocchio's simulation of the plan's motor torque."""
-    from ocp import elastic_panda
+    from ocp import panda
 
-    problem = elastic_panda.throw_problem(N=10, inner_points=0, compile=False)
+    problem = panda.throw_problem(N=10, inner_points=0, compile=False)
     # this grid is too coarse to keep the motor velocity between its nodes (the refinement
     # says so: OCPFailed); the simulation checks the plan at the points
     sol = problem.solve("ruckig", refine=False)
-    j, limit = elastic_panda.THROW_JOINT, problem.sea.motor_velocity_limit[elastic_panda.THROW_JOINT]
+    j, limit = panda.THROW_JOINT, problem.sea.motor_velocity_limit[panda.THROW_JOINT]
     sim = ocp.simulate(sol, rtol=1e-9, atol=1e-9)
     assert sim.deviation < 1e-7
-    assert sim.dq[-1, j] == pytest.approx(elastic_panda.THROW_SPEED_FACTOR * limit, rel=1e-6)
+    assert sim.dq[-1, j] == pytest.approx(panda.THROW_SPEED_FACTOR * limit, rel=1e-6)
     assert sim.dq[-1, j] > 1.3 * limit
     assert abs(sol.dtheta[-1, j]) <= limit * (1 + 1e-6)  # the motor is within its limit
 

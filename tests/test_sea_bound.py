@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ocp import elastic_panda
+from ocp import panda
 
 
 @pytest.mark.filterwarnings("ignore::ocp.compiled.CompileWarning")
@@ -15,7 +15,7 @@ def test_fatrop_solves_the_sea_bound_panda_task_like_ipopt():
     for solver in ("default", "ipopt"):
         kwargs = {} if solver == "default" else {"solver": solver}
         # the virtual machine: no compile in the test (the same plan, slower)
-        problem = elastic_panda.min_time_problem(N=10, compile=False, **kwargs)
+        problem = panda.min_time_problem(N=10, compile=False, **kwargs)
         plans[problem.solver] = problem.solve()
     fatrop, ipopt = plans["fatrop"], plans["ipopt"]
     assert fatrop.success and ipopt.success

@@ -25,7 +25,7 @@ import pytest
 
 import ocp
 import pga_casadi as pc
-from ocp import franka
+from ocp import panda
 from ocp.problem import DEFAULT_SOLVER_OPTIONS, PLANNER_OPTIONS
 from ocp.solver_options import SolverOptionError, check_solver_options
 from ocp.study import Study
@@ -646,13 +646,13 @@ def test_summary_and_figures_say_what_the_rows_say(tmp_path, monkeypatch):
 def test_self_collision_filter_against_pinocchio_distances():
     robot = pc.RobotModel.from_example_robot_data("panda")
     check = SelfCollision("panda", robot.joint_names)
-    assert not check(franka.Q_START)
+    assert not check(panda.Q_START)
     model, geom = check._model, check._geom
     data, gdata = model.createData(), pin.GeometryData(geom)
     rng = np.random.default_rng(2)
     flagged = 0
     for _ in range(60):
-        q = rng.uniform(franka.Q_MIN, franka.Q_MAX)
+        q = rng.uniform(panda.Q_MIN, panda.Q_MAX)
         pin.computeDistances(model, data, geom, gdata, q)
         closest = min(r.min_distance for r in gdata.distanceResults)
         collides = check(q)
@@ -685,7 +685,7 @@ def test_the_panda_example_study_is_3_scales_x_2_payloads_x_20_reachable_tasks()
     assert len(study.grid["stiffness_scale"]) >= 3 and len(study.grid["payload"]) == 2
     assert len(tasks) == len(study.points()) * 20 and len({t["id"] for t in tasks}) == len(tasks)
     check = SelfCollision("panda", study.robot.joint_names)
-    lo, hi, width = franka.Q_MIN, franka.Q_MAX, franka.Q_MAX - franka.Q_MIN
+    lo, hi, width = panda.Q_MIN, panda.Q_MAX, panda.Q_MAX - panda.Q_MIN
     for t in tasks[:20]:
         for q in (t["q_start"], t["q_goal"]):
             assert np.all(q >= lo + 0.1 * width) and np.all(q <= hi - 0.1 * width)

@@ -36,6 +36,7 @@ import numpy as np
 import pga_casadi as pc
 from pga_casadi.validation import joint_vector
 
+from .. import panda
 from ..errors import InfeasibleLimits
 from ..problem import DEFAULT_SOLVER_OPTIONS, GUESSES, OBJECTIVES, PLANNER_OPTIONS, PointToPoint
 from ..solver_options import check_solver_options
@@ -53,7 +54,7 @@ LIMIT_KEYS = ("position", "velocity", "acceleration", "jerk")
 PAYLOAD_KEYS = ("offset", "joint")
 TASK_KEYS = ("pairs", "count", "seed", "margin", "min_distance", "collision", "holding_margin")
 PROBLEM_KEYS = ("N", "objective", "T", "T_bounds", "inner_points", "guess")
-PRESETS = ("franka_panda",)  # ocp.franka: the elastic Panda of the docs, its limits and SEAs
+PRESETS = ("franka_panda",)  # ocp.panda: the Panda, Franka's controller limits, the stiff drives
 
 
 def _fail(where: str, message: str):
@@ -108,17 +109,13 @@ def robot_spec(robot: Mapping, base_dir: Path) -> dict:
 
 
 def _preset_limits() -> dict:
-    from .. import franka
-
-    return {"position": {"lower": franka.Q_MIN.tolist(), "upper": franka.Q_MAX.tolist()},
-            "velocity": franka.DQ_MAX.tolist(), "acceleration": franka.DDQ_MAX.tolist(),
-            "jerk": franka.D3Q_MAX.tolist()}
+    return {"position": {"lower": panda.Q_MIN.tolist(), "upper": panda.Q_MAX.tolist()},
+            "velocity": panda.DQ_MAX.tolist(), "acceleration": panda.DDQ_MAX.tolist(),
+            "jerk": panda.D3Q_MAX.tolist()}
 
 
 def _preset_sea() -> dict:
-    from .. import franka
-
-    return franka.panda_sea().as_dict()
+    return panda.stiff_sea().as_dict()
 
 
 def _limits(table: dict, robot: pc.RobotModel, preset: bool) -> dict:

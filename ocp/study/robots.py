@@ -16,6 +16,7 @@ import numpy as np
 import pga_casadi as pc
 from pga_casadi.parameters import with_payload
 
+from ..panda import panda_robot
 from ..sea import SEAParameters
 
 SEA_FIELDS = ("stiffness", "motor_inertia", "motor_damping", "torque_limit",
@@ -25,8 +26,6 @@ SEA_FIELDS = ("stiffness", "motor_inertia", "motor_damping", "torque_limit",
 def load_robot(spec: Mapping) -> pc.RobotModel:
     """The :class:`pga_casadi.RobotModel` of a robot spec (:func:`ocp.study.definition.robot_spec`)."""
     if "preset" in spec:
-        from ..franka import panda_robot  # ocp.franka imports the MPC: only a preset needs it
-
         return panda_robot()
     if "example_robot_data" in spec:
         return pc.RobotModel.from_example_robot_data(spec["example_robot_data"],
