@@ -71,7 +71,7 @@ def functions(robot: pc.RobotModel, order: int) -> dict:
 def inputs_for(robot: pc.RobotModel, f: ca.Function, order: int) -> list:
     rng = np.random.default_rng(0)
     x = [rng.uniform(-1, 1, robot.n) for _ in range(order + 3)]
-    extra = {"pi": P.model_parameters(robot), "payload": P.payload_parameters(1.0, (0, 0, 0.1)),
+    extra = {"pi": P.model_parameters(robot), "payload": pc.Payload(1.0, (0, 0, 0.1)).parameters(),
              "gravity": robot.gravity, "armature": np.zeros(robot.n)}
     return x + [extra[name] for name in f.name_in()[order + 3:]]
 

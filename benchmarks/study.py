@@ -40,7 +40,7 @@ import ocp
 import pga_casadi as pc
 from ocp.study import Study
 from ocp.study.results import read_table
-from ocp.study.robots import loaded_robot, make_sea, position_bounds
+from ocp.study.robots import make_sea, position_bounds, study_payload
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -61,7 +61,7 @@ def definition(robot: str, N: int, tasks: int, scales: list, output: str) -> dic
 def loop(study: Study, out: Path) -> dict:
     """The study's tasks in a plain loop (module docstring)."""
     t0 = time.perf_counter()
-    robot = loaded_robot(study.robot, study.payload_at({}))
+    robot = study_payload(study.robot, study.payload_at({})).attach(study.robot)
     inverse_dynamics = pc.inverse_dynamics(robot, order=2)
     model_time = time.perf_counter() - t0
     solve = build = 0.0

@@ -8,7 +8,7 @@
    against Franka's torque limits and the 0.05 rad deflection limit.
 2. *Experiment* (simulated): the independent plant ``ocp.ElasticJointPlant`` (Pinocchio's ABA
    on the link side) carries a known payload (1.5 kg point mass at (0.03, 0, 0.157) m in joint
-   7's frame, ``ocp.with_payload``) and true SEA constants K (the elastic Panda's), B (Franka's
+   7's frame, ``pga_casadi.Payload``) and true SEA constants K (the Panda's stiff drives), B (Franka's
    rotor inertias) and D (motor damping 0.8 / 0.3 Nm s/rad). It is driven by a motor-position PD
    loop around the flat-map torque of the *nominal* model (no payload): ``u = u_ff + B wc^2
    (theta_ref - theta) + 2 zeta wc B (theta_ref' - theta')``, wc = 40 rad/s, zeta = 0.7.
@@ -207,11 +207,10 @@ def run(periods: int = 4, validation_periods: int = 1, seed: int = 1) -> dict:
     robot = panda.panda_robot()
     sea_true = ocp.SEAParameters(7, stiffness=panda.K_STIFF, motor_inertia=panda.MOTOR_INERTIA,
                                  motor_damping=DAMPING)
-    payload = P.payload_parameters(PAYLOAD_MASS, com=PAYLOAD_OFFSET)  # in joint 7's frame
-    plant = ocp.ElasticJointPlant(robot, sea_true, pinocchio_model=ocp.with_payload(
-        robot.pinocchio_model, PAYLOAD_MASS, PAYLOAD_OFFSET))
+    loaded = pc.Payload(PAYLOAD_MASS, PAYLOAD_OFFSET).attach(robot)  # in joint 7's frame
+    plant = ocp.ElasticJointPlant(robot, sea_true, pinocchio_model=loaded.pinocchio_model)
     base = pc.base_parameters(robot)
-    beta_true = base.of(P.model_parameters(P.with_payload(robot, payload)))
+    beta_true = base.of(P.model_parameters(loaded))
 
     start = time.perf_counter()
     exc = Excitation(seed)

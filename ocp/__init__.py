@@ -18,7 +18,11 @@ from .mpc import (
     load_reference,
     rest_to_rest,
 )
-from .plant import ElasticJointPlant, payload_model, with_payload
+from .plant import (  # noqa: F401 (payload_model, with_payload: transitional, for the MPC's callers)
+    ElasticJointPlant,
+    payload_model,
+    with_payload,
+)
 from .problem import PointToPoint, Problem
 from .sea import SEAParameters, check_sea, flat_map_expressions, flat_maps
 from .simulate import SimulationResult, simulate
@@ -27,8 +31,7 @@ from .study import Study
 from .terms import Frame, StagePoint, bounded
 
 __all__ = [
-    "SEAParameters", "check_sea", "flat_maps", "flat_map_expressions", "ElasticJointPlant", "with_payload",
-    "payload_model",
+    "SEAParameters", "check_sea", "flat_maps", "flat_map_expressions", "ElasticJointPlant",
     "Problem", "PointToPoint", "bounded", "Frame", "StagePoint", "limits",
     "Solution", "Guess", "RuckigTrajectory", "ruckig_guess", "linear_guess",
     "simulate", "SimulationResult", "OCPFailed", "InfeasibleLimits",

@@ -82,7 +82,7 @@ def loaded_model(solution) -> pin.Model:
     Parameters
     ----------
     solution : ocp.Solution
-        The plan (``solution.payload``: its 10 parameters and frame, or None).
+        The plan (``solution.payload``: a :class:`pga_casadi.Payload`, or None).
 
     Returns
     -------
@@ -93,8 +93,7 @@ def loaded_model(solution) -> pin.Model:
     if solution.payload is None:
         return model
     model = model.copy()
-    frame = solution.payload["frame"]
-    pi = np.asarray(solution.payload["parameters"], dtype=float)
+    frame, pi = solution.payload.frame, solution.payload.parameters()
     inertia = pin.Inertia.FromDynamicParameters(pi)
     if frame is None or frame in solution.robot.joint_names:
         joint = model.njoints - 1 if frame is None else model.getJointId(frame)

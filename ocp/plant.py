@@ -13,7 +13,7 @@ sees a continuous right-hand side), on top of the motor damping D of the SEA par
 :meth:`ElasticJointPlant.simulate` is the one simulator (open loop ``u(t)`` or feedback
 ``u(t, x)``) and :class:`PlantTrajectory` its one result; the plan check and the motor loop of
 :mod:`ocp.simulate` and the MPC's closed loop run on it. A payload enters the plant as a
-Pinocchio model with the body appended (:func:`with_payload`, :func:`payload_model`).
+Pinocchio model with the body appended (:meth:`pga_casadi.Payload.attach_pinocchio`).
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ class ElasticJointPlant:
         The actuators: stiffness K, motor inertia B, motor damping D.
     pinocchio_model : pinocchio.Model, optional
         Overrides the robot's own Pinocchio model (for model mismatch, e.g. a payload: see
-        :func:`with_payload`); it must have the same joints. Default
+        :meth:`pga_casadi.Payload.attach_pinocchio`); it must have the same joints. Default
         ``robot.require_pinocchio()``.
     link_damping : float or (n,) array_like, optional
         Link-side viscous damping ``D_l`` [Nm s/rad], >= 0; scalars broadcast; None for none.
@@ -271,79 +271,41 @@ class ElasticJointPlant:
         return PlantTrajectory.from_states(sol.t, X, U.reshape(len(sol.t), self.n))
 
 
-def with_payload(model, mass: float | Payload, offset=(0.0, 0.0, 0.0), joint: Optional[int] = None,
-                 inertia=None):
-    """Copy of a Pinocchio model with a rigid payload appended to one joint's body.
+def with_payload(model, mass: float, offset=(0.0, 0.0, 0.0)):
+    """Transitional: ``pga_casadi.Payload(mass, offset).attach_pinocchio(model)``, a point mass
+    on the last joint, for the callers not yet moved to the Payload (to be removed).
 
     Parameters
     ----------
     model : pinocchio.Model
         The model; it is not modified.
-    mass : float or pga_casadi.Payload
-        The payload's mass [kg], >= 0; or a whole :class:`~pga_casadi.Payload` (then
-        ``offset``, ``inertia`` and ``joint`` must be left at their defaults: it carries its
-        own centre, inertia and frame).
+    mass : float
+        [kg].
     offset : (3,) array_like
-        Its centre of mass [m] in the frame of the joint (e.g. the Panda flange is at
-        (0, 0, 0.107) in the frame of joint 7).
-    joint : int, optional
-        Pinocchio joint index of the body, 1 .. ``model.njoints - 1`` (0 is the universe);
-        default the last joint.
-    inertia : (3, 3) array_like, optional
-        Its rotational inertia about its centre of mass [kg m^2], in the joint's axes;
-        default none (a point mass).
+        Its centre [m] in the last joint's frame.
 
     Returns
     -------
     pinocchio.Model
-        The copy, with the payload's spatial inertia added to the body's
-        (:meth:`pga_casadi.Payload.pinocchio_model`).
-
-    Raises
-    ------
-    ValueError
-        Naming the argument: a negative or non-finite mass, a bad offset or inertia, a joint
-        index out of range, or arguments given beside a Payload.
+        The copy with the payload.
     """
-    if isinstance(mass, Payload):
-        if joint is not None or inertia is not None or np.any(np.asarray(offset) != 0):
-            raise ValueError("with_payload(model, Payload): offset, joint and inertia come from the Payload")
-        return mass.pinocchio_model(model)
-    j = model.njoints - 1 if joint is None else joint
-    if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 1 <= j < model.njoints:
-        raise ValueError(f"joint must be a joint index 1 .. {model.njoints - 1}, got {joint!r}")
-    payload = Payload(mass, offset, np.zeros((3, 3)) if inertia is None else inertia,
-                      frame=model.names[int(j)])
-    return payload.pinocchio_model(model)
+    return Payload(mass, offset).attach_pinocchio(model)
 
 
-def payload_model(robot: pc.RobotModel, parameters, frame: Optional[str] = None):
-    """The robot's Pinocchio model with a payload appended to the body that carries its frame.
+def payload_model(robot: pc.RobotModel, parameters):
+    """Transitional: ``pga_casadi.Payload.from_parameters(parameters).attach_pinocchio(
+    robot.pinocchio_model)``, for the callers not yet moved to the Payload (to be removed).
 
     Parameters
     ----------
     robot : pga_casadi.RobotModel
         The robot (with its Pinocchio model).
-    parameters : pga_casadi.Payload or (10,) array_like
-        The payload, or its ``[m, m c, I about the frame origin]`` (kg, kg m, kg m^2) in
-        ``frame`` (:meth:`pga_casadi.Payload.parameters`).
-    frame : str, optional
-        A frame of the model or a joint name; default the last link's body frame. Only for
-        the 10 parameters (a Payload carries its frame).
+    parameters : (10,) array_like
+        The payload's parameters in the last link's body frame.
 
     Returns
     -------
     pinocchio.Model
-        A copy with the payload appended (:meth:`pga_casadi.Payload.pinocchio_model`).
-
-    Raises
-    ------
-    ValueError
-        For a payload that is not a physical body, an unknown frame, two frames, or a robot
-        without a Pinocchio model.
+        The copy with the payload.
     """
-    if isinstance(parameters, Payload):
-        if frame is not None and frame != parameters.frame:
-            raise ValueError(f"frame={frame!r} differs from the payload's frame {parameters.frame!r}")
-        return parameters.pinocchio_model(robot)
-    return Payload.from_parameters(parameters, frame).pinocchio_model(robot)
+    return Payload.from_parameters(parameters).attach_pinocchio(robot.require_pinocchio())

@@ -183,43 +183,22 @@ def _scalar(expr, what: str) -> ca.SX:
     return expr
 
 
-def _payload(robot: pc.RobotModel, payload, frame: str | None) -> tuple:
-    """The payload as ``(pi, frame)``: its 10 inertial parameters in ``frame``
-    (:mod:`pga_casadi.parameters`), or ``(None, None)`` without a payload.
-
-    Parameters
-    ----------
-    robot : pga_casadi.RobotModel
-        The robot carrying it.
-    payload : None, pga_casadi.Payload, (10,) array_like or (mass, offset)
-        A :class:`pga_casadi.Payload` (its own frame), Pinocchio's dynamic parameters
-        ``[m, m c, I about the frame origin]`` (kg, kg m, kg m^2), or a point mass ``mass``
-        [kg] at ``offset`` ((3,) [m]) in ``frame``.
-    frame : str, optional
-        A frame of the robot's Pinocchio model or a joint name; default the body frame of
-        the last link (:func:`pga_casadi.parameters.payload_attachment`).
+def _payload(robot: pc.RobotModel, payload) -> pc.Payload | None:
+    """The payload a problem plans for: a :class:`pga_casadi.Payload` on a frame of ``robot``,
+    or None.
 
     Raises
     ------
     ValueError
-        A payload of another form, a negative mass or an unphysical inertia, an unknown frame.
+        A payload of another type, or a frame the robot does not have (naming it).
     """
     if payload is None:
-        if frame is not None:
-            raise ValueError("payload_frame needs a payload")
-        return None, None
-    if isinstance(payload, pc.Payload):
-        if frame is not None and frame != payload.frame:
-            raise ValueError(f"payload_frame {frame!r} differs from the payload's frame "
-                             f"{payload.frame!r}: give one of them")
-        pi, frame = payload.parameters(), payload.frame
-    elif isinstance(payload, (tuple, list)) and len(payload) == 2:
-        mass, offset = payload
-        pi = inertial.payload_parameters(float(mass), offset)
-    else:
-        pi = inertial.check_physical(payload, "payload")
-    inertial.payload_attachment(robot, frame)  # an unknown frame raises here
-    return pi, frame
+        return None
+    if not isinstance(payload, pc.Payload):
+        raise ValueError(f"payload must be a pga_casadi.Payload (mass, centre, inertia, frame) or None, "
+                         f"got {payload!r}")
+    inertial.payload_attachment(robot, payload.frame, "payload frame")  # an unknown frame raises here
+    return payload
 
 
 class Problem:
@@ -304,13 +283,9 @@ class Problem:
         Joints (indices or names) sharing one K, e.g. ``[[0, 1, 2, 3], [4, 5, 6]]``; joints
         in no group keep the K of ``sea``. Default: one group per joint.
     payload
-        A rigid payload planned for: its 10 inertial parameters in ``payload_frame``
-        (Pinocchio's order, :func:`pga_casadi.parameters.payload_parameters`), or
-        ``(mass [kg], offset (3,) [m])`` for a point mass. Its constants fold into the
-        inverse dynamics (one compiled library per payload). ``Solution.payload`` records it.
-    payload_frame
-        A frame of the robot's Pinocchio model or a joint name; default the last link's body
-        frame.
+        A rigid payload planned for, a :class:`pga_casadi.Payload` on a frame of the robot
+        (:meth:`pga_casadi.Payload.attach`: its constants fold into the inverse dynamics, one
+        compiled library per payload). ``Solution.payload`` records it.
 
     Raises
     ------
@@ -319,8 +294,8 @@ class Problem:
         ``inner_points``, an unknown ``solver`` or objective, a non-positive ``T``, bad
         ``T_bounds``, limits of the wrong shape or sign, ``threads < 1``, no velocity limit
         for the ruckig guess, an unknown design name, stiffness bounds not positive or not
-        increasing, a joint in two stiffness groups, a payload with negative mass or of
-        another size than 10, an unknown payload frame, both ``payload`` and
+        increasing, a joint in two stiffness groups, a payload that is not a
+        :class:`pga_casadi.Payload`, an unknown payload frame, both ``payload`` and
         ``inverse_dynamics``.
     InfeasibleLimits
         If the data contradict the limits before solving: ``q_start`` or ``q_goal`` outside
@@ -358,8 +333,7 @@ class Problem:
         design: Sequence[str] = (),
         stiffness_bounds: Sequence | None = None,
         stiffness_groups: Sequence | None = None,
-        payload=None,
-        payload_frame: str | None = None,
+        payload: pc.Payload | None = None,
     ):
         arguments = {key: value for key, value in locals().items()
                      if key not in ("self", "__class__")}
@@ -422,7 +396,7 @@ class Problem:
         self.threads = int(threads) if threads is not None else (os.cpu_count() or 1)
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
-        self.payload, self.payload_frame = _payload(robot, a["payload"], a["payload_frame"])
+        self.payload = _payload(robot, a["payload"])
         inverse_dynamics = a["inverse_dynamics"]
         if self.payload is not None and inverse_dynamics is not None:
             raise ValueError("give either payload or inverse_dynamics: the payload folds into "
@@ -432,8 +406,7 @@ class Problem:
             inverse_dynamics, self.point = shared
         else:
             if inverse_dynamics is None:
-                model = robot if self.payload is None else inertial.with_payload(
-                    robot, self.payload, self.payload_frame)
+                model = robot if self.payload is None else self.payload.attach(robot)
                 inverse_dynamics = pc.inverse_dynamics(model, order=2)
             #: the symbols of one point of the motion and the signals on them (ocp.terms)
             self.point = StagePoint(robot, sea, inverse_dynamics,
@@ -1502,13 +1475,11 @@ class Problem:
             sea = replace(self.sea, stiffness=self._K_fixed + self._G @ K_g)
             point = flat_maps(self.robot, sea, self._id)
             design = {"stiffness": K_g, "stiffness_groups": self.stiffness_groups}
-        payload = None if self.payload is None else {"parameters": self.payload,
-                                                     "frame": self.payload_frame}
         return Solution(
             robot=self.robot, sea=sea, limits=self.limits, T=T, nodes=nodes,
             d4q=XU[:, nx:] / T ** 4, status=status, success=success,
             objective=objective, iterations=int(stats.get("iter_count", -1)),
-            solve_time_s=solve_time, point_function=point, payload=payload, design=design,
+            solve_time_s=solve_time, point_function=point, payload=self.payload, design=design,
             constraints=self._solution_constraints(X[0, kd:nx] if self._n_design else None),
         )
 

@@ -9,7 +9,7 @@ planned static torque at the goal, ``tau(T) = g(q_goal)`` for a rest-to-rest pla
 the elastic robot still if the plan ended at rest.
 
 If the plan is right, the simulated link positions stay on the plan up to the integrator's
-tolerance; with a model mismatch (e.g. a payload, :func:`ocp.with_payload`) they do not.
+tolerance; with a model mismatch (e.g. a payload, :meth:`pga_casadi.Payload.attach_pinocchio`) they do not.
 :func:`track` runs a reference through the motor-position loop of an SEA drive instead. Both
 are built on :meth:`ElasticJointPlant.simulate`.
 """
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .plant import ElasticJointPlant, PlantTrajectory, payload_model
+from .plant import ElasticJointPlant, PlantTrajectory
 from .solution import Solution
 
 
@@ -103,8 +103,8 @@ def simulate(solution: Solution, plant: ElasticJointPlant | None = None, hold: f
         If the integrator fails (:meth:`ElasticJointPlant.simulate`).
     """
     if plant is None:  # the plan's own robot, with the payload it was planned for
-        model = None if solution.payload is None else payload_model(
-            solution.robot, solution.payload["parameters"], solution.payload["frame"])
+        model = None if solution.payload is None else solution.payload.attach_pinocchio(
+            solution.robot.require_pinocchio())
         plant = ElasticJointPlant(solution.robot, solution.sea, model)
     if plant.n != solution.n:
         raise ValueError(f"the plant has {plant.n} joints, the plan {solution.n}")

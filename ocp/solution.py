@@ -18,7 +18,6 @@ import casadi as ca
 import numpy as np
 
 import pga_casadi as pc
-from pga_casadi import parameters
 
 from . import limits as limit_tools
 from .integrator_chain import propagate
@@ -63,9 +62,9 @@ class Solution:
         Wall time of the solve [s].
     point_function : casadi.Function, optional
         The flat maps of one point; default ``flat_maps(robot, sea)`` (:func:`ocp.flat_maps`).
-    payload : dict, optional
-        The rigid payload the plan was made for (its 10 inertial parameters and frame, as
-        ``PointToPoint(payload=...)`` recorded it); None without one.
+    payload : pga_casadi.Payload, optional
+        The rigid payload the plan was made for (``PointToPoint(payload=...)``); None without
+        one.
     design : dict, optional
         The design variables' optimum (e.g. the stiffness of each group) when the plan was
         solved with ``PointToPoint(design=...)``; None otherwise.
@@ -94,7 +93,7 @@ class Solution:
     def __init__(self, robot: pc.RobotModel, sea: SEAParameters, limits: dict, T: float,
                  nodes: np.ndarray, d4q: np.ndarray, status: str = "", success: bool = False,
                  objective: float = math.nan, iterations: int = -1, solve_time_s: float = math.nan,
-                 point_function: ca.Function | None = None, payload: dict | None = None,
+                 point_function: ca.Function | None = None, payload: pc.Payload | None = None,
                  design: dict | None = None, constraints: list | None = None):
         self.robot, self.sea, self.limits = robot, sea, dict(limits)
         self.T = float(T)
@@ -106,16 +105,15 @@ class Solution:
                              f"got {self.nodes.shape}")
         self.status, self.success, self.objective = status, bool(success), float(objective)
         self.iterations, self.solve_time_s = int(iterations), float(solve_time_s)
-        # the payload planned for ({"parameters": (10,) in "frame"}) and the designed SEA
-        # constants ({"stiffness": (n_g,) [Nm/rad], "stiffness_groups": joint indices})
-        self.payload = None if payload is None else {
-            "parameters": np.asarray(payload["parameters"], dtype=float),
-            "frame": payload.get("frame")}
+        # the payload planned for and the designed SEA constants ({"stiffness": (n_g,)
+        # [Nm/rad], "stiffness_groups": joint indices})
+        if payload is not None and not isinstance(payload, pc.Payload):
+            raise ValueError(f"payload must be a pga_casadi.Payload or None, got {payload!r}")
+        self.payload = payload
         self.design = {k: (np.asarray(v, dtype=float) if k == "stiffness" else v)
                        for k, v in dict(design or {}).items()}
         if point_function is None:
-            model = robot if self.payload is None else parameters.with_payload(
-                robot, self.payload["parameters"], self.payload["frame"])
+            model = robot if self.payload is None else self.payload.attach(robot)
             point_function = flat_maps(robot, sea, pc.inverse_dynamics(model, order=2))
         self._point = point_function
         self._maps = {}
@@ -370,8 +368,8 @@ class Solution:
             "motor_inertia": self.sea.motor_inertia.tolist(),
             "motor_damping": self.sea.motor_damping.tolist(),
             "payload": None if self.payload is None else {
-                "parameters": self.payload["parameters"].tolist(),
-                "frame": self.payload["frame"]},
+                "mass": self.payload.mass, "centre": self.payload.centre.tolist(),
+                "inertia": self.payload.inertia.tolist(), "frame": self.payload.frame},
             "design": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
                        for k, v in self.design.items()},
             "limits": {name: {"lower": bounds(lo), "upper": bounds(hi)}
@@ -449,7 +447,17 @@ class Solution:
                                if name in limits})
         return cls(robot, sea, limits, info["T"], nodes, data["d4q"], info["status"],
                    info["success"], info["objective"], info["iterations"], info["solve_time_s"],
-                   payload=info.get("payload"), design=info.get("design"))
+                   payload=_saved_payload(info.get("payload")), design=info.get("design"))
+
+
+def _saved_payload(saved: dict | None) -> pc.Payload | None:
+    """The payload of a ``solution.json``: its mass, centre, inertia and frame, or its 10
+    inertial parameters and frame."""
+    if saved is None:
+        return None
+    if "parameters" in saved:
+        return pc.Payload.from_parameters(saved["parameters"], saved.get("frame"))
+    return pc.Payload(saved["mass"], saved["centre"], saved["inertia"], saved.get("frame"))
 
 
 def write_results(solution: Solution, out_dir, check: dict, plots=()) -> list:

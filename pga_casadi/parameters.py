@@ -15,7 +15,7 @@ A payload is a rigid body fixed to a frame of the robot (:class:`pga_casadi.Payl
 centre of mass, inertia about it, frame): its 10-vector in that frame
 (:func:`payload_parameters`), moved to the body frame of the link carrying it by
 :func:`frame_change` and added to that link's vector (:func:`payload_attachment`,
-:func:`with_payload`).
+:meth:`pga_casadi.Payload.attach`).
 """
 
 from __future__ import annotations
@@ -314,7 +314,7 @@ def realignment(robot: RobotModel, aligned: RobotModel) -> list:
     return out
 
 
-def payload_attachment(robot: RobotModel, frame: str | None = None) -> tuple:
+def payload_attachment(robot: RobotModel, frame: str | None = None, name: str = "payload_frame") -> tuple:
     """Where a payload on ``frame`` rides, and how its parameters map to that link's body frame.
 
     Parameters
@@ -324,6 +324,8 @@ def payload_attachment(robot: RobotModel, frame: str | None = None) -> tuple:
     frame : str, optional
         A frame of the robot's Pinocchio model (e.g. ``"panda_link8"``, the Panda's flange) or
         a joint name; ``None`` is the body frame of the last link (its joint frame).
+    name : str
+        What the error messages call ``frame`` (the caller's argument).
 
     Returns
     -------
@@ -341,53 +343,40 @@ def payload_attachment(robot: RobotModel, frame: str | None = None) -> tuple:
     if frame is None:
         return robot.n - 1, np.eye(10)
     if not isinstance(frame, str):
-        raise ValueError(f"payload_frame must be a frame name, got {frame!r}")
+        raise ValueError(f"{name} must be a frame name, got {frame!r}")
     if frame in robot.joint_names:
         return robot.joint_names.index(frame), np.eye(10)
     model = robot.pinocchio_model
     if model is None or not model.existFrame(frame):
         known = list(robot.joint_names) if model is None else [f.name for f in model.frames]
-        raise ValueError(f"payload_frame '{frame}' is not a frame of robot '{robot.name}'; "
+        raise ValueError(f"{name} '{frame}' is not a frame of robot '{robot.name}'; "
                          f"its frames are {known}")
     placed = model.frames[model.getFrameId(frame)]
     joint = int(placed.parentJoint)
     if joint == 0:
-        raise ValueError(f"payload_frame '{frame}' is on the fixed base of robot '{robot.name}'")
+        raise ValueError(f"{name} '{frame}' is on the fixed base of robot '{robot.name}'")
     # RobotModel.from_pinocchio: Pinocchio joint j is our joint j - 1, body frame = joint frame
     return joint - 1, frame_change(placed.placement.rotation, placed.placement.translation)
 
 
 def with_payload(robot: RobotModel, payload, frame: str | None = None) -> RobotModel:
-    """A copy of ``robot`` with a rigid payload added to the link that carries its frame.
-
-    Its constants fold into the generated code like the robot's own. The Pinocchio model (if
-    any) is not changed.
+    """Transitional: ``Payload.from_parameters(payload, frame).attach(robot)`` without the
+    Pinocchio model, for the callers that still pass 10 parameters (to be removed).
 
     Parameters
     ----------
     robot : RobotModel
         The robot.
-    payload : pga_casadi.Payload or array_like
-        A :class:`~pga_casadi.Payload`, or the payload's 10 inertial parameters in ``frame``
-        (:func:`payload_parameters`).
+    payload : array_like
+        The payload's 10 inertial parameters in ``frame``.
     frame : str, optional
-        As :func:`payload_attachment`; for a Payload, its own frame is used and ``frame``
-        must be None or the same.
+        As :func:`payload_attachment`.
 
     Returns
     -------
     RobotModel
         The new model; ``robot`` is not changed.
-
-    Raises
-    ------
-    ValueError
-        For a payload that is not a physical body, an unknown frame, or two different frames.
     """
-    if hasattr(payload, "pinocchio_model"):  # a pga_casadi.Payload (its module builds on this one)
-        if frame is not None and frame != payload.frame:
-            raise ValueError(f"frame={frame!r} differs from the payload's frame {payload.frame!r}")
-        payload, frame = payload.parameters(), payload.frame
     payload = check_physical(payload, "payload")
     i, T = payload_attachment(robot, frame)
     inertias = np.array(robot.inertias, copy=True)

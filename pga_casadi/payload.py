@@ -1,21 +1,30 @@
-"""A payload: a rigid body fixed to a frame of the robot, and its two conversions.
+"""A payload: a rigid body fixed to a frame of the robot, and its conversions.
 
 :class:`Payload` (mass m [kg], centre of mass c [m] and rotational inertia I_c about c
-[kg m^2], both in the axes of its frame) converts to the 10 inertial parameters of
-:mod:`pga_casadi.parameters` (Pinocchio's convention, about the frame origin:
-``[m, m c, I_c - m [c]x^2]``), which :func:`pga_casadi.parameters.with_payload` folds into a
-:class:`~pga_casadi.RobotModel`, and to a Pinocchio model with the body appended to the joint
-that carries the frame, for a plant to simulate.
+[kg m^2], both in the axes of its frame) is the one form of a payload: it converts to the 10
+inertial parameters of :mod:`pga_casadi.parameters` (Pinocchio's convention, about the frame
+origin: ``[m, m c, I_c - m [c]x^2]``; :meth:`Payload.parameters`, and back with
+:meth:`Payload.from_parameters`), to a :class:`~pga_casadi.RobotModel` carrying it
+(:meth:`Payload.attach`, the constants folded into the link that carries the frame) and to a
+Pinocchio model with the body appended to that joint (:meth:`Payload.attach_pinocchio`), for a
+plant to simulate.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .model import RobotModel
-from .parameters import check_physical, payload_parameters, split_parameters
+from .parameters import (
+    check_physical,
+    general_inertia,
+    inertial_parameters,
+    payload_attachment,
+    payload_parameters,
+    split_parameters,
+)
 
 
 def _finite(value, shape: tuple, name: str) -> np.ndarray:
@@ -53,7 +62,7 @@ class Payload:
         Naming the argument: a negative or non-finite mass, a centre that is not 3 finite
         numbers, an inertia that is not the symmetric 3x3 matrix of a rigid body (positive
         semidefinite, principal moments obeying the triangle inequality), a frame that is
-        not a name.
+        not a name. A frame the robot does not have is refused when the payload is attached.
     """
 
     mass: float
@@ -124,16 +133,48 @@ class Payload:
         """
         return payload_parameters(self.mass, self.centre, self.inertia)
 
-    def pinocchio_model(self, robot):
-        """A copy of the Pinocchio model of ``robot`` (a :class:`~pga_casadi.RobotModel` or a
-        ``pinocchio.Model``) with this body appended to the joint that carries ``frame``
-        (``Model.appendBodyToJoint`` at the frame's placement): a joint name is that joint's
-        frame, None the last joint's.
+    def attach(self, robot: RobotModel) -> RobotModel:
+        """A copy of ``robot`` carrying this body on the link of ``frame``.
+
+        The body's 10 parameters, moved to that link's body frame
+        (:func:`pga_casadi.parameters.payload_attachment`), are added to the link's
+        (:func:`pga_casadi.parameters.general_inertia`), so they fold into the generated code
+        like the robot's own constants; the robot's Pinocchio model, if it has one, gets the
+        same body appended (:meth:`attach_pinocchio`). A massless payload is no payload: its
+        frame is checked and ``robot`` itself is returned.
 
         Parameters
         ----------
-        robot : RobotModel or pinocchio.Model
-            The robot; its model is not modified.
+        robot : RobotModel
+            The robot; it is not modified.
+
+        Returns
+        -------
+        RobotModel
+            The robot with the payload.
+
+        Raises
+        ------
+        ValueError
+            Naming the frame if the robot has no such frame or it is on the fixed base.
+        """
+        i, T = payload_attachment(robot, self.frame, "payload frame")
+        if self.mass == 0.0:
+            return robot
+        inertias = np.array(robot.inertias, copy=True)
+        inertias[i] = general_inertia(inertial_parameters(inertias[i]) + T @ self.parameters())
+        model = None if robot.pinocchio_model is None else self.attach_pinocchio(robot.pinocchio_model)
+        return replace(robot, inertias=inertias, pinocchio_model=model)
+
+    def attach_pinocchio(self, model):
+        """A copy of the Pinocchio ``model`` with this body appended to the joint that carries
+        ``frame`` (``Model.appendBodyToJoint`` at the frame's placement): a joint name is that
+        joint's frame, None the last joint's.
+
+        Parameters
+        ----------
+        model : pinocchio.Model
+            The model; it is not modified.
 
         Returns
         -------
@@ -147,7 +188,10 @@ class Payload:
         """
         import pinocchio as pin
 
-        model = (robot.require_pinocchio() if isinstance(robot, RobotModel) else robot).copy()
+        if isinstance(model, RobotModel) or not hasattr(model, "appendBodyToJoint"):
+            raise ValueError(f"attach_pinocchio needs a pinocchio.Model, got {type(model).__name__} "
+                             "(a RobotModel takes Payload.attach)")
+        model = model.copy()
         joint, placement = model.njoints - 1, pin.SE3.Identity()
         if self.frame is not None and model.existJointName(self.frame):
             joint = int(model.getJointId(self.frame))
@@ -157,7 +201,7 @@ class Payload:
                                  f"are {[f.name for f in model.frames]}")
             placed = model.frames[model.getFrameId(self.frame)]
             joint, placement = int(placed.parentJoint), placed.placement
-            if joint == 0:
-                raise ValueError(f"payload frame '{self.frame}' is on the fixed base")
+        if joint == 0:
+            raise ValueError(f"payload frame '{self.frame}' is on the fixed base")
         model.appendBodyToJoint(joint, pin.Inertia(self.mass, self.centre, self.inertia), placement)
         return model

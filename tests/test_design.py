@@ -3,13 +3,16 @@
 References: the flat maps with the SEA constants folded (today's Function) and finite
 differences of it over SEA parameters built with other K; plain problems with K fixed (the
 stiffness folded into the code, another path than K as a variable); CasADi's AD of the
-expanded NLP; Pinocchio's ABA with the payload added by ``ocp.with_payload`` (a point mass on
+expanded NLP; Pinocchio's ABA with the payload added by Pinocchio's inertia algebra (a point mass on
 the Pinocchio model, not our inertial parameters).
 """
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import ocp
@@ -160,11 +163,9 @@ def test_fatrop_solves_the_design_problem(robot, designed, tmp_path):
     (dict(design=("stiffness",), stiffness_bounds=(1.0, 2.0), stiffness_groups=[["elbow"]]),
      "no joint 'elbow'"),
     (dict(stiffness_bounds=(1.0, 2.0)), "need design"),
-    (dict(payload=(-0.1, (0.0, 0.0, 0.1))), "payload mass must be a non-negative"),
-    (dict(payload=[-0.1] + [0.0] * 9), "payload: mass must be non-negative"),
-    (dict(payload=[0.1, 0.0, 0.0]), "payload must have 10 entries"),
-    (dict(payload=(0.1, (0.0, 0.0, 0.1)), payload_frame="nowhere"), "payload_frame 'nowhere'"),
-    (dict(payload=pc.Payload(0.1), payload_frame="elsewhere"), "differs from the payload's frame"),
+    (dict(payload=(0.1, (0.0, 0.0, 0.1))), "payload must be a pga_casadi.Payload"),
+    (dict(payload=[0.1] + [0.0] * 9), "payload must be a pga_casadi.Payload"),
+    (dict(payload=pc.Payload(0.1, frame="nowhere")), "payload frame 'nowhere'"),
 ])
 def test_bad_design_and_payload_inputs_raise_clear_errors(robot, kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -180,17 +181,16 @@ MASS, OFFSET = 0.2, (0.0, 0.0, 0.2)  # on the last link's body frame
 def payload_plans(robot):
     actuators = sea(50.0)
     plain = ocp.PointToPoint(robot, actuators, START, GOAL, N=16, **LIMITS).solve()
-    loaded = ocp.PointToPoint(robot, actuators, START, GOAL, N=16, payload=(MASS, OFFSET),
+    loaded = ocp.PointToPoint(robot, actuators, START, GOAL, N=16, payload=pc.Payload(MASS, OFFSET),
                               **LIMITS).solve()
     return plain, loaded
 
 
 def test_payload_plan_runs_on_the_plant_with_the_payload(robot, payload_plans):
     plain, loaded = payload_plans
-    assert loaded.payload is not None
-    np.testing.assert_allclose(loaded.payload["parameters"],
-                               pc.parameters.payload_parameters(MASS, OFFSET))
-    model = ocp.with_payload(robot.pinocchio_model, MASS, OFFSET)
+    assert loaded.payload == pc.Payload(MASS, OFFSET)
+    model = robot.pinocchio_model.copy()  # the point mass added by Pinocchio's inertia algebra
+    model.inertias[robot.n] = model.inertias[robot.n] + pin.Inertia(MASS, np.array(OFFSET), np.zeros((3, 3)))
     plant = ocp.ElasticJointPlant(robot, loaded.sea, model)
     res = ocp.simulate(loaded, plant=plant, hold=0.2, rtol=1e-10, atol=1e-10)
     assert res.deviation < 1e-9 and res.residual < 1e-9
@@ -207,14 +207,14 @@ def test_payload_is_saved_and_loaded(payload_plans, tmp_path, robot):
     _, loaded = payload_plans
     loaded.save(tmp_path / "plan")
     again = ocp.Solution.load(tmp_path / "plan", robot)
-    np.testing.assert_allclose(again.payload["parameters"], loaded.payload["parameters"])
+    assert again.payload == loaded.payload
     np.testing.assert_allclose(again.u, loaded.u, atol=1e-12)
+    # a solution.json holding the payload as its 10 inertial parameters loads the same body
+    info = json.loads((tmp_path / "plan.json").read_text())
+    info["payload"] = {"parameters": loaded.payload.parameters().tolist(), "frame": None}
+    (tmp_path / "plan.json").write_text(json.dumps(info))
+    other = ocp.Solution.load(tmp_path / "plan", robot).payload
+    assert other.mass == MASS and other.frame is None
+    np.testing.assert_allclose(other.centre, OFFSET, rtol=1e-15)
+    np.testing.assert_allclose(other.inertia, 0.0, atol=1e-15)
 
-
-def test_a_payload_object_plans_as_its_point_mass(robot, payload_plans):
-    """``pc.Payload(mass, centre)`` is the same payload as ``(mass, offset)``: same plan."""
-    _, loaded = payload_plans
-    plan = ocp.PointToPoint(robot, sea(50.0), START, GOAL, N=16, payload=pc.Payload(MASS, OFFSET),
-                            **LIMITS).solve()
-    np.testing.assert_allclose(plan.payload["parameters"], loaded.payload["parameters"], atol=1e-15)
-    assert abs(plan.T - loaded.T) <= 1e-9 * loaded.T

@@ -210,7 +210,7 @@ def test_simulation_tracks_the_plan(min_time):
     assert res.deviation_theta < 1e-9
     assert res.residual < 1e-9  # the plan ends in the elastic robot's equilibrium
     # with a payload the open-loop plan no longer tracks (the check can fail)
-    model = ocp.with_payload(sol.robot.pinocchio_model, 0.2, (0.0, 0.0, 0.2))
+    model = pc.Payload(0.2, (0.0, 0.0, 0.2)).attach_pinocchio(sol.robot.pinocchio_model)
     off = ocp.simulate(sol, plant=ocp.ElasticJointPlant(sol.robot, sol.sea, model),
                        rtol=1e-6, atol=1e-6)
     assert off.deviation > 10 * res.deviation

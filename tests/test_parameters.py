@@ -206,7 +206,8 @@ def test_payload_input_matches_a_pinocchio_model_with_the_body_appended():
     robot = robot_of("panda")
     model = robot.pinocchio_model
     frame = model.frames[model.getFrameId("panda_link8")]
-    payload = P.payload_parameters(1.3, com=(0.02, -0.01, 0.05), inertia_com=np.diag([0.004, 0.005, 0.003]))
+    carried = pc.Payload(1.3, (0.02, -0.01, 0.05), np.diag([0.004, 0.005, 0.003]), frame="panda_link8")
+    payload = carried.parameters()
     ref_model = model.copy()
     body = pin.Inertia.FromDynamicParameters(payload)
     ref_model.appendBodyToJoint(frame.parentJoint, body, frame.placement)
@@ -218,7 +219,7 @@ def test_payload_input_matches_a_pinocchio_model_with_the_body_appended():
     out = evaluate(f, [q, dq, ddq, d3q, d4q, pi, np.tile(payload[:, None], (1, 6))])
     assert_close(out[0], ref, "tau with payload input")
     # the payload folded into a model, and the payload columns of the regressor
-    folded = evaluate(pc.inverse_dynamics(P.with_payload(robot, payload, "panda_link8"), order=2),
+    folded = evaluate(pc.inverse_dynamics(carried.attach(robot), order=2),
                       [q, dq, ddq, d3q, d4q])
     for a, b in zip(out, folded):
         assert_close(a, b, "payload input vs folded payload", tol=1e-12)
@@ -235,39 +236,71 @@ def test_payload_input_matches_a_pinocchio_model_with_the_body_appended():
     assert_close(out, rnea_columns(robot, ref_model, q, dq, ddq), "payload in the default frame")
 
 
-def test_payload_is_pinocchios_inertia_folded_and_appended():
-    """A Payload on the rotated hand frame: its 10 parameters are Pinocchio's
-    ``Inertia.toDynamicParameters``, they round-trip, and the robot with it folded in
-    (with_payload) has the torques of the Pinocchio model it converts to
-    (Payload.pinocchio_model, the body appended to joint 7) by pin.rnea."""
-    robot = robot_of("panda")
-    model = robot.pinocchio_model
-    c = np.array([0.02, -0.01, 0.05])
-    I_c = np.array([[4e-3, 1e-3, 0.0], [1e-3, 5e-3, -5e-4], [0.0, -5e-4, 3e-3]])
-    payload = pc.Payload(1.3, c, I_c, frame="panda_hand")
-    np.testing.assert_allclose(payload.parameters(), pin.Inertia(1.3, c, I_c).toDynamicParameters(),
+C_PAYLOAD = np.array([0.02, -0.01, 0.05])
+I_PAYLOAD = np.array([[4e-3, 1e-3, 0.0], [1e-3, 5e-3, -5e-4], [0.0, -5e-4, 3e-3]])
+
+
+def test_payload_parameters_are_pinocchios_and_round_trip():
+    payload = pc.Payload(1.3, C_PAYLOAD, I_PAYLOAD, frame="panda_hand")
+    np.testing.assert_allclose(payload.parameters(),
+                               pin.Inertia(1.3, C_PAYLOAD, I_PAYLOAD).toDynamicParameters(),
                                rtol=1e-14, atol=1e-16)
     back = pc.Payload.from_parameters(payload.parameters(), "panda_hand")
-    np.testing.assert_allclose(back.centre, c, rtol=1e-14)
-    np.testing.assert_allclose(back.inertia, I_c, rtol=1e-12, atol=1e-16)
+    np.testing.assert_allclose(back.centre, C_PAYLOAD, rtol=1e-14)
+    np.testing.assert_allclose(back.inertia, I_PAYLOAD, rtol=1e-12, atol=1e-16)
     assert back.mass == 1.3 and back.frame == "panda_hand"
-    assert payload == pc.Payload(1.3, c.tolist(), I_c, "panda_hand") and payload != pc.Payload(1.3, c, I_c)
-    loaded = payload.pinocchio_model(robot)
-    hand = model.frames[model.getFrameId("panda_hand")]
-    expected = model.inertias[7] + hand.placement.act(pin.Inertia(1.3, c, I_c))
-    np.testing.assert_allclose(loaded.inertias[7].toDynamicParameters(), expected.toDynamicParameters(),
-                               rtol=1e-13, atol=1e-15)
-    q, dq, ddq, d3q, d4q = states(robot, 6, 5, seed=7)
-    folded = evaluate(pc.inverse_dynamics(P.with_payload(robot, payload), order=0), [q, dq, ddq])[0]
-    assert_close(folded, rnea_columns(robot, loaded, q, dq, ddq), "folded Payload vs pin.rnea")
-    same = P.with_payload(robot, payload.parameters(), "panda_hand")
-    np.testing.assert_allclose(same.inertias, P.with_payload(robot, payload).inertias, rtol=1e-12, atol=1e-15)
-    with pytest.raises(ValueError, match="differs from the payload's frame"):
-        P.with_payload(robot, payload, "panda_link8")
-    with pytest.raises(ValueError, match="payload frame 'flange' is not a frame"):
-        pc.Payload(1.0, frame="flange").pinocchio_model(robot)
-    with pytest.raises(ValueError, match="payload_frame 'flange' is not a frame"):
-        P.with_payload(robot, pc.Payload(1.0, frame="flange"))
+    assert payload == pc.Payload(1.3, C_PAYLOAD.tolist(), I_PAYLOAD, "panda_hand")
+    assert payload != pc.Payload(1.3, C_PAYLOAD, I_PAYLOAD)
+
+
+@pytest.mark.parametrize("frame, joint", [
+    (None, 7),                # the last link's body frame
+    ("panda_joint4", 4),      # a joint's frame, mid-chain
+    ("panda_link8", 7),       # the flange: offset along z
+    ("panda_hand", 7),        # rotated about z
+    ("panda_hand_tcp", 7),    # rotated and offset
+])
+def test_payload_attached_is_pinocchios_appended_body(frame, joint):
+    """Both conversions against Pinocchio's own: the body appended with ``appendBodyToJoint``
+    of ``pin.Inertia(m, c, I)`` at the frame's placement, compared by pin.rnea. ``attach``:
+    our inverse dynamics of the loaded robot and its Pinocchio model; ``attach_pinocchio``:
+    the Pinocchio model alone. The robot and its model are not modified."""
+    robot = robot_of("panda")
+    model = robot.pinocchio_model
+    before = np.array([model.inertias[j].toDynamicParameters() for j in range(model.njoints)])
+    inertias = robot.inertias.copy()
+    placement = pin.SE3.Identity() if frame is None or frame.startswith("panda_joint") else \
+        model.frames[model.getFrameId(frame)].placement
+    reference = model.copy()
+    reference.appendBodyToJoint(joint, pin.Inertia(1.3, C_PAYLOAD, I_PAYLOAD), placement)
+    payload = pc.Payload(1.3, C_PAYLOAD, I_PAYLOAD, frame=frame)
+    q, dq, ddq = states(robot, 6, 3, seed=7)
+    expected = rnea_columns(robot, reference, q, dq, ddq)
+    assert np.abs(expected - rnea_columns(robot, model, q, dq, ddq)).max() > 1e-2  # it is felt
+    loaded = payload.attach(robot)
+    tau = evaluate(pc.inverse_dynamics(loaded, order=0), [q, dq, ddq])[0]
+    assert_close(tau, expected, f"attach: our tau vs pin.rnea ({frame})")
+    assert_close(rnea_columns(robot, loaded.pinocchio_model, q, dq, ddq), expected,
+                 f"attach: its Pinocchio model ({frame})")
+    appended = payload.attach_pinocchio(model)
+    assert_close(rnea_columns(robot, appended, q, dq, ddq), expected, f"attach_pinocchio ({frame})")
+    np.testing.assert_array_equal([model.inertias[j].toDynamicParameters() for j in range(model.njoints)],
+                                  before)
+    np.testing.assert_array_equal(robot.inertias, inertias)
+
+
+def test_payload_attach_refuses_a_frame_the_robot_lacks():
+    robot = robot_of("panda")
+    for bad in ("flange", "panda_link0"):  # unknown; on the fixed base
+        with pytest.raises(ValueError, match=f"payload frame '{bad}'"):
+            pc.Payload(1.0, frame=bad).attach(robot)
+        with pytest.raises(ValueError, match=f"payload frame '{bad}'"):
+            pc.Payload(1.0, frame=bad).attach_pinocchio(robot.pinocchio_model)
+    with pytest.raises(ValueError, match="attach_pinocchio needs a pinocchio.Model"):
+        pc.Payload(1.0).attach_pinocchio(robot)
+    with pytest.raises(ValueError, match="payload frame 'flange'"):
+        pc.Payload(0.0, frame="flange").attach(robot)  # massless, still checked
+    assert pc.Payload(0.0, frame="panda_hand").attach(robot) is robot  # no payload
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -341,11 +374,11 @@ def test_bad_input_is_refused_with_a_clear_message():
     bad = P.payload_parameters(1.0)
     bad[0] = -1.0
     with pytest.raises(ValueError, match="payload: mass must be non-negative"):
-        P.with_payload(robot, bad)
+        pc.Payload.from_parameters(bad)
     with pytest.raises(ValueError, match="triangle inequality"):
         P.payload_parameters(1.0, inertia_com=np.diag([0.1, 0.1, 0.3]))
     with pytest.raises(ValueError, match="payload must have 10 entries"):
-        P.with_payload(robot, np.zeros(9))
+        pc.Payload.from_parameters(np.zeros(9))
     with pytest.raises(ValueError, match="unknown parameter 'mass'"):
         pc.inverse_dynamics(robot, order=0, parameters="inertia,mass")
     with pytest.raises(ValueError, match="needs 'payload' in parameters"):

@@ -51,38 +51,26 @@ def test_rhs_names_a_state_or_torque_of_the_wrong_size(chain):
         plant.simulate(lambda t: np.zeros(2), np.zeros(8), -1.0)
 
 
-def test_with_payload_refuses_what_is_no_body_naming_the_argument(chain):
-    robot, _ = chain
-    model = robot.pinocchio_model
-    with pytest.raises(ValueError, match="mass"):
-        ocp.with_payload(model, mass=-1)
-    with pytest.raises(ValueError, match="mass"):
-        ocp.with_payload(model, float("nan"))
-    with pytest.raises(ValueError, match="centre"):
-        ocp.with_payload(model, 1.0, offset=(0.0, 0.1))
-    with pytest.raises(ValueError, match="inertia"):
-        ocp.with_payload(model, 1.0, inertia=np.diag([0.1, 0.1, 0.3]))  # triangle inequality
-    with pytest.raises(ValueError, match="joint"):
-        ocp.with_payload(model, 1.0, joint=3)
-    with pytest.raises(ValueError, match="joint"):
-        ocp.with_payload(model, 1.0, joint=0)
-
-
-def test_with_payload_adds_pinocchios_own_inertia_and_takes_a_payload(chain):
+def test_a_payload_on_the_plant_model_is_pinocchios_inertia_sum(chain):
+    """``Payload.attach_pinocchio`` on a joint's frame adds ``pin.Inertia(m, c, I)`` to that
+    joint's body and nothing else; a frame the model lacks is named."""
     robot, _ = chain
     model = robot.pinocchio_model
     I_c = np.array([[0.004, 0.001, 0.0], [0.001, 0.005, 0.0], [0.0, 0.0, 0.003]])
-    heavy = ocp.with_payload(model, 0.7, (0.01, 0.02, 0.05), joint=1, inertia=I_c)
+    heavy = pc.Payload(0.7, (0.01, 0.02, 0.05), I_c, frame=model.names[1]).attach_pinocchio(model)
     expected = model.inertias[1] + pin.Inertia(0.7, np.array([0.01, 0.02, 0.05]), I_c)
     np.testing.assert_allclose(heavy.inertias[1].toDynamicParameters(), expected.toDynamicParameters(),
                                rtol=1e-14, atol=1e-15)
     np.testing.assert_array_equal(heavy.inertias[2].toDynamicParameters(),
                                   model.inertias[2].toDynamicParameters())
-    same = ocp.with_payload(model, pc.Payload(0.7, (0.01, 0.02, 0.05), I_c, frame=model.names[1]))
-    np.testing.assert_allclose(same.inertias[1].toDynamicParameters(), expected.toDynamicParameters(),
-                               rtol=1e-14, atol=1e-15)
-    with pytest.raises(ValueError, match="come from the Payload"):
-        ocp.with_payload(model, pc.Payload(0.7), joint=1)
+    last = pc.Payload(0.7).attach_pinocchio(model)  # default: the last joint
+    np.testing.assert_allclose(last.inertias[2].toDynamicParameters(),
+                               (model.inertias[2] + pin.Inertia(0.7, np.zeros(3), np.zeros((3, 3))))
+                               .toDynamicParameters(), rtol=1e-14, atol=1e-15)
+    with pytest.raises(ValueError, match="payload frame 'joint3' is not a frame"):
+        pc.Payload(1.0, frame="joint3").attach_pinocchio(model)
+    with pytest.raises(ValueError, match="payload frame 'universe' is on the fixed base"):
+        pc.Payload(1.0, frame="universe").attach_pinocchio(model)
 
 
 def _linear_joint():

@@ -285,7 +285,7 @@ def test_independent_check_carries_the_payload(pendulum, tmp_path):
     from ocp import pinocchio_check
 
     robot, sea = pendulum
-    sol = ocp.PointToPoint(robot, sea, START, GOAL, N=16, payload=(0.1, (0.0, 0.0, 0.1)),
+    sol = ocp.PointToPoint(robot, sea, START, GOAL, N=16, payload=pc.Payload(0.1, (0.0, 0.0, 0.1)),
                            cache_dir=tmp_path, **LIMITS).solve()
     assert max(pinocchio_check.relative_violations(sol).values()) <= 1e-3
     loaded = pinocchio_check.continuous_values(sol, refine=5)

@@ -33,7 +33,7 @@ from ocp.study.cli import main as study_main
 from ocp.study.cluster import local_cluster, slurm_cluster
 from ocp.study.execute import solve_task
 from ocp.study.results import summary, write_plots
-from ocp.study.robots import loaded_robot
+from ocp.study.robots import study_payload
 from ocp.study.tasks import SelfCollision, holding_check
 from pga_casadi.cli import main as cli_main
 
@@ -522,8 +522,8 @@ def test_the_loaded_robot_is_pinocchios_model_with_the_body_appended(tmp_path, p
         definition.pop("limits")
     definition["payload"] = {"offset": [0.03, -0.02, 0.107], **({} if joint is None else {"joint": joint})}
     study = Study(definition)
-    loaded = loaded_robot(study.robot, study.payload_at({"payload": 0.7}))
-    assert loaded_robot(study.robot, study.payload_at({"payload": 0.0})) is study.robot
+    loaded = study_payload(study.robot, study.payload_at({"payload": 0.7})).attach(study.robot)
+    assert study_payload(study.robot, study.payload_at({"payload": 0.0})).attach(study.robot) is study.robot
     reference = study.robot.pinocchio_model.copy()
     j = reference.njoints - 1 if joint is None else joint
     reference.inertias[j] = reference.inertias[j] + pin.Inertia(

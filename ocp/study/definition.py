@@ -263,7 +263,7 @@ class Study:
         self.grid = _grid(_table(definition, "grid", ("payload",) + SEA_FIELDS
                                  + tuple(f"{f}_scale" for f in SEA_FIELDS)), n)
         if any(mass > 0 for mass in self.grid.get("payload", ())):
-            try:  # the body every task carries (ocp.study.robots.loaded_robot)
+            try:  # the body every task carries (ocp.study.robots.study_payload)
                 study_payload(self.robot, {"mass": max(self.grid["payload"]), **self.payload})
             except ValueError as exc:
                 _fail("payload", str(exc))

@@ -9,12 +9,10 @@ planner and the plants take, wherever the task runs.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import replace
 
 import numpy as np
 
 import pga_casadi as pc
-from pga_casadi.parameters import with_payload
 
 from ..panda import panda_robot
 from ..sea import SEAParameters
@@ -36,7 +34,8 @@ def load_robot(spec: Mapping) -> pc.RobotModel:
 def study_payload(robot: pc.RobotModel, payload: Mapping) -> pc.Payload:
     """The :class:`pga_casadi.Payload` of a study's payload: a point mass ``payload["mass"]``
     [kg] centred at ``payload["offset"]`` [m] in the frame of Pinocchio joint
-    ``payload["joint"]`` (None: the last joint).
+    ``payload["joint"]`` (None: the last joint). ``study_payload(robot, p).attach(robot)`` is
+    the robot carrying it, for the planner and the plants alike (mass 0: ``robot`` itself).
 
     Raises
     ------
@@ -54,36 +53,6 @@ def study_payload(robot: pc.RobotModel, payload: Mapping) -> pc.Payload:
                          f"of robot '{robot.name}', got {joint!r}")
     return pc.Payload(payload["mass"], payload["offset"],
                       frame=None if joint is None else model.names[int(joint)])
-
-
-def loaded_robot(robot: pc.RobotModel, payload: Mapping) -> pc.RobotModel:
-    """``robot`` carrying the study's payload (:func:`study_payload`); mass 0 is ``robot``.
-
-    The planner's model gets the payload by :func:`pga_casadi.parameters.with_payload`, the
-    Pinocchio model that the study's plants and collision checks use by
-    :meth:`pga_casadi.Payload.pinocchio_model`: the same body in both.
-
-    Parameters
-    ----------
-    robot : pga_casadi.RobotModel
-        The robot, with its Pinocchio model.
-    payload : Mapping
-        ``mass`` [kg], ``offset`` (3,) [m], ``joint`` (Pinocchio joint index or None).
-
-    Returns
-    -------
-    pga_casadi.RobotModel
-        The loaded robot, its ``pinocchio_model`` loaded too.
-
-    Raises
-    ------
-    ValueError
-        As :func:`study_payload`.
-    """
-    if payload["mass"] == 0.0:
-        return robot
-    body = study_payload(robot, payload)
-    return replace(with_payload(robot, body), pinocchio_model=body.pinocchio_model(robot))
 
 
 def make_sea(fields: Mapping, n: int) -> SEAParameters:

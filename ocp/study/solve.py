@@ -26,7 +26,7 @@ import pga_casadi as pc
 from .. import limits as limit_tools
 from ..errors import OCPFailed
 from ..problem import PointToPoint, constraint_values
-from .robots import load_robot, loaded_robot, make_sea, position_bounds
+from .robots import load_robot, make_sea, position_bounds, study_payload
 
 if TYPE_CHECKING:
     import casadi as ca
@@ -73,7 +73,8 @@ def _structure(task: dict):
     if key in _STRUCTURES:
         return (*_STRUCTURES[key], 0.0)
     t0 = time.perf_counter()
-    robot = loaded_robot(load_robot(task["robot"]), task["payload"])
+    bare = load_robot(task["robot"])
+    robot = study_payload(bare, task["payload"]).attach(bare)
     built = (robot, pc.inverse_dynamics(robot, order=2))
     _STRUCTURES[key] = built
     return (*built, time.perf_counter() - t0)

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .robots import loaded_robot, make_sea, position_bounds
+from .robots import make_sea, position_bounds, study_payload
 
 DEFAULTS = {"count": 10, "seed": 0, "margin": 0.1, "min_distance": 0.3, "collision": "auto",
             "holding_margin": 0.05}
@@ -109,7 +109,7 @@ def holding_check(study, margin: float):
     for point in points:
         mass = study.payload_at(point)["mass"]
         if mass not in models:
-            model = loaded_robot(robot, study.payload_at(point)).pinocchio_model
+            model = study_payload(robot, study.payload_at(point)).attach(robot).pinocchio_model
             models[mass] = (model, model.createData())
     seas = [(study.payload_at(p)["mass"], make_sea(study.sea_at(p), n)) for p in points]
     keep = 1.0 - margin
