@@ -130,37 +130,45 @@ def panda_sea(stiffness, deflection_limit: float | None = DEFLECTION_MAX) -> SEA
 
 
 def stiff_sea() -> SEAParameters:
-    """The stiff drives: :func:`panda_sea` with K = :data:`K_STIFF` (module docstring).
+    """The stiff drives (module docstring), those of the MPC and :func:`kinematics_bound_problem`.
 
     Returns
     -------
     SEAParameters
-        For the 7 joints of the Panda.
+        :func:`panda_sea` with K = :data:`K_STIFF`.
     """
     return panda_sea(K_STIFF)
 
 
 def compliant_sea() -> SEAParameters:
-    """The compliant drives: :func:`panda_sea` with K = :data:`K_COMPLIANT` (module docstring).
+    """The compliant drives (module docstring): their springs bind before Franka's kinematic
+    limits, in :func:`min_time_problem`, :func:`throw_problem` and :func:`pick_place_problem`.
 
     Returns
     -------
     SEAParameters
-        For the 7 joints of the Panda.
+        :func:`panda_sea` with K = :data:`K_COMPLIANT`, deflection limit :data:`DEFLECTION_MAX`.
     """
     return panda_sea(K_COMPLIANT)
 
 
 def rigid_sea() -> SEAParameters:
-    """Franka's drives with rigid joints: K = :data:`K_RIGID` on every joint, no deflection
-    limit (the springs do not move).
+    """Franka's drives with rigid joints, to compare a rigid-body plan with.
 
     Returns
     -------
     SEAParameters
-        For the 7 joints of the Panda.
+        K = :data:`K_RIGID` on every joint and no deflection limit (the springs do not move).
     """
     return panda_sea(np.full(7, K_RIGID), deflection_limit=None)
+
+
+def _rest_to_rest(robot, sea, q_goal, N: int, options: dict, kwargs: dict) -> PointToPoint:
+    """``Q_START -> q_goal`` on ``robot`` (default :func:`panda_robot`) with ``options``,
+    overridden by the caller's ``kwargs``."""
+    options.update(kwargs)
+    return PointToPoint(robot if robot is not None else panda_robot(), sea, Q_START, q_goal,
+                        N=N, **options)
 
 
 def kinematics_bound_problem(N: int = 60, robot: pc.RobotModel | None = None,
@@ -174,11 +182,9 @@ def kinematics_bound_problem(N: int = 60, robot: pc.RobotModel | None = None,
     Parameters
     ----------
     N : int
-        Number of intervals.
-    robot : pga_casadi.RobotModel, optional
-        Default :func:`panda_robot`.
-    sea : SEAParameters, optional
-        Default :func:`stiff_sea`.
+        Number of intervals of the plan over [0, T].
+    robot, sea : pga_casadi.RobotModel, SEAParameters, optional
+        The arm and its drives, default :func:`panda_robot` and :func:`stiff_sea`.
     **kwargs
         Go to :class:`ocp.PointToPoint` (e.g. ``objective``, ``solver_options``), overriding
         the limits above.
@@ -188,12 +194,9 @@ def kinematics_bound_problem(N: int = 60, robot: pc.RobotModel | None = None,
     PointToPoint
         The problem, not solved yet.
     """
-    robot = robot if robot is not None else panda_robot()
-    sea = sea if sea is not None else stiff_sea()
     options = dict(position_limits=(Q_MIN, Q_MAX), velocity_limit=DQ_MAX,
                    acceleration_limit=DDQ_MAX, jerk_limit=D3Q_MAX)
-    options.update(kwargs)
-    return PointToPoint(robot, sea, Q_START, Q_GOAL, N=N, **options)
+    return _rest_to_rest(robot, sea if sea is not None else stiff_sea(), Q_GOAL, N, options, kwargs)
 
 
 def min_time_problem(N: int = 100, robot: pc.RobotModel | None = None,
@@ -213,10 +216,8 @@ def min_time_problem(N: int = 100, robot: pc.RobotModel | None = None,
     ----------
     N : int
         Number of intervals.
-    robot : pga_casadi.RobotModel, optional
-        Default :func:`panda_robot`.
-    sea : SEAParameters, optional
-        Default :func:`compliant_sea`.
+    robot, sea : pga_casadi.RobotModel, SEAParameters, optional
+        The arm and its drives, default :func:`panda_robot` and :func:`compliant_sea`.
     rigid_controller_limits : bool
         Add the acceleration and jerk limits of Franka's rigid-joint controller.
     **kwargs
@@ -231,10 +232,7 @@ def min_time_problem(N: int = 100, robot: pc.RobotModel | None = None,
                    inner_points=1, solver="fatrop")
     if rigid_controller_limits:
         options.update(acceleration_limit=DDQ_MAX, jerk_limit=D3Q_MAX)
-    options.update(kwargs)
-    return PointToPoint(robot if robot is not None else panda_robot(),
-                        sea if sea is not None else compliant_sea(), Q_START, Q_GOAL,
-                        N=N, **options)
+    return _rest_to_rest(robot, sea if sea is not None else compliant_sea(), Q_GOAL, N, options, kwargs)
 
 
 def throw_problem(N: int = 60, robot: pc.RobotModel | None = None,
@@ -251,10 +249,9 @@ def throw_problem(N: int = 60, robot: pc.RobotModel | None = None,
     ----------
     N : int
         Number of intervals.
-    robot : pga_casadi.RobotModel, optional
-        Default :func:`panda_robot`.
-    sea : SEAParameters, optional
-        Default :func:`compliant_sea`; its ``motor_velocity_limit`` sets the target speed.
+    robot, sea : pga_casadi.RobotModel, SEAParameters, optional
+        The arm and its drives, default :func:`panda_robot` and :func:`compliant_sea`; the
+        drives' ``motor_velocity_limit`` sets the target speed.
     speed_factor : float
         Link speed of joint 4 at T in units of its motor velocity limit.
     **kwargs
@@ -273,9 +270,7 @@ def throw_problem(N: int = 60, robot: pc.RobotModel | None = None,
     link_speed = np.maximum(DQ_MAX, np.abs(dq_goal))
     options = dict(position_limits=(Q_MIN, Q_MAX), velocity_limit=link_speed,
                    goal_derivatives=(dq_goal, None, None), inner_points=1)
-    options.update(kwargs)
-    return PointToPoint(robot if robot is not None else panda_robot(), sea,
-                        Q_START, q_goal, N=N, **options)
+    return _rest_to_rest(robot, sea, q_goal, N, options, kwargs)
 
 
 def pick_place_problem(N: int = 60, robot: pc.RobotModel | None = None, **kwargs) -> Problem:
