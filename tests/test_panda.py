@@ -113,3 +113,24 @@ def test_throw_problem_arrives_faster_than_its_motor(robot):
     assert np.all(np.isnan(problem.goal_derivatives[1:]))  # acceleration and jerk free at T
     assert _bounds(problem, "dq")[1][j] == pytest.approx(speed) and speed > REF["dq_max"][j]
     np.testing.assert_array_equal(np.delete(_bounds(problem, "dq")[1], j), np.delete(REF["dq_max"], j))
+
+
+def test_pick_place_problem_carries_its_payload_between_the_poses_it_names(robot):
+    """The problem's start and goal put the tool where PICK_PLACE says, pointing down (by
+    Pinocchio's forward kinematics), and it plans for the 1 kg Payload on the tool frame."""
+    import pinocchio as pin
+
+    import pga_casadi as pc
+
+    task = panda.PICK_PLACE
+    problem = panda.pick_place_problem(N=4, robot=robot, compile=False)
+    assert problem.payload == pc.Payload(task["payload_mass"], frame=task["frame"])
+    np.testing.assert_array_equal(problem.sea.stiffness, panda.K_COMPLIANT)
+    model = robot.pinocchio_model
+    data, frame = model.createData(), model.getFrameId(task["frame"])
+    z = task["table_top"] + task["pose_height"]
+    for q, xy in ((problem.q_start, task["pick"]), (problem.q_goal, task["place"])):
+        pin.framesForwardKinematics(model, data, robot.pinocchio_configuration(q))
+        pose = data.oMf[frame]
+        np.testing.assert_allclose(pose.translation, [*xy, z], atol=1e-6)
+        np.testing.assert_allclose(pose.rotation, panda.TOOL_DOWN, atol=1e-6)
