@@ -184,7 +184,8 @@ class Payload:
         Raises
         ------
         ValueError
-            Naming the frame if the model has no such frame or it is on the fixed base.
+            Naming the frame if the model has no such frame or it is on the fixed base; for a
+            ``model`` that is not a ``pinocchio.Model``.
         """
         import pinocchio as pin
 
