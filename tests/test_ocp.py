@@ -194,7 +194,7 @@ def test_simulation_tracks_the_plan(min_time):
     assert res.deviation_theta < 1e-9
     assert res.residual < 1e-9  # the plan ends in the elastic robot's equilibrium
     # with a payload the open-loop plan no longer tracks (the check can fail)
-    model = ocp.with_payload(sol.robot.pinocchio_model, 0.2, (0.0, 0.0, 0.2))
+    model = pc.Payload(0.2, (0.0, 0.0, 0.2)).attach_pinocchio(sol.robot.pinocchio_model)
     off = ocp.simulate(sol, plant=ocp.ElasticJointPlant(sol.robot, sol.sea, model),
                        rtol=1e-6, atol=1e-6)
     assert off.deviation > 10 * res.deviation
@@ -394,16 +394,16 @@ def test_given_boundary_derivatives(pendulum):
 def test_throw_outruns_the_motor_in_the_independent_simulation():
     """The explosive task of examples/panda_throw.py (coarse grid): joint 4 arrives faster than
     its motor can turn, in Pinocchio's simulation of the plan's motor torque."""
-    from ocp import elastic_panda
+    from ocp import panda
 
-    problem = elastic_panda.throw_problem(N=10, inner_points=0, compile=False)
+    problem = panda.throw_problem(N=10, inner_points=0, compile=False)
     # this grid is too coarse to keep the motor velocity between its nodes (the refinement
     # says so: OCPFailed); the simulation checks the plan at the points
     sol = problem.solve("ruckig", refine=False)
-    j, limit = elastic_panda.THROW_JOINT, problem.sea.motor_velocity_limit[elastic_panda.THROW_JOINT]
+    j, limit = panda.THROW_JOINT, problem.sea.motor_velocity_limit[panda.THROW_JOINT]
     sim = ocp.simulate(sol, rtol=1e-9, atol=1e-9)
     assert sim.deviation < 1e-7
-    assert sim.dq[-1, j] == pytest.approx(elastic_panda.THROW_SPEED_FACTOR * limit, rel=1e-6)
+    assert sim.dq[-1, j] == pytest.approx(panda.THROW_SPEED_FACTOR * limit, rel=1e-6)
     assert sim.dq[-1, j] > 1.3 * limit
     assert abs(sol.dtheta[-1, j]) <= limit * (1 + 1e-6)  # the motor is within its limit
 

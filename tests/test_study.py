@@ -25,7 +25,7 @@ import pytest
 
 import ocp
 import pga_casadi as pc
-from ocp import franka
+from ocp import panda
 from ocp.problem import DEFAULT_SOLVER_OPTIONS, PLANNER_OPTIONS
 from ocp.solver_options import SolverOptionError, check_solver_options
 from ocp.study import Study
@@ -33,7 +33,7 @@ from ocp.study.cli import main as study_main
 from ocp.study.cluster import local_cluster, slurm_cluster
 from ocp.study.execute import solve_task
 from ocp.study.results import read_table, summary, write_plots, write_table
-from ocp.study.robots import loaded_robot
+from ocp.study.robots import study_payload
 from ocp.study.tasks import SelfCollision, holding_check
 from pga_casadi.cli import main as cli_main
 
@@ -509,8 +509,8 @@ def test_the_loaded_robot_is_pinocchios_model_with_the_body_appended(tmp_path, p
         definition.pop("limits")
     definition["payload"] = {"offset": [0.03, -0.02, 0.107], **({} if joint is None else {"joint": joint})}
     study = Study(definition)
-    loaded = loaded_robot(study.robot, study.payload_at({"payload": 0.7}))
-    assert loaded_robot(study.robot, study.payload_at({"payload": 0.0})) is study.robot
+    loaded = study_payload(study.robot, study.payload_at({"payload": 0.7})).attach(study.robot)
+    assert study_payload(study.robot, study.payload_at({"payload": 0.0})).attach(study.robot) is study.robot
     reference = study.robot.pinocchio_model.copy()
     j = reference.njoints - 1 if joint is None else joint
     reference.inertias[j] = reference.inertias[j] + pin.Inertia(
@@ -665,13 +665,13 @@ def test_the_old_timeout_key_is_deprecated_and_means_the_same(tmp_path):
 def test_self_collision_filter_against_pinocchio_distances():
     robot = pc.RobotModel.from_example_robot_data("panda")
     check = SelfCollision("panda", robot.joint_names)
-    assert not check(franka.Q_START)
+    assert not check(panda.Q_START)
     model, geom = check._model, check._geom
     data, gdata = model.createData(), pin.GeometryData(geom)
     rng = np.random.default_rng(2)
     flagged = 0
     for _ in range(60):
-        q = rng.uniform(franka.Q_MIN, franka.Q_MAX)
+        q = rng.uniform(panda.Q_MIN, panda.Q_MAX)
         pin.computeDistances(model, data, geom, gdata, q)
         closest = min(r.min_distance for r in gdata.distanceResults)
         collides = check(q)
@@ -704,7 +704,7 @@ def test_the_panda_example_study_is_3_scales_x_2_payloads_x_20_reachable_tasks()
     assert len(study.grid["stiffness_scale"]) >= 3 and len(study.grid["payload"]) == 2
     assert len(tasks) == len(study.points()) * 20 and len({t["id"] for t in tasks}) == len(tasks)
     check = SelfCollision("panda", study.robot.joint_names)
-    lo, hi, width = franka.Q_MIN, franka.Q_MAX, franka.Q_MAX - franka.Q_MIN
+    lo, hi, width = panda.Q_MIN, panda.Q_MAX, panda.Q_MAX - panda.Q_MIN
     for t in tasks[:20]:
         for q in (t["q_start"], t["q_goal"]):
             assert np.all(q >= lo + 0.1 * width) and np.all(q <= hi - 0.1 * width)

@@ -37,6 +37,7 @@ import numpy as np
 import pga_casadi as pc
 from pga_casadi.validation import joint_vector
 
+from .. import panda
 from ..errors import InfeasibleLimits
 from ..problem import DEFAULT_SOLVER_OPTIONS, GUESSES, OBJECTIVES, PLANNER_OPTIONS, PointToPoint
 from ..solver_options import check_solver_options
@@ -54,7 +55,7 @@ LIMIT_KEYS = ("position", "velocity", "acceleration", "jerk")
 PAYLOAD_KEYS = ("offset", "joint")
 TASK_KEYS = ("pairs", "count", "seed", "margin", "min_distance", "collision", "holding_margin")
 PROBLEM_KEYS = ("N", "objective", "T", "T_bounds", "inner_points", "guess")
-PRESETS = ("franka_panda",)  # ocp.franka: the elastic Panda of the docs, its limits and SEAs
+PRESETS = ("franka_panda",)  # ocp.panda: the Panda, Franka's controller limits, the stiff drives
 
 
 def _fail(where: str, message: str):
@@ -109,17 +110,13 @@ def robot_spec(robot: Mapping, base_dir: Path) -> dict:
 
 
 def _preset_limits() -> dict:
-    from .. import franka
-
-    return {"position": {"lower": franka.Q_MIN.tolist(), "upper": franka.Q_MAX.tolist()},
-            "velocity": franka.DQ_MAX.tolist(), "acceleration": franka.DDQ_MAX.tolist(),
-            "jerk": franka.D3Q_MAX.tolist()}
+    return {"position": {"lower": panda.Q_MIN.tolist(), "upper": panda.Q_MAX.tolist()},
+            "velocity": panda.DQ_MAX.tolist(), "acceleration": panda.DDQ_MAX.tolist(),
+            "jerk": panda.D3Q_MAX.tolist()}
 
 
 def _preset_sea() -> dict:
-    from .. import franka
-
-    return franka.panda_sea().as_dict()
+    return panda.stiff_sea().as_dict()
 
 
 def _limits(table: dict, robot: pc.RobotModel, preset: bool) -> dict:
@@ -267,7 +264,7 @@ class Study:
         self.grid = _grid(_table(definition, "grid", ("payload",) + SEA_FIELDS
                                  + tuple(f"{f}_scale" for f in SEA_FIELDS)), n)
         if any(mass > 0 for mass in self.grid.get("payload", ())):
-            try:  # the body every task carries (ocp.study.robots.loaded_robot)
+            try:  # the body every task carries (ocp.study.robots.study_payload)
                 study_payload(self.robot, {"mass": max(self.grid["payload"]), **self.payload})
             except ValueError as exc:
                 _fail("payload", str(exc))
