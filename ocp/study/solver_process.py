@@ -71,9 +71,7 @@ class SolverProcess:
         self.process: subprocess.Popen | None = None
 
     def _start(self) -> None:
-        import ocp
-
-        root = str(Path(ocp.__file__).resolve().parents[1])  # the same ocp in the child
+        root = str(Path(__file__).resolve().parents[2])  # the same ocp in the child
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
         self.process = subprocess.Popen(
