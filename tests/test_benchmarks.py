@@ -100,14 +100,18 @@ def test_newton_euler_phase_per_joint_is_the_hand_count(formulation):
 def test_the_cli_prints_the_counts_of_the_benchmark(capsys):
     """``pga-casadi info`` and ``benchmarks.opcount`` count the same Function the same way: the
     CLI's line for order 1 of the Panda holds the instruction count and the operation counts of
-    ``opcount.count`` of ``inverse_dynamics(robot, 1)``, and those add up to the graph's
-    operations read independently from the Function's instruction list."""
+    ``opcount.count`` of ``inverse_dynamics(robot, 1)``, which are the benchmark's Panda total,
+    and those add up to the graph's operations read independently from the Function's
+    instruction list."""
+    from benchmarks.opcount import algorithm_counts
     from pga_casadi.cli import main
 
     assert main(["info", "--robot", "panda", "--order", "1"]) == 0
     line = next(row for row in capsys.readouterr().out.splitlines() if "order 1:" in row)
     f = pc.inverse_dynamics(pc.RobotModel.from_example_robot_data("panda"), 1)
     c = opcount.count(f)
+    benchmark = algorithm_counts(order=1, sizes=(2, 3))["panda"]["pga"]["total"]
+    assert benchmark == c and c["instructions"] == f.n_instructions()
     assert f"{f.n_instructions()} instructions" in line
     for kind in ("mul", "add", "neg", "trig", "other"):
         assert (f"{c[kind]} {kind}" in line) == (c[kind] > 0), (kind, line)
