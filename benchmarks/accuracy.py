@@ -12,6 +12,7 @@ from __future__ import annotations
 if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
     raise SystemExit("run it from the repository root as a module: python -m benchmarks.accuracy")
 
+import argparse
 import json
 import pathlib
 
@@ -43,7 +44,9 @@ def relative_error(value, ref):
     return float(np.max(np.abs(value - ref) / np.maximum(1.0, np.abs(ref))))
 
 
-def main() -> None:
+def main(argv=None) -> None:
+    # no options: the parser gives --help and refuses unknown arguments instead of running
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args(argv)
     rng = np.random.default_rng(2026)
     rows = []
     for name, robot in robots():
