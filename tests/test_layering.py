@@ -253,3 +253,23 @@ def test_the_planners_layers_point_down():
 
 def test_reaches_follows_imports_through_modules():
     assert _reaches({"a": {"b"}, "b": {"c"}, "c": set(), "d": {"a"}}, "a") == {"b", "c"}
+
+
+def _ocp_part(module: str) -> str:
+    for part in ("ocp.mpc", "ocp.study", "ocp.testing"):
+        if module == part or module.startswith(part + "."):
+            return part
+    return "ocp core"
+
+
+def test_the_planners_core_imports_neither_the_controller_nor_the_study():
+    """``ocp.mpc`` and ``ocp.study`` are built on the planner's core (the other ``ocp``
+    modules), not the other way round, and neither imports the other; the package itself
+    exports ``ocp.Study``. ``STILL_UP`` are the edges that still point up (the package's
+    re-export of the MPC, the Panda module's MPC set-up): none may be added."""
+    STILL_UP = {("ocp", "ocp.mpc"), ("ocp.franka", "ocp.mpc")}
+    edges = {(m, _ocp_part(d)) for m, deps in _graph("ocp").items() for d in deps
+             if _ocp_part(m) != _ocp_part(d)}
+    up = {(m, part) for m, part in edges if _ocp_part(m) == "ocp core" and part != "ocp core"}
+    assert up - STILL_UP - {("ocp", "ocp.study")} == set()
+    assert {(m, part) for m, part in edges if {_ocp_part(m), part} == {"ocp.mpc", "ocp.study"}} == set()
