@@ -37,7 +37,7 @@ import ocp
 from ocp import elastic_panda, franka
 from ocp.animation import write_animation
 from ocp.plots import plot_active_limits, plot_solution
-from ocp.simulate import track
+from ocp.simulate import PlanInterpolant, track
 from ocp.solution import write_results
 
 WC, ZETA = 40.0, 0.7  # the motor PD loop: bandwidth [rad/s] and damping
@@ -49,14 +49,12 @@ def execute(solution: ocp.Solution, plant, hold: float, knows_springs: bool):
     T, zero = solution.T, np.zeros(solution.n)
     end = solution.evaluate([T])
     theta_end = end["theta"][0] if knows_springs else end["q"][0]
+    plan = PlanInterpolant(solution, ("u", "theta", "dtheta") if knows_springs else ("u", "q", "dq"))
 
     def reference(t):
         if t >= T:
             return solution.tau[-1], theta_end, zero
-        v = solution.evaluate([t])
-        if knows_springs:
-            return v["u"][0], v["theta"][0], v["dtheta"][0]
-        return v["u"][0], v["q"][0], v["dq"][0]
+        return plan(t)
 
     # at rest the spring holds the link: tau = g(q_start), whichever joints planned it
     x0 = np.concatenate([solution.q[0], zero, solution.q[0] + solution.tau[0] / plant.sea.stiffness,

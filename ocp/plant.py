@@ -124,6 +124,14 @@ class ElasticJointPlant:
         if self.model.nv != robot.n:
             raise ValueError(f"pinocchio_model has nv = {self.model.nv}, the robot has {robot.n} joints")
         self.data = self.model.createData()
+        # one coordinate per joint in joint order (no continuous joints): q is Pinocchio's
+        # configuration as it is, without the per-call conversion of pinocchio_configuration
+        self._q_is_configuration = self.model.nq == robot.n and all(
+            self.model.joints[i + 1].nq == 1 and self.model.joints[i + 1].idx_q == i
+            for i in range(robot.n))
+
+    def _configuration(self, q: np.ndarray) -> np.ndarray:
+        return q if self._q_is_configuration else self.robot.pinocchio_configuration(q)
 
     @property
     def n(self) -> int:
@@ -152,8 +160,6 @@ class ElasticJointPlant:
         ValueError
             If ``x`` has not 4n entries or ``u`` not n (naming it and the shape).
         """
-        import pinocchio as pin
-
         n = self.n
         x = np.asarray(x, dtype=float)
         if x.shape != (4 * n,):
@@ -161,10 +167,17 @@ class ElasticJointPlant:
         u = np.asarray(u, dtype=float)
         if u.shape != (n,):
             raise ValueError(f"u must have shape (n,) = ({n},), got {u.shape}")
+        return self._rhs(x, u)
+
+    def _rhs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """:meth:`rhs` without the checks of its arguments (the integrator's inner loop)."""
+        import pinocchio as pin
+
+        n = self.n
         q, dq, theta, dtheta = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
         spring = self.sea.stiffness * (theta - q)
         link = spring if self.link_damping is None else spring - self.link_damping * dq
-        ddq = pin.aba(self.model, self.data, self.robot.pinocchio_configuration(q), dq, link)
+        ddq = pin.aba(self.model, self.data, self._configuration(q), dq, link)
         motor = u - self.sea.motor_damping * dtheta - spring
         if self.motor_coulomb is not None:
             motor = motor - self.motor_coulomb * np.tanh(dtheta / self.coulomb_velocity)
@@ -197,8 +210,7 @@ class ElasticJointPlant:
         q = np.asarray(q, dtype=float).reshape(-1)
         if q.shape != (self.n,):
             raise ValueError(f"q must have {self.n} entries, got {q.shape}")
-        g = pin.computeGeneralizedGravity(self.model, self.data,
-                                          self.robot.pinocchio_configuration(q))
+        g = pin.computeGeneralizedGravity(self.model, self.data, self._configuration(q))
         z = np.zeros_like(q)
         return np.concatenate([q, z, q + g / self.sea.stiffness, z])
 
@@ -260,8 +272,16 @@ class ElasticJointPlant:
         if not (np.isfinite(t_final) and t_final > 0):
             raise ValueError(f"t_final must be a positive number [s], got {t_final!r}")
         control = u_of_t if feedback else (lambda t, x: u_of_t(t))
+        n = self.n
+
+        def rhs(t, x):
+            u = np.asarray(control(t, x), dtype=float)
+            if u.shape != (n,):
+                raise ValueError(f"the torque must have shape (n,) = ({n},), got {u.shape}")
+            return self._rhs(x, u)
+
         sol = solve_ivp(
-            lambda t, x: self.rhs(x, control(t, x)), (0.0, float(t_final)), x0, method=method,
+            rhs, (0.0, float(t_final)), x0, method=method,
             t_eval=t_eval, rtol=rtol, atol=atol, max_step=max_step,
         )
         if not sol.success:
