@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -143,12 +144,16 @@ def main(argv=None) -> dict:
                    rigid_controller_limits=args.rigid_controller_limits)
 
     problem = elastic_panda.min_time_problem(args.N, sea=sea, **options)
-    elastic = problem.solve()
+    rigid_problem = elastic_panda.min_time_problem(args.N, sea=elastic_panda.rigid_sea(),
+                                                   **options)
+    # on a cold cache the rigid plan's library compiles beside the elastic plan's
+    with ThreadPoolExecutor(1) as pool:
+        rigid_built = pool.submit(rigid_problem.build)
+        elastic = problem.solve()
+        rigid_built.result()
     print(f"elastic plan: T = {elastic.T:.4f} s ({args.solver}: {elastic.status}, "
           f"{elastic.iterations} iterations, {elastic.solve_time_s:.2f} s; build "
           f"{problem.build_time_s:.1f} s)")
-    rigid_problem = elastic_panda.min_time_problem(args.N, sea=elastic_panda.rigid_sea(),
-                                                   **options)
     rigid = rigid_problem.solve()
     print(f"rigid plan:   T = {rigid.T:.4f} s (the same task with rigid joints)")
 

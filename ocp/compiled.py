@@ -173,7 +173,8 @@ def _one_build_at_a_time(compile_functions: Callable) -> Callable:
 def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequence[str], key: str,
                       name: str, cache_dir: str | os.PathLike | None = None,
                       compiler: str | None = None,
-                      flags: Sequence[str] = DEFAULT_FLAGS) -> CompiledFunctions:
+                      flags: Sequence[str] = DEFAULT_FLAGS,
+                      work_array: Sequence[str] = ()) -> CompiledFunctions:
     """The C versions of the functions ``build()`` returns, from one shared library
     ``<name>_<hash>.so``.
 
@@ -196,6 +197,9 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
         Overrides the cache directory (module docstring).
     compiler, flags
         The C compiler (default ``$CC`` or ``cc``) and its optimisation flags.
+    work_array
+        Names of functions whose intermediate values are generated into CasADi's work array
+        instead of local variables (:func:`compile_in_pieces`).
 
     Returns
     -------
@@ -206,18 +210,26 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
     start = time.perf_counter()
     compiler = compiler or default_compiler()
     source = _module_source(build.__module__)
-    digest = hashlib.sha256("\0".join([key, source, compiler, *flags, ca.__version__]).encode())
+    work_array = sorted(work_array)
+    digest = hashlib.sha256("\0".join([key, source, compiler, *flags, ca.__version__,
+                                       *(["work array", *work_array] if work_array else [])])
+                            .encode())
     directory = cache_directory(cache_dir)
     library = directory / f"{name}_{digest.hexdigest()[:20]}.so"
     compiled, report = False, ""
     if not library.exists():
         functions = list(build())
         generated = time.perf_counter() - start
+        print(f"compiling {library.name} into {directory} (once per robot and problem): "
+              f"{len(functions)} functions, "
+              f"{sum(f.n_instructions() for f in functions)} instructions, "
+              f"{compiler} {' '.join(flags)}", file=sys.stderr, flush=True)
         try:
             directory.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory(dir=directory) as tmp:
                 output = Path(tmp) / library.name
-                pieces, wall = compile_in_pieces(functions, output, compiler, flags)
+                pieces, wall = compile_in_pieces(functions, output, compiler, flags,
+                                                 work_array=work_array)
                 os.replace(output, library)  # atomic: a concurrent build never sees half a file
             compiled = True
             report = build_report(library, generated, pieces, wall, compiler, flags)
@@ -234,8 +246,8 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
 # --- the compile step: what is generated and how it is compiled -------------------------------
 
 def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: str,
-                      flags: Sequence[str] = DEFAULT_FLAGS,
-                      workers: int | None = None) -> tuple[list[tuple[str, int, float]], float]:
+                      flags: Sequence[str] = DEFAULT_FLAGS, workers: int | None = None,
+                      work_array: Sequence[str] = ()) -> tuple[list[tuple[str, int, float]], float]:
     """Compile ``functions`` into the shared library ``output``: one C file per function
     (each with its own dependencies), compiled to objects by parallel compiler processes,
     largest first, then linked.
@@ -243,7 +255,12 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
     The derivatives of a planner are a few long straight-line functions (the Panda's
     Lagrangian Hessian has 1e5 instructions, its Jacobian half that): the compiler's time
     grows with the size of each, so one process per function takes the wall time of the
-    largest instead of the sum.
+    largest instead of the sum. Most of that time is register allocation over CasADi's local
+    variables; for the functions named in ``work_array`` CasADi writes its intermediate
+    values to the work array instead (its ``avoid_stack`` option), which the compiler
+    handles as memory. Which way compiles faster depends on the function and is measured
+    (the Panda's Jacobian: 2.2x less compiler time in the work array, the same run time; its
+    Hessian: 2.5x more; ``benchmarks/results/cold_start.md``).
 
     Parameters
     ----------
@@ -255,6 +272,8 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
         The C compiler command and its optimisation flags.
     workers
         Parallel compiler processes (default: the number of CPUs, at most one per function).
+    work_array
+        Names of the functions generated with their intermediate values in the work array.
 
     Returns
     -------
@@ -271,7 +290,8 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
     order = sorted(functions, key=lambda f: -f.n_instructions())
     jobs = []
     for f in order:
-        generator = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
+        generator = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False,
+                                                       "avoid_stack": f.name() in work_array})
         generator.add(f)
         c_file = output.parent / f"{f.name()}.c"
         c_file.write_text(generator.dump())

@@ -1161,6 +1161,14 @@ class Problem:
 
     # --- solving ------------------------------------------------------------------------------
 
+    def build(self) -> Problem:
+        """Build the solver now, as the first :meth:`solve` would: the derivatives compiled
+        (or loaded from the cache, :mod:`ocp.compiled`). The compile waits on the compiler's
+        processes, so problems built in threads compile side by side. Returns the problem."""
+        if self._solver is None:
+            self._build()
+        return self
+
     def ruckig_guess(self, minimum_duration: float | None = None) -> Guess:
         """The ruckig trajectory between the boundary states, sampled on this grid.
 
