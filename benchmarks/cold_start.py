@@ -77,15 +77,20 @@ def process_runs(repeat: int) -> dict:
                 row["stderr_tail"] = run.stderr[-2000:]
             print(json.dumps(row), flush=True)
             runs.append(row)
-    return {"commit": commit, "runs": runs}
+    return {"commit": commit, "runs": runs, "cache": str(work / f"cache{repeat - 1}")}
 
 
-def _per_call_us(function, args, calls: int = 200) -> float:
-    function(*args)
-    t0 = time.perf_counter()
-    for _ in range(calls):
-        function(*args)
-    return 1e6 * (time.perf_counter() - t0) / calls
+def _per_call_us(functions: dict, args, rounds: int = 15, calls: int = 50) -> dict:
+    """Run time per call of each function [us]: rounds of ``calls`` calls, alternating between
+    the functions, the fastest round of each (the load of a shared machine only adds)."""
+    best = dict.fromkeys(functions, float("inf"))
+    for _ in range(rounds):
+        for label, function in functions.items():
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                function(*args)
+            best[label] = min(best[label], 1e6 * (time.perf_counter() - t0) / calls)
+    return best
 
 
 def compile_levers() -> list:
@@ -104,8 +109,8 @@ def compile_levers() -> list:
     rng = np.random.default_rng(0)
     for f in functions:
         args = [rng.random(f.size_in(i)) for i in range(f.n_in())]
-        row = {"function": f.name(), "instructions": f.n_instructions(),
-               "virtual_machine_us": _per_call_us(f, args, 50), "variants": []}
+        row = {"function": f.name(), "instructions": f.n_instructions(), "variants": []}
+        loaded = {"virtual machine": f}
         for avoid_stack in (False, True):
             generator = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False,
                                                            "avoid_stack": avoid_stack})
@@ -117,11 +122,14 @@ def compile_levers() -> list:
                 cpu0 = _children_cpu()
                 compile_c([c_file], library, flags=(level, *LIBRARY_FLAGS), compiler=compiler)
                 cpu = _children_cpu() - cpu0
-                compiled = ca.external(f.name(), str(library))
-                variant = {"avoid_stack": avoid_stack, "flags": level, "compile_cpu_s": cpu,
-                           "us_per_call": _per_call_us(compiled, args)}
-                row["variants"].append(variant)
-                print(json.dumps({"function": f.name(), **variant}), flush=True)
+                loaded[(avoid_stack, level)] = ca.external(f.name(), str(library))
+                row["variants"].append({"avoid_stack": avoid_stack, "flags": level,
+                                        "compile_cpu_s": cpu})
+        per_call = _per_call_us(loaded, args)
+        row["virtual_machine_us"] = per_call["virtual machine"]
+        for variant in row["variants"]:
+            variant["us_per_call"] = per_call[(variant["avoid_stack"], variant["flags"])]
+            print(json.dumps({"function": f.name(), **variant}), flush=True)
         rows.append(row)
     return rows
 
@@ -249,6 +257,8 @@ def main(argv=None) -> dict:
     if args.compile:
         results["compile"] = compile_levers()
     if args.simulation:
+        if args.process:  # the plans' libraries are in the cache the warm run used
+            os.environ["PGA_CASADI_CACHE"] = results["process"]["cache"]
         results["simulation"] = simulation_levers()
     write(results, Path(args.out))
     return results
