@@ -1163,8 +1163,16 @@ class Problem:
 
     def build(self) -> Problem:
         """Build the solver now, as the first :meth:`solve` would: the derivatives compiled
-        (or loaded from the cache, :mod:`ocp.compiled`). The compile waits on the compiler's
-        processes, so problems built in threads compile side by side. Returns the problem."""
+        (or loaded from the cache, :mod:`ocp.compiled`).
+
+        The compile waits on the compiler's processes, so problems built in threads compile
+        side by side.
+
+        Returns
+        -------
+        Problem
+            This problem, built.
+        """
         if self._solver is None:
             self._build()
         return self
