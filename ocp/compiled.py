@@ -259,7 +259,7 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
     variables; for the functions named in ``work_array`` CasADi writes its intermediate
     values to the work array instead (its ``avoid_stack`` option), which the compiler
     handles as memory. Which way compiles faster depends on the function and is measured
-    (the Panda's Jacobian: 2.2x less compiler time in the work array, the same run time; its
+    (the Panda's Jacobian: 1.8x less compiler time in the work array, the same run time; its
     Hessian: 2.5x more; ``benchmarks/results/cold_start.md``).
 
     Parameters

@@ -19,9 +19,9 @@ polynomials fitted on each interval to the exact values), where the flat map of
 :meth:`Solution.evaluate` takes about a millisecond per call. The plant is not stiff without
 Coulomb friction (its fastest modes, the springs against the link and motor inertias, are a
 few hundred rad/s, far below what the tolerances ask of the step), so the default integrator
-is the explicit 8th-order ``"DOP853"``: on the Panda's plans it needs a quarter of the
-right-hand sides of the implicit ``"Radau"`` and none of its Newton iterations
-(``benchmarks/results/cold_start.md``). With Coulomb friction, whose smoothing over
+is the explicit 8th-order ``"DOP853"``: on the Panda's plans it takes a third to a fifth of
+the CPU time of the implicit ``"Radau"`` at its default tolerances and is the more accurate
+of the two (``benchmarks/results/cold_start.md``). With Coulomb friction, whose smoothing over
 ``coulomb_velocity`` is stiff, the default is ``"Radau"``.
 """
 
