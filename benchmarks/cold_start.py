@@ -66,7 +66,9 @@ def process_runs(repeat: int) -> dict:
                                   str(work / f"out_{label}{r}")], env=env, cwd=clone,
                                  capture_output=True, text=True)
             wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
-            lines = run.stdout.splitlines() + run.stderr.splitlines()
+            # the temporary cache directory as <cache>
+            lines = [line.replace(str(cache), "<cache>")
+                     for line in run.stdout.splitlines() + run.stderr.splitlines()]
             row = {"run": label, "wall_s": wall, "cpu_s": cpu, "status": run.returncode,
                    "load_before": load_before, "load_after": os.getloadavg()[0],
                    "build_lines": [line for line in lines if line.startswith(("compiling ",
@@ -77,7 +79,7 @@ def process_runs(repeat: int) -> dict:
                 row["stderr_tail"] = run.stderr[-2000:]
             print(json.dumps(row), flush=True)
             runs.append(row)
-    return {"commit": commit, "runs": runs, "cache": str(work / f"cache{repeat - 1}")}
+    return {"commit": commit, "runs": runs, "cache": work / f"cache{repeat - 1}"}
 
 
 def _per_call_us(functions: dict, args, rounds: int = 15, calls: int = 50) -> dict:
@@ -254,11 +256,13 @@ def main(argv=None) -> dict:
                "machine": f"{os.cpu_count()} CPUs, {platform.processor() or platform.machine()}"}
     if args.process:
         results["process"] = process_runs(args.repeat)
+        if not args.simulation:
+            results["process"].pop("cache")
     if args.compile:
         results["compile"] = compile_levers()
     if args.simulation:
         if args.process:  # the plans' libraries are in the cache the warm run used
-            os.environ["PGA_CASADI_CACHE"] = results["process"]["cache"]
+            os.environ["PGA_CASADI_CACHE"] = str(results["process"].pop("cache"))
         results["simulation"] = simulation_levers()
     write(results, Path(args.out))
     return results
