@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,7 @@ import ocp
 from ocp import panda
 from ocp.animation import write_animation
 from ocp.plots import plot_active_limits, plot_solution
-from ocp.simulate import track
+from ocp.simulate import PlanInterpolant, track
 from ocp.solution import write_results
 
 WC, ZETA = 40.0, 0.7  # the motor PD loop: bandwidth [rad/s] and damping
@@ -49,14 +50,12 @@ def execute(solution: ocp.Solution, plant, hold: float, knows_springs: bool):
     T, zero = solution.T, np.zeros(solution.n)
     end = solution.evaluate([T])
     theta_end = end["theta"][0] if knows_springs else end["q"][0]
+    plan = PlanInterpolant(solution, ("u", "theta", "dtheta") if knows_springs else ("u", "q", "dq"))
 
     def reference(t):
         if t >= T:
             return solution.tau[-1], theta_end, zero
-        v = solution.evaluate([t])
-        if knows_springs:
-            return v["u"][0], v["theta"][0], v["dtheta"][0]
-        return v["u"][0], v["q"][0], v["dq"][0]
+        return plan(t)
 
     # at rest the spring holds the link: tau = g(q_start), whichever joints planned it
     x0 = np.concatenate([solution.q[0], zero, solution.q[0] + solution.tau[0] / plant.sea.stiffness,
@@ -145,12 +144,15 @@ def main(argv=None) -> dict:
                    rigid_controller_limits=args.rigid_controller_limits)
 
     problem = panda.min_time_problem(args.N, sea=sea, **options)
-    elastic = problem.solve()
+    rigid_problem = panda.min_time_problem(args.N, sea=panda.rigid_sea(), **options)
+    # on a cold cache the rigid plan's library compiles beside the elastic plan's
+    with ThreadPoolExecutor(1) as pool:
+        rigid_built = pool.submit(rigid_problem.build)
+        elastic = problem.solve()
+        rigid_built.result()
     print(f"elastic plan: T = {elastic.T:.4f} s ({args.solver}: {elastic.status}, "
           f"{elastic.iterations} iterations, {elastic.solve_seconds:.2f} s; build "
           f"{problem.build_seconds:.1f} s)")
-    rigid_problem = panda.min_time_problem(args.N, sea=panda.rigid_sea(),
-                                                   **options)
     rigid = rigid_problem.solve()
     print(f"rigid plan:   T = {rigid.T:.4f} s (the same task with rigid joints)")
 
