@@ -15,7 +15,8 @@
  * rows (a_i = e_sigma, lo = 0, hi = +inf, slack = -1).
  *
  * H enters only through J0 (nv x nv, column-major) with H^{-1} = J0 J0' (J0 = L^{-T}, H = L L').
- * The rows a_i are the columns of the CCS matrix A' (nv x m): colind (m+1), row (nnz), val (nnz).
+ * The rows a_i are the columns of the CCS matrix A' (nv x m): colind (m+1), row (nnz, strictly
+ * increasing within each column, as CasADi's and scipy's canonical sparsity are), val (nnz).
  *
  * Interface
  * ---------
@@ -24,7 +25,8 @@
  *   long dualqp_work_size(nv, m);    doubles needed in w  (2 nv^2 + 5 nv + 2 + 3 m)
  *   long dualqp_iwork_size(nv, m);   ints needed in iw    (nv + 1 + m)
  *   returns 0 optimal, 1 infeasible, 2 max_iter reached, 3 bad input (NaN/Inf in J0, g, val,
- *   NaN in lo/hi, nv < 1, m < 0, tol <= 0, an index out of range, a prio entry outside
+ *   NaN in lo/hi, nv < 1, m < 0, tol <= 0, an index out of range or rows not increasing
+ *   within a column, a prio entry outside
  *   {-1, 0, 1}, null pointer), 4 stopped by the caller (stop returned nonzero).
  * Outputs: z (nv), lam (m), *iterations (number of primal+dual steps), *cost = 1/2 z'Hz + g'z.
  * On status 1, 2 and 4, z and lam hold the last iterate (dual feasible, not primal feasible).
@@ -102,18 +104,47 @@ DUALQP_API long dualqp_iwork_size(int nv, int m)
     return (long)nv + 1L + m;
 }
 
+/* x' y with four partial sums (a single sum is latency-bound: one dependent add per entry). */
+static double dqp_dot(int n, const double* x, const double* y)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int l;
+    for (l = 0; l + 4 <= n; l += 4) {
+        s0 += x[l] * y[l];
+        s1 += x[l + 1] * y[l + 1];
+        s2 += x[l + 2] * y[l + 2];
+        s3 += x[l + 3] * y[l + 3];
+    }
+    for (; l < n; ++l) s0 += x[l] * y[l];
+    return (s0 + s1) + (s2 + s3);
+}
+
+/* a_i' x: a contiguous row (its nonzeros at consecutive indices, DQP_RUN set in flag[i], as the
+ * condensed MPC rows mostly are) as a dense dot, which the compiler packs into SIMD pairs;
+ * otherwise the indexed sum (measured on the Panda MPC's QP: the row products of step 1 were
+ * 43 % of the solver's instructions as indexed sums) */
+#define DQP_RUN 4
+static double dqp_row_dot(int i, const int* colind, const int* row, const double* val,
+                          const int* flag, const double* x)
+{
+    const int k0 = colind[i], k1 = colind[i + 1];
+    double s = 0.0;
+    int k;
+    if (flag[i] & DQP_RUN) return dqp_dot(k1 - k0, val + k0, x + row[k0]);
+    for (k = k0; k < k1; ++k) s += val[k] * x[row[k]];
+    return s;
+}
+
 /* d = J' n for side `side` of row i: d_j = sgn * sum_k J[row_k, j] val_k + J[sigma, j]. */
 static void dqp_jtn(int nv, const double* J, int i, int side, const int* colind, const int* row,
-                    const double* val, const int* slack, double* d)
+                    const double* val, const int* slack, const int* flag, double* d)
 {
     const double sgn = side ? -1.0 : 1.0;
-    const int k0 = colind[i], k1 = colind[i + 1], sg = slack[i];
-    int j, k;
+    const int sg = slack[i];
+    int j;
     for (j = 0; j < nv; ++j) {
         const double* col = J + (long)j * nv;
-        double s = 0.0;
-        for (k = k0; k < k1; ++k) s += col[row[k]] * val[k];
-        d[j] = sgn * s + (sg >= 0 ? col[sg] : 0.0);
+        d[j] = sgn * dqp_row_dot(i, colind, row, val, flag, col) + (sg >= 0 ? col[sg] : 0.0);
     }
 }
 
@@ -138,19 +169,20 @@ static void dqp_axpy(int n, double a, const double* restrict x, double* restrict
     for (; l < n; ++l) y[l] += a * x[l];
 }
 
-/* x' y with four partial sums (a single sum is latency-bound: one dependent add per entry). */
-static double dqp_dot(int n, const double* x, const double* y)
+/* every x[0..n-1] finite: x - x is 0 for a finite x and NaN for Inf or NaN, summed in four
+ * partial sums (packed into SIMD pairs; a test per entry costs five times as many instructions) */
+static int dqp_all_finite(long n, const double* x)
 {
     double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-    int l;
+    long l;
     for (l = 0; l + 4 <= n; l += 4) {
-        s0 += x[l] * y[l];
-        s1 += x[l + 1] * y[l + 1];
-        s2 += x[l + 2] * y[l + 2];
-        s3 += x[l + 3] * y[l + 3];
+        s0 += x[l] - x[l];
+        s1 += x[l + 1] - x[l + 1];
+        s2 += x[l + 2] - x[l + 2];
+        s3 += x[l + 3] - x[l + 3];
     }
-    for (; l < n; ++l) s0 += x[l] * y[l];
-    return (s0 + s1) + (s2 + s3);
+    for (; l < n; ++l) s0 += x[l] - x[l];
+    return (s0 + s1) + (s2 + s3) == 0.0;
 }
 
 /* rotate columns x, y of length n: x <- c x + s y, y <- -s x + c y */
@@ -220,12 +252,14 @@ DUALQP_API int dualqp_solve(int nv, int m, const double* J0, const double* g, co
         if (colind[i + 1] < colind[i]) return 3;
     nnz = colind[m];
     if (nnz > 0 && (!row || !val)) return 3;
-    for (k = 0; k < nnz; ++k)
-        if (row[k] < 0 || row[k] >= nv || !isfinite(val[k])) return 3;
-    for (k = 0; k < (long)nv * nv; ++k)
-        if (!isfinite(J0[k])) return 3;
-    for (j = 0; j < nv; ++j)
-        if (!isfinite(g[j])) return 3;
+    for (i = 0; i < m; ++i) { /* rows strictly increasing in each column, inside 0..nv-1 */
+        const int k0 = colind[i], k1 = colind[i + 1];
+        if (k1 > k0 && (row[k0] < 0 || row[k1 - 1] >= nv)) return 3;
+        for (k = k0 + 1; k < k1; ++k)
+            if (row[k] <= row[k - 1]) return 3;
+    }
+    if (!dqp_all_finite(nnz, val) || !dqp_all_finite((long)nv * nv, J0) || !dqp_all_finite(nv, g))
+        return 3;
     for (i = 0; i < m; ++i)
         if (isnan(lo[i]) || isnan(hi[i]) || slack[i] < -1 || slack[i] >= nv) return 3;
     if (prio)
@@ -242,29 +276,32 @@ DUALQP_API int dualqp_solve(int nv, int m, const double* J0, const double* g, co
     az = tmp + nv;
     nrm = az + m;
     act = iw;
-    flag = act + nv + 1; /* bit 0: lower side active, bit 1: upper side active */
+    flag = act + nv + 1; /* bit 0: lower side active, bit 1: upper side active, DQP_RUN: a
+                          * contiguous row */
 
     /* ---- side norms ||a_i +- e_sigma|| (once per call); zero sides checked here ---- */
     for (i = 0; i < m; ++i) {
         double ss = 0.0, as = 0.0, n0, n1;
         const int sg = slack[i];
-        for (k = colind[i]; k < colind[i + 1]; ++k) {
-            ss += val[k] * val[k];
-            if (row[k] == sg) as += val[k];
-        }
+        const int k0 = colind[i], k1 = colind[i + 1];
+        ss = dqp_dot(k1 - k0, val + k0, val + k0);
+        /* increasing rows: contiguous when the last is count - 1 after the first */
+        flag[i] = k1 > k0 && row[k1 - 1] - row[k0] == k1 - k0 - 1 ? DQP_RUN : 0;
+        if (sg >= 0 && k1 > k0 && sg >= row[k0] && sg <= row[k1 - 1])
+            for (k = k0; k < k1; ++k)
+                if (row[k] == sg) as += val[k];
         n0 = sg >= 0 ? ss + 2.0 * as + 1.0 : ss;
         n1 = sg >= 0 ? ss - 2.0 * as + 1.0 : ss;
         /* cancellation (a_i = -+e_sigma) leaves an exact zero or round-off of the squares */
         nrm[2 * i] = n0 > 1e-28 * (ss + 1.0) ? sqrt(n0) : 0.0;
         nrm[2 * i + 1] = n1 > 1e-28 * (ss + 1.0) ? sqrt(n1) : 0.0;
-        flag[i] = 0;
         lam[i] = 0.0;
         if ((nrm[2 * i] == 0.0 && lo[i] > tol) || (nrm[2 * i + 1] == 0.0 && -hi[i] > tol)) status = 1;
         if (lo[i] == INFINITY || hi[i] == -INFINITY) status = 1;
     }
 
-    /* ---- unconstrained minimum z = -J0 J0' g, cost = -1/2 ||J0' g||^2 ---- */
-    memcpy(J, J0, (size_t)nv * nv * sizeof(double));
+    /* ---- unconstrained minimum z = -J0 J0' g, cost = -1/2 ||J0' g||^2; J = J0 is copied at
+     * the first add (a QP whose unconstrained minimum is feasible never copies it) ---- */
     f = 0.0;
     for (j = 0; j < nv; ++j) {
         const double s = dqp_dot(nv, J0 + (long)j * nv, g);
@@ -284,11 +321,7 @@ DUALQP_API int dualqp_solve(int nv, int m, const double* J0, const double* g, co
          * violation / ||n|| ---- */
         int p = -1, pp = -1;
         double best = tol, best_pref = tol, bp;
-        for (i = 0; i < m; ++i) {
-            double s = 0.0;
-            for (k = colind[i]; k < colind[i + 1]; ++k) s += val[k] * z[row[k]];
-            az[i] = s;
-        }
+        for (i = 0; i < m; ++i) az[i] = dqp_row_dot(i, colind, row, val, flag, z);
         for (i = 0; i < m; ++i) {
             int side;
             for (side = 0; side < 2; ++side) {
@@ -310,6 +343,7 @@ DUALQP_API int dualqp_solve(int nv, int m, const double* J0, const double* g, co
         if (pp >= 0) p = pp;
         bp = (p & 1) ? -hi[p >> 1] : lo[p >> 1];
         u[q] = 0.0;
+        if (it == 0) memcpy(J, J0, (size_t)nv * nv * sizeof(double));
 
         /* ---- steps 2-4 for side p until it is added ---- */
         for (;;) {
@@ -324,7 +358,7 @@ DUALQP_API int dualqp_solve(int nv, int m, const double* J0, const double* g, co
                 goto done;
             }
             ++it;
-            dqp_jtn(nv, J, p >> 1, p & 1, colind, row, val, slack, d);
+            dqp_jtn(nv, J, p >> 1, p & 1, colind, row, val, slack, flag, d);
             for (j = 0; j < nv; ++j) dn2 += d[j] * d[j];
             for (j = q; j < nv; ++j) d2n2 += d[j] * d[j];
             /* r = R^{-1} d1 by back substitution */
@@ -339,12 +373,8 @@ DUALQP_API int dualqp_solve(int nv, int m, const double* J0, const double* g, co
                     kb = j;
                 }
             viol = bp - dqp_nz(0.0, p & 1, slack[p >> 1], z);
-            {
-                const int i0 = p >> 1;
-                s = 0.0;
-                for (k = colind[i0]; k < colind[i0 + 1]; ++k) s += val[k] * z[row[k]];
-                viol -= (p & 1) ? -s : s;
-            }
+            s = dqp_row_dot(p >> 1, colind, row, val, flag, z);
+            viol -= (p & 1) ? -s : s;
             t2 = d2n2 <= DUALQP_DEP_TOL * DUALQP_DEP_TOL * dn2 ? INFINITY : viol / d2n2;
             if (t1 == INFINITY && t2 == INFINITY) {
                 status = 1;
