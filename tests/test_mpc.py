@@ -962,3 +962,37 @@ def test_closed_loop_refuses_another_sample_time(small, compiled):
     for ctrl in (MPCController(mpc), compiled):
         with pytest.raises(ValueError, match="dt = 0.02"):
             closed_loop(ctrl, plant, ref, 0.1, 0.02)
+
+
+def test_move_blocking_is_the_per_sample_qp_restricted_to_blocks(small):
+    """With move_blocks the QP is the per-sample QP in the variables z = E z_b (each block's
+    snap deviation repeated over its samples, slacks 1:1): the same bounds, rows A E, gradient
+    E' g and Hessian E' H E; and the update applies E z_b."""
+    robot, sea, mpc = small
+    n, N = mpc.n, mpc.horizon
+    blocks = (1, 2, 5)
+    blocked = TrackingMPC(robot, sea, MPCOptions(horizon=N, move_blocks=blocks))
+    E = np.zeros((mpc.n_var, n * len(blocks) + N))
+    start = 0
+    for b, length in enumerate(blocks):
+        for k in range(start, start + length):
+            E[k * n:(k + 1) * n, b * n:(b + 1) * n] = np.eye(n)
+        start += length
+    E[n * N:, n * len(blocks):] = np.eye(N)
+    assert blocked.n_var == E.shape[1] and blocked.n_con == mpc.n_con
+    rng = np.random.default_rng(3)
+    args = (np.concatenate([rng.uniform(-1, 1, 2 * n), rng.uniform(-5, 5, n), rng.uniform(-50, 50, n)]),
+            rng.uniform(-300, 300, (n, N)), rng.uniform(-0.5, 0.5, (n, N + 1)), rng.uniform(-0.5, 0.5, 2 * n))
+    g, at, lo, hi = (np.array(ca.DM(a)) for a in mpc.qp_data(*args))
+    gb, atb, lob, hib = (np.array(ca.DM(a)) for a in blocked.qp_data(*args))
+    np.testing.assert_allclose(lob, lo, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(hib, hi, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(atb.T, at.T @ E, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(gb.ravel(), E.T @ g.ravel(), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(blocked.hessian, E.T @ mpc.hessian @ E, rtol=1e-12, atol=1e-9)
+    dzb = rng.normal(size=blocked.n_var)
+    for a, b in zip(blocked.update(args[0], args[1], dzb, args[3]),
+                    mpc.update(args[0], args[1], E @ dzb, args[3])):
+        np.testing.assert_allclose(np.array(a), np.array(b), rtol=1e-12, atol=1e-9)
+    with pytest.raises(ValueError, match="move_blocks"):
+        MPCOptions(horizon=N, move_blocks=(1, 2))

@@ -67,6 +67,10 @@ class MPCOptions:
     qp_max_iter, qp_tol : int, float
         The QP solver's iteration budget (spent: ``QP_BUDGET``, the shifted previous plan) and
         its tolerance (the distance of the solution to a violated row).
+    move_blocks : sequence of int, optional
+        Lengths (>= 1, summing to ``horizon``) of the runs of samples that share one snap
+        deviation ``dv`` in the QP (move blocking: fewer QP variables, the rows stay per
+        stage); None: every sample its own.
     qp_warm_start : bool
         The C solver adds the previous optimum's active rows, shifted by one stage, first; the
         optimum is the same, the iterations change. The Python twin starts cold.
@@ -112,6 +116,7 @@ class MPCOptions:
     limit_margin: float = 0.05
     qp_max_iter: int = 200
     qp_tol: float = 1e-8
+    move_blocks: Sequence[int] | None = None
     qp_warm_start: bool = True
     step_time_budget: float | None = None
     fallback_damping: float | Sequence[float] | None = None
@@ -129,6 +134,13 @@ class MPCOptions:
         self.horizon = int(self.horizon)
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"dt must be a positive sample time in seconds, got {self.dt!r}")
+        if self.move_blocks is not None:
+            blocks = tuple(self.move_blocks)
+            if not all(isinstance(b, (int, np.integer)) and not isinstance(b, bool) and b >= 1
+                       for b in blocks) or sum(blocks) != self.horizon:
+                raise ValueError("move_blocks must be None or positive whole numbers of samples "
+                                 f"summing to horizon = {self.horizon}, got {self.move_blocks!r}")
+            self.move_blocks = tuple(int(b) for b in blocks)
         if not (isinstance(self.qp_max_iter, (int, np.integer)) and self.qp_max_iter >= 1):
             raise ValueError(f"qp_max_iter must be a positive integer, got {self.qp_max_iter!r}")
         if self.step_time_budget is not None and not (
@@ -435,11 +447,15 @@ class TrackingMPC:
         S_N, R_N = self.terminal(X[N], dist, *p)
         AT = self._rows(R, R_N)
         g, lo, hi = self._gradient_and_bounds(X, vbar, qref, U, S, S_N, AT)
+        # move blocking: the per-sample QP's rows and gradient in the blocked variables
+        Et = ca.DM(ca.sparsify(ca.DM(self._blocking.T)))
+        AT, g = ca.mtimes(Et, AT), ca.mtimes(Et, g)
+        nvb = self._blocking.shape[1] - N  # blocked snap variables
         m_hard, m_soft = nv, self.n_soft * N
-        self.n_var, self.n_con = nz, m_hard + m_soft + N
-        # the slack of each row (-1: a hard row): soft rows of stage k use s_k = z[nv + k - 1]
+        self.n_var, self.n_con = nvb + N, m_hard + m_soft + N
+        # the slack of each row (-1: a hard row): soft rows of stage k use s_k = z[nvb + k - 1]
         self.row_slack = np.concatenate([np.full(m_hard, -1),
-                                         np.repeat(nv + np.arange(N), self.n_soft),
+                                         np.repeat(nvb + np.arange(N), self.n_soft),
                                          np.full(N, -1)])
         self.n_torque_rows, self.n_soft_rows = m_hard, m_soft
         self.row_shift = row_shift(n, N, self.n_soft)
@@ -486,9 +502,20 @@ class TrackingMPC:
         H = np.zeros((nz, nz))
         H[:nv, :nv] = 0.5 * (Hv + Hv.T)
         H[nv:, nv:] = opt.slack_weight * np.eye(N)
+        # move blocking: z_per_sample = E z, E maps each block's dv to its samples (slacks 1:1)
+        blocks = opt.move_blocks if opt.move_blocks is not None else (1,) * N
+        E = np.zeros((nz, n * len(blocks) + N))
+        start = 0
+        for b, length in enumerate(blocks):
+            for k in range(start, start + length):
+                E[k * n:(k + 1) * n, b * n:(b + 1) * n] = np.eye(n)
+            start += length
+        E[nv:, n * len(blocks):] = np.eye(N)
+        self._blocking = E
+        H = E.T @ H @ E
         self.hessian = H
         chol = np.linalg.cholesky(H)
-        self.hessian_inverse_factor = np.linalg.solve(chol, np.eye(nz)).T
+        self.hessian_inverse_factor = np.linalg.solve(chol, np.eye(H.shape[0])).T
 
     def _rows(self, R: ca.MX, R_N: ca.MX) -> ca.MX:
         """A^T (nz x m, sparse): the stages' row blocks ``R`` (one column per stage) and the
@@ -594,7 +621,8 @@ class TrackingMPC:
         and the slacks' ``s >= 0`` as variable bounds. Every row is divided by its norm, so
         that DAQP's primal tolerance is, as ``qp_tol`` is in the C solver, the distance of z to
         the row's half-space."""
-        nz, N, nv = self.n_var, self.horizon, self.n * self.horizon
+        nz, N = self.n_var, self.horizon
+        nv = nz - N
         at = ca.MX.sym("at", self.qp_data.sparsity_out("at"))
         lo, hi = ca.MX.sym("lo", self.n_con), ca.MX.sym("hi", self.n_con)
         A = at.T
@@ -650,7 +678,8 @@ class TrackingMPC:
         vb = ca.MX.sym("vbar", n, N)
         dist = ca.MX.sym("d", 2 * n)
         p = [ca.MX.sym("payload", 10)] if self.payload_input else []
-        V = vb + self._scale_v * ca.reshape(dz[:n * N], n, N)
+        Ev = ca.DM(ca.sparsify(ca.DM(self._blocking[:n * N, :self.n_var - N])))
+        V = vb + self._scale_v * ca.reshape(ca.mtimes(Ev, dz[:self.n_var - N]), n, N)
         u = self.torque(xhat, xhat, V[:, 0], 0.0, dist, *p)
         v_next = ca.horzcat(V[:, 1:], V[:, N - 1])
         self.update = ca.Function("mpc_update", [xhat, vb, dz, dist, *p], [u, v_next, V[:, 0]],
