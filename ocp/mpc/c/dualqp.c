@@ -318,29 +318,44 @@ DUALQP_API int dualqp_solve(int nv, int m, const double* J0, const double* g, co
 
     for (;;) {
         /* ---- step 1: most violated preferred side (prio), else most violated side,
-         * violation / ||n|| ---- */
-        int p = -1, pp = -1;
-        double best = tol, best_pref = tol, bp;
-        for (i = 0; i < m; ++i) az[i] = dqp_row_dot(i, colind, row, val, flag, z);
-        for (i = 0; i < m; ++i) {
-            int side;
-            for (side = 0; side < 2; ++side) {
+         * violation / ||n||. The preferred sides are looked at first and alone: while one is
+         * violated the other rows' products a_i' z (most of the work) are not needed ---- */
+        int p = -1;
+        double best = tol, bp;
+        if (prio) {
+            for (i = 0; i < m; ++i) {
+                const int side = prio[i] == 1 ? 0 : 1;
                 const double b = side ? -hi[i] : lo[i];
                 double v;
-                if ((flag[i] >> side) & 1 || nrm[2 * i + side] == 0.0 || b == -INFINITY) continue;
-                v = (b - dqp_nz(az[i], side, slack[i], z)) / nrm[2 * i + side];
+                if (prio[i] == 0 || (flag[i] >> side) & 1 || nrm[2 * i + side] == 0.0
+                    || b == -INFINITY)
+                    continue;
+                v = (b - dqp_nz(dqp_row_dot(i, colind, row, val, flag, z), side, slack[i], z))
+                    / nrm[2 * i + side];
                 if (v > best) {
                     best = v;
                     p = 2 * i + side;
                 }
-                if (prio && prio[i] == 1 - 2 * side && v > best_pref) {
-                    best_pref = v;
-                    pp = 2 * i + side;
+            }
+        }
+        if (p < 0) {
+            for (i = 0; i < m; ++i) az[i] = dqp_row_dot(i, colind, row, val, flag, z);
+            for (i = 0; i < m; ++i) {
+                int side;
+                for (side = 0; side < 2; ++side) {
+                    const double b = side ? -hi[i] : lo[i];
+                    double v;
+                    if ((flag[i] >> side) & 1 || nrm[2 * i + side] == 0.0 || b == -INFINITY)
+                        continue;
+                    v = (b - dqp_nz(az[i], side, slack[i], z)) / nrm[2 * i + side];
+                    if (v > best) {
+                        best = v;
+                        p = 2 * i + side;
+                    }
                 }
             }
         }
         if (p < 0) break; /* primal feasible: optimal */
-        if (pp >= 0) p = pp;
         bp = (p & 1) ? -hi[p >> 1] : lo[p >> 1];
         u[q] = 0.0;
         if (it == 0) memcpy(J, J0, (size_t)nv * nv * sizeof(double));
