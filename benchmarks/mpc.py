@@ -1,6 +1,6 @@
 """Benchmark of the exported embedded MPC on the elastic Panda: robustness map and call times.
 
-1. Export the Panda controller (ocp.franka.panda_tracking_mpc) as C and compile it (-O2), for
+1. Export the Panda controller (ocp.mpc.panda.panda_tracking_mpc) as C and compile it (-O2), for
    the known input delays of the map (1, 2, 3 inner periods of 1 ms).
 2. Robustness map: the compiled controller (ctypes) in the independent closed loop of
    benchmarks/mpc_loop.py (own RK4 plant at 25 us, Pinocchio ABA, every limit checked at every
@@ -17,7 +17,8 @@
 
 Writes benchmarks/results/mpc.json and mpc.md.
 
-    nice python -m benchmarks.mpc [--seeds 3] [--runs 5] [--reuse-build] [--quick]
+    nice python -m benchmarks.mpc [--seeds 3] [--runs 5] [--reuse-build] [--quick | --timing-only
+        | --only TEXT ...]
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ import numpy as np  # noqa: E402
 from ocp import franka  # noqa: E402
 from ocp.mpc import CompiledMPC, MPCController, compile_mpc, export_mpc  # noqa: E402
 from ocp.mpc.dualqp import CFLAGS  # noqa: E402
+from ocp.mpc.panda import minimum_time_reference, panda_tracking_mpc  # noqa: E402
 
 from .mpc_loop import Condition, panda_limits, run  # noqa: E402
 
@@ -91,7 +93,7 @@ def build(build_dir: Path, delays, reuse: bool, pool: ThreadPoolExecutor) -> dic
         lib = out / f"{NAME}.so"
         t0 = time.perf_counter()
         if not (reuse and lib.exists()):
-            lib = compile_mpc(export_mpc(franka.panda_tracking_mpc(input_delay=d), out, NAME)["c"])
+            lib = compile_mpc(export_mpc(panda_tracking_mpc(input_delay=d), out, NAME).source)
         return lib, time.perf_counter() - t0
 
     return {d: pool.submit(one, d) for d in delays}
@@ -103,7 +105,7 @@ _WORKER = {}
 def _worker_run(lib: str, cond: Condition, seed: int, record: bool) -> dict:
     """One closed loop in a worker process (spawned: it loads the library and the model)."""
     if "ref" not in _WORKER:
-        _WORKER["ref"] = franka.minimum_time_reference(franka.MIN_TIME_PLAN, t_start=T_REST)
+        _WORKER["ref"] = minimum_time_reference(t_start=T_REST)
         _WORKER["robot"], _WORKER["sea"] = franka.panda_robot(), franka.panda_sea()
     if lib not in _WORKER:
         _WORKER[lib] = CompiledMPC(lib, NAME)
@@ -177,6 +179,11 @@ def summarise(cond: Condition, runs: list) -> dict:
             "tracking_rms_mrad": [min(rms), max(rms)],
             "tracking_max_mrad": max(r["tracking_max_mrad"] for r in runs),
             "fallback_steps": sum(r["fallback_steps"] for r in runs),
+            "beyond_envelope_steps": sum(r.get("beyond_envelope_steps", 0) for r in runs),
+            "monitor_max": np.max([r["monitor_max"] for r in runs], axis=0).tolist()
+            if runs[0].get("monitor_max") else None,
+            "monitor_p50": np.median([r["monitor_p50"] for r in runs], axis=0).tolist()
+            if runs[0].get("monitor_p50") else None,
             "longest_fallback_run": max(r["longest_fallback_run"] for r in runs),
             "qp_iterations_max": max(r["qp_iterations_max"] for r in runs),
             "kappa_final": worst.get("kappa_final"), "runs": runs}
@@ -184,12 +191,13 @@ def summarise(cond: Condition, runs: list) -> dict:
 
 def markdown(table: list, timing: dict) -> str:
     lines = ["| condition | holds | worst limit use | tracking RMS / max [mrad] | fallback steps |"
-             " max QP iterations |", "|---|---|---|---|---|---|"]
+             " beyond-envelope steps | max QP iterations |", "|---|---|---|---|---|---|---|"]
     for r in table:
         lo, hi = r["tracking_rms_mrad"]
         lines.append(f"| {r['condition']} | {'yes' if r['holds'] else '**no**'} | "
                      f"{r['worst_limit_use']:.3f} ({r['worst_limit']}) | {lo:.2f}-{hi:.2f} / "
                      f"{r['tracking_max_mrad']:.1f} | {r['fallback_steps']} | "
+                     f"{r['beyond_envelope_steps']} | "
                      f"{r['qp_iterations_max']} |")
     return "\n".join(lines) + "\n\n```json\n" + json.dumps(timing, indent=2) + "\n```\n"
 
@@ -205,18 +213,23 @@ def main():
                     help="the envelope condition only, one seed (a smoke run)")
     ap.add_argument("--timing-only", action="store_true",
                     help="the envelope condition's first seed and the replay")
+    ap.add_argument("--only", type=str, nargs="+", default=None, metavar="TEXT",
+                    help="the conditions whose names contain one of these texts (and the "
+                         "envelope's, for the replay); results go to mpc_subset.{json,md}")
     args = ap.parse_args()
     build_dir = Path(args.build)
     rows = conditions()
     if args.quick or args.timing_only:
         rows = [c for c in rows if c.name == ENVELOPE]
+    elif args.only:
+        rows = [c for c in rows if c.name == ENVELOPE or any(s in c.name for s in args.only)]
     seeds = 1 if args.quick or args.timing_only else args.seeds
     delays = sorted({c.known_delay for c in rows})
     t_start = time.perf_counter()
     threads = ThreadPoolExecutor(max_workers=3)
     libs = build(build_dir, delays, args.reuse_build, threads)
-    franka.minimum_time_reference(franka.MIN_TIME_PLAN)  # solved here once if missing
-    mpc1 = franka.panda_tracking_mpc(input_delay=1)
+    minimum_time_reference()  # solved here once if missing
+    mpc1 = panda_tracking_mpc(input_delay=1)
     # the map in two worker processes, each condition as soon as its library is built
     procs = ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
     jobs, pending = {}, list(rows)
@@ -251,7 +264,7 @@ def main():
         raise RuntimeError(f"the C replay did not reproduce the closed loop's torques: {du:.3e} Nm")
     timed = replay(exe, calls, args.runs, clock=True, n=n)
     ir = callgrind_steps(replay_binary(build_dir, callgrind=True), calls)
-    mpc_py = franka.panda_tracking_mpc(input_delay=1)
+    mpc_py = panda_tracking_mpc(input_delay=1)
     py = MPCController(mpc_py)
     u_py = []
     for c in calls:
@@ -292,10 +305,10 @@ def main():
         "command": "python -m benchmarks.mpc " + " ".join(sys.argv[1:]),
     }
     result = {"robot": "panda", "horizon": mpc1.horizon, "sample_time_s": mpc1.dt,
-              "plan": "minimum time (ocp.franka.minimum_time_reference), "
+              "plan": "minimum time (ocp.mpc.panda.minimum_time_reference), "
                       f"{T_REST} s rest before, {T_PAD} s after",
               "friction": FRICTION, "table": table, "timing": timing}
-    name = "mpc_quick" if args.quick or args.timing_only else "mpc"
+    name = "mpc_quick" if args.quick or args.timing_only else "mpc_subset" if args.only else "mpc"
     out = ROOT / "benchmarks" / "results"
     (out / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
     (out / f"{name}.md").write_text(markdown(table, timing))

@@ -1,7 +1,7 @@
 """How the Panda's state estimator was chosen: filter tunings side by side in the independent loop.
 
 Each tuning of the Kalman filter (ocp.mpc.EstimatorOptions; everything else as
-ocp.franka.PANDA_MPC_OPTIONS) runs the Python twin of the C controller (the same CasADi
+ocp.mpc.panda.PANDA_MPC_OPTIONS) runs the Python twin of the C controller (the same CasADi
 Functions, no compile) in the independent closed loop of benchmarks/mpc_loop.py on the
 minimum-time plan, under the conditions that decided the design: link noise at the envelope
 (1e-4 rad), beyond it (3e-4 rad), an unknown 3 ms delay and an unknown 1 kg payload. Writes
@@ -23,13 +23,13 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from ocp import franka
 from ocp.mpc import MPCController
+from ocp.mpc.panda import PANDA_MPC_OPTIONS, minimum_time_reference, panda_tracking_mpc
 
 from .mpc_loop import Condition, panda_limits, run
 
 ROOT = Path(__file__).resolve().parents[1]
-FINAL = franka.PANDA_MPC_OPTIONS["estimator"]
+FINAL = PANDA_MPC_OPTIONS["estimator"]
 ONE_NOISE = dict(link_noise=1e-5, motor_noise=1e-5, motor_acceleration_noise=None,
                  initial_disturbance=5.0, initial_stiffness=0.2)
 TUNINGS = {
@@ -55,9 +55,9 @@ def _one(name: str, cond: Condition, seed: int) -> dict:
     """One closed loop of one tuning in a worker process (its MPC built once per worker)."""
     if name not in _WORKER:
         est = dataclasses.replace(FINAL, **TUNINGS[name])
-        _WORKER[name] = franka.panda_tracking_mpc(input_delay=1, estimator=est)
+        _WORKER[name] = panda_tracking_mpc(input_delay=1, estimator=est)
     if "ref" not in _WORKER:
-        _WORKER["ref"] = franka.minimum_time_reference(franka.MIN_TIME_PLAN, t_start=0.1)
+        _WORKER["ref"] = minimum_time_reference(t_start=0.1)
     mpc, ref = _WORKER[name], _WORKER["ref"]
     r = run(MPCController(mpc), mpc.robot.pinocchio_model, mpc.sea,
             panda_limits(mpc.sea, mpc.robot), ref, ref.t[-1] + 0.3, mpc.dt, cond, seed)
@@ -71,7 +71,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
-    franka.minimum_time_reference(franka.MIN_TIME_PLAN)  # solved here once if missing
+    minimum_time_reference()  # solved here once if missing
     jobs = [(name, cond, seed) for name in TUNINGS for cond in CONDITIONS
             for seed in range(1, args.seeds + 1)]
     with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:

@@ -114,6 +114,7 @@ def run(controller, pin_model, sea, limits: dict, reference, t_final: float, dt:
     mid, half = 0.5 * (lo_q + hi_q), 0.5 * (hi_q - lo_q)
     use = dict(u=0.0, dtheta=0.0, deflection=0.0, q=0.0, dq=0.0)
     statuses, iters, err2, err_max, finite, count = [], [], 0.0, 0.0, True, 0
+    monitor = []  # per step: the innovation monitor's largest link and motor entries
     calls, torques = [], []
     steps = int(round(t_final / dt))
     for k in range(steps):
@@ -126,6 +127,9 @@ def run(controller, pin_model, sea, limits: dict, reference, t_final: float, dt:
                 u, status = controller.step(y, window)
                 statuses.append(int(status))
                 iters.append(controller.qp_iterations)
+                if hasattr(controller, "monitor"):
+                    mon = controller.monitor
+                    monitor.append([float(np.max(mon[:n])), float(np.max(mon[n:]))])
             else:
                 u = controller.torque(y, j * h)
             finite &= bool(np.all(np.isfinite(u)))
@@ -157,10 +161,12 @@ def run(controller, pin_model, sea, limits: dict, reference, t_final: float, dt:
         if not finite:
             break
     statuses = np.array(statuses)
-    fallback = int(np.sum(statuses >= 2))
+    # a fallback: any status but OK, REFERENCE_CLIPPED and BEYOND_ENVELOPE (the MPC's torque)
+    is_fallback = np.isin(statuses, (2, 3, 4, 5))
+    fallback = int(np.sum(is_fallback))
     run_len, longest = 0, 0
-    for s in statuses:
-        run_len = run_len + 1 if s >= 2 else 0
+    for s in is_fallback:
+        run_len = run_len + 1 if s else 0
         longest = max(longest, run_len)
     out = {} if not record else {"calls": np.array(calls), "u": np.array(torques)}
     if hasattr(controller, "estimate"):  # the stiffness errors the filter ends with
@@ -171,6 +177,10 @@ def run(controller, pin_model, sea, limits: dict, reference, t_final: float, dt:
             "tracking_rms_mrad": 1e3 * np.sqrt(err2 / max(count, 1)),
             "tracking_max_mrad": 1e3 * err_max,
             "fallback_steps": fallback, "longest_fallback_run": longest,
+            "beyond_envelope_steps": int(np.sum(statuses == 6)),
+            "monitor_max": [float(v) for v in np.max(monitor, axis=0)] if monitor else None,
+            "monitor_p50": [float(v) for v in np.median(monitor, axis=0)] if monitor else None,
+            "monitor": monitor,
             "statuses": {int(s): int(np.sum(statuses == s)) for s in np.unique(statuses)},
             "qp_iterations_max": int(max(iters) if iters else 0),
             "all_torques_finite": finite, "steps": int(statuses.size)}

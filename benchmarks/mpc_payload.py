@@ -1,7 +1,7 @@
 """The embedded MPC on the elastic Panda with its 1 kg flange payload unknown and known.
 
 The project's simulator (ocp.mpc.closed_loop) on the OCP example's plan, with
-ocp.franka.mismatched_plant: a 1 kg point mass at the flange (ocp.franka.FLANGE_OFFSET in
+ocp.mpc.panda.mismatched_plant: a 1 kg point mass at the flange (ocp.mpc.panda.FLANGE_OFFSET in
 joint 7's frame), the stiffness 20 % below the model's, the motor and link friction of
 benchmarks/mpc.py, 21-bit encoders with white noise of 1e-4 rad (link) and 1e-6 rad (motor),
 the torque acting one 1 ms period late. Two compiled controllers,
@@ -39,8 +39,8 @@ import pinocchio as pin
 
 import pga_casadi as pc
 from benchmarks.mpc import FRICTION
-from ocp import franka
 from ocp.mpc import CompiledMPC, MPCStatus, closed_loop, compile_mpc, export_mpc, limit_report
+from ocp.mpc.panda import FLANGE_OFFSET, minimum_time_reference, mismatched_plant, panda_tracking_mpc
 from pga_casadi.parameters import payload_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -85,13 +85,13 @@ def main():
                     help="load the library of an earlier run instead of exporting again")
     args = ap.parse_args()
     build = Path(args.build)
-    mpcs = {flag: franka.panda_tracking_mpc(input_delay=DELAY, payload_input=flag)
+    mpcs = {flag: panda_tracking_mpc(input_delay=DELAY, payload_input=flag)
             for flag in (False, True)}
     mpc = mpcs[True]
     robot, sea = mpc.robot, mpc.sea
-    plant = franka.mismatched_plant(robot, sea, payload=MASS, stiffness_error=STIFFNESS_ERROR,
-                                    **FRICTION)
-    payload = payload_parameters(MASS, franka.FLANGE_OFFSET)
+    plant = mismatched_plant(robot, sea, payload=pc.Payload(MASS, FLANGE_OFFSET),
+                             stiffness_error=STIFFNESS_ERROR, **FRICTION)
+    payload = payload_parameters(MASS, FLANGE_OFFSET)
     mismatch = check_payload_vector(robot, plant.model, payload)
     if mismatch > 1e-9:
         raise RuntimeError(f"the payload vector is not the plant's: max |dtau| = {mismatch:.3e} Nm")
@@ -100,13 +100,13 @@ def main():
         lib = build / f"{name}.so"
         if not (args.reuse_build and lib.exists()):
             t0 = time.perf_counter()
-            lib = compile_mpc(export_mpc(mpcs[flag], build, name)["c"])
+            lib = compile_mpc(export_mpc(mpcs[flag], build, name).source)
             t_build[name] = time.perf_counter() - t0
         ctrls[flag] = CompiledMPC(lib, name)
         if ctrls[flag].payload_input != flag \
                 or (ctrls[flag].substeps, ctrls[flag].delay) != (mpc.substeps, mpc.delay):
             raise RuntimeError(f"{lib} was built with other options; rerun without --reuse-build")
-    ref = franka.minimum_time_reference(franka.MIN_TIME_PLAN, t_start=0.1)
+    ref = minimum_time_reference(t_start=0.1)
     t_final = ref.t[-1] + args.duration_pad
     rows = {}
     for case in ("unknown", "unknown_payload_input_zero", "known"):
@@ -122,9 +122,9 @@ def main():
             "tracking_max_mrad": 1e3 * rep["tracking_max_rad"],
             "worst_limit_use": max(rep["limits"].values()),
             "limit_use": rep["limits"],
-            "statuses": {s.name: int(np.sum(res["status"] == s)) for s in MPCStatus
-                         if np.any(res["status"] == s)},
-            "qp_iterations_max": int(np.max(res["qp_iterations"])),
+            "statuses": {s.name: int(np.sum(res.status == s)) for s in MPCStatus
+                         if np.any(res.status == s)},
+            "qp_iterations_max": int(np.max(res.qp_iterations)),
         }
         print(case, json.dumps(rows[case]))
     result = {

@@ -2,9 +2,9 @@
 on the condensed QPs the Panda controller actually solves.
 
 Capture (``--capture``)
-    The Panda closed loop (:func:`ocp.franka.panda_tracking_mpc`, the plant
-    :func:`ocp.franka.mismatched_plant` with a 1 kg payload and -10 % stiffness, the
-    minimum-time plan :func:`ocp.franka.minimum_time_reference`) is run with the Python
+    The Panda closed loop (:func:`ocp.mpc.panda.panda_tracking_mpc`, the plant
+    :func:`ocp.mpc.panda.mismatched_plant` with a 1 kg payload and -10 % stiffness, the
+    minimum-time plan :func:`ocp.mpc.panda.minimum_time_reference`) is run with the Python
     controller :class:`ocp.mpc.MPCController`, once without and once with white noise of
     1e-5 rad on the encoders ``(q, theta)``. Before
     each QP the controller's arguments of ``mpc.qp_data`` (flat state xhat, shifted plan vbar,
@@ -64,6 +64,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+import pga_casadi as pc
 from ocp.mpc.dualqp import DualQP
 from ocp.mpc.formulation import chain_matrices
 from ocp.testing.condensed_qp import CondensedQP, one_sided, relative_difference, save_qps
@@ -158,8 +159,8 @@ class StageWiseQP:
         # Jacobians of the stage rows at the guess (physical units; scaled in :meth:`build`)
         # d = (d_l, d_m), the estimator's link- and motor-side disturbance torques (2n)
         x, v, d = ca.SX.sym("x", nx4), ca.SX.sym("v", n), ca.SX.sym("d", 2 * n)
-        u, soft, _ = mpc.stage(x, v, d)
-        soft_N, _ = mpc.terminal(x, d)
+        u, soft, _ = mpc.stage(x, v, d, np.zeros(mpc.stage.size_in("coef")))  # values only
+        soft_N, _ = mpc.terminal(x, d, np.zeros(mpc.terminal.size_in("coef")))
         self._jac = ca.Function("stage_jac", [x, v, d],
                                 [u, soft, ca.jacobian(u, x), ca.jacobian(u, v), ca.jacobian(soft, x)])
         self._jac_N = ca.Function("terminal_jac", [x, d], [soft_N, ca.jacobian(soft_N, x)])
@@ -509,12 +510,13 @@ class _RecordingMPC:
 def capture(path: Path = CAPTURE, t_final: float = T_FINAL) -> dict:
     """Run the Panda closed loops of :data:`REGIMES` with the Python controller and store the
     arguments of every QP (module docstring); returns the arrays written."""
-    import ocp.franka as franka
     from ocp.mpc import MPCController, closed_loop
+    from ocp.mpc.panda import FLANGE_OFFSET, minimum_time_reference, mismatched_plant, panda_tracking_mpc
 
-    mpc = franka.panda_tracking_mpc()
-    plant = franka.mismatched_plant(mpc.robot, mpc.sea, payload=PAYLOAD, stiffness_error=STIFFNESS_ERROR)
-    ref = franka.minimum_time_reference(franka.MIN_TIME_PLAN)
+    mpc = panda_tracking_mpc()
+    plant = mismatched_plant(mpc.robot, mpc.sea, payload=pc.Payload(PAYLOAD, FLANGE_OFFSET),
+                             stiffness_error=STIFFNESS_ERROR)
+    ref = minimum_time_reference()
     out = {k: [] for k in ("xhat", "vbar", "qref", "d", "regime", "t", "controller_status")}
     for regime, noise in REGIMES:
         rec = _RecordingMPC(mpc)
@@ -522,20 +524,20 @@ def capture(path: Path = CAPTURE, t_final: float = T_FINAL) -> dict:
         ctrl.mpc = rec
         t0 = time.perf_counter()
         res = closed_loop(ctrl, plant, ref, t_final, mpc.dt, noise=noise)
-        if len(rec.calls) != len(res["t"]):
-            raise RuntimeError(f"{len(rec.calls)} QPs recorded in {len(res['t'])} steps")
-        for (xhat, vbar, qref, d), t, st in zip(rec.calls, res["t"], res["status"]):
+        if len(rec.calls) != len(res.step_t):
+            raise RuntimeError(f"{len(rec.calls)} QPs recorded in {len(res.step_t)} steps")
+        for (xhat, vbar, qref, d), t, st in zip(rec.calls, res.step_t, res.status):
             for key, value in (("xhat", xhat.ravel()), ("vbar", vbar), ("qref", qref), ("d", d.ravel()),
                                ("regime", regime), ("t", t), ("controller_status", st)):
                 out[key].append(value)
-        fails = int(np.sum(res["status"] != 0))
+        fails = int(np.sum(res.status != 0))
         print(f"captured {regime}: {len(rec.calls)} QPs in {time.perf_counter() - t0:.0f} s, "
               f"{fails} steps not OK")
     arrays = {k: np.array(v) for k, v in out.items()}
     np.savez_compressed(path, **arrays,
                         setup=json.dumps({"payload_kg": PAYLOAD, "stiffness_error": STIFFNESS_ERROR,
                                           "t_final_s": t_final, "regimes": dict(REGIMES),
-                                          "reference": "ocp.franka.minimum_time_reference()"}))
+                                          "reference": "ocp.mpc.panda.minimum_time_reference()"}))
     print(f"wrote {path}")
     return arrays
 
@@ -674,14 +676,14 @@ def main(argv=None) -> dict:
     parser.add_argument("--test-data", action="store_true",
                         help="only rewrite the CI test's QPs from the capture and the last results")
     args = parser.parse_args(argv)
-    import ocp.franka as franka
+    from ocp.mpc.panda import panda_tracking_mpc
 
     if args.capture:
         capture()
     steps = captured_steps()
     if args.limit:
         steps = steps[::args.limit]
-    mpc = franka.panda_tracking_mpc()
+    mpc = panda_tracking_mpc()
     if args.test_data:
         write_test_data(mpc, steps, json.loads((RESULTS / "qp_solvers.json").read_text())["qps"])
         return {}

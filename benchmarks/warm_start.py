@@ -44,7 +44,7 @@ from .qp_solvers import TOL, capture, captured_steps, condensed_qp
 
 RESULTS = Path(__file__).resolve().parent / "results" / "warm_start.json"
 CAPTURE = RESULTS.with_name("warm_start_capture.npz")
-CAP = 200  # the controller's qp_max_iter (ocp.franka's tuning keeps the default)
+CAP = 200  # the controller's qp_max_iter (the Panda's set-up, ocp.mpc.panda, keeps the default)
 
 
 def _time(call, repeats: int) -> float:
@@ -96,11 +96,11 @@ def chain() -> dict:
         mpc = TrackingMPC(robot, sea, MPCOptions(horizon=8, qp_warm_start=warm))
         ctrl = CompiledMPC.build(mpc, tempfile.mkdtemp(prefix="ws_"), name=f"{name}_mpc")
         runs[name] = closed_loop(ctrl, ocp.ElasticJointPlant(robot, sea), ref, 1.2, mpc.dt)
-    ic, iw = (np.asarray(runs[k]["qp_iterations"]) for k in ("cold", "warm"))
+    ic, iw = (np.asarray(runs[k].qp_iterations) for k in ("cold", "warm"))
     out = dict(steps=len(ic), steps_with_iterations=int(np.count_nonzero(ic)),
                iterations_total=(int(ic.sum()), int(iw.sum())), iterations_max=(int(ic.max()), int(iw.max())),
                steps_fewer=int(np.sum(iw < ic)), steps_more=int(np.sum(iw > ic)),
-               max_du=float(np.abs(runs["cold"]["u"] - runs["warm"]["u"]).max()))
+               max_du=float(np.abs(runs["cold"].step_u - runs["warm"].step_u).max()))
     print("2-joint chain, C controller, cold / warm:", json.dumps(out))
     return out
 
@@ -119,11 +119,11 @@ def main(argv=None) -> dict:
         RESULTS.with_name("warm_start_chain.json").write_text(json.dumps(
             {"command": "nice python -m benchmarks.warm_start --chain", "chain": out}, indent=1) + "\n")
         return out
-    import ocp.franka as franka
+    from ocp.mpc.panda import panda_tracking_mpc
 
     if args.capture or not CAPTURE.exists():
         capture(CAPTURE)
-    mpc = franka.panda_tracking_mpc()
+    mpc = panda_tracking_mpc()
     steps = captured_steps(CAPTURE)
     qps = [condensed_qp(mpc, s["xhat"], s["vbar"], s["qref"], s["d"]) for s in steps]
     solver = DualQP(qps[0].nz, qps[0].colind, qps[0].row, qps[0].slack)

@@ -7,7 +7,7 @@ plant is simulated independently (Pinocchio ABA + motor dynamics, ocp.ElasticJoi
 an unmodelled payload at the flange and a stiffness off by a given fraction.
 
 Reference: the minimum-time motion of ``ocp.franka.panda_point_to_point`` under Franka's limits
-(read from ``results/panda_mpc/reference.npz``, solved and written there first if it is missing),
+(:func:`ocp.mpc.panda.minimum_time_reference`: solved once and cached in the user cache directory),
 started after 0.1 s of rest and held at its goal; ``--rest-to-rest`` tracks a smooth 9th-order
 polynomial motion instead.
 
@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+import pga_casadi as pc
 from ocp import franka
 from ocp.mpc import (
     CompiledMPC,
@@ -39,6 +40,7 @@ from ocp.mpc import (
     limit_report,
     rest_to_rest,
 )
+from ocp.mpc.panda import FLANGE_OFFSET, minimum_time_reference, mismatched_plant, panda_tracking_mpc
 
 T_REST = 0.1  # s of rest before the motion starts
 
@@ -50,8 +52,8 @@ def plot(result, mpc, out: Path, tag: str):
     import matplotlib.pyplot as plt
 
     n = mpc.n
-    t = result["t_fine"]
-    err = result["x_fine"][:, :n] - result["q_ref_fine"]
+    t = result.t
+    err = result.x[:, :n] - result.q_ref
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for j in range(n):
         ax.plot(t, 1e3 * err[:, j], label=f"joint {j + 1}")
@@ -61,7 +63,7 @@ def plot(result, mpc, out: Path, tag: str):
     fig.savefig(out / "panda_mpc_tracking.png", dpi=120)
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for j in range(n):
-        ax.step(result["t"], result["u"][:, j] / mpc.u_max[j], where="post", label=f"joint {j + 1}")
+        ax.step(result.step_t, result.step_u[:, j] / mpc.u_max[j], where="post", label=f"joint {j + 1}")
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
     ax.axhline(-1.0, color="k", lw=0.8, ls="--")
     ax.set(xlabel="t [s]", ylabel="u / u_max", title=f"Motor torque at the MPC samples ({tag})")
@@ -69,7 +71,7 @@ def plot(result, mpc, out: Path, tag: str):
     fig.tight_layout()
     fig.savefig(out / "panda_mpc_torque.png", dpi=120)
     # every limit over time (worst joint), from the simulated plant at the fine samples
-    X, sea = result["x_fine"], mpc.sea
+    X, sea = result.x, mpc.sea
     q, dq, th, dth = X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:]
     lo, hi = np.asarray(mpc.robot.lower), np.asarray(mpc.robot.upper)
     uses = {"motor velocity |theta'|": np.abs(dth) / sea.motor_velocity_limit,
@@ -79,8 +81,8 @@ def plot(result, mpc, out: Path, tag: str):
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for label, use in uses.items():
         ax.plot(t, use.max(axis=1), label=label)
-    u_all = np.abs(result["u"]) / mpc.u_max
-    ax.step(result["t"], u_all.max(axis=1), where="post", label="motor torque |u|")
+    u_all = np.abs(result.step_u) / mpc.u_max
+    ax.step(result.step_t, u_all.max(axis=1), where="post", label="motor torque |u|")
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
     ax.set(xlabel="t [s]", ylabel="fraction of the limit (worst joint)",
            title=f"Limits on the simulated plant ({tag})")
@@ -95,8 +97,9 @@ def main():
     ap.add_argument("--payload", type=float, default=1.0, help="unmodelled flange mass [kg]")
     ap.add_argument("--stiffness-error", type=float, default=-0.1, help="relative, plant vs model")
     ap.add_argument("--duration", type=float, default=1.2, help="closed-loop time [s]")
-    ap.add_argument("--reference", type=str, default=str(franka.MIN_TIME_PLAN),
-                    help=".npz with t, q (dq, ddq, d3q, d4q); default: the minimum-time plan")
+    ap.add_argument("--reference", type=str, default=None,
+                    help=".npz with t, q (dq, ddq, d3q, d4q); default: the minimum-time plan "
+                         "(cached in the user cache directory, ocp.mpc.panda.reference_cache)")
     ap.add_argument("--rest-to-rest", type=float, default=None, metavar="T",
                     help="track a smooth rest-to-rest motion of T seconds instead")
     ap.add_argument("--noise", type=float, nargs=2, default=None, metavar=("Q", "THETA"),
@@ -118,7 +121,7 @@ def main():
                     help="write and compile <build>/panda_mpc.{c,h,so}, then stop")
     args = ap.parse_args()
 
-    mpc = franka.panda_tracking_mpc(input_delay=args.delay)
+    mpc = panda_tracking_mpc(input_delay=args.delay)
     robot, sea = mpc.robot, mpc.sea
     t0 = time.perf_counter()
     lib = Path(args.build) / "panda_mpc.so"
@@ -134,20 +137,21 @@ def main():
     if args.rest_to_rest is not None:
         ref = rest_to_rest(franka.Q_START, franka.Q_GOAL, args.rest_to_rest, t_start=T_REST)
     else:
-        ref = franka.minimum_time_reference(Path(args.reference), t_start=T_REST)
+        ref = minimum_time_reference(args.reference, t_start=T_REST)
     friction = dict(zip(("motor_coulomb", "motor_viscous", "link_damping"), args.friction or ()))
-    plant = franka.mismatched_plant(robot, sea, args.payload, args.stiffness_error, **friction)
+    plant = mismatched_plant(robot, sea, pc.Payload(args.payload, FLANGE_OFFSET), args.stiffness_error,
+                             **friction)
     shadow = None if args.no_shadow else MPCController(mpc)
     counts = None if args.encoder_bits is None else 2**args.encoder_bits
     result = closed_loop(ctrl, plant, ref, args.duration, mpc.dt, shadow=shadow,
                          noise=args.noise, encoder_counts=counts, delay=args.delay)
     report = limit_report(mpc, plant, result)
-    statuses = {s.name: int(np.sum(result["status"] == s)) for s in MPCStatus}
+    statuses = {s.name: int(np.sum(result.status == s)) for s in MPCStatus}
     summary = {"payload_kg": args.payload, "stiffness_error": args.stiffness_error,
                "noise": args.noise, "encoder_bits": args.encoder_bits, "delay": args.delay,
                "friction": args.friction, "statuses": statuses,
-               "qp_iterations_median": float(np.median(result["qp_iterations"])),
-               "c_vs_python_max_du": None if shadow is None else result["shadow_max_du"],
+               "qp_iterations_median": float(np.median(result.qp_iterations)),
+               "c_vs_python_max_du": None if shadow is None else result.shadow_max_du,
                **report}
     print(json.dumps(summary, indent=2))
     out = Path(args.out)

@@ -1,23 +1,8 @@
 """Trajectory optimisation of robots with series elastic actuators, on the flat outputs q."""
 
-from . import animation, compiled, elastic_panda, franka, limits
+from . import animation, compiled, elastic_panda, franka, limits, mpc
 from .errors import InfeasibleLimits, OCPFailed
 from .guess import Guess, RuckigTrajectory, linear_guess, ruckig_guess
-from .mpc import (
-    CompiledMPC,
-    MPCController,
-    MPCOptions,
-    MPCStatus,
-    Reference,
-    TrackingMPC,
-    closed_loop,
-    compile_mpc,
-    export_mpc,
-    flat_state_function,
-    limit_report,
-    load_reference,
-    rest_to_rest,
-)
 from .plant import ElasticJointPlant, payload_model, with_payload
 from .problem import PointToPoint, Problem
 from .sea import SEAParameters, check_sea, flat_map_expressions, flat_maps
@@ -32,8 +17,5 @@ __all__ = [
     "Problem", "PointToPoint", "bounded", "Frame", "StagePoint", "limits",
     "Solution", "Guess", "RuckigTrajectory", "ruckig_guess", "linear_guess",
     "simulate", "SimulationResult", "OCPFailed", "InfeasibleLimits",
-    "TrackingMPC", "MPCController", "MPCOptions", "MPCStatus", "CompiledMPC", "Reference",
-    "export_mpc", "compile_mpc", "flat_state_function", "closed_loop", "limit_report",
-    "load_reference", "rest_to_rest", "Study",
-    "compiled", "animation", "franka", "elastic_panda",
+    "Study", "compiled", "animation", "franka", "elastic_panda", "mpc",
 ]

@@ -80,18 +80,18 @@ def test_export_compiles_strict_and_links_only_libm(small, tmp_path):
     from pga_casadi.codegen import check_plain_c
     _, _, mpc = small
     paths = export_mpc(mpc, tmp_path, name="strict")
-    check_plain_c(paths["c"].read_text())
+    check_plain_c(paths.source.read_text())
     main = tmp_path / "main.c"
     main.write_text('#include "strict.h"\n#include <math.h>\nstatic strict_memory m;\n'
                     'int main(void) { double y[8] = {0}, r[18] = {0}, u[2];\n'
                     '  y[0] = NAN; if (strict_init(&m) != 0) return 2;\n'
                     '  return strict_step(&m, y, r, u) == STRICT_BAD_MEASUREMENT ? 0 : 1; }\n')
     exe = tmp_path / "prog"
-    proc = subprocess.run(["cc", *CFLAGS, str(main), str(paths["c"]), "-o", str(exe), "-lm"],
+    proc = subprocess.run(["cc", *CFLAGS, str(main), str(paths.source), "-o", str(exe), "-lm"],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert subprocess.run([str(exe)]).returncode == 0
-    library = compile_mpc(paths["c"])
+    library = compile_mpc(paths.source)
     assert shutil.which("nm"), "binutils' nm is needed to list the library's symbols"
     undefined = subprocess.run(["nm", "-u", "-D", str(library)], capture_output=True, text=True,
                                check=True).stdout.split()
@@ -112,8 +112,8 @@ def test_c_and_python_agree_in_closed_loop(small, compiled):
     plant = ocp.ElasticJointPlant(robot, sea)
     ref = rest_to_rest(np.zeros(2), 0.5 * np.ones(2), 0.6, t_start=0.05)
     res = closed_loop(compiled, plant, ref, 0.3, mpc.dt, shadow=MPCController(mpc))
-    assert res["shadow_status_equal"]
-    assert res["shadow_max_du"] < 1e-8
+    assert res.shadow_status_equal
+    assert res.shadow_max_du < 1e-8
 
 
 def test_closed_loop_nominal_keeps_limits_and_tracks(small):
@@ -127,7 +127,7 @@ def test_closed_loop_nominal_keeps_limits_and_tracks(small):
     rep = limit_report(mpc, plant, res)
     assert rep["worst_limit_violation"] == 0.0, rep
     assert rep["tracking_max_rad"] < 5e-4, rep
-    assert np.all(res["status"] == MPCStatus.OK)
+    assert np.all(res.status == MPCStatus.OK)
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +159,7 @@ def test_closed_loop_c_with_mismatch_keeps_limits(small, velocity_limited):
     ctrl.reset()
     res = closed_loop(ctrl, plant, ref, 1.2, mpc.dt)
     rep = limit_report(mpc, plant, res)
-    assert np.all(res["status"] == MPCStatus.OK)
+    assert np.all(res.status == MPCStatus.OK)
     assert rep["worst_limit_violation"] == 0.0, rep
     assert rep["limits"]["dtheta"] > 0.9, rep  # the limit is what shapes the motion
     speed, dt = np.abs(ref.dq), np.diff(ref.t)[:, None]
@@ -169,7 +169,7 @@ def test_closed_loop_c_with_mismatch_keeps_limits(small, velocity_limited):
         return float(np.max(np.sum(0.5 * (f[1:] + f[:-1]) * dt, axis=0)))
     lag_min, lag_max = area_above(1.2), area_above(0.95 * 1.2)
     assert 0.95 * lag_min <= rep["tracking_max_rad"] <= 1.05 * lag_max, (rep, lag_min, lag_max)
-    final = res["x_fine"][-1, :2]
+    final = res.x[-1, :2]
     np.testing.assert_allclose(final, 0.5 * np.ones(2), atol=1e-3)
 
 
@@ -386,17 +386,17 @@ def test_closed_loop_sensors_noise_and_quantisation(small, compiled):
     ref = rest_to_rest(np.zeros(2), 0.5 * np.ones(2), 0.8, t_start=0.1)
     compiled.reset()
     res = closed_loop(compiled, plant, ref, 1.0, mpc.dt, noise=(1e-6, 1e-6), seed=3)
-    states = res["x_fine"][::compiled.substeps][: len(res["y"])]  # the plant at the samples
-    dev = np.std(res["y"] - np.hstack([states[:, :2], states[:, 4:6]]), axis=0)
+    states = res.x[::compiled.substeps][: len(res.step_measurement)]  # the plant at the samples
+    dev = np.std(res.step_measurement - np.hstack([states[:, :2], states[:, 4:6]]), axis=0)
     np.testing.assert_allclose(dev, 1e-6, rtol=0.3)
     compiled.reset()
     counts = 2**21
     res = closed_loop(compiled, plant, ref, 1.0, mpc.dt, noise=(1e-6, 1e-6), seed=3,
                       encoder_counts=counts)
-    steps = res["y"] / (2 * np.pi / counts)
+    steps = res.step_measurement / (2 * np.pi / counts)
     np.testing.assert_allclose(steps, np.round(steps), rtol=0, atol=1e-6)
     rep = limit_report(mpc, plant, res)
-    assert np.all(res["status"] == MPCStatus.OK)
+    assert np.all(res.status == MPCStatus.OK)
     assert rep["worst_limit_violation"] == 0.0 and rep["tracking_max_rad"] < 5e-4, rep
     with pytest.raises(ValueError, match="noise"):
         closed_loop(compiled, plant, ref, 0.02, mpc.dt, noise=(1e-6, -1.0))
@@ -442,7 +442,7 @@ def test_plan_npz_to_reference_to_mpc_round_trip(small, tmp_path):
                                objective="jerk")
     solution = problem.solve()
     npz, _ = solution.save(tmp_path / "plan")
-    ref = ocp.load_reference(npz, t_start=0.05)
+    ref = ocp.mpc.load_reference(npz, t_start=0.05)
     assert ref.exact
     t = np.linspace(0.0, solution.T, 301)
     np.testing.assert_allclose(ref.sample(t + 0.05), solution.evaluate(t)["q"], rtol=0,
@@ -450,7 +450,7 @@ def test_plan_npz_to_reference_to_mpc_round_trip(small, tmp_path):
     plant = ocp.ElasticJointPlant(robot, sea)
     res = closed_loop(MPCController(mpc), plant, ref, 0.7, mpc.dt)
     rep = limit_report(mpc, plant, res)
-    assert np.all(res["status"] == MPCStatus.OK)
+    assert np.all(res.status == MPCStatus.OK)
     assert rep["worst_limit_violation"] == 0.0, rep
     assert rep["tracking_max_rad"] < 1e-3, rep
 
@@ -482,8 +482,8 @@ def test_mpc_on_a_robot_without_position_or_velocity_limits(small, tmp_path):
     ref = rest_to_rest(np.zeros(2), np.array([0.3, -0.2]), 0.5, t_start=0.05)
     plant = ocp.ElasticJointPlant(free, sea, robot.pinocchio_model)
     res = closed_loop(compiled, plant, ref, 0.4, mpc.dt, shadow=MPCController(mpc))
-    assert np.all(res["status"] == MPCStatus.OK)
-    assert res["shadow_status_equal"] and res["shadow_max_du"] < 1e-8
+    assert np.all(res.status == MPCStatus.OK)
+    assert res.shadow_status_equal and res.shadow_max_du < 1e-8
 
 
 def test_compiled_mpc_raises_when_init_fails(small, tmp_path):
@@ -494,11 +494,11 @@ def test_compiled_mpc_raises_when_init_fails(small, tmp_path):
     _, _, mpc = small
     paths = export_mpc(mpc, tmp_path, name="tiny")
     w, _ = ocp.mpc.dualqp_work_sizes(mpc.n_var, mpc.n_con)
-    c = paths["c"].read_text()
+    c = paths.source.read_text()
     assert f"> {w} ||" in c
-    paths["c"].write_text(c.replace(f"> {w} ||", f"> {w - 1} ||"))
+    paths.source.write_text(c.replace(f"> {w} ||", f"> {w - 1} ||"))
     with pytest.raises(RuntimeError, match="tiny_init failed"):
-        CompiledMPC(compile_mpc(paths["c"]), "tiny")
+        CompiledMPC(compile_mpc(paths.source), "tiny")
 
 
 def test_estimator_converges_and_estimates_the_payload_torque(small):
@@ -527,17 +527,17 @@ def test_estimator_converges_and_estimates_the_payload_torque(small):
     ref = rest_to_rest(np.zeros(2), 0.5 * np.ones(2), 0.8, t_start=0.1)
     res = closed_loop(Recording(mpc), plant, ref, 1.2, mpc.dt, noise=(1e-6, 1e-6), seed=2,
                       encoder_counts=2**21)
-    E, X, n = np.array(log), res["x_fine"][:-1], 2
+    E, X, n = np.array(log), res.x[:-1], 2
     m0, m1 = robot.pinocchio_model, heavy
     d0, d1 = m0.createData(), m1.createData()
     payload = []
-    for x, u in zip(X, res["u_fine"]):
+    for x, u in zip(X, res.u[:-1]):
         a = plant.rhs(x, u)[n:2 * n]
         qq = robot.pinocchio_configuration(x[:n])
         payload.append(pin.rnea(m1, d1, qq, x[n:2 * n], a) - pin.rnea(m0, d0, qq, x[n:2 * n], a))
     payload = np.array(payload)
     d_link = E[:, 4 * n:5 * n] - E[:, 6 * n:] * sea.stiffness * (E[:, 2 * n:3 * n] - E[:, :n])
-    late = res["t_fine"][:-1] >= 0.1
+    late = res.t[:-1] >= 0.1
     err = d_link[late] - payload[late]
     assert np.all(np.sqrt(np.mean(err**2, axis=0)) <= 0.05 * np.max(np.abs(payload)))
     assert np.max(np.abs(E[late, n:2 * n] - X[late, n:2 * n])) < 0.02  # rad/s, of 0.9 peak
@@ -559,7 +559,7 @@ def test_delay_compensation(small):
     base, _ = run(0, 0)
     known, res = run(3, 3)
     unknown, _ = run(0, 3)
-    assert known["worst_limit_violation"] == 0.0 and np.all(res["status"] == MPCStatus.OK)
+    assert known["worst_limit_violation"] == 0.0 and np.all(res.status == MPCStatus.OK)
     assert known["tracking_max_rad"] <= 1.2 * base["tracking_max_rad"], (known, base)
     assert unknown["tracking_max_rad"] > 1.5 * known["tracking_max_rad"], (unknown, known)
 
@@ -576,8 +576,8 @@ def test_c_and_python_agree_under_noise_and_delay(small, tmp_path):
     ref = rest_to_rest(np.zeros(2), 0.5 * np.ones(2), 0.6, t_start=0.05)
     res = closed_loop(ctrl, plant, ref, 0.4, mpc.dt, shadow=MPCController(mpc),
                       noise=(1e-5, 1e-5), seed=4, encoder_counts=2**21, delay=1)
-    assert res["shadow_status_equal"]
-    assert res["shadow_max_du"] < 1e-8, res["shadow_max_du"]
+    assert res.shadow_status_equal
+    assert res.shadow_max_du < 1e-8, res.shadow_max_du
 
 
 def test_row_shift_maps_each_row_to_the_same_constraint_one_stage_later(small):
@@ -620,10 +620,10 @@ def test_warm_start_leaves_the_closed_loop_unchanged(small, velocity_limited, tm
     for name, ctrl in (("warm", warm), ("cold", cold)):
         ctrl.reset()
         res = closed_loop(ctrl, plant, ref, 1.2, mpc.dt)
-        runs[name] = res, np.asarray(res["qp_iterations"])
+        runs[name] = res, np.asarray(res.qp_iterations)
     (rw, it_w), (rc, it_c) = runs["warm"], runs["cold"]
-    np.testing.assert_array_equal(rw["status"], rc["status"])
-    np.testing.assert_allclose(rw["u"], rc["u"], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(rw.status, rc.status)
+    np.testing.assert_allclose(rw.step_u, rc.step_u, rtol=0, atol=1e-9)
     assert np.count_nonzero(it_c) > 10 and np.any(it_w != it_c), (it_w, it_c)
 
 
@@ -773,14 +773,14 @@ def test_c_and_python_agree_with_a_payload(small, payload_mpc, tmp_path):
     ref = rest_to_rest(np.zeros(2), 0.5 * np.ones(2), 0.6, t_start=0.05)
     res = closed_loop(ctrl, plant, ref, 0.4, mpc.dt, shadow=shadow, noise=(1e-5, 1e-5), seed=4,
                       encoder_counts=2**21, delay=1)
-    assert res["shadow_status_equal"]
-    assert res["shadow_max_du"] < 1e-8, res["shadow_max_du"]
+    assert res.shadow_status_equal
+    assert res.shadow_max_du < 1e-8, res.shadow_max_du
     # reset: the payload is 0 again in both (C: <name>_init), and they still agree
     ctrl.reset()
     shadow.reset()
     np.testing.assert_array_equal(shadow.payload, np.zeros(10))
     res = closed_loop(ctrl, plant, ref, 0.2, mpc.dt, shadow=shadow, delay=1)
-    assert res["shadow_max_du"] < 1e-8, res["shadow_max_du"]
+    assert res.shadow_max_du < 1e-8, res.shadow_max_du
     # the known payload on the exact plant: as the nominal closed loop
     known = MPCController(TrackingMPC(robot, sea, MPCOptions(horizon=8, payload_input=True)))
     known.set_payload(payload)
@@ -877,13 +877,14 @@ def _rk4_loop(ctrl, pin_model, K, B, limits, ref, t_final, link_noise, motor_noi
 
 
 def test_panda_with_link_encoder_noise_independent_loop():
-    """The Panda's MPC (ocp.franka settings, Python twin of the C controller) for 0.3 s of a
+    """The Panda's MPC (ocp.mpc.panda settings, Python twin of the C controller) for 0.3 s of a
     fast rest-to-rest motion in the loop above: link noise 1e-4 rad on a 19-bit link encoder,
     1e-6 rad on a 21-bit motor encoder, a known 1 ms delay. Every step OK, every limit kept,
     every torque finite. The filter that weighs both encoders alike (the tuning of a single
     position noise of 1e-5 rad) differentiates the link noise into the plan: the same loop falls
     back (QP_BUDGET) or breaks a limit."""
     from ocp import franka
+    from ocp.mpc.panda import PANDA_MPC_OPTIONS, panda_tracking_mpc
 
     sea = franka.panda_sea()
     limits = {"u": franka.TAU_MAX, "dtheta": franka.DQ_MAX, "dq": franka.DQ_MAX,
@@ -891,12 +892,12 @@ def test_panda_with_link_encoder_noise_independent_loop():
     ref = rest_to_rest(franka.Q_START, franka.Q_GOAL, 1.6, t_start=0.05)
     model = franka.panda_robot().pinocchio_model
     results = {}
-    for name, est in (("panda", franka.PANDA_MPC_OPTIONS["estimator"]),
+    for name, est in (("panda", PANDA_MPC_OPTIONS["estimator"]),
                       ("alike", ocp.mpc.EstimatorOptions(
                           link_noise=1e-5, motor_noise=1e-5, acceleration_noise=0.01,
                           link_disturbance_rate=0.5, motor_disturbance_rate=2.0,
                           stiffness_rate=0.001))):
-        mpc = franka.panda_tracking_mpc(input_delay=1, estimator=est)
+        mpc = panda_tracking_mpc(input_delay=1, estimator=est)
         results[name] = _rk4_loop(MPCController(mpc), model, sea.stiffness, sea.motor_inertia,
                                   limits, ref, 0.3, 1e-4, 1e-6, 19, 21, 1, seed=3,
                                   stop_at_fallback=name == "alike")
@@ -996,3 +997,35 @@ def test_move_blocking_is_the_per_sample_qp_restricted_to_blocks(small):
         np.testing.assert_allclose(np.array(a), np.array(b), rtol=1e-12, atol=1e-9)
     with pytest.raises(ValueError, match="move_blocks"):
         MPCOptions(horizon=N, move_blocks=(1, 2))
+
+
+def test_innovation_monitor_reports_beyond_the_envelope(small, compiled):
+    """The innovation monitor is the moving mean of each encoder's squared innovation over its
+    predicted variance: C and Python agree on it; ten times the encoder noise raises it about
+    a hundredfold (the innovations are the noise); above ``envelope_limit`` the steps say
+    BEYOND_ENVELOPE while the torque stays the MPC's (finite, the plan kept, no limit
+    exceeded), below it they are OK."""
+    robot, sea, mpc = small
+    plant = ocp.ElasticJointPlant(robot, sea)
+    ref = rest_to_rest(np.zeros(2), 0.5 * np.ones(2), 0.8, t_start=0.1)
+    compiled.reset()
+    shadow = MPCController(mpc)
+    res = closed_loop(compiled, plant, ref, 0.6, mpc.dt, noise=(1e-5, 1e-5), seed=5, shadow=shadow)
+    assert np.all(res.status == MPCStatus.OK), res.status
+    nominal = compiled.monitor
+    assert np.all(nominal > 0)
+    np.testing.assert_allclose(nominal, shadow.monitor, rtol=1e-6)
+    limit = 20 * float(nominal.max())
+    watched = TrackingMPC(robot, sea, MPCOptions(horizon=mpc.horizon, envelope_limit=(limit, limit)))
+    for noise, beyond in ((1e-5, False), (1e-4, True)):
+        ctrl = MPCController(watched)
+        res = closed_loop(ctrl, plant, ref, 0.6, mpc.dt, noise=(noise, noise), seed=5)
+        assert set(np.unique(res.status)) <= {MPCStatus.OK, MPCStatus.BEYOND_ENVELOPE}
+        assert np.any(res.status == MPCStatus.BEYOND_ENVELOPE) == beyond, res.status
+        assert np.all(np.isfinite(res.step_u))
+        assert limit_report(watched, plant, res)["worst_limit_violation"] == 0.0
+        if beyond:
+            assert np.all(ctrl.monitor > 50 * nominal), ctrl.monitor / nominal
+            assert res.status[-1] == MPCStatus.BEYOND_ENVELOPE
+    with pytest.raises(ValueError, match="envelope_limit"):
+        MPCOptions(envelope_limit=(1.0, -1.0))

@@ -22,10 +22,10 @@ data flows through it:
   (:class:`ocp.plant.ElasticJointPlant`) and :func:`limit_report`.
 """
 
-from .closed_loop import closed_loop, limit_report
+from .closed_loop import ClosedLoopResult, closed_loop, limit_report
 from .controller import MPCController
 from .estimator import EstimatorOptions, encoder_noise
-from .export import CompiledMPC, compile_mpc, dualqp_work_sizes, export_mpc
+from .export import CompiledMPC, MPCExport, compile_mpc, dualqp_work_sizes, export_mpc
 from .flat_state import MEASUREMENT_NAMES, flat_state_expressions, flat_state_function
 from .formulation import MPCOptions, TrackingMPC, chain_matrices
 from .reference import Reference, load_reference, rest_to_rest
@@ -33,8 +33,8 @@ from .status import MPCStatus
 
 __all__ = [
     "MPCOptions", "EstimatorOptions", "encoder_noise", "TrackingMPC", "MPCController",
-    "MPCStatus", "CompiledMPC", "Reference",
+    "MPCStatus", "CompiledMPC", "MPCExport", "Reference",
     "export_mpc", "compile_mpc", "dualqp_work_sizes", "flat_state_function",
-    "flat_state_expressions", "chain_matrices", "closed_loop", "limit_report",
+    "flat_state_expressions", "chain_matrices", "closed_loop", "ClosedLoopResult", "limit_report",
     "load_reference", "rest_to_rest", "MEASUREMENT_NAMES",
 ]

@@ -7,16 +7,61 @@ controller against an implementation that shares no code with it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .. import limits as limit_tools
+from ..plant import PlantTrajectory
 from .formulation import TrackingMPC
 from .reference import Reference
 
 
+@dataclass
+class ClosedLoopResult(PlantTrajectory):
+    """A :func:`closed_loop` run: the plant's trajectory every inner period and what the
+    controller saw and did.
+
+    With K samples, P = K substeps inner periods and n joints, the plant's fields
+    (:class:`ocp.plant.PlantTrajectory`) hold P + 1 points ``t`` [s] (every inner period, the
+    last at the end of the run), ``q, dq, theta, dtheta`` (P + 1, n) and ``u`` (P + 1, n), the
+    torque acting from ``t`` on (the last one repeated at the end).
+
+    Parameters
+    ----------
+    q_ref : (P + 1, n) array
+        The reference at ``t`` [rad].
+    measurement : (P, 2n) array
+        The encoders ``(q, theta)`` given at every call [rad].
+    step_t : (K,) array
+        The sample times of the steps [s].
+    step_measurement, step_u : (K, 2n), (K, n) arrays
+        The encoders given at each step and the torque it returned [rad, Nm].
+    status, qp_iterations : (K,) int arrays
+        Each step's :class:`MPCStatus` and QP iterations.
+    windows : (K, horizon + 1, n) array
+        The reference windows given to the steps [rad].
+    shadow_max_du : float
+        ``max |u - u_shadow|`` [Nm] over every call (0 without a shadow).
+    shadow_status_equal : bool
+        Whether the shadow's statuses were the controller's (True without a shadow).
+    """
+
+    q_ref: np.ndarray
+    measurement: np.ndarray
+    step_t: np.ndarray
+    step_measurement: np.ndarray
+    step_u: np.ndarray
+    status: np.ndarray
+    qp_iterations: np.ndarray
+    windows: np.ndarray
+    shadow_max_du: float
+    shadow_status_equal: bool
+
+
 def closed_loop(controller, plant, reference: Reference, t_final: float, dt: float,
                 x0: np.ndarray | None = None, shadow=None, noise=None, seed: int = 0,
-                encoder_counts: int | None = None, delay: int = 0) -> dict:
+                encoder_counts: int | None = None, delay: int = 0) -> ClosedLoopResult:
     """Run ``controller`` against ``plant`` for ``t_final`` seconds, as an embedded torque loop.
 
     Every inner period ``h = dt / controller.substeps`` the controller gets the encoders
@@ -61,15 +106,9 @@ def closed_loop(controller, plant, reference: Reference, t_final: float, dt: flo
 
     Returns
     -------
-    dict
-        With K samples, P = K substeps periods and n joints: ``t`` (K,) [s] sample times;
-        ``y`` (K, 2n) the measurements at the samples; ``u`` (K, n) [Nm] the steps' torques;
-        ``status`` (K,) int (:class:`MPCStatus`); ``qp_iterations`` (K,); ``windows``
-        (K, horizon + 1, n) the reference windows given; ``t_fine`` (P + 1,) and ``x_fine``
-        (P + 1, 4n) the plant state every period; ``u_fine`` (P, n) the torque acting over
-        each period; ``y_fine`` (P, 2n) the measurement of every call; ``q_ref_fine``
-        (P + 1, n) the reference at ``t_fine``; ``shadow_max_du`` (float, 0 without
-        ``shadow``) and ``shadow_status_equal`` (bool).
+    ClosedLoopResult
+        The plant every inner period, the reference, the measurements, and each step's
+        torque, status and QP iterations.
 
     Raises
     ------
@@ -148,16 +187,19 @@ def closed_loop(controller, plant, reference: Reference, t_final: float, dt: flo
             t_fine.append(ta + h)
             x_fine.append(x.copy())
             u_fine.append(u_acting)
-    out = {k: np.array(v) for k, v in rec.items()}
-    out["t_fine"], out["x_fine"] = np.array(t_fine), np.array(x_fine)
-    out["u_fine"] = np.array(u_fine).reshape(-1, n)
-    out["y_fine"] = np.array(y_fine).reshape(-1, 2 * n)
-    out["q_ref_fine"] = reference.sample(out["t_fine"])
-    out["shadow_max_du"], out["shadow_status_equal"] = max_du, same_status
-    return out
+    rec = {k: np.array(v) for k, v in rec.items()}
+    t_fine, X = np.array(t_fine), np.array(x_fine)
+    U = np.array(u_fine).reshape(-1, n)
+    U = np.vstack([U, U[-1:]]) if len(U) else np.zeros((1, n))
+    return ClosedLoopResult(
+        t_fine, X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:], U,
+        q_ref=reference.sample(t_fine), measurement=np.array(y_fine).reshape(-1, 2 * n),
+        step_t=rec["t"], step_measurement=rec["y"], step_u=rec["u"], status=rec["status"],
+        qp_iterations=rec["qp_iterations"], windows=rec["windows"], shadow_max_du=max_du,
+        shadow_status_equal=same_status)
 
 
-def limit_report(mpc: TrackingMPC, plant, result: dict) -> dict:
+def limit_report(mpc: TrackingMPC, plant, result: ClosedLoopResult) -> dict:
     """Worst use of every limit over a :func:`closed_loop` result, and the tracking error.
 
     Each limit's use is ``max |value| / limit`` over all joints and fine samples (<= 1 means
@@ -173,7 +215,7 @@ def limit_report(mpc: TrackingMPC, plant, result: dict) -> dict:
         The controller's formulation: its limits.
     plant : ocp.ElasticJointPlant
         The plant of the run (its stiffness gives the spring torque).
-    result : dict
+    result : ClosedLoopResult
         What :func:`closed_loop` returned.
 
     Returns
@@ -184,12 +226,10 @@ def limit_report(mpc: TrackingMPC, plant, result: dict) -> dict:
         ``max(0, max fraction - 1)``; ``tracking_rms_rad`` and ``tracking_max_rad``: RMS and
         max of ``|q - q_ref|`` [rad] over all joints and fine samples.
     """
-    n = mpc.n
-    X = result["x_fine"]
-    q, dq, th, dth = X[:, :n], X[:, n:2 * n], X[:, 2 * n:3 * n], X[:, 3 * n:]
+    q, dq, th, dth = result.q, result.dq, result.theta, result.dtheta
     spring = plant.sea.stiffness * (th - q)
     sea, robot = mpc.sea, mpc.robot
-    values = {"u": (result["u_fine"], mpc.u_max), "dtheta": (dth, sea.motor_velocity_limit),
+    values = {"u": (result.u[:-1], mpc.u_max), "dtheta": (dth, sea.motor_velocity_limit),
               "spring_torque": (spring, sea.spring_torque_limit),
               "deflection": (th - q, sea.deflection_limit), "dq": (dq, robot.velocity_limit)}
     out = {}
@@ -202,7 +242,7 @@ def limit_report(mpc: TrackingMPC, plant, result: dict) -> dict:
     out = {name: value for name, value in out.items() if np.isfinite(value)}
     order = ("u", "dtheta", "spring_torque", "deflection", "q", "dq")
     out = {name: out[name] for name in order if name in out}
-    err = q - result["q_ref_fine"]
+    err = q - result.q_ref
     return {"limits": out, "worst_limit_violation": max(0.0, max(out.values()) - 1.0),
             "tracking_rms_rad": float(np.sqrt(np.mean(err**2))),
             "tracking_max_rad": float(np.max(np.abs(err)))}

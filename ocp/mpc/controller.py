@@ -52,6 +52,7 @@ class MPCController:
         self.mpc = mpc
         self.horizon, self.substeps, self.delay = mpc.horizon, mpc.substeps, mpc.delay
         self.dt = mpc.dt
+        self._alpha = min(1.0, mpc.inner_period / mpc.options.envelope_time)
         self.reset()
 
     def reset(self) -> None:
@@ -70,6 +71,7 @@ class MPCController:
         self.last_qp = None  # the arguments of the last QP (for inspection and benchmarks)
         self.status = MPCStatus.OK
         self.qp_iterations = 0
+        self.monitor = np.zeros(2 * m.n)  # innovation monitor: (link, motor) per joint
         # the payload input (options.payload_input): 0 after a reset, as in C
         self._payload = (np.zeros(10),) if m.payload_input else ()
 
@@ -115,8 +117,13 @@ class MPCController:
             self.pipe = [np.array(u0).reshape(-1)] * self.delay
         else:
             u = self.pipe.pop(0)
-            s = (est.filter(self.s, u, y, *self._payload) if finite
-                 else est.propagate(self.s, u, *self._payload))
+            if finite:
+                s, ratio = est.filter(self.s, u, y, *self._payload)
+                ratio = np.array(ratio).reshape(-1)
+                if np.all(np.isfinite(ratio)):  # the monitor's moving mean (as in C)
+                    self.monitor += self._alpha * (ratio - self.monitor)
+            else:
+                s = est.propagate(self.s, u, *self._payload)
             self.s = np.array(s).reshape(-1)
         xp = self.s[:est.n_state]
         for u in self.pipe:
@@ -212,6 +219,8 @@ class MPCController:
         self.qp_iterations = int(stats.get("iter_count", -1))  # DAQP does not report it: -1
         dz = np.array(sol["x"]).reshape(-1)
         status = MPCStatus.REFERENCE_CLIPPED if clipped else MPCStatus.OK
+        if self.beyond_envelope:
+            status = MPCStatus.BEYOND_ENVELOPE
         if not stats["success"] or not np.all(np.isfinite(dz)):
             dz = np.zeros(m.n_var)  # the budget is spent: the shifted previous plan
             status = MPCStatus.QP_BUDGET
@@ -265,8 +274,17 @@ class MPCController:
                 u = self._fallback(y[:n], xp[3 * n:4 * n])
         return self._send(u)
 
+    @property
+    def beyond_envelope(self) -> bool:
+        """Whether the innovation monitor is above ``MPCOptions.envelope_limit`` on any joint."""
+        lim = self.mpc.options.envelope_limit
+        n = self.mpc.n
+        return lim is not None and bool(np.any(self.monitor[:n] > lim[0])
+                                        or np.any(self.monitor[n:] > lim[1]))
+
     def _done(self, u, status):
-        if status not in (MPCStatus.OK, MPCStatus.REFERENCE_CLIPPED, MPCStatus.QP_BUDGET):
+        if status not in (MPCStatus.OK, MPCStatus.REFERENCE_CLIPPED, MPCStatus.QP_BUDGET,
+                          MPCStatus.BEYOND_ENVELOPE):
             self.v0 = None
         self.status = MPCStatus(status)
         return self._send(u), self.status

@@ -29,6 +29,11 @@ Every period h (the inner-loop period, e.g. 1 ms):
     correct:               xe+ = xe- + L (y - (q-, theta-)),  L_j = P-_j C^T (C P-_j C^T + R)^-1
                            P+_j = P-_j - L_j C P-_j
 
+The correction also returns each encoder's squared innovation over its predicted variance,
+``e_q^2 / S_qq`` and ``e_theta^2 / S_theta,theta`` per joint (1 on average when the noise and
+the model are what the filter assumes): the controller's innovation monitor
+(``MPCOptions.envelope_limit``).
+
 The mean is the full model (our inverse dynamics gives ``M(q)`` as the exact Jacobian of tau in
 q'', ``c + g = tau(q, q', 0)``; one Cholesky factorisation per evaluation, as in
 :mod:`ocp.mpc.flat_state`). The covariance is propagated per joint (7x7, the joints decoupled):
@@ -357,7 +362,7 @@ class Estimator:
         xp, pp = sp[:7 * n], sp[7 * n:]
         x_new = [xp[i * n:(i + 1) * n] for i in range(7)]
         x_new = [[x_new[i][j] for j in range(n)] for i in range(7)]
-        p_new = []
+        p_new, ratio_link, ratio_motor = [], [], []
         for j in range(n):
             P = _unpack(pp[28 * j:28 * (j + 1)])
             PC = ca.horzcat(P[:, 0], P[:, 2])  # P C^T, 7x2
@@ -367,6 +372,10 @@ class Estimator:
             Sinv = ca.vertcat(ca.horzcat(S[1, 1], -S[0, 1]), ca.horzcat(-S[1, 0], S[0, 0])) / det
             L = ca.mtimes(PC, Sinv)
             innov = ca.vertcat(y[j] - xp[j], y[n + j] - xp[2 * n + j])
+            # each encoder's squared innovation over its predicted variance: 1 on average when
+            # the noise and the model are those the filter assumes
+            ratio_link.append(innov[0]**2 / S[0, 0])
+            ratio_motor.append(innov[1]**2 / S[1, 1])
             dx = ca.mtimes(L, innov)
             for i in range(7):
                 x_new[i][j] = x_new[i][j] + dx[i]
@@ -374,11 +383,13 @@ class Estimator:
             x_new[6][j] = ca.fmin(ca.fmax(x_new[6][j], -opt.stiffness_limit), opt.stiffness_limit)
             p_new.append(_pack(P - ca.mtimes(L, PC.T)))
         s_corr = ca.vertcat(*[ca.vertcat(*x_new[i]) for i in range(7)], *p_new)
-        correct = ca.Function("c", [sp, y], [s_corr])
-        self.correct = ca.Function("mpc_estimator_correct", [sp, y], [ca.cse(s_corr)],
-                                   ["s", "y"], ["s_next"])
+        ratio = ca.vertcat(*ratio_link, *ratio_motor)
+        correct = ca.Function("c", [sp, y], [s_corr, ratio])
+        self.correct = ca.Function("mpc_estimator_correct", [sp, y], ca.cse([s_corr, ratio]),
+                                   ["s", "y"], ["s_next", "innovation"])
         self.filter = ca.Function("mpc_estimator_filter", [s, u, y, *pay],
-                                  [ca.cse(correct(s_prop, y))], ["s", "u", "y", *pn], ["s_next"])
+                                  ca.cse(list(correct(s_prop, y))), ["s", "u", "y", *pn],
+                                  ["s_next", "innovation"])
         # initial filter state
         qy, thy = y[:n], y[n:]
         spring = ca.DM(K) * (thy - qy)

@@ -13,7 +13,9 @@ import ctypes
 import os
 import re
 import tempfile
+import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -80,7 +82,30 @@ def dualqp_work_sizes(n_var: int, n_con: int) -> tuple[int, int]:
     return 2 * n_var**2 + 5 * n_var + 2 + 3 * n_con, n_var + 1 + n_con
 
 
-def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc") -> dict:
+@dataclass(frozen=True)
+class MPCExport:
+    """What :func:`export_mpc` wrote.
+
+    Parameters
+    ----------
+    name : str
+        The prefix of the files and of every C symbol.
+    directory : pathlib.Path
+        The output directory.
+    source, header : pathlib.Path
+        ``<name>.c`` and ``<name>.h``.
+    codegen_seconds : float
+        Time to generate the C [s].
+    """
+
+    name: str
+    directory: Path
+    source: Path
+    header: Path
+    codegen_seconds: float
+
+
+def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc") -> MPCExport:
     """Write the controller as ``<directory>/<name>.c`` and ``<name>.h``: plain C99, no heap.
 
     The code is linked only with libm; the header documents the API (``<name>_init``,
@@ -107,8 +132,8 @@ def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc"
 
     Returns
     -------
-    dict
-        ``{"c": path, "h": path}``, the two files as :class:`pathlib.Path`.
+    MPCExport
+        The two files (``source``, ``header``) and the time it took.
 
     Raises
     ------
@@ -123,6 +148,7 @@ def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc"
         raise ValueError(f"name must be a C identifier, got {name!r}")
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
     functions = [renamed(f, f"{name}_{f.name()}") for f in
                  (mpc.flat_state, mpc.qp_data, mpc.update, mpc.fallback, mpc.torque,
                   *mpc.estimator.functions)]
@@ -152,6 +178,8 @@ def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc"
         "@QPWARM@": str(int(bool(mpc.options.qp_warm_start))),
         "@STEPTIMEBUDGET@": ("INFINITY" if mpc.options.step_time_budget is None
                              else repr(float(mpc.options.step_time_budget))),
+        "@ENVLIMIT@": _c_array(mpc.options.envelope_limit or (0.0, 0.0)),
+        "@ENVALPHA@": repr(min(1.0, mpc.inner_period / mpc.options.envelope_time)),
         "@QLO@": _c_array(mpc.q_lower), "@QHI@": _c_array(mpc.q_upper),
         "@UMAX@": _c_array(mpc.u_max), "@HIN@": repr(float(mpc.inner_period)),
         "@NSUB@": str(mpc.substeps), "@DELAY@": str(mpc.delay),
@@ -179,7 +207,7 @@ def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc"
     c_path, h_path = directory / f"{name}.c", directory / f"{name}.h"
     c_path.write_text(source)
     h_path.write_text(header)
-    return {"c": c_path, "h": h_path}
+    return MPCExport(name, directory, c_path, h_path, time.perf_counter() - t0)
 
 
 def compile_mpc(c_path: str | os.PathLike, output: str | os.PathLike | None = None,
@@ -317,8 +345,7 @@ class CompiledMPC:
         if directory is None:
             directory = tempfile.mkdtemp(prefix="mpc_")
         directory = Path(directory)
-        paths = export_mpc(mpc, directory, name)
-        return cls(compile_mpc(paths["c"]), name)
+        return cls(compile_mpc(export_mpc(mpc, directory, name).source), name)
 
     def reset(self) -> None:
         """Initialise the controller's memory (``<name>_init``).
@@ -388,6 +415,23 @@ class CompiledMPC:
         """
         out = np.zeros(7 * self.n)
         f = getattr(self.lib, f"{self.name}_estimate_state")
+        f.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)]
+        f.restype = None
+        f(self._mem, out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+        return out
+
+    @property
+    def monitor(self) -> np.ndarray:
+        """The innovation monitor, as :attr:`MPCController.monitor` (``<name>_innovation_monitor``).
+
+        Returns
+        -------
+        (2n,) array
+            Per joint the moving mean of the link encoder's, then the motor encoder's, squared
+            innovation over its predicted variance.
+        """
+        out = np.zeros(2 * self.n)
+        f = getattr(self.lib, f"{self.name}_innovation_monitor")
         f.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)]
         f.restype = None
         f(self._mem, out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))

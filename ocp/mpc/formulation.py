@@ -14,9 +14,11 @@ sample and rolled out from the estimated flat state, in units of the horizon ``T
          relaxed by one slack s_k >= 0 per stage (k = 1..N); the rate limits tightened by
          ``limit_margin`` (they are imposed at the samples only).
 
-Condensed in ``z = [dv~ (nN), s (N)]``: the Hessian is constant (the Gauss-Newton term of the
-small torque cost stays in the gradient), so its inverse Cholesky factor ``J0`` is computed
-once; the rows are the flat maps' Jacobians at the guess times the condensing matrices.
+Condensed in ``z = [dv~ (n nb), s (N)]``, one snap deviation per move block (``move_blocks``:
+runs of samples sharing it; nb = N without blocking), one slack per stage: the Hessian is
+constant (the Gauss-Newton term of the small torque cost stays in the gradient), so its inverse
+Cholesky factor ``J0`` is computed once; the rows are the flat maps' Jacobians at the guess
+times the condensing matrices.
 
 Inner loop (``torque``, every inner period): the flat map at the estimated flat state with the
 plan's snap plus ``sum_m k_m (x_plan^(m)(t) - x^(m))``, ``k = (w^4, 4 w^3, 6 w^2, 4 w)`` (four
@@ -89,6 +91,14 @@ class MPCOptions:
         over it).
     estimator : EstimatorOptions
         The Kalman filter's tuning (:mod:`ocp.mpc.estimator`).
+    envelope_limit : (float, float), optional
+        Bounds (link, motor encoder) > 0 on the innovation monitor: the moving mean, over
+        ``envelope_time``, of each encoder's squared innovation over its predicted variance
+        (1 when the encoders and the robot are what the filter assumes). Above either on any
+        joint, a step that would be ``OK`` or ``REFERENCE_CLIPPED`` is ``BEYOND_ENVELOPE``
+        (its torque is the MPC's). None: no monitor.
+    envelope_time : float
+        [s] > 0, the time constant of the monitor's moving mean.
     payload_input : bool
         A rigid payload's 10 inertial parameters become the last input ``payload`` of every
         Function with the dynamics, held in the controller's memory (``set_payload``; 0 after
@@ -124,6 +134,8 @@ class MPCOptions:
     inner_period: float = 0.001
     input_delay: int = 0
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
+    envelope_limit: tuple[float, float] | None = (4.0, 4.0)
+    envelope_time: float = 0.05
     payload_input: bool = False
     payload_frame: str | None = None
 
@@ -173,6 +185,15 @@ class MPCOptions:
         for name in ("slack_linear_weight", "joint_margin"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)!r}")
+        if self.envelope_limit is not None:
+            lim = tuple(self.envelope_limit)
+            if len(lim) != 2 or not all(isinstance(v, (int, float, np.floating)) and np.isfinite(v)
+                                        and v > 0 for v in lim):
+                raise ValueError("envelope_limit must be None or two positive numbers (link, "
+                                 f"motor encoder), got {self.envelope_limit!r}")
+            self.envelope_limit = (float(lim[0]), float(lim[1]))
+        if not (np.isfinite(self.envelope_time) and self.envelope_time > 0):
+            raise ValueError(f"envelope_time must be a positive time [s], got {self.envelope_time!r}")
         if not isinstance(self.payload_input, (bool, np.bool_)):
             raise TypeError(f"payload_input must be True or False, got {self.payload_input!r}")
         self.payload_input = bool(self.payload_input)
@@ -300,6 +321,10 @@ class TrackingMPC:
         self.flat_state = flat_state_function(robot, sea, self.payload_input, self.payload_frame)
         # scaling of the snaps in the QP (see _build_qp): v = sv v~, sv = T^-4, T = N dt
         self._scale_v = (N * dt)**-4
+        # move blocking: block b holds the samples block_start[b] .. block_start[b + 1] - 1
+        self.move_blocks = opt.move_blocks if opt.move_blocks is not None else (1,) * N
+        self._block_start = np.concatenate([[0], np.cumsum(self.move_blocks)]).astype(int)
+        self._block_of = np.repeat(np.arange(len(self.move_blocks)), self.move_blocks)
         self._build_stage_functions()
         self._build_qp()
 
@@ -350,16 +375,36 @@ class TrackingMPC:
             rows.append((values[name][keep.tolist()] - ca.DM(mid)) / ca.DM(half))
         return ca.vertcat(*rows)
 
-    def _lag_blocks(self, JT: ca.SX, lags: int) -> list:
+    def _block_rows(self, JT: ca.SX, coef: ca.SX, JvT: ca.SX | None = None) -> list:
         """The rows of the condensed QP that a stage's transposed Jacobian ``JT`` (4n x c,
-        w.r.t. the physical flat state) gives, one block per lag i = 0..lags-1: a snap change
-        ``dv~`` at stage j moves the state of stage k = j + 1 + i by ``A^i B sv dv~``
-        (``kron(beta_i, I_n)``, beta_i = A1^i b1 sv), so its column block is
-        ``sum_m beta_i[m] JT_m`` (n x c, JT_m the rows of state block m)."""
+        w.r.t. the physical flat state) gives, one n x c block per snap block b: a snap change
+        ``dv~`` at sample j moves the state of stage k > j by ``A^(k-1-j) B sv dv~``
+        (``kron(beta_(k-1-j), I_n)``, beta_i = A1^i b1 sv), so block b's rows are
+        ``sum_m coef[m, b] JT_m`` (JT_m the rows of state block m) with the stage's
+        coefficients ``coef[:, b] = sum of beta_(k-1-j)`` over the samples j < k of block b
+        (:meth:`_coefficients`); for a torque row also ``coef[4, b] sv JvT``, the stage's own
+        snap (coef[4] marks its block)."""
         n = self.n
+        out = []
+        for b in range(len(self.move_blocks)):
+            block = sum(coef[m, b] * JT[m * n:(m + 1) * n, :] for m in range(4))
+            if JvT is not None:
+                block = block + coef[4, b] * self._scale_v * JvT
+            out.append(block)
+        return out
+
+    def _coefficients(self, k: int, own: bool) -> np.ndarray:
+        """``coef`` of :meth:`_block_rows` at stage k: (5, nb) with ``own`` (the torque rows'
+        own snap in row 4), else (4, nb)."""
         Phi, Gamma = transition(self.dt)
-        beta = [np.linalg.matrix_power(Phi, i) @ Gamma * self._scale_v for i in range(lags)]
-        return [sum(float(b[m]) * JT[m * n:(m + 1) * n, :] for m in range(4)) for b in beta]
+        beta = [np.linalg.matrix_power(Phi, i) @ Gamma * self._scale_v for i in range(self.horizon)]
+        nb = len(self.move_blocks)
+        C = np.zeros((5 if own else 4, nb))
+        for j in range(k):
+            C[:4, self._block_of[j]] += beta[k - 1 - j]
+        if own:
+            C[4, self._block_of[k]] = 1.0
+        return C
 
     def _build_stage_functions(self):
         robot, sea, n = self.robot, self.sea, self.n
@@ -382,21 +427,24 @@ class TrackingMPC:
         un = u / ca.DM(self.u_max)
         JuT = ca.jacobian(un, ca.vertcat(x, d4q)).T
         JsT = ca.jacobian(soft, x).T
-        # (stage k < N needs lags up to k - 1 <= N - 2; the terminal stage up to N - 1)
-        lags = self.horizon - 1
-        blocks = {"u": self._lag_blocks(JuT[:4 * n, :], lags),
-                  "v": [self._scale_v * JuT[4 * n:, :]], "s": self._lag_blocks(JsT, lags)}
+        # the stage's coefficients of each snap block (_block_rows), an input: one Function
+        # for every stage
+        nb = len(self.move_blocks)
+        coef = ca.SX.sym("coef", 5, nb)
+        blocks = {"u": self._block_rows(JuT[:4 * n, :], coef, JuT[4 * n:, :]),
+                  "s": self._block_rows(JsT, coef)}
         rows, self._stage_layout = _stack_nonzeros(blocks)
-        self.stage = ca.Function("mpc_stage", [x, d4q, d, *p], ca.cse([un, soft, rows]),
-                                 ["x", "v", "d", *pn], ["u", "soft", "rows"])
+        self.stage = ca.Function("mpc_stage", [x, d4q, d, coef, *p], ca.cse([un, soft, rows]),
+                                 ["x", "v", "d", "coef", *pn], ["u", "soft", "rows"])
         xs = ca.SX.sym("x", 4 * n)
         tau, dtau = f1(xs[:n], xs[n:2 * n], xs[2 * n:3 * n], xs[3 * n:])
         soft_N = self._soft_values({"dtheta": xs[n:2 * n] + ca.DM(1 / sea.stiffness) * dtau,
                                     "tau": tau + dl, "q": xs[:n], "dq": xs[n:2 * n]})
+        coef_N = ca.SX.sym("coef", 4, nb)
         rows_N, self._terminal_layout = _stack_nonzeros(
-            {"s": self._lag_blocks(ca.jacobian(soft_N, xs).T, self.horizon)})
-        self.terminal = ca.Function("mpc_terminal", [xs, d, *p], ca.cse([soft_N, rows_N]),
-                                    ["x", "d", *pn], ["soft", "rows"])
+            {"s": self._block_rows(ca.jacobian(soft_N, xs).T, coef_N)})
+        self.terminal = ca.Function("mpc_terminal", [xs, d, coef_N, *p], ca.cse([soft_N, rows_N]),
+                                    ["x", "d", "coef", *pn], ["soft", "rows"])
         # inner-loop torque: the flat map at the measured flat state x with the snap of the plan
         # plus a linear feedback on the flat error to the plan's state at time t in the sample,
         # x_plan(t) = A(t) x0 + B(t) v0 (the exact chain); the gains place the poles of every
@@ -422,14 +470,14 @@ class TrackingMPC:
     def _build_qp(self):
         """The condensed QP of one real-time iteration (module docstring, "Condensed QP").
 
-        Variables ``z = [dv~_0 .. dv~_(N-1), s_1 .. s_N]`` (nN scaled snaps, then one slack per
-        stage); rows ``[torque rows of stage 0..N-1 | soft rows of stage 1..N | s_k >= 0]``,
-        each ``lo <= a' z <= hi``, a soft row of stage k relaxed by its stage's slack:
-        ``lo - s_k <= a' z <= hi + s_k``. Built in three parts: the constant condensing and
-        Hessian (:meth:`_condense`), the rows at the guess (:meth:`_rows`), the gradient and
-        the row bounds (:meth:`_gradient_and_bounds`)."""
+        Variables ``z = [dv~_0 .. dv~_(nb-1), s_1 .. s_N]`` (n nb scaled snap deviations, one per move
+        block, then one slack per stage); rows ``[torque rows of stage 0..N-1 | soft rows of
+        stage 1..N | s_k >= 0]``, each ``lo <= a' z <= hi``, a soft row of stage k relaxed by
+        its stage's slack: ``lo - s_k <= a' z <= hi + s_k``. Built in three parts: the constant
+        condensing and Hessian (:meth:`_condense`), the rows at the guess (:meth:`_rows`), the
+        gradient and the row bounds (:meth:`_gradient_and_bounds`)."""
         n, N = self.n, self.horizon
-        nv, nz = n * N, n * N + N
+        nv = n * N
         self._condense()
         xhat = ca.MX.sym("xhat", 4 * n)
         vbar = ca.MX.sym("vbar", n, N)
@@ -442,14 +490,12 @@ class TrackingMPC:
         X = [xhat]
         for k in range(N):
             X.append(ca.mtimes(A, X[k]) + ca.mtimes(B, vbar[:, k]))
-        U, S, R = self.stage.map(N)(ca.horzcat(*X[:N]), vbar, ca.repmat(dist, 1, N),
+        coefs = ca.DM(np.hstack([self._coefficients(k, own=True) for k in range(N)]))
+        U, S, R = self.stage.map(N)(ca.horzcat(*X[:N]), vbar, ca.repmat(dist, 1, N), coefs,
                                     *[ca.repmat(pk, 1, N) for pk in p])
-        S_N, R_N = self.terminal(X[N], dist, *p)
+        S_N, R_N = self.terminal(X[N], dist, ca.DM(self._coefficients(N, own=False)), *p)
         AT = self._rows(R, R_N)
         g, lo, hi = self._gradient_and_bounds(X, vbar, qref, U, S, S_N, AT)
-        # move blocking: the per-sample QP's rows and gradient in the blocked variables
-        Et = ca.DM(ca.sparsify(ca.DM(self._blocking.T)))
-        AT, g = ca.mtimes(Et, AT), ca.mtimes(Et, g)
         nvb = self._blocking.shape[1] - N  # blocked snap variables
         m_hard, m_soft = nv, self.n_soft * N
         self.n_var, self.n_con = nvb + N, m_hard + m_soft + N
@@ -477,7 +523,8 @@ class TrackingMPC:
         The Hessian is the exact Hessian of the tracking, snap and slack cost (constant: the
         chain is linear); the Gauss-Newton term of the small torque cost is left out so that H
         and its inverse factor J0 (``H^-1 = J0 J0^T``) are computed once here (its gradient
-        is kept)."""
+        is kept). Move blocking restricts the per-sample snaps to ``dv~ = E_v dv~_b``: the QP in
+        the blocked variables has the Hessian ``E' H E``."""
         n, N, opt = self.n, self.horizon, self.options
         nv, nz = n * N, n * N + N
         A, B = chain_matrices(n, self.dt)
@@ -503,7 +550,7 @@ class TrackingMPC:
         H[:nv, :nv] = 0.5 * (Hv + Hv.T)
         H[nv:, nv:] = opt.slack_weight * np.eye(N)
         # move blocking: z_per_sample = E z, E maps each block's dv to its samples (slacks 1:1)
-        blocks = opt.move_blocks if opt.move_blocks is not None else (1,) * N
+        blocks = self.move_blocks
         E = np.zeros((nz, n * len(blocks) + N))
         start = 0
         for b, length in enumerate(blocks):
@@ -512,6 +559,7 @@ class TrackingMPC:
             start += length
         E[nv:, n * len(blocks):] = np.eye(N)
         self._blocking = E
+        self._G_blocked = [Gk @ E[:nv, :n * len(blocks)] for Gk in G]  # x~_k = ... + G_k E dz
         H = E.T @ H @ E
         self.hessian = H
         chol = np.linalg.cholesky(H)
@@ -561,11 +609,14 @@ class TrackingMPC:
             vref = ca.horzcat(*vref)
         else:
             vref = ca.DM.zeros(n, N)
-        grad = ca.DM(np.tile(wv, N)) * (ca.vec(vbar - vref) / sv)
+        nvb = self._blocking.shape[1] - N
+        Ev = ca.DM(ca.sparsify(ca.DM(self._blocking[:nv, :nvb].T)))
+        grad = ca.mtimes(Ev, ca.DM(np.tile(wv, N)) * (ca.vec(vbar - vref) / sv))
         # torque cost at the guess: its rows (the first nN columns of A^T) times w_u u
-        grad = grad + ca.mtimes(AT[:nv, :nv], ca.vec(ca.DM(wu) * U))
+        grad = grad + ca.mtimes(AT[:nvb, :nv], ca.vec(ca.DM(wu) * U))
         lo = [-1 - U[:, k] for k in range(N)]  # torque of stage k: u_k(x_k, v_k)
         hi = [1 - U[:, k] for k in range(N)]
+        errs = []
         for k in range(1, N + 1):  # tracking, soft state limits of stage k
             xk = X[k]
             err = ca.vertcat(wq * (xk[:n] - qref[:, k]), wdq * T * (xk[n:2 * n] - dqref[k]),
@@ -573,11 +624,14 @@ class TrackingMPC:
             if k == N:  # LQR cost-to-go of the scaled chain about the reference's end
                 xr = ca.vertcat(qref[:, N], T * dqref[N], T**2 * ddq_end, T**3 * d3q_end)
                 err = err + ca.mtimes(ca.DM(self._P_N), xk / ca.DM(sx) - xr)
-            grad = grad + ca.mtimes(ca.sparsify(ca.DM(self._G[k].T)), err)
+            errs.append(err)
             if self.n_soft:
                 s = S[:, k] if k < N else S_N
                 lo.append(-1 - s)
                 hi.append(1 - s)
+        # tracking and cost-to-go through the condensing matrices, in one product
+        G_all = np.vstack(self._G_blocked[1:]).T  # (nvb, 4n N)
+        grad = grad + ca.mtimes(ca.sparsify(ca.DM(G_all)), ca.vertcat(*errs))
         lo.append(ca.DM.zeros(N))
         hi.append(ca.DM.inf(N))
         g = ca.vertcat(grad, ca.DM.ones(N) * opt.slack_linear_weight)
@@ -585,11 +639,13 @@ class TrackingMPC:
 
     def _rows_layout(self):
         """Sparsity of A^T (nz x m) and, for each of its nonzeros, its source in
-        ``[vec(stage rows, N stages), terminal rows, 1]``: the column of row c of stage k holds,
-        for each earlier stage j < k, the lag-(k-1-j) block of stage k (then, for a torque row,
-        stage k's own snap block); a slack row is the 1 at its slack."""
+        ``[vec(stage rows, N stages), terminal rows, 1]``: the column of row c of stage k holds
+        the blocks b of stage k's rows (:meth:`_block_rows`) of the snap blocks that reach it:
+        those with a sample before k, and for a torque row the block of sample k itself; a
+        slack row is the 1 at its slack."""
         n, N, ns = self.n, self.horizon, self.n_soft
-        nv, nz = n * N, n * N + N
+        nb = len(self.move_blocks)
+        nvb, nz = n * nb, n * nb + N
         L = self.stage.numel_out(2)
         L_N = self.terminal.numel_out(1)
         colind, row, src = [0], [], []
@@ -600,19 +656,19 @@ class TrackingMPC:
                 src.append(p)
             colind.append(len(row))
 
-        u, v = self._stage_layout["u"], self._stage_layout["v"][0]
-        for k in range(N):  # torque rows of stage k
+        u = self._stage_layout["u"]
+        for k in range(N):  # torque rows of stage k: blocks 0 .. the one of sample k
             for c in range(n):
-                entries = [(j * n + r, L * k + p) for j in range(k)
-                           for r, p in u[k - 1 - j][c]]
-                add(entries + [(k * n + r, L * k + p) for r, p in v[c]])
-        for k in range(1, N + 1):  # soft rows of stage k
+                add([(b * n + r, L * k + p) for b in range(self._block_of[k] + 1)
+                     for r, p in u[b][c]])
+        for k in range(1, N + 1):  # soft rows of stage k: blocks 0 .. the one of sample k - 1
             blocks, base = ((self._stage_layout["s"], L * k) if k < N
                             else (self._terminal_layout["s"], L * N))
             for c in range(ns):
-                add([(j * n + r, base + p) for j in range(k) for r, p in blocks[k - 1 - j][c]])
+                add([(b * n + r, base + p) for b in range(self._block_of[k - 1] + 1)
+                     for r, p in blocks[b][c]])
         for k in range(N):  # s_k >= 0
-            add([(nv + k, L * N + L_N)])
+            add([(nvb + k, L * N + L_N)])
         return ca.Sparsity(nz, len(colind) - 1, colind, row), np.array(src)
 
     def _build_reference_qp(self):

@@ -8,7 +8,10 @@ going); ``BAD_MEASUREMENT`` (a NaN or Inf in the measurement, or a flat state th
 finite: u is the gravity torque ``g(q) + d`` at the last valid measured q, 0 if there was
 none); ``BAD_REFERENCE`` (NaN or Inf in the reference) and ``QP_FAILED`` (the torque of the
 plan is not finite; the plan is reset): u is the motor-side gravity compensation with damping
-``u = g(q) + d - D_fb theta'`` at the estimate. Every returned u is clipped to
+``u = g(q) + d - D_fb theta'`` at the estimate; ``BEYOND_ENVELOPE`` (the step would be ``OK``
+or ``REFERENCE_CLIPPED``, but the innovation monitor is above ``MPCOptions.envelope_limit``:
+the encoders or the robot are not what the filter assumes, e.g. more noise or an unknown
+delay; u is the MPC's torque, the controller carries on). Every returned u is clipped to
 ``|u| <= u_max``.
 """
 
@@ -26,3 +29,4 @@ class MPCStatus(enum.IntEnum):
     BAD_REFERENCE = 3
     QP_FAILED = 4
     QP_BUDGET = 5
+    BEYOND_ENVELOPE = 6

@@ -19,6 +19,11 @@ static const double @NAME@_step_time_budget = @STEPTIMEBUDGET@;
 static const double @NAME@_q_lower[@NJ@] = {@QLO@};
 static const double @NAME@_q_upper[@NJ@] = {@QHI@};
 static const double @NAME@_u_max[@NJ@] = {@UMAX@};
+/* innovation monitor (MPCOptions.envelope_limit, envelope_time): the bounds (link, motor; 0:
+ * none) on the moving mean of each encoder's squared innovation over its predicted variance,
+ * and the weight of a new period in it (inner period / envelope_time) */
+static const double @NAME@_envelope_limit[2] = {@ENVLIMIT@};
+static const double @NAME@_envelope_alpha = @ENVALPHA@;
 
 static int @NAME@_finite(const double* x, int n) {
   int i;
@@ -64,7 +69,13 @@ static int @NAME@_estimate(@NAME@_memory* m, const double* y, int finite) {
     m->res[0] = m->stmp;
     if (finite) {
       m->arg[2] = y;@PAYLOAD_ARG3@
+      m->res[1] = m->innovation;
       flag = @NAME@_mpc_estimator_filter(m->arg, m->res, m->iw, m->w, 0);
+      if (flag == 0 && @NAME@_finite(m->innovation, 2 * n)) {
+        for (k = 0; k < 2 * n; ++k) {
+          m->monitor[k] += @NAME@_envelope_alpha * (m->innovation[k] - m->monitor[k]);
+        }
+      }
     } else {
       flag = @NAME@_mpc_estimator_propagate(m->arg, m->res, m->iw, m->w, 0);
     }
@@ -108,6 +119,7 @@ int @NAME@_init(@NAME@_memory* m) {
   for (i = 0; i < @NH@ * @NJ@; ++i) m->vbar[i] = 0.0;
   for (i = 0; i < @NJ@; ++i) m->q_last[i] = 0.0;
   for (i = 0; i < 2 * @NJ@; ++i) m->d[i] = 0.0;
+  for (i = 0; i < 2 * @NJ@; ++i) m->monitor[i] = 0.0;
   m->have_q = 0;
   m->have_plan = 0;
   m->have_xe = 0;
@@ -173,8 +185,19 @@ static void @NAME@_send(@NAME@_memory* m, double* u) {
   }
 }
 
+/* the innovation monitor is above its bound on some joint */
+static int @NAME@_beyond_envelope(const @NAME@_memory* m) {
+  int i;
+  for (i = 0; i < 2 * @NJ@; ++i) {
+    const double limit = @NAME@_envelope_limit[i < @NJ@ ? 0 : 1];
+    if (limit > 0.0 && m->monitor[i] > limit) return 1;
+  }
+  return 0;
+}
+
 static int @NAME@_finish(@NAME@_memory* m, int status, double* u) {
-  if (status != @UNAME@_OK && status != @UNAME@_REFERENCE_CLIPPED && status != @UNAME@_QP_BUDGET) {
+  if (status != @UNAME@_OK && status != @UNAME@_REFERENCE_CLIPPED && status != @UNAME@_QP_BUDGET
+      && status != @UNAME@_BEYOND_ENVELOPE) {
     m->have_plan = 0;
   }
   @NAME@_send(m, u);
@@ -217,6 +240,7 @@ int @NAME@_step(@NAME@_memory* m, const double* y, const double* q_ref, double* 
     m->qref[i] = v;
   }
   status = clipped ? @UNAME@_REFERENCE_CLIPPED : @UNAME@_OK;
+  if (@NAME@_beyond_envelope(m)) status = @UNAME@_BEYOND_ENVELOPE;
   /* 3. condensed QP data at the shifted guess, rolled out from the estimated flat state */
   m->arg[0] = m->xhat;
   m->arg[1] = m->vbar;
@@ -303,6 +327,11 @@ int @NAME@_status(const @NAME@_memory* m) { return m->status; }
 @IF_PAYLOAD@  return 0;
 @IF_PAYLOAD@}
 
+void @NAME@_innovation_monitor(const @NAME@_memory* m, double* out) {
+  int i;
+  for (i = 0; i < 2 * @NJ@; ++i) out[i] = m->monitor[i];
+}
+
 void @NAME@_estimate_state(const @NAME@_memory* m, double* out) {
   int i;
   for (i = 0; i < 7 * @NJ@; ++i) out[i] = m->have_xe ? m->xp[i] : NAN;
@@ -329,6 +358,8 @@ const char* @NAME@_status_string(int status) {
     case @UNAME@_BAD_REFERENCE: return "bad reference (NaN/Inf): gravity compensation with damping";
     case @UNAME@_QP_FAILED: return "plan torque not finite: gravity compensation with damping";
     case @UNAME@_QP_BUDGET: return "QP budget spent: the previous plan, shifted";
+    case @UNAME@_BEYOND_ENVELOPE:
+      return "beyond the envelope: the encoders disagree with the filter's noise and model";
     default: return "unknown status";
   }
 }
