@@ -84,16 +84,25 @@ def conditions() -> list[Condition]:
 
 
 ENVELOPE = "envelope: link 1e-4 rad, 19-bit link, 21-bit motor, known 1 ms"
+CHECK_MODEL = "link 5e-5 rad, friction, stiffness -20 %, 2 kg unknown"
+#: the runs (first seed) whose calls are replayed in C for the call times
+REPLAYED = (ENVELOPE, CHECK_MODEL)
 
 
-def build(build_dir: Path, delays, reuse: bool, pool: ThreadPoolExecutor) -> dict:
+#: the flags of a build for this machine's CPU (``--native``): its SIMD width and fused
+#: multiply-adds (GCC contracts a * b + c only when told, ISO C mode)
+NATIVE_FLAGS = ("-march=native", "-ffp-contract=fast")
+
+
+def build(build_dir: Path, delays, reuse: bool, pool: ThreadPoolExecutor, flags=()) -> dict:
     """{delay: future of (library path, seconds)}: exported and compiled in parallel."""
     def one(d):
         out = build_dir / f"delay{d}"
         lib = out / f"{NAME}.so"
         t0 = time.perf_counter()
         if not (reuse and lib.exists()):
-            lib = compile_mpc(export_mpc(panda_tracking_mpc(input_delay=d), out, NAME).source)
+            lib = compile_mpc(export_mpc(panda_tracking_mpc(input_delay=d), out, NAME).source,
+                              extra_flags=flags)
         return lib, time.perf_counter() - t0
 
     return {d: pool.submit(one, d) for d in delays}
@@ -115,10 +124,10 @@ def _worker_run(lib: str, cond: Condition, seed: int, record: bool) -> dict:
                ref.t[-1] + T_PAD, ctrl.dt, cond, seed, record)
 
 
-def replay_binary(build_dir: Path, callgrind: bool = False) -> Path:
+def replay_binary(build_dir: Path, callgrind: bool = False, flags=()) -> Path:
     lib_dir = build_dir / "delay1"
     exe = lib_dir / ("mpc_replay_cg" if callgrind else "mpc_replay")
-    cmd = ["cc", *CFLAGS, f"-DMPC_HEADER=\"{NAME}.h\"", f"-DPREFIX={NAME}",
+    cmd = ["cc", *CFLAGS, *flags, f"-DMPC_HEADER=\"{NAME}.h\"", f"-DPREFIX={NAME}",
            f"-DUPREFIX={NAME.upper()}", *(["-DMPC_CALLGRIND"] if callgrind else []),
            f"-I{lib_dir}", str(ROOT / "benchmarks" / "mpc_replay.c"), str(lib_dir / f"{NAME}.so"),
            f"-Wl,-rpath,{lib_dir}", "-o", str(exe), "-lm"]  # the same -O2 build as in the loop
@@ -202,73 +211,23 @@ def markdown(table: list, timing: dict) -> str:
     return "\n".join(lines) + "\n\n```json\n" + json.dumps(timing, indent=2) + "\n```\n"
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=3, help="noise seeds per condition")
-    ap.add_argument("--runs", type=int, default=5, help="replay runs for the timing")
-    ap.add_argument("--build", type=str, default=str(ROOT / "build" / "mpc_bench"))
-    ap.add_argument("--reuse-build", action="store_true",
-                    help="load the libraries of an earlier run instead of exporting again")
-    ap.add_argument("--quick", action="store_true",
-                    help="the envelope condition only, one seed (a smoke run)")
-    ap.add_argument("--timing-only", action="store_true",
-                    help="the envelope condition's first seed and the replay")
-    ap.add_argument("--only", type=str, nargs="+", default=None, metavar="TEXT",
-                    help="the conditions whose names contain one of these texts (and the "
-                         "envelope's, for the replay); results go to mpc_subset.{json,md}")
-    args = ap.parse_args()
-    build_dir = Path(args.build)
-    rows = conditions()
-    if args.quick or args.timing_only:
-        rows = [c for c in rows if c.name == ENVELOPE]
-    elif args.only:
-        rows = [c for c in rows if c.name == ENVELOPE or any(s in c.name for s in args.only)]
-    seeds = 1 if args.quick or args.timing_only else args.seeds
-    delays = sorted({c.known_delay for c in rows})
-    t_start = time.perf_counter()
-    threads = ThreadPoolExecutor(max_workers=3)
-    libs = build(build_dir, delays, args.reuse_build, threads)
-    minimum_time_reference()  # solved here once if missing
-    mpc1 = panda_tracking_mpc(input_delay=1)
-    # the map in two worker processes, each condition as soon as its library is built
-    procs = ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
-    jobs, pending = {}, list(rows)
-    while pending:
-        for cond in [c for c in pending if libs[c.known_delay].done()]:
-            lib = str(libs[cond.known_delay].result()[0])
-            for seed in range(1, seeds + 1):
-                jobs[(cond.name, seed)] = procs.submit(_worker_run, lib, cond, seed,
-                                                       cond.name == ENVELOPE and seed == 1)
-            pending.remove(cond)
-        time.sleep(1.0)
-    table, recorded = [], None
-    for cond in rows:
-        runs = [jobs[(cond.name, seed)].result() for seed in range(1, seeds + 1)]
-        if cond.name == ENVELOPE:
-            recorded = {"calls": runs[0].pop("calls"), "u": runs[0].pop("u")}
-        row = summarise(cond, runs)
-        table.append(row)
-        print(json.dumps({k: v for k, v in row.items() if k != "runs"}), flush=True)
-    procs.shutdown()
-    threads.shutdown()
-    map_minutes = (time.perf_counter() - t_start) / 60
-    ctrls = {d: (None, CompiledMPC(f.result()[0], NAME), f.result()[1]) for d, f in libs.items()}
-    # call times on the recorded envelope run
+def call_times(exe: Path, exe_cg: Path, mpc1, recorded: dict, runs: int) -> dict:
+    """Step and inner-call times of a recorded run replayed in C (without and with the clock
+    of the step time budget), its QP iterations, callgrind's instructions per step and the
+    Python twin's torques on the same inputs against the C ones."""
     n = mpc1.n
     calls = recorded["calls"]
     is_step = calls[:, 0] != 0
-    exe = replay_binary(build_dir)
-    free = replay(exe, calls, args.runs, clock=False, n=n)
+    free = replay(exe, calls, runs, clock=False, n=n)
     du = float(np.max(np.abs(free["u"] - recorded["u"])))
     if du > 1e-12:
         raise RuntimeError(f"the C replay did not reproduce the closed loop's torques: {du:.3e} Nm")
-    timed = replay(exe, calls, args.runs, clock=True, n=n)
-    ir = callgrind_steps(replay_binary(build_dir, callgrind=True), calls)
-    mpc_py = panda_tracking_mpc(input_delay=1)
-    py = MPCController(mpc_py)
+    timed = replay(exe, calls, runs, clock=True, n=n)
+    ir = callgrind_steps(exe_cg, calls)
+    py = MPCController(mpc1)
     u_py = []
     for c in calls:
-        y, window = c[2:2 + 2 * n], c[2 + 2 * n:].reshape(mpc_py.horizon + 1, n)
+        y, window = c[2:2 + 2 * n], c[2 + 2 * n:].reshape(mpc1.horizon + 1, n)
         u_py.append(py.step(y, window)[0] if c[0] else py.torque(y, c[1]))
     step_free, step_timed = free["us"][is_step], timed["us_all"][:, is_step]
     it = free["iterations"][is_step]
@@ -276,11 +235,8 @@ def main():
 
     def pct(v, p):
         return float(np.percentile(v, p))
-    timing = {
-        "replayed": ENVELOPE + ", seed 1", "steps": int(is_step.sum()),
-        "inner_period_us": 1e6 * mpc1.inner_period,
-        "step_time_budget_us": None if mpc1.options.step_time_budget is None
-        else 1e6 * mpc1.options.step_time_budget,
+    return {
+        "steps": int(is_step.sum()),
         "no_clock_step_us_p50_p99_max": [pct(step_free, 50), pct(step_free, 99),
                                          float(step_free.max())],
         "no_clock_active_step_us_p50_max": [pct(step_free[active], 50),
@@ -297,14 +253,81 @@ def main():
         "callgrind_active_step_instructions_max": None if ir is None or not active.any()
         else float(ir[active].max()),
         "c_vs_python_max_du_nm": float(np.max(np.abs(np.array(u_py) - recorded["u"]))),
+    }
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3, help="noise seeds per condition")
+    ap.add_argument("--runs", type=int, default=5, help="replay runs for the timing")
+    ap.add_argument("--build", type=str, default=str(ROOT / "build" / "mpc_bench"))
+    ap.add_argument("--reuse-build", action="store_true",
+                    help="load the libraries of an earlier run instead of exporting again")
+    ap.add_argument("--quick", action="store_true",
+                    help="the envelope condition only, one seed (a smoke run)")
+    ap.add_argument("--timing-only", action="store_true",
+                    help="the envelope condition's first seed and the replay")
+    ap.add_argument("--native", action="store_true",
+                    help="compile for this machine's CPU (-march=native -ffp-contract=fast)")
+    ap.add_argument("--only", type=str, nargs="+", default=None, metavar="TEXT",
+                    help="the conditions whose names contain one of these texts (and the "
+                         "envelope's, for the replay); results go to mpc_subset.{json,md}")
+    args = ap.parse_args()
+    build_dir = Path(args.build)
+    rows = conditions()
+    if args.quick or args.timing_only:
+        rows = [c for c in rows if c.name == ENVELOPE]
+    elif args.only:
+        rows = [c for c in rows if c.name in REPLAYED or any(s in c.name for s in args.only)]
+    seeds = 1 if args.quick or args.timing_only else args.seeds
+    delays = sorted({c.known_delay for c in rows})
+    t_start = time.perf_counter()
+    threads = ThreadPoolExecutor(max_workers=3)
+    flags = NATIVE_FLAGS if args.native else ()
+    libs = build(build_dir, delays, args.reuse_build, threads, flags)
+    minimum_time_reference()  # solved here once if missing
+    mpc1 = panda_tracking_mpc(input_delay=1)
+    # the map in two worker processes, each condition as soon as its library is built
+    procs = ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
+    jobs, pending = {}, list(rows)
+    while pending:
+        for cond in [c for c in pending if libs[c.known_delay].done()]:
+            lib = str(libs[cond.known_delay].result()[0])
+            for seed in range(1, seeds + 1):
+                jobs[(cond.name, seed)] = procs.submit(_worker_run, lib, cond, seed,
+                                                       cond.name in REPLAYED and seed == 1)
+            pending.remove(cond)
+        time.sleep(1.0)
+    table, recorded = [], {}
+    for cond in rows:
+        runs = [jobs[(cond.name, seed)].result() for seed in range(1, seeds + 1)]
+        if cond.name in REPLAYED:
+            recorded[cond.name] = {"calls": runs[0].pop("calls"), "u": runs[0].pop("u")}
+        row = summarise(cond, runs)
+        table.append(row)
+        print(json.dumps({k: v for k, v in row.items() if k != "runs"}), flush=True)
+    procs.shutdown()
+    threads.shutdown()
+    map_minutes = (time.perf_counter() - t_start) / 60
+    ctrls = {d: (None, CompiledMPC(f.result()[0], NAME), f.result()[1]) for d, f in libs.items()}
+    exe = replay_binary(build_dir, flags=flags)
+    exe_cg = replay_binary(build_dir, callgrind=True, flags=flags)
+    replays = {name: call_times(exe, exe_cg, mpc1, rec, args.runs) | {"replayed": name + ", seed 1"}
+               for name, rec in recorded.items()}
+    timing = replays[ENVELOPE] | {
+        "other_replays": {k: v for k, v in replays.items() if k != ENVELOPE},
+        "inner_period_us": 1e6 * mpc1.inner_period,
+        "step_budget_us": None if mpc1.options.step_budget_seconds is None
+        else 1e6 * mpc1.options.step_budget_seconds,
         "controller_memory_bytes": ctrls[1][1].memory_bytes,
-        "export_and_compile_s": {d: round(v[2], 1) for d, v in ctrls.items()},
+        "extra_compile_flags": list(flags),
+        "export_and_compile_seconds": {d: round(v[2], 1) for d, v in ctrls.items()},
         "map_and_builds_minutes": round(map_minutes, 1),
         "uptime": subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip(),
         "machine": platform.processor() or platform.machine(),
         "command": "python -m benchmarks.mpc " + " ".join(sys.argv[1:]),
     }
-    result = {"robot": "panda", "horizon": mpc1.horizon, "sample_time_s": mpc1.dt,
+    result = {"robot": "panda", "horizon": mpc1.horizon, "dt": mpc1.dt,
               "plan": "minimum time (ocp.mpc.panda.minimum_time_reference), "
                       f"{T_REST} s rest before, {T_PAD} s after",
               "friction": FRICTION, "table": table, "timing": timing}

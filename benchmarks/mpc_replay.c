@@ -3,7 +3,7 @@
  *        (-DMPC_CALLGRIND: under valgrind --tool=callgrind, one dump per step, instruction counts)
  * Run:   mpc_replay in.bin out.bin calls runs clock
  *        clock 1: the controller gets clock_gettime(CLOCK_MONOTONIC) as the clock of its step
- *        time budget (MPCOptions.step_time_budget); 0: no clock, no time budget.
+ *        time budget (MPCOptions.step_budget_seconds); 0: no clock, no time budget.
  * in.bin: per call (one inner period) a flag (1: step, 0: torque), the time since the step,
  *         the measurement (2n doubles) and the reference window ((N+1) n doubles, used by step).
  * out.bin: per run and call: seconds, QP iterations (steps), status (steps), QP flag (steps),

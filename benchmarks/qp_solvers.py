@@ -513,7 +513,7 @@ def capture(path: Path = CAPTURE, t_final: float = T_FINAL) -> dict:
     from ocp.mpc import MPCController, closed_loop
     from ocp.mpc.panda import FLANGE_OFFSET, minimum_time_reference, mismatched_plant, panda_tracking_mpc
 
-    mpc = panda_tracking_mpc()
+    mpc = panda_tracking_mpc(move_blocks=None)  # the per-sample QP (160 variables) of the tables
     plant = mismatched_plant(mpc.robot, mpc.sea, payload=pc.Payload(PAYLOAD, FLANGE_OFFSET),
                              stiffness_error=STIFFNESS_ERROR)
     ref = minimum_time_reference()
@@ -683,7 +683,7 @@ def main(argv=None) -> dict:
     steps = captured_steps()
     if args.limit:
         steps = steps[::args.limit]
-    mpc = panda_tracking_mpc()
+    mpc = panda_tracking_mpc(move_blocks=None)  # the per-sample QP (160 variables) of the tables
     if args.test_data:
         write_test_data(mpc, steps, json.loads((RESULTS / "qp_solvers.json").read_text())["qps"])
         return {}

@@ -633,7 +633,7 @@ def test_step_time_budget_on_the_users_clock(small, tmp_path):
     (dualqp flag 4) and the step applies the shifted previous plan, the static torque g(q)
     (Pinocchio) at rest, as for the iteration budget. Without a clock there is no time budget."""
     robot, sea, _ = small
-    mpc = TrackingMPC(robot, sea, MPCOptions(horizon=4, step_time_budget=3.5))
+    mpc = TrackingMPC(robot, sea, MPCOptions(horizon=4, step_budget_seconds=3.5))
     ctrl = CompiledMPC.build(mpc, tmp_path, "timed")
     q = np.array([0.3, -0.2])
     g = pin.computeGeneralizedGravity(robot.pinocchio_model, robot.pinocchio_model.createData(),
@@ -657,8 +657,8 @@ def test_step_time_budget_on_the_users_clock(small, tmp_path):
     ctrl.set_clock(None)
     ctrl.reset()
     assert ctrl.step(y, window)[1] == MPCStatus.OK
-    with pytest.raises(ValueError, match="step_time_budget"):
-        MPCOptions(step_time_budget=0.0)
+    with pytest.raises(ValueError, match="step_budget_seconds"):
+        MPCOptions(step_budget_seconds=0.0)
 
 
 # -- the payload as a run-time input (MPCOptions(payload_input=True)) -----------------------------

@@ -14,14 +14,17 @@ data flows through it:
 * :mod:`ocp.mpc.controller`: :class:`MPCController`, the real-time iteration in Python, the
   same contract as the C driver;
 * :mod:`ocp.mpc.status`: :class:`MPCStatus`, what a step did and which torque it returned;
-* :mod:`ocp.mpc.export`: :func:`export_mpc` (one C99 file), :func:`compile_mpc`,
-  :class:`CompiledMPC` (ctypes); the C sources are in ``ocp/mpc/c/``;
+* :mod:`ocp.mpc.export`: :func:`export_mpc` (one C99 file, :class:`MPCExport`),
+  :func:`compile_mpc`, :class:`CompiledMPC` (ctypes); the C sources are in ``ocp/mpc/c/``;
 * :mod:`ocp.mpc.dualqp`: the dual active-set QP solver's ctypes binding; :mod:`ocp.testing.qp_problems`
   random QPs with planted solutions for its tests and benchmark;
 * :mod:`ocp.mpc.closed_loop`: :func:`closed_loop` with the independent plant
-  (:class:`ocp.plant.ElasticJointPlant`) and :func:`limit_report`.
+  (:class:`ocp.plant.ElasticJointPlant`), its :class:`ClosedLoopResult`, and :func:`limit_report`;
+* :mod:`ocp.mpc.panda`: the set-up of the elastic Panda of :mod:`ocp.franka` (its options,
+  the plant with model errors, the minimum-time reference).
 """
 
+from . import panda
 from .closed_loop import ClosedLoopResult, closed_loop, limit_report
 from .controller import MPCController
 from .estimator import EstimatorOptions, encoder_noise
@@ -36,5 +39,5 @@ __all__ = [
     "MPCStatus", "CompiledMPC", "MPCExport", "Reference",
     "export_mpc", "compile_mpc", "dualqp_work_sizes", "flat_state_function",
     "flat_state_expressions", "chain_matrices", "closed_loop", "ClosedLoopResult", "limit_report",
-    "load_reference", "rest_to_rest", "MEASUREMENT_NAMES",
+    "load_reference", "rest_to_rest", "MEASUREMENT_NAMES", "panda",
 ]

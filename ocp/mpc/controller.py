@@ -52,7 +52,7 @@ class MPCController:
         self.mpc = mpc
         self.horizon, self.substeps, self.delay = mpc.horizon, mpc.substeps, mpc.delay
         self.dt = mpc.dt
-        self._alpha = min(1.0, mpc.inner_period / mpc.options.envelope_time)
+        self._alpha = min(1.0, mpc.inner_period / mpc.options.envelope_time_constant)
         self.reset()
 
     def reset(self) -> None:

@@ -176,10 +176,10 @@ def export_mpc(mpc: TrackingMPC, directory: str | os.PathLike, name: str = "mpc"
         "@ROWSLACK@": ", ".join(map(str, mpc.row_slack.tolist())),
         "@ROWSHIFT@": ", ".join(map(str, mpc.row_shift.tolist())),
         "@QPWARM@": str(int(bool(mpc.options.qp_warm_start))),
-        "@STEPTIMEBUDGET@": ("INFINITY" if mpc.options.step_time_budget is None
-                             else repr(float(mpc.options.step_time_budget))),
+        "@STEPTIMEBUDGET@": ("INFINITY" if mpc.options.step_budget_seconds is None
+                             else repr(float(mpc.options.step_budget_seconds))),
         "@ENVLIMIT@": _c_array(mpc.options.envelope_limit or (0.0, 0.0)),
-        "@ENVALPHA@": repr(min(1.0, mpc.inner_period / mpc.options.envelope_time)),
+        "@ENVALPHA@": repr(min(1.0, mpc.inner_period / mpc.options.envelope_time_constant)),
         "@QLO@": _c_array(mpc.q_lower), "@QHI@": _c_array(mpc.q_upper),
         "@UMAX@": _c_array(mpc.u_max), "@HIN@": repr(float(mpc.inner_period)),
         "@NSUB@": str(mpc.substeps), "@DELAY@": str(mpc.delay),
@@ -364,7 +364,7 @@ class CompiledMPC:
         self.qp_flag = 0
 
     def set_clock(self, clock: Callable[[], float] | None) -> None:
-        """The clock of the step's time budget (``MPCOptions.step_time_budget``),
+        """The clock of the step's time budget (``MPCOptions.step_budget_seconds``),
         ``<name>_set_clock``.
 
         Parameters

@@ -76,7 +76,7 @@ class MPCOptions:
     qp_warm_start : bool
         The C solver adds the previous optimum's active rows, shifted by one stage, first; the
         optimum is the same, the iterations change. The Python twin starts cold.
-    step_time_budget : float, optional
+    step_budget_seconds : float, optional
         [s] > 0: the C step's QP stops once the step has run this long on the user's clock
         (``<name>_set_clock``), with ``QP_BUDGET``; None, or no clock: no time budget.
     fallback_damping : float or (n,) array_like, optional
@@ -93,11 +93,11 @@ class MPCOptions:
         The Kalman filter's tuning (:mod:`ocp.mpc.estimator`).
     envelope_limit : (float, float), optional
         Bounds (link, motor encoder) > 0 on the innovation monitor: the moving mean, over
-        ``envelope_time``, of each encoder's squared innovation over its predicted variance
-        (1 when the encoders and the robot are what the filter assumes). Above either on any
-        joint, a step that would be ``OK`` or ``REFERENCE_CLIPPED`` is ``BEYOND_ENVELOPE``
+        ``envelope_time_constant``, of each encoder's squared innovation over its predicted
+        variance (1 when the encoders and the robot are what the filter assumes). Above either
+        on any joint, a step that would be ``OK`` or ``REFERENCE_CLIPPED`` is ``BEYOND_ENVELOPE``
         (its torque is the MPC's). None: no monitor.
-    envelope_time : float
+    envelope_time_constant : float
         [s] > 0, the time constant of the monitor's moving mean.
     payload_input : bool
         A rigid payload's 10 inertial parameters become the last input ``payload`` of every
@@ -128,14 +128,14 @@ class MPCOptions:
     qp_tol: float = 1e-8
     move_blocks: Sequence[int] | None = None
     qp_warm_start: bool = True
-    step_time_budget: float | None = None
+    step_budget_seconds: float | None = None
     fallback_damping: float | Sequence[float] | None = None
     inner_bandwidth: float = 200.0
     inner_period: float = 0.001
     input_delay: int = 0
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
     envelope_limit: tuple[float, float] | None = (4.0, 4.0)
-    envelope_time: float = 0.05
+    envelope_time_constant: float = 0.05
     payload_input: bool = False
     payload_frame: str | None = None
 
@@ -155,11 +155,11 @@ class MPCOptions:
             self.move_blocks = tuple(int(b) for b in blocks)
         if not (isinstance(self.qp_max_iter, (int, np.integer)) and self.qp_max_iter >= 1):
             raise ValueError(f"qp_max_iter must be a positive integer, got {self.qp_max_iter!r}")
-        if self.step_time_budget is not None and not (
-                isinstance(self.step_time_budget, (int, float, np.floating))
-                and np.isfinite(self.step_time_budget) and self.step_time_budget > 0):
-            raise ValueError("step_time_budget must be None or a positive number of seconds, "
-                             f"got {self.step_time_budget!r}")
+        if self.step_budget_seconds is not None and not (
+                isinstance(self.step_budget_seconds, (int, float, np.floating))
+                and np.isfinite(self.step_budget_seconds) and self.step_budget_seconds > 0):
+            raise ValueError("step_budget_seconds must be None or a positive number of seconds, "
+                             f"got {self.step_budget_seconds!r}")
         if not (np.isfinite(self.inner_period) and 0 < self.inner_period <= self.dt):
             raise ValueError(f"inner_period must be in (0, dt = {self.dt}] s, "
                              f"got {self.inner_period!r}")
@@ -192,8 +192,9 @@ class MPCOptions:
                 raise ValueError("envelope_limit must be None or two positive numbers (link, "
                                  f"motor encoder), got {self.envelope_limit!r}")
             self.envelope_limit = (float(lim[0]), float(lim[1]))
-        if not (np.isfinite(self.envelope_time) and self.envelope_time > 0):
-            raise ValueError(f"envelope_time must be a positive time [s], got {self.envelope_time!r}")
+        if not (np.isfinite(self.envelope_time_constant) and self.envelope_time_constant > 0):
+            raise ValueError("envelope_time_constant must be a positive time [s], "
+                             f"got {self.envelope_time_constant!r}")
         if not isinstance(self.payload_input, (bool, np.bool_)):
             raise TypeError(f"payload_input must be True or False, got {self.payload_input!r}")
         self.payload_input = bool(self.payload_input)

@@ -53,13 +53,17 @@ PANDA_MOTOR_NOISE = 1e-6
 #: stiffness deviations are small, since init takes them from the static deflection (larger
 #: ones let the first innovations of a noisy link encoder kick the arm). The inner loop's poles
 #: at -50 rad/s (the general default -200 turns the estimate's jerk error into tens of Nm).
-#: Move blocking (9 snap blocks of 1, 1, 1, 1, 2, 2, 3, 4, 5 samples) and the step's time budget
-#: keep every call inside the 1 ms inner period (``benchmarks/mpc.py``; the budget needs a
-#: clock, ``CompiledMPC.set_clock`` or ``<name>_set_clock``).
+#: The innovation monitor's link bound 0.5: the filter is told 3x the envelope's link noise, so
+#: at the envelope the link ratio is about 1/9, at 3x the envelope about 1 (``benchmarks/mpc.py``
+#: records the monitor). Move blocking (9 snap blocks of 1, 1, 1, 1, 2, 2, 3, 4, 5 samples)
+#: and the step's time budget keep every call inside the 1 ms inner period
+#: (``benchmarks/mpc.py``; the budget needs a clock, ``CompiledMPC.set_clock`` or
+#: ``<name>_set_clock``).
 PANDA_MPC_OPTIONS = dict(
     inner_bandwidth=50.0,
-    step_time_budget=0.9e-3,
+    step_budget_seconds=0.9e-3,
     move_blocks=(1, 1, 1, 1, 2, 2, 3, 4, 5),
+    envelope_limit=(0.5, 1.0),
     estimator=EstimatorOptions(link_noise=3 * PANDA_LINK_NOISE, motor_noise=PANDA_MOTOR_NOISE,
                                acceleration_noise=0.01, motor_acceleration_noise=0.3,
                                link_disturbance_rate=0.5, motor_disturbance_rate=2.0,

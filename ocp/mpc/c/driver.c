@@ -13,15 +13,15 @@ static const int @NAME@_row_slack[@NCON@] = {@ROWSLACK@};
  * one stage later; -1: none), ocp.mpc.TrackingMPC.row_shift */
 static const int @NAME@_row_shift[@NCON@] = {@ROWSHIFT@};
 static const int @NAME@_qp_warm_start = @QPWARM@;
-/* time budget of one step [s] on the user's clock (INFINITY: none), MPCOptions.step_time_budget:
+/* time budget of one step [s] on the user's clock (INFINITY: none), MPCOptions.step_budget_seconds:
  * the QP stops when the step has run this long */
 static const double @NAME@_step_time_budget = @STEPTIMEBUDGET@;
 static const double @NAME@_q_lower[@NJ@] = {@QLO@};
 static const double @NAME@_q_upper[@NJ@] = {@QHI@};
 static const double @NAME@_u_max[@NJ@] = {@UMAX@};
-/* innovation monitor (MPCOptions.envelope_limit, envelope_time): the bounds (link, motor; 0:
+/* innovation monitor (MPCOptions.envelope_limit, envelope_time_constant): the bounds (link, motor; 0:
  * none) on the moving mean of each encoder's squared innovation over its predicted variance,
- * and the weight of a new period in it (inner period / envelope_time) */
+ * and the weight of a new period in it (inner period / envelope_time_constant) */
 static const double @NAME@_envelope_limit[2] = {@ENVLIMIT@};
 static const double @NAME@_envelope_alpha = @ENVALPHA@;
 
