@@ -1,6 +1,6 @@
 """Trajectory optimisation of robots with series elastic actuators, on the flat outputs q."""
 
-from . import animation, compiled, elastic_panda, franka, limits, mpc
+from . import animation, compiled, elastic_panda, franka, limits
 from .errors import InfeasibleLimits, OCPFailed
 from .guess import Guess, RuckigTrajectory, linear_guess, ruckig_guess
 from .plant import ElasticJointPlant, payload_model, with_payload
@@ -17,5 +17,5 @@ __all__ = [
     "Problem", "PointToPoint", "bounded", "Frame", "StagePoint", "limits",
     "Solution", "Guess", "RuckigTrajectory", "ruckig_guess", "linear_guess",
     "simulate", "SimulationResult", "OCPFailed", "InfeasibleLimits",
-    "Study", "compiled", "animation", "franka", "elastic_panda", "mpc",
+    "Study", "compiled", "animation", "franka", "elastic_panda",
 ]

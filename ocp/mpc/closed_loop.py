@@ -22,13 +22,16 @@ class ClosedLoopResult(PlantTrajectory):
     """A :func:`closed_loop` run: the plant's trajectory every inner period and what the
     controller saw and did.
 
-    With K samples, P = K substeps inner periods and n joints, the plant's fields
-    (:class:`ocp.plant.PlantTrajectory`) hold P + 1 points ``t`` [s] (every inner period, the
-    last at the end of the run), ``q, dq, theta, dtheta`` (P + 1, n) and ``u`` (P + 1, n), the
-    torque acting from ``t`` on (the last one repeated at the end).
+    With K samples, P = K substeps inner periods and n joints:
 
     Parameters
     ----------
+    t : (P + 1,) array
+        Every inner period [s], the last at the end of the run.
+    q, dq, theta, dtheta : (P + 1, n) arrays
+        The plant's state at ``t`` (:class:`ocp.plant.PlantTrajectory`).
+    u : (P + 1, n) array
+        The torque acting from ``t`` on [Nm] (the last one repeated at the end).
     q_ref : (P + 1, n) array
         The reference at ``t`` [rad].
     measurement : (P, 2n) array

@@ -154,10 +154,15 @@ def mismatched_plant(robot: pc.RobotModel, sea: SEAParameters, payload: pc.Paylo
 
 
 def reference_cache() -> Path:
-    """Where :func:`minimum_time_reference` caches the plan by default:
-    ``<cache>/panda_mpc/min_time_plan.npz`` in the user cache directory
-    (:func:`ocp.compiled.cache_directory`: ``$PGA_CASADI_CACHE``, ``$XDG_CACHE_HOME/pga-casadi``
-    or ``~/.cache/pga-casadi``). Nothing is created."""
+    """Where :func:`minimum_time_reference` caches the plan by default. Nothing is created.
+
+    Returns
+    -------
+    pathlib.Path
+        ``<cache>/panda_mpc/min_time_plan.npz`` in the user cache directory
+        (:func:`ocp.compiled.cache_directory`: ``$PGA_CASADI_CACHE``,
+        ``$XDG_CACHE_HOME/pga-casadi`` or ``~/.cache/pga-casadi``).
+    """
     return cache_directory() / "panda_mpc" / "min_time_plan.npz"
 
 
