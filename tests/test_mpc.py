@@ -1029,3 +1029,16 @@ def test_innovation_monitor_reports_beyond_the_envelope(small, compiled):
             assert res.status[-1] == MPCStatus.BEYOND_ENVELOPE
     with pytest.raises(ValueError, match="envelope_limit"):
         MPCOptions(envelope_limit=(1.0, -1.0))
+
+
+def test_payload_as_a_payload_object(small, payload_mpc):
+    """set_payload takes a pga_casadi.Payload as well as its 10 parameters: the same model
+    input; a Payload on another frame than the MPC's is refused, naming both."""
+    robot, _, _ = small
+    mpc, parameters = payload_mpc
+    body = pc.Payload.from_parameters(parameters)
+    ctrl = MPCController(mpc)
+    ctrl.set_payload(body)
+    np.testing.assert_allclose(ctrl.payload, parameters, rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match="frame"):
+        ctrl.set_payload(pc.Payload(1.0, frame=robot.joint_names[0]))

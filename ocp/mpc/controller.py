@@ -85,10 +85,10 @@ class MPCController:
 
         Parameters
         ----------
-        payload : (10,) array_like
-            The payload's inertial parameters in ``MPCOptions.payload_frame``: ``[m, m c, I_xx,
-            I_xy, I_yy, I_xz, I_yz, I_zz]`` [kg, kg m, kg m^2 about the frame origin]
-            (:func:`pga_casadi.parameters.payload_parameters`).
+        payload : pga_casadi.Payload or (10,) array_like
+            The payload on ``MPCOptions.payload_frame``, or its inertial parameters there:
+            ``[m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` [kg, kg m, kg m^2 about the frame
+            origin] (:meth:`pga_casadi.Payload.parameters`).
 
         Raises
         ------

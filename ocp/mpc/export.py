@@ -23,6 +23,7 @@ import numpy as np
 
 from pga_casadi.codegen import LIBRARY_FLAGS, compile_c, renamed, silence_unused_parameters
 from pga_casadi.parameters import check_physical
+from pga_casadi.payload import Payload
 
 from .dualqp import CFLAGS
 from .formulation import TrackingMPC
@@ -383,9 +384,10 @@ class CompiledMPC:
 
         Parameters
         ----------
-        payload : (10,) array_like
-            The payload's inertial parameters in ``MPCOptions.payload_frame`` [kg, kg m, kg m^2
-            about the frame origin] (:func:`pga_casadi.parameters.payload_parameters`).
+        payload : pga_casadi.Payload or (10,) array_like
+            The payload, on the ``MPCOptions.payload_frame`` the library was exported with, or
+            its inertial parameters there [kg, kg m, kg m^2 about the frame origin]
+            (:meth:`pga_casadi.Payload.parameters`).
 
         Raises
         ------
@@ -397,6 +399,8 @@ class CompiledMPC:
         if not self.payload_input:
             raise ValueError(f"{self.name} was exported without a payload input: build the MPC "
                              "with MPCOptions(payload_input=True)")
+        if isinstance(payload, Payload):  # its frame must be the one the library was made for
+            payload = payload.parameters()
         pi = np.ascontiguousarray(check_physical(payload, "payload"), dtype=float)
         flag = self._set_payload(self._mem, pi.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
         if flag != 0:

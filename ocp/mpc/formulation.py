@@ -765,8 +765,9 @@ class TrackingMPC:
 
         Parameters
         ----------
-        payload : array_like
-            ``[m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` in ``payload_frame``.
+        payload : pga_casadi.Payload or array_like
+            The body, on the frame ``payload_frame`` (None on both: the last link's body frame);
+            or its ``[m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` in ``payload_frame``.
 
         Returns
         -------
@@ -775,12 +776,17 @@ class TrackingMPC:
         Raises
         ------
         ValueError
-            Without ``payload_input``, or for a body that is not physical
-            (:func:`pga_casadi.parameters.check_physical`).
+            Without ``payload_input``, for a Payload on another frame, or for a body that is
+            not physical (:func:`pga_casadi.parameters.check_physical`).
         """
         if not self.payload_input:
             raise ValueError("this MPC has no payload input: build it with "
                              "MPCOptions(payload_input=True)")
+        if isinstance(payload, pc.Payload):
+            if payload.frame != self.payload_frame:
+                raise ValueError(f"the payload is on frame {payload.frame!r}, the MPC's "
+                                 f"payload_frame is {self.payload_frame!r}")
+            payload = payload.parameters()
         return check_physical(payload, "payload")
 
     def check_window(self, q_ref) -> np.ndarray:
