@@ -331,7 +331,8 @@ def main():
               "plan": "minimum time (ocp.mpc.panda.minimum_time_reference), "
                       f"{T_REST} s rest before, {T_PAD} s after",
               "friction": FRICTION, "table": table, "timing": timing}
-    name = "mpc_quick" if args.quick or args.timing_only else "mpc_subset" if args.only else "mpc"
+    name = ("mpc_quick" + ("_native" if args.native else "") if args.quick or args.timing_only
+            else "mpc_subset" if args.only else "mpc")
     out = ROOT / "benchmarks" / "results"
     (out / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
     (out / f"{name}.md").write_text(markdown(table, timing))
