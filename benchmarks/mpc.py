@@ -195,7 +195,8 @@ def summarise(cond: Condition, runs: list) -> dict:
             if runs[0].get("monitor_p50") else None,
             "longest_fallback_run": max(r["longest_fallback_run"] for r in runs),
             "qp_iterations_max": max(r["qp_iterations_max"] for r in runs),
-            "kappa_final": worst.get("kappa_final"), "runs": runs}
+            "kappa_final": worst.get("kappa_final"),
+            "runs": [{k: v for k, v in r.items() if k != "monitor"} for r in runs]}  # no traces
 
 
 def markdown(table: list, timing: dict) -> str:
