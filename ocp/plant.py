@@ -25,7 +25,6 @@ from typing import Callable, Optional
 import numpy as np
 
 import pga_casadi as pc
-from pga_casadi.payload import Payload
 from pga_casadi.validation import joint_vector
 
 from .sea import SEAParameters, check_sea
@@ -290,42 +289,3 @@ class ElasticJointPlant:
         U = np.array([np.asarray(control(t, x), dtype=float).reshape(self.n) for t, x in zip(sol.t, X)])
         return PlantTrajectory.from_states(sol.t, X, U.reshape(len(sol.t), self.n))
 
-
-def with_payload(model, mass: float, offset=(0.0, 0.0, 0.0)):
-    """Transitional: ``pga_casadi.Payload(mass, offset).attach_pinocchio(model)``, a point mass
-    on the last joint, for the callers not yet moved to the Payload (to be removed).
-
-    Parameters
-    ----------
-    model : pinocchio.Model
-        The model; it is not modified.
-    mass : float
-        [kg].
-    offset : (3,) array_like
-        Its centre [m] in the last joint's frame.
-
-    Returns
-    -------
-    pinocchio.Model
-        The copy with the payload.
-    """
-    return Payload(mass, offset).attach_pinocchio(model)
-
-
-def payload_model(robot: pc.RobotModel, parameters):
-    """Transitional: ``pga_casadi.Payload.from_parameters(parameters).attach_pinocchio(
-    robot.pinocchio_model)``, for the callers not yet moved to the Payload (to be removed).
-
-    Parameters
-    ----------
-    robot : pga_casadi.RobotModel
-        The robot (with its Pinocchio model).
-    parameters : (10,) array_like
-        The payload's parameters in the last link's body frame.
-
-    Returns
-    -------
-    pinocchio.Model
-        The copy with the payload.
-    """
-    return Payload.from_parameters(parameters).attach_pinocchio(robot.require_pinocchio())

@@ -21,7 +21,6 @@ centre of mass, inertia about it, frame): its 10-vector in that frame
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
 
 import numpy as np
 
@@ -344,31 +343,6 @@ def payload_attachment(robot: RobotModel, frame: str | None = None, name: str = 
         return robot.n - 1, np.eye(10)
     link, R, t = robot.frame_placement(frame, name)
     return link, frame_change(R, t)
-
-
-def with_payload(robot: RobotModel, payload, frame: str | None = None) -> RobotModel:
-    """Transitional: ``Payload.from_parameters(payload, frame).attach(robot)`` without the
-    Pinocchio model, for the callers that still pass 10 parameters (to be removed).
-
-    Parameters
-    ----------
-    robot : RobotModel
-        The robot.
-    payload : array_like
-        The payload's 10 inertial parameters in ``frame``.
-    frame : str, optional
-        As :func:`payload_attachment`.
-
-    Returns
-    -------
-    RobotModel
-        The new model; ``robot`` is not changed.
-    """
-    payload = check_physical(payload, "payload")
-    i, T = payload_attachment(robot, frame)
-    inertias = np.array(robot.inertias, copy=True)
-    inertias[i] = general_inertia(inertial_parameters(inertias[i]) + T @ payload)
-    return replace(robot, inertias=inertias)
 
 
 def parse_parameters(parameters) -> tuple:

@@ -266,7 +266,7 @@ def test_the_panda_set_up_imports_no_controller_and_writes_nothing():
     graph = {m: deps - {"ocp"} for m, deps in _graph("ocp").items()}
     reached = _reaches(graph, "ocp.panda")
     assert "ocp.problem" in reached
-    assert not {m for m in reached if m == "ocp.mpc" or m.startswith(("ocp.mpc.", "ocp.franka"))}
+    assert not {m for m in reached if m == "ocp.mpc" or m.startswith("ocp.mpc.")}
     with tempfile.TemporaryDirectory() as cwd:
         subprocess.run([sys.executable, "-c", "import ocp.panda"], cwd=cwd, check=True,
                        env={**os.environ, "PYTHONPATH": str(ROOT)})
@@ -283,11 +283,9 @@ def _ocp_part(module: str) -> str:
 def test_the_planners_core_imports_neither_the_controller_nor_the_study():
     """``ocp.mpc`` and ``ocp.study`` are built on the planner's core (the other ``ocp``
     modules), not the other way round, and neither imports the other; the package itself
-    exports ``ocp.Study``. ``STILL_UP`` are the edges that still point up (the package's
-    re-export of the MPC, the Panda module's MPC set-up): none may be added."""
-    STILL_UP = {("ocp", "ocp.mpc"), ("ocp.franka", "ocp.mpc")}
+    exports ``ocp.Study``."""
     edges = {(m, _ocp_part(d)) for m, deps in _graph("ocp").items() for d in deps
              if _ocp_part(m) != _ocp_part(d)}
     up = {(m, part) for m, part in edges if _ocp_part(m) == "ocp core" and part != "ocp core"}
-    assert up - STILL_UP - {("ocp", "ocp.study")} == set()
+    assert up - {("ocp", "ocp.study")} == set()
     assert {(m, part) for m, part in edges if {_ocp_part(m), part} == {"ocp.mpc", "ocp.study"}} == set()

@@ -14,9 +14,11 @@ sample and rolled out from the estimated flat state, in units of the horizon ``T
          relaxed by one slack s_k >= 0 per stage (k = 1..N); the rate limits tightened by
          ``limit_margin`` (they are imposed at the samples only).
 
-Condensed in ``z = [dv~ (nN), s (N)]``: the Hessian is constant (the Gauss-Newton term of the
-small torque cost stays in the gradient), so its inverse Cholesky factor ``J0`` is computed
-once; the rows are the flat maps' Jacobians at the guess times the condensing matrices.
+Condensed in ``z = [dv~ (n nb), s (N)]``, one snap deviation per move block (``move_blocks``:
+runs of samples sharing it; nb = N without blocking), one slack per stage: the Hessian is
+constant (the Gauss-Newton term of the small torque cost stays in the gradient), so its inverse
+Cholesky factor ``J0`` is computed once; the rows are the flat maps' Jacobians at the guess
+times the condensing matrices.
 
 Inner loop (``torque``, every inner period): the flat map at the estimated flat state with the
 plan's snap plus ``sum_m k_m (x_plan^(m)(t) - x^(m))``, ``k = (w^4, 4 w^3, 6 w^2, 4 w)`` (four
@@ -67,10 +69,14 @@ class MPCOptions:
     qp_max_iter, qp_tol : int, float
         The QP solver's iteration budget (spent: ``QP_BUDGET``, the shifted previous plan) and
         its tolerance (the distance of the solution to a violated row).
+    move_blocks : sequence of int, optional
+        Lengths (>= 1, summing to ``horizon``) of the runs of samples that share one snap
+        deviation ``dv`` in the QP (move blocking: fewer QP variables, the rows stay per
+        stage); None: every sample its own.
     qp_warm_start : bool
         The C solver adds the previous optimum's active rows, shifted by one stage, first; the
         optimum is the same, the iterations change. The Python twin starts cold.
-    step_time_budget : float, optional
+    step_budget_seconds : float, optional
         [s] > 0: the C step's QP stops once the step has run this long on the user's clock
         (``<name>_set_clock``), with ``QP_BUDGET``; None, or no clock: no time budget.
     fallback_damping : float or (n,) array_like, optional
@@ -85,6 +91,14 @@ class MPCOptions:
         over it).
     estimator : EstimatorOptions
         The Kalman filter's tuning (:mod:`ocp.mpc.estimator`).
+    envelope_limit : (float, float), optional
+        Bounds (link, motor encoder) > 0 on the innovation monitor: the moving mean, over
+        ``envelope_time_constant``, of each encoder's squared innovation over its predicted
+        variance (1 when the encoders and the robot are what the filter assumes). Above either
+        on any joint, a step that would be ``OK`` or ``REFERENCE_CLIPPED`` is ``BEYOND_ENVELOPE``
+        (its torque is the MPC's). None: no monitor.
+    envelope_time_constant : float
+        [s] > 0, the time constant of the monitor's moving mean.
     payload_input : bool
         A rigid payload's 10 inertial parameters become the last input ``payload`` of every
         Function with the dynamics, held in the controller's memory (``set_payload``; 0 after
@@ -112,13 +126,16 @@ class MPCOptions:
     limit_margin: float = 0.05
     qp_max_iter: int = 200
     qp_tol: float = 1e-8
+    move_blocks: Sequence[int] | None = None
     qp_warm_start: bool = True
-    step_time_budget: float | None = None
+    step_budget_seconds: float | None = None
     fallback_damping: float | Sequence[float] | None = None
     inner_bandwidth: float = 200.0
     inner_period: float = 0.001
     input_delay: int = 0
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
+    envelope_limit: tuple[float, float] | None = (4.0, 4.0)
+    envelope_time_constant: float = 0.05
     payload_input: bool = False
     payload_frame: str | None = None
 
@@ -129,13 +146,20 @@ class MPCOptions:
         self.horizon = int(self.horizon)
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"dt must be a positive sample time in seconds, got {self.dt!r}")
+        if self.move_blocks is not None:
+            blocks = tuple(self.move_blocks)
+            if not all(isinstance(b, (int, np.integer)) and not isinstance(b, bool) and b >= 1
+                       for b in blocks) or sum(blocks) != self.horizon:
+                raise ValueError("move_blocks must be None or positive whole numbers of samples "
+                                 f"summing to horizon = {self.horizon}, got {self.move_blocks!r}")
+            self.move_blocks = tuple(int(b) for b in blocks)
         if not (isinstance(self.qp_max_iter, (int, np.integer)) and self.qp_max_iter >= 1):
             raise ValueError(f"qp_max_iter must be a positive integer, got {self.qp_max_iter!r}")
-        if self.step_time_budget is not None and not (
-                isinstance(self.step_time_budget, (int, float, np.floating))
-                and np.isfinite(self.step_time_budget) and self.step_time_budget > 0):
-            raise ValueError("step_time_budget must be None or a positive number of seconds, "
-                             f"got {self.step_time_budget!r}")
+        if self.step_budget_seconds is not None and not (
+                isinstance(self.step_budget_seconds, (int, float, np.floating))
+                and np.isfinite(self.step_budget_seconds) and self.step_budget_seconds > 0):
+            raise ValueError("step_budget_seconds must be None or a positive number of seconds, "
+                             f"got {self.step_budget_seconds!r}")
         if not (np.isfinite(self.inner_period) and 0 < self.inner_period <= self.dt):
             raise ValueError(f"inner_period must be in (0, dt = {self.dt}] s, "
                              f"got {self.inner_period!r}")
@@ -161,6 +185,16 @@ class MPCOptions:
         for name in ("slack_linear_weight", "joint_margin"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)!r}")
+        if self.envelope_limit is not None:
+            lim = tuple(self.envelope_limit)
+            if len(lim) != 2 or not all(isinstance(v, (int, float, np.floating)) and np.isfinite(v)
+                                        and v > 0 for v in lim):
+                raise ValueError("envelope_limit must be None or two positive numbers (link, "
+                                 f"motor encoder), got {self.envelope_limit!r}")
+            self.envelope_limit = (float(lim[0]), float(lim[1]))
+        if not (np.isfinite(self.envelope_time_constant) and self.envelope_time_constant > 0):
+            raise ValueError("envelope_time_constant must be a positive time [s], "
+                             f"got {self.envelope_time_constant!r}")
         if not isinstance(self.payload_input, (bool, np.bool_)):
             raise TypeError(f"payload_input must be True or False, got {self.payload_input!r}")
         self.payload_input = bool(self.payload_input)
@@ -288,6 +322,10 @@ class TrackingMPC:
         self.flat_state = flat_state_function(robot, sea, self.payload_input, self.payload_frame)
         # scaling of the snaps in the QP (see _build_qp): v = sv v~, sv = T^-4, T = N dt
         self._scale_v = (N * dt)**-4
+        # move blocking: block b holds the samples block_start[b] .. block_start[b + 1] - 1
+        self.move_blocks = opt.move_blocks if opt.move_blocks is not None else (1,) * N
+        self._block_start = np.concatenate([[0], np.cumsum(self.move_blocks)]).astype(int)
+        self._block_of = np.repeat(np.arange(len(self.move_blocks)), self.move_blocks)
         self._build_stage_functions()
         self._build_qp()
 
@@ -338,16 +376,36 @@ class TrackingMPC:
             rows.append((values[name][keep.tolist()] - ca.DM(mid)) / ca.DM(half))
         return ca.vertcat(*rows)
 
-    def _lag_blocks(self, JT: ca.SX, lags: int) -> list:
+    def _block_rows(self, JT: ca.SX, coef: ca.SX, JvT: ca.SX | None = None) -> list:
         """The rows of the condensed QP that a stage's transposed Jacobian ``JT`` (4n x c,
-        w.r.t. the physical flat state) gives, one block per lag i = 0..lags-1: a snap change
-        ``dv~`` at stage j moves the state of stage k = j + 1 + i by ``A^i B sv dv~``
-        (``kron(beta_i, I_n)``, beta_i = A1^i b1 sv), so its column block is
-        ``sum_m beta_i[m] JT_m`` (n x c, JT_m the rows of state block m)."""
+        w.r.t. the physical flat state) gives, one n x c block per snap block b: a snap change
+        ``dv~`` at sample j moves the state of stage k > j by ``A^(k-1-j) B sv dv~``
+        (``kron(beta_(k-1-j), I_n)``, beta_i = A1^i b1 sv), so block b's rows are
+        ``sum_m coef[m, b] JT_m`` (JT_m the rows of state block m) with the stage's
+        coefficients ``coef[:, b] = sum of beta_(k-1-j)`` over the samples j < k of block b
+        (:meth:`_coefficients`); for a torque row also ``coef[4, b] sv JvT``, the stage's own
+        snap (coef[4] marks its block)."""
         n = self.n
+        out = []
+        for b in range(len(self.move_blocks)):
+            block = sum(coef[m, b] * JT[m * n:(m + 1) * n, :] for m in range(4))
+            if JvT is not None:
+                block = block + coef[4, b] * self._scale_v * JvT
+            out.append(block)
+        return out
+
+    def _coefficients(self, k: int, own: bool) -> np.ndarray:
+        """``coef`` of :meth:`_block_rows` at stage k: (5, nb) with ``own`` (the torque rows'
+        own snap in row 4), else (4, nb)."""
         Phi, Gamma = transition(self.dt)
-        beta = [np.linalg.matrix_power(Phi, i) @ Gamma * self._scale_v for i in range(lags)]
-        return [sum(float(b[m]) * JT[m * n:(m + 1) * n, :] for m in range(4)) for b in beta]
+        beta = [np.linalg.matrix_power(Phi, i) @ Gamma * self._scale_v for i in range(self.horizon)]
+        nb = len(self.move_blocks)
+        C = np.zeros((5 if own else 4, nb))
+        for j in range(k):
+            C[:4, self._block_of[j]] += beta[k - 1 - j]
+        if own:
+            C[4, self._block_of[k]] = 1.0
+        return C
 
     def _build_stage_functions(self):
         robot, sea, n = self.robot, self.sea, self.n
@@ -370,21 +428,24 @@ class TrackingMPC:
         un = u / ca.DM(self.u_max)
         JuT = ca.jacobian(un, ca.vertcat(x, d4q)).T
         JsT = ca.jacobian(soft, x).T
-        # (stage k < N needs lags up to k - 1 <= N - 2; the terminal stage up to N - 1)
-        lags = self.horizon - 1
-        blocks = {"u": self._lag_blocks(JuT[:4 * n, :], lags),
-                  "v": [self._scale_v * JuT[4 * n:, :]], "s": self._lag_blocks(JsT, lags)}
+        # the stage's coefficients of each snap block (_block_rows), an input: one Function
+        # for every stage
+        nb = len(self.move_blocks)
+        coef = ca.SX.sym("coef", 5, nb)
+        blocks = {"u": self._block_rows(JuT[:4 * n, :], coef, JuT[4 * n:, :]),
+                  "s": self._block_rows(JsT, coef)}
         rows, self._stage_layout = _stack_nonzeros(blocks)
-        self.stage = ca.Function("mpc_stage", [x, d4q, d, *p], ca.cse([un, soft, rows]),
-                                 ["x", "v", "d", *pn], ["u", "soft", "rows"])
+        self.stage = ca.Function("mpc_stage", [x, d4q, d, coef, *p], ca.cse([un, soft, rows]),
+                                 ["x", "v", "d", "coef", *pn], ["u", "soft", "rows"])
         xs = ca.SX.sym("x", 4 * n)
         tau, dtau = f1(xs[:n], xs[n:2 * n], xs[2 * n:3 * n], xs[3 * n:])
         soft_N = self._soft_values({"dtheta": xs[n:2 * n] + ca.DM(1 / sea.stiffness) * dtau,
                                     "tau": tau + dl, "q": xs[:n], "dq": xs[n:2 * n]})
+        coef_N = ca.SX.sym("coef", 4, nb)
         rows_N, self._terminal_layout = _stack_nonzeros(
-            {"s": self._lag_blocks(ca.jacobian(soft_N, xs).T, self.horizon)})
-        self.terminal = ca.Function("mpc_terminal", [xs, d, *p], ca.cse([soft_N, rows_N]),
-                                    ["x", "d", *pn], ["soft", "rows"])
+            {"s": self._block_rows(ca.jacobian(soft_N, xs).T, coef_N)})
+        self.terminal = ca.Function("mpc_terminal", [xs, d, coef_N, *p], ca.cse([soft_N, rows_N]),
+                                    ["x", "d", "coef", *pn], ["soft", "rows"])
         # inner-loop torque: the flat map at the measured flat state x with the snap of the plan
         # plus a linear feedback on the flat error to the plan's state at time t in the sample,
         # x_plan(t) = A(t) x0 + B(t) v0 (the exact chain); the gains place the poles of every
@@ -410,14 +471,14 @@ class TrackingMPC:
     def _build_qp(self):
         """The condensed QP of one real-time iteration (module docstring, "Condensed QP").
 
-        Variables ``z = [dv~_0 .. dv~_(N-1), s_1 .. s_N]`` (nN scaled snaps, then one slack per
-        stage); rows ``[torque rows of stage 0..N-1 | soft rows of stage 1..N | s_k >= 0]``,
-        each ``lo <= a' z <= hi``, a soft row of stage k relaxed by its stage's slack:
-        ``lo - s_k <= a' z <= hi + s_k``. Built in three parts: the constant condensing and
-        Hessian (:meth:`_condense`), the rows at the guess (:meth:`_rows`), the gradient and
-        the row bounds (:meth:`_gradient_and_bounds`)."""
+        Variables ``z = [dv~_0 .. dv~_(nb-1), s_1 .. s_N]`` (n nb scaled snap deviations, one per move
+        block, then one slack per stage); rows ``[torque rows of stage 0..N-1 | soft rows of
+        stage 1..N | s_k >= 0]``, each ``lo <= a' z <= hi``, a soft row of stage k relaxed by
+        its stage's slack: ``lo - s_k <= a' z <= hi + s_k``. Built in three parts: the constant
+        condensing and Hessian (:meth:`_condense`), the rows at the guess (:meth:`_rows`), the
+        gradient and the row bounds (:meth:`_gradient_and_bounds`)."""
         n, N = self.n, self.horizon
-        nv, nz = n * N, n * N + N
+        nv = n * N
         self._condense()
         xhat = ca.MX.sym("xhat", 4 * n)
         vbar = ca.MX.sym("vbar", n, N)
@@ -430,16 +491,18 @@ class TrackingMPC:
         X = [xhat]
         for k in range(N):
             X.append(ca.mtimes(A, X[k]) + ca.mtimes(B, vbar[:, k]))
-        U, S, R = self.stage.map(N)(ca.horzcat(*X[:N]), vbar, ca.repmat(dist, 1, N),
+        coefs = ca.DM(np.hstack([self._coefficients(k, own=True) for k in range(N)]))
+        U, S, R = self.stage.map(N)(ca.horzcat(*X[:N]), vbar, ca.repmat(dist, 1, N), coefs,
                                     *[ca.repmat(pk, 1, N) for pk in p])
-        S_N, R_N = self.terminal(X[N], dist, *p)
+        S_N, R_N = self.terminal(X[N], dist, ca.DM(self._coefficients(N, own=False)), *p)
         AT = self._rows(R, R_N)
         g, lo, hi = self._gradient_and_bounds(X, vbar, qref, U, S, S_N, AT)
+        nvb = self._blocking.shape[1] - N  # blocked snap variables
         m_hard, m_soft = nv, self.n_soft * N
-        self.n_var, self.n_con = nz, m_hard + m_soft + N
-        # the slack of each row (-1: a hard row): soft rows of stage k use s_k = z[nv + k - 1]
+        self.n_var, self.n_con = nvb + N, m_hard + m_soft + N
+        # the slack of each row (-1: a hard row): soft rows of stage k use s_k = z[nvb + k - 1]
         self.row_slack = np.concatenate([np.full(m_hard, -1),
-                                         np.repeat(nv + np.arange(N), self.n_soft),
+                                         np.repeat(nvb + np.arange(N), self.n_soft),
                                          np.full(N, -1)])
         self.n_torque_rows, self.n_soft_rows = m_hard, m_soft
         self.row_shift = row_shift(n, N, self.n_soft)
@@ -461,7 +524,8 @@ class TrackingMPC:
         The Hessian is the exact Hessian of the tracking, snap and slack cost (constant: the
         chain is linear); the Gauss-Newton term of the small torque cost is left out so that H
         and its inverse factor J0 (``H^-1 = J0 J0^T``) are computed once here (its gradient
-        is kept)."""
+        is kept). Move blocking restricts the per-sample snaps to ``dv~ = E_v dv~_b``: the QP in
+        the blocked variables has the Hessian ``E' H E``."""
         n, N, opt = self.n, self.horizon, self.options
         nv, nz = n * N, n * N + N
         A, B = chain_matrices(n, self.dt)
@@ -486,9 +550,21 @@ class TrackingMPC:
         H = np.zeros((nz, nz))
         H[:nv, :nv] = 0.5 * (Hv + Hv.T)
         H[nv:, nv:] = opt.slack_weight * np.eye(N)
+        # move blocking: z_per_sample = E z, E maps each block's dv to its samples (slacks 1:1)
+        blocks = self.move_blocks
+        E = np.zeros((nz, n * len(blocks) + N))
+        start = 0
+        for b, length in enumerate(blocks):
+            for k in range(start, start + length):
+                E[k * n:(k + 1) * n, b * n:(b + 1) * n] = np.eye(n)
+            start += length
+        E[nv:, n * len(blocks):] = np.eye(N)
+        self._blocking = E
+        self._G_blocked = [Gk @ E[:nv, :n * len(blocks)] for Gk in G]  # x~_k = ... + G_k E dz
+        H = E.T @ H @ E
         self.hessian = H
         chol = np.linalg.cholesky(H)
-        self.hessian_inverse_factor = np.linalg.solve(chol, np.eye(nz)).T
+        self.hessian_inverse_factor = np.linalg.solve(chol, np.eye(H.shape[0])).T
 
     def _rows(self, R: ca.MX, R_N: ca.MX) -> ca.MX:
         """A^T (nz x m, sparse): the stages' row blocks ``R`` (one column per stage) and the
@@ -534,11 +610,14 @@ class TrackingMPC:
             vref = ca.horzcat(*vref)
         else:
             vref = ca.DM.zeros(n, N)
-        grad = ca.DM(np.tile(wv, N)) * (ca.vec(vbar - vref) / sv)
+        nvb = self._blocking.shape[1] - N
+        Ev = ca.DM(ca.sparsify(ca.DM(self._blocking[:nv, :nvb].T)))
+        grad = ca.mtimes(Ev, ca.DM(np.tile(wv, N)) * (ca.vec(vbar - vref) / sv))
         # torque cost at the guess: its rows (the first nN columns of A^T) times w_u u
-        grad = grad + ca.mtimes(AT[:nv, :nv], ca.vec(ca.DM(wu) * U))
+        grad = grad + ca.mtimes(AT[:nvb, :nv], ca.vec(ca.DM(wu) * U))
         lo = [-1 - U[:, k] for k in range(N)]  # torque of stage k: u_k(x_k, v_k)
         hi = [1 - U[:, k] for k in range(N)]
+        errs = []
         for k in range(1, N + 1):  # tracking, soft state limits of stage k
             xk = X[k]
             err = ca.vertcat(wq * (xk[:n] - qref[:, k]), wdq * T * (xk[n:2 * n] - dqref[k]),
@@ -546,11 +625,14 @@ class TrackingMPC:
             if k == N:  # LQR cost-to-go of the scaled chain about the reference's end
                 xr = ca.vertcat(qref[:, N], T * dqref[N], T**2 * ddq_end, T**3 * d3q_end)
                 err = err + ca.mtimes(ca.DM(self._P_N), xk / ca.DM(sx) - xr)
-            grad = grad + ca.mtimes(ca.sparsify(ca.DM(self._G[k].T)), err)
+            errs.append(err)
             if self.n_soft:
                 s = S[:, k] if k < N else S_N
                 lo.append(-1 - s)
                 hi.append(1 - s)
+        # tracking and cost-to-go through the condensing matrices, in one product
+        G_all = np.vstack(self._G_blocked[1:]).T  # (nvb, 4n N)
+        grad = grad + ca.mtimes(ca.sparsify(ca.DM(G_all)), ca.vertcat(*errs))
         lo.append(ca.DM.zeros(N))
         hi.append(ca.DM.inf(N))
         g = ca.vertcat(grad, ca.DM.ones(N) * opt.slack_linear_weight)
@@ -558,11 +640,13 @@ class TrackingMPC:
 
     def _rows_layout(self):
         """Sparsity of A^T (nz x m) and, for each of its nonzeros, its source in
-        ``[vec(stage rows, N stages), terminal rows, 1]``: the column of row c of stage k holds,
-        for each earlier stage j < k, the lag-(k-1-j) block of stage k (then, for a torque row,
-        stage k's own snap block); a slack row is the 1 at its slack."""
+        ``[vec(stage rows, N stages), terminal rows, 1]``: the column of row c of stage k holds
+        the blocks b of stage k's rows (:meth:`_block_rows`) of the snap blocks that reach it:
+        those with a sample before k, and for a torque row the block of sample k itself; a
+        slack row is the 1 at its slack."""
         n, N, ns = self.n, self.horizon, self.n_soft
-        nv, nz = n * N, n * N + N
+        nb = len(self.move_blocks)
+        nvb, nz = n * nb, n * nb + N
         L = self.stage.numel_out(2)
         L_N = self.terminal.numel_out(1)
         colind, row, src = [0], [], []
@@ -573,19 +657,19 @@ class TrackingMPC:
                 src.append(p)
             colind.append(len(row))
 
-        u, v = self._stage_layout["u"], self._stage_layout["v"][0]
-        for k in range(N):  # torque rows of stage k
+        u = self._stage_layout["u"]
+        for k in range(N):  # torque rows of stage k: blocks 0 .. the one of sample k
             for c in range(n):
-                entries = [(j * n + r, L * k + p) for j in range(k)
-                           for r, p in u[k - 1 - j][c]]
-                add(entries + [(k * n + r, L * k + p) for r, p in v[c]])
-        for k in range(1, N + 1):  # soft rows of stage k
+                add([(b * n + r, L * k + p) for b in range(self._block_of[k] + 1)
+                     for r, p in u[b][c]])
+        for k in range(1, N + 1):  # soft rows of stage k: blocks 0 .. the one of sample k - 1
             blocks, base = ((self._stage_layout["s"], L * k) if k < N
                             else (self._terminal_layout["s"], L * N))
             for c in range(ns):
-                add([(j * n + r, base + p) for j in range(k) for r, p in blocks[k - 1 - j][c]])
+                add([(b * n + r, base + p) for b in range(self._block_of[k - 1] + 1)
+                     for r, p in blocks[b][c]])
         for k in range(N):  # s_k >= 0
-            add([(nv + k, L * N + L_N)])
+            add([(nvb + k, L * N + L_N)])
         return ca.Sparsity(nz, len(colind) - 1, colind, row), np.array(src)
 
     def _build_reference_qp(self):
@@ -594,7 +678,8 @@ class TrackingMPC:
         and the slacks' ``s >= 0`` as variable bounds. Every row is divided by its norm, so
         that DAQP's primal tolerance is, as ``qp_tol`` is in the C solver, the distance of z to
         the row's half-space."""
-        nz, N, nv = self.n_var, self.horizon, self.n * self.horizon
+        nz, N = self.n_var, self.horizon
+        nv = nz - N
         at = ca.MX.sym("at", self.qp_data.sparsity_out("at"))
         lo, hi = ca.MX.sym("lo", self.n_con), ca.MX.sym("hi", self.n_con)
         A = at.T
@@ -650,7 +735,8 @@ class TrackingMPC:
         vb = ca.MX.sym("vbar", n, N)
         dist = ca.MX.sym("d", 2 * n)
         p = [ca.MX.sym("payload", 10)] if self.payload_input else []
-        V = vb + self._scale_v * ca.reshape(dz[:n * N], n, N)
+        Ev = ca.DM(ca.sparsify(ca.DM(self._blocking[:n * N, :self.n_var - N])))
+        V = vb + self._scale_v * ca.reshape(ca.mtimes(Ev, dz[:self.n_var - N]), n, N)
         u = self.torque(xhat, xhat, V[:, 0], 0.0, dist, *p)
         v_next = ca.horzcat(V[:, 1:], V[:, N - 1])
         self.update = ca.Function("mpc_update", [xhat, vb, dz, dist, *p], [u, v_next, V[:, 0]],
@@ -679,8 +765,9 @@ class TrackingMPC:
 
         Parameters
         ----------
-        payload : array_like
-            ``[m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` in ``payload_frame``.
+        payload : pga_casadi.Payload or array_like
+            The body, on the frame ``payload_frame`` (None on both: the last link's body frame);
+            or its ``[m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` in ``payload_frame``.
 
         Returns
         -------
@@ -689,12 +776,17 @@ class TrackingMPC:
         Raises
         ------
         ValueError
-            Without ``payload_input``, or for a body that is not physical
-            (:func:`pga_casadi.parameters.check_physical`).
+            Without ``payload_input``, for a Payload on another frame, or for a body that is
+            not physical (:func:`pga_casadi.parameters.check_physical`).
         """
         if not self.payload_input:
             raise ValueError("this MPC has no payload input: build it with "
                              "MPCOptions(payload_input=True)")
+        if isinstance(payload, pc.Payload):
+            if payload.frame != self.payload_frame:
+                raise ValueError(f"the payload is on frame {payload.frame!r}, the MPC's "
+                                 f"payload_frame is {self.payload_frame!r}")
+            payload = payload.parameters()
         return check_physical(payload, "payload")
 
     def check_window(self, q_ref) -> np.ndarray:
