@@ -16,6 +16,7 @@ from __future__ import annotations
 if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
     raise SystemExit("run it from the repository root as a module: python -m benchmarks.dualqp")
 
+import argparse
 import json
 import time
 from functools import partial
@@ -88,4 +89,6 @@ def main(n_problems: int = 5, nv: int = 160, m: int = 700, n_active: int = 8, re
 
 
 if __name__ == "__main__":
+    # no options: the parser gives --help and refuses unknown arguments instead of running
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args()
     main()

@@ -40,9 +40,6 @@ import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
-if __package__ in (None, ""):
-    sys.exit("run it as a module from the repository root: python -m benchmarks.mpc")
-
 import numpy as np  # noqa: E402
 
 from ocp import panda  # noqa: E402

@@ -1043,3 +1043,28 @@ def test_payload_as_a_payload_object(small, payload_mpc):
     np.testing.assert_allclose(ctrl.payload, parameters, rtol=0, atol=1e-15)
     with pytest.raises(ValueError, match="frame"):
         ctrl.set_payload(pc.Payload(1.0, frame=robot.joint_names[0]))
+
+
+def test_limit_report_leaves_out_unlimited_joints():
+    """An infinite bound is no limit (the one encoding of ocp.limits): a joint without one does
+    not enter the worst use, however far it moves, and a limit absent on every joint is left
+    out of the report; the bounded joints' use is max |value| / bound, by hand."""
+    from types import SimpleNamespace
+
+    inf = np.inf
+    robot = SimpleNamespace(lower=np.array([-1.0, -inf]), upper=np.array([1.0, inf]),
+                            velocity_limit=np.array([2.0, inf]))
+    sea = SimpleNamespace(motor_velocity_limit=np.array([inf, inf]), spring_torque_limit=None,
+                          deflection_limit=np.array([0.1, 0.1]), stiffness=np.array([100.0, 100.0]))
+    mpc = SimpleNamespace(robot=robot, sea=sea, u_max=np.array([10.0, inf]))
+    q = np.array([[0.0, 0.0], [0.5, 100.0], [-0.25, -300.0]])
+    dq = np.array([[0.0, 0.0], [1.0, 50.0], [-0.5, 9.0]])
+    theta = q + np.array([[0.0, 0.0], [0.02, 0.05], [-0.01, 0.0]])
+    result = SimpleNamespace(q=q, dq=dq, theta=theta, dtheta=np.zeros_like(q),
+                             u=np.array([[1.0, 1e6], [-5.0, 0.0], [0.0, 0.0], [0.0, 0.0]]),
+                             q_ref=np.zeros_like(q))
+    report = limit_report(mpc, SimpleNamespace(sea=sea), result)
+    assert set(report["limits"]) == {"u", "deflection", "q", "dq"}  # no motor-velocity limit
+    np.testing.assert_allclose([report["limits"][k] for k in ("u", "deflection", "q", "dq")],
+                               [0.5, 0.5, 0.5, 0.5], rtol=1e-12)
+    assert report["worst_limit_violation"] == 0.0
