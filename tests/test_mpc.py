@@ -443,16 +443,69 @@ def test_plan_npz_to_reference_to_mpc_round_trip(small, tmp_path):
     solution = problem.solve()
     npz, _ = solution.save(tmp_path / "plan")
     ref = ocp.mpc.load_reference(npz, t_start=0.05)
-    assert ref.exact
+    assert ref.exact and isinstance(ref.trajectory, ocp.QuarticTrajectory)
+    assert (ref.n, ref.duration) == (2, pytest.approx(solution.T, abs=1e-15))
     t = np.linspace(0.0, solution.T, 301)
     np.testing.assert_allclose(ref.sample(t + 0.05), solution.evaluate(t)["q"], rtol=0,
                                atol=1e-12)
+    direct = ocp.mpc.Reference.from_trajectory(solution, t_start=0.05)
+    np.testing.assert_allclose(direct.sample(t + 0.05), solution.evaluate(t)["q"], rtol=0,
+                               atol=1e-12)
+    np.testing.assert_array_equal(direct.t, solution.trajectory.t + 0.05)
     plant = ocp.ElasticJointPlant(robot, sea)
     res = closed_loop(MPCController(mpc), plant, ref, 0.7, mpc.dt)
     rep = limit_report(mpc, plant, res)
     assert np.all(res.status == MPCStatus.OK)
     assert rep["worst_limit_violation"] == 0.0, rep
     assert rep["tracking_max_rad"] < 1e-3, rep
+
+
+def test_minimum_time_reference_solves_once_and_reads_the_file_back(small, tmp_path, monkeypatch):
+    """``minimum_time_reference`` without a file gives the plan's exact reference; with one it
+    writes the plan and every later call reads the same reference back (the solve stubbed by
+    a small plan, so that only the plumbing is under test)."""
+    robot, sea, _ = small
+    solution = ocp.PointToPoint(robot, sea, [0.0, 0.0], [0.4, -0.3], N=8, T=0.5,
+                                objective="jerk").solve()
+    solves = []
+
+    class Plan:
+        def ruckig_guess(self):
+            return None
+
+        def solve(self, guess):
+            solves.append(guess)
+            return solution
+
+    monkeypatch.setattr(ocp.mpc.panda, "kinematics_bound_problem", Plan)
+    t = np.linspace(0.0, solution.T, 101)
+    fresh = ocp.mpc.panda.minimum_time_reference(t_start=0.2, cache=False)
+    assert fresh.exact and len(solves) == 1
+    np.testing.assert_allclose(fresh.sample(t + 0.2), solution.evaluate(t)["q"], rtol=0, atol=1e-12)
+    path = tmp_path / "cache" / "plan.npz"
+    written = ocp.mpc.panda.minimum_time_reference(path, t_start=0.2)
+    read = ocp.mpc.panda.minimum_time_reference(path, t_start=0.2)
+    assert len(solves) == 2 and path.exists()
+    times = np.linspace(0.0, 1.0, 333)
+    np.testing.assert_array_equal(read.sample(times), written.sample(times))
+    np.testing.assert_allclose(read.sample(t + 0.2), solution.evaluate(t)["q"], rtol=0, atol=1e-12)
+
+
+def test_reference_bad_input():
+    """An exact reference names the array of the wrong shape; a plan that holds no trajectory
+    is refused by its type; a sampled reference names q."""
+    t, q = np.linspace(0.0, 1.0, 5), np.zeros((5, 2))
+    with pytest.raises(ValueError, match=r"d4q must have shape \(4, 2\)"):
+        ocp.mpc.Reference(t, q, q, q, q, np.zeros((5, 2)))
+    with pytest.raises(ValueError, match="strictly increasing"):
+        ocp.mpc.Reference(t[::-1], q, q, q, q, np.zeros((4, 2)))
+    with pytest.raises(TypeError, match="QuarticTrajectory"):
+        ocp.mpc.Reference.from_trajectory(q)
+    with pytest.raises(ValueError, match="one row per time sample"):
+        ocp.mpc.Reference(t, q[:4])
+    sampled = ocp.mpc.Reference(t, q, dq=q)
+    assert not sampled.exact and sampled.trajectory is None and sampled.d4q is None
+    assert sampled.dq.shape == (5, 2) and (sampled.n, sampled.duration) == (2, 1.0)
 
 
 def test_mpc_on_a_robot_without_position_or_velocity_limits(small, tmp_path):

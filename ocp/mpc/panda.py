@@ -11,7 +11,6 @@ writes nothing.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import pga_casadi as pc
@@ -186,7 +185,8 @@ def minimum_time_reference(path: str | os.PathLike | None = None, t_start: float
     Returns
     -------
     ocp.mpc.Reference
-        The plan's exact piecewise quartic.
+        The plan's exact piecewise quartic (:meth:`Reference.from_trajectory`; read back from
+        the file when one is written, as the file holds the left limits at the last node).
 
     Raises
     ------
@@ -199,11 +199,8 @@ def minimum_time_reference(path: str | os.PathLike | None = None, t_start: float
         return load_reference(path, t_start=t_start)
     problem = kinematics_bound_problem()
     solution = problem.solve(problem.ruckig_guess())
-    if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        solution.save(Path(path))
-        return load_reference(path, t_start=t_start)
-    with tempfile.TemporaryDirectory() as tmp:
-        file = Path(tmp) / "plan.npz"
-        solution.save(file)
-        return load_reference(file, t_start=t_start)
+    if path is None:
+        return Reference.from_trajectory(solution, t_start=t_start)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    solution.save(Path(path))
+    return load_reference(path, t_start=t_start)  # the same reference as a later cache hit

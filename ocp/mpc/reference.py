@@ -1,23 +1,24 @@
-"""Joint references for the tracking MPC: sampled, or the exact piecewise quartic of a plan."""
+"""Joint references for the tracking MPC: the exact piecewise quartic of a plan, or samples."""
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 
 import numpy as np
 
-from ..integrator_chain import propagate_blocks
+from ..trajectory import QuarticTrajectory
 
 
-@dataclass
 class Reference:
-    """A joint reference ``q(t)``: samples, optionally with their derivatives and snaps.
+    """A joint reference ``q(t)``: a plan's piecewise quartic, or samples interpolated linearly.
 
-    With all of ``dq, ddq, d3q, d4q`` the reference is the exact piecewise quartic of the flat
-    chain (an OCP solution of :mod:`ocp.problem`): on ``[t_k, t_(k+1)]`` it is the Taylor
-    polynomial of ``(q, q', q'', q''')`` at ``t_k`` with the constant snap ``d4q[k]``
-    (:attr:`exact`). Otherwise q is interpolated linearly between the samples.
+    With all of ``dq, ddq, d3q, d4q`` the reference is exact (:attr:`exact`): it holds them as
+    an :class:`ocp.QuarticTrajectory` (:attr:`trajectory`), the piecewise quartic of the flat
+    chain (an OCP solution of :mod:`ocp.problem`), and q(t) is its Taylor polynomial of
+    ``(q, q', q'', q''')`` at ``t_k`` with the constant snap ``d4q[k]`` on ``[t_k, t_(k+1)]``.
+    Otherwise q is interpolated linearly between the samples, and the derivatives given are
+    kept as samples (:func:`rest_to_rest`). :meth:`from_trajectory` makes the exact reference
+    of a plan.
 
     Parameters
     ----------
@@ -34,57 +35,98 @@ class Reference:
     d4q : (T - 1, n) array, optional
         The snap [rad/s^4] on each interval ``[t_k, t_(k+1)]``.
 
+    Attributes
+    ----------
+    trajectory : ocp.QuarticTrajectory or None
+        The piecewise quartic when :attr:`exact`, else None.
+    t, q, dq, ddq, d3q, d4q : numpy.ndarray or None
+        The arrays above (the trajectory's when exact; None for a derivative not given).
+
     Raises
     ------
     ValueError
         If ``q`` has not one row per time sample, or ``t`` is not strictly increasing with at
-        least 2 samples (a derivative of another size fails numpy's reshape, a ValueError too).
+        least 2 samples; when exact, if an array has not the shape above (naming it).
     """
 
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray | None = None
-    ddq: np.ndarray | None = None
-    d3q: np.ndarray | None = None
-    d4q: np.ndarray | None = None
-
-    def __post_init__(self):
-        self.t = np.asarray(self.t, dtype=float).reshape(-1)
-        self.q = np.atleast_2d(np.asarray(self.q, dtype=float))
-        if self.q.shape[0] != self.t.size:
-            raise ValueError(f"q must have one row per time sample ({self.t.size}), "
-                             f"got {self.q.shape}")
-        if self.t.size < 2 or np.any(np.diff(self.t) <= 0):
+    def __init__(self, t, q, dq=None, ddq=None, d3q=None, d4q=None):
+        derivatives = {"dq": dq, "ddq": ddq, "d3q": d3q, "d4q": d4q}
+        if all(value is not None for value in derivatives.values()):
+            self.trajectory = QuarticTrajectory(t, q, dq, ddq, d3q, d4q)
+            self._samples = None
+            return
+        self.trajectory = None
+        t = np.asarray(t, dtype=float).reshape(-1)
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        if q.shape[0] != t.size:
+            raise ValueError(f"q must have one row per time sample ({t.size}), got {q.shape}")
+        if t.size < 2 or np.any(np.diff(t) <= 0):
             raise ValueError("t must be strictly increasing with at least 2 samples")
-        for name in ("dq", "ddq", "d3q"):
-            value = getattr(self, name)
-            if value is not None:
-                value = np.asarray(value, dtype=float).reshape(self.q.shape)
-                setattr(self, name, value)
-        if self.d4q is not None:
-            self.d4q = np.asarray(self.d4q, dtype=float).reshape(self.t.size - 1, self.n)
+        shapes = {"dq": q.shape, "ddq": q.shape, "d3q": q.shape, "d4q": (t.size - 1, q.shape[1])}
+        self._samples = {"t": t, "q": q}
+        for name, value in derivatives.items():  # a wrong size fails numpy's reshape
+            self._samples[name] = (None if value is None
+                                   else np.asarray(value, dtype=float).reshape(shapes[name]))
+
+    @classmethod
+    def from_trajectory(cls, trajectory, t_start: float | None = None) -> Reference:
+        """The exact reference of a plan, its time shifted to start at ``t_start``.
+
+        Parameters
+        ----------
+        trajectory : ocp.QuarticTrajectory, or an object holding one as ``trajectory``
+            The plan: a trajectory, an :class:`ocp.Solution` or an :class:`ocp.Guess`.
+        t_start : float, optional
+            Time [s] of the reference's first node; default the trajectory's own times.
+
+        Returns
+        -------
+        Reference
+            Exact, on the nodes ``t - t[0] + t_start``.
+
+        Raises
+        ------
+        TypeError
+            If ``trajectory`` is not a QuarticTrajectory and holds none.
+        """
+        trajectory = getattr(trajectory, "trajectory", trajectory)
+        if not isinstance(trajectory, QuarticTrajectory):
+            raise TypeError(f"trajectory must be an ocp.QuarticTrajectory or hold one (an "
+                            f"ocp.Solution, an ocp.Guess), got {type(trajectory).__name__}")
+        t = trajectory.t if t_start is None else trajectory.t - trajectory.t[0] + t_start
+        return cls(t, trajectory.q, trajectory.dq, trajectory.ddq, trajectory.d3q, trajectory.d4q)
+
+    def _array(self, name: str) -> np.ndarray | None:
+        return self._samples[name] if self.trajectory is None else getattr(self.trajectory, name)
+
+    t = property(lambda self: self._array("t"), doc="Sample times (T,) [s].")
+    q = property(lambda self: self._array("q"), doc="Joint positions at the samples (T, n) [rad].")
+    dq = property(lambda self: self._array("dq"), doc="Joint velocities (T, n) [rad/s] or None.")
+    ddq = property(lambda self: self._array("ddq"), doc="Joint accelerations (T, n) [rad/s^2] or None.")
+    d3q = property(lambda self: self._array("d3q"), doc="Joint jerks (T, n) [rad/s^3] or None.")
+    d4q = property(lambda self: self._array("d4q"), doc="Snaps (T - 1, n) [rad/s^4] or None.")
+
+    @property
+    def exact(self) -> bool:
+        """True when q(t) is the piecewise quartic :attr:`trajectory`."""
+        return self.trajectory is not None
 
     @property
     def n(self) -> int:
         """Number of joints."""
-        return self.q.shape[1]
+        return self.trajectory.n if self.exact else self.q.shape[1]
 
     @property
     def duration(self) -> float:
         """Time from the first to the last sample [s]."""
-        return float(self.t[-1] - self.t[0])
-
-    @property
-    def exact(self) -> bool:
-        """True when q(t) is the piecewise quartic of the samples' derivatives and snaps."""
-        return all(getattr(self, k) is not None for k in ("dq", "ddq", "d3q", "d4q"))
+        return self.trajectory.T if self.exact else float(self.t[-1] - self.t[0])
 
     def sample(self, times) -> np.ndarray:
         """The reference joint positions at ``times``.
 
-        When :attr:`exact`, the Taylor polynomial of the sample before each time, with its
-        interval's snap; else linear interpolation. Held constant outside ``[t_0, t_end]``
-        (at the first or last sample).
+        When :attr:`exact`, the trajectory's quartic (:meth:`ocp.QuarticTrajectory.state`);
+        else linear interpolation. Held constant outside ``[t_0, t_end]`` (at the first or last
+        sample).
 
         Parameters
         ----------
@@ -101,9 +143,7 @@ class Reference:
             return np.column_stack([np.interp(times, self.t, self.q[:, j])
                                     for j in range(self.n)])
         tc = np.clip(times, self.t[0], self.t[-1])
-        k = np.clip(np.searchsorted(self.t, tc, side="right") - 1, 0, self.t.size - 2)
-        q = propagate_blocks([self.q[k], self.dq[k], self.ddq[k], self.d3q[k]], self.d4q[k],
-                             (tc - self.t[k])[:, None])[0]
+        q = np.array(self.trajectory.state(tc)[:, 0])
         q[tc >= self.t[-1]] = self.q[-1]
         return q
 
@@ -135,15 +175,15 @@ def load_reference(path: str | os.PathLike, t_start: float = 0.0) -> Reference:
     ----------
     path : str or os.PathLike
         An ``.npz`` with arrays ``t`` (T,) [s] and ``q`` (T, n) [rad], and optionally ``dq``,
-        ``ddq``, ``d3q`` (T, n) and ``d4q`` (T - 1, n) (the layout of
-        ``results/panda_min_time/solution.npz``, which makes the reference exact).
+        ``ddq``, ``d3q`` (T, n) and ``d4q`` (T - 1, n) (the layout of :meth:`ocp.Solution.save`,
+        whose plan becomes the reference's :class:`ocp.QuarticTrajectory`: exact).
     t_start : float
         Time [s] of the first sample of the returned reference.
 
     Returns
     -------
     Reference
-        The file's samples at the times ``t - t[0] + t_start``.
+        The file's samples at the times ``t - t[0] + t_start`` (exact with all derivatives).
 
     Raises
     ------
