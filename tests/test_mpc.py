@@ -444,6 +444,7 @@ def test_plan_npz_to_reference_to_mpc_round_trip(small, tmp_path):
     npz, _ = solution.save(tmp_path / "plan")
     ref = ocp.mpc.load_reference(npz, t_start=0.05)
     assert ref.exact and isinstance(ref.trajectory, ocp.QuarticTrajectory)
+    assert ref.q is ref.trajectory.q and ref.d4q is ref.trajectory.d4q  # the plan held once
     assert (ref.n, ref.duration) == (2, pytest.approx(solution.T, abs=1e-15))
     t = np.linspace(0.0, solution.T, 301)
     np.testing.assert_allclose(ref.sample(t + 0.05), solution.evaluate(t)["q"], rtol=0,

@@ -8,6 +8,8 @@ import numpy as np
 
 from ..trajectory import QuarticTrajectory
 
+_ARRAYS = ("t", "q", "dq", "ddq", "d3q", "d4q")
+
 
 class Reference:
     """A joint reference ``q(t)``: a plan's piecewise quartic, or samples interpolated linearly.
@@ -40,7 +42,8 @@ class Reference:
     trajectory : ocp.QuarticTrajectory or None
         The piecewise quartic when :attr:`exact`, else None.
     t, q, dq, ddq, d3q, d4q : numpy.ndarray or None
-        The arrays above (the trajectory's when exact; None for a derivative not given).
+        The arrays above: the trajectory's own when exact, else the samples (None for a
+        derivative not given).
 
     Raises
     ------
@@ -50,23 +53,24 @@ class Reference:
     """
 
     def __init__(self, t, q, dq=None, ddq=None, d3q=None, d4q=None):
-        derivatives = {"dq": dq, "ddq": ddq, "d3q": d3q, "d4q": d4q}
-        if all(value is not None for value in derivatives.values()):
+        if all(value is not None for value in (dq, ddq, d3q, d4q)):
             self.trajectory = QuarticTrajectory(t, q, dq, ddq, d3q, d4q)
-            self._samples = None
-            return
-        self.trajectory = None
-        t = np.asarray(t, dtype=float).reshape(-1)
-        q = np.atleast_2d(np.asarray(q, dtype=float))
-        if q.shape[0] != t.size:
-            raise ValueError(f"q must have one row per time sample ({t.size}), got {q.shape}")
-        if t.size < 2 or np.any(np.diff(t) <= 0):
-            raise ValueError("t must be strictly increasing with at least 2 samples")
-        shapes = {"dq": q.shape, "ddq": q.shape, "d3q": q.shape, "d4q": (t.size - 1, q.shape[1])}
-        self._samples = {"t": t, "q": q}
-        for name, value in derivatives.items():  # a wrong size fails numpy's reshape
-            self._samples[name] = (None if value is None
-                                   else np.asarray(value, dtype=float).reshape(shapes[name]))
+            # the trajectory's own arrays, not copies: the plan is held once
+            t, q, dq, ddq, d3q, d4q = (getattr(self.trajectory, name) for name in _ARRAYS)
+        else:
+            self.trajectory = None
+            t = np.asarray(t, dtype=float).reshape(-1)
+            q = np.atleast_2d(np.asarray(q, dtype=float))
+            if q.shape[0] != t.size:
+                raise ValueError(f"q must have one row per time sample ({t.size}), got {q.shape}")
+            if t.size < 2 or np.any(np.diff(t) <= 0):
+                raise ValueError("t must be strictly increasing with at least 2 samples")
+            # a derivative of another size fails numpy's reshape
+            dq, ddq, d3q = (None if value is None else np.asarray(value, dtype=float).reshape(q.shape)
+                            for value in (dq, ddq, d3q))
+            if d4q is not None:
+                d4q = np.asarray(d4q, dtype=float).reshape(t.size - 1, q.shape[1])
+        self.t, self.q, self.dq, self.ddq, self.d3q, self.d4q = t, q, dq, ddq, d3q, d4q
 
     @classmethod
     def from_trajectory(cls, trajectory, t_start: float | None = None) -> Reference:
@@ -74,8 +78,8 @@ class Reference:
 
         Parameters
         ----------
-        trajectory : ocp.QuarticTrajectory, or an object holding one as ``trajectory``
-            The plan: a trajectory, an :class:`ocp.Solution` or an :class:`ocp.Guess`.
+        trajectory : ocp.QuarticTrajectory, ocp.Solution or ocp.Guess
+            The plan: a trajectory, or a solution or guess (its trajectory is taken).
         t_start : float, optional
             Time [s] of the reference's first node; default the trajectory's own times.
 
@@ -95,16 +99,6 @@ class Reference:
                             f"ocp.Solution, an ocp.Guess), got {type(trajectory).__name__}")
         t = trajectory.t if t_start is None else trajectory.t - trajectory.t[0] + t_start
         return cls(t, trajectory.q, trajectory.dq, trajectory.ddq, trajectory.d3q, trajectory.d4q)
-
-    def _array(self, name: str) -> np.ndarray | None:
-        return self._samples[name] if self.trajectory is None else getattr(self.trajectory, name)
-
-    t = property(lambda self: self._array("t"), doc="Sample times (T,) [s].")
-    q = property(lambda self: self._array("q"), doc="Joint positions at the samples (T, n) [rad].")
-    dq = property(lambda self: self._array("dq"), doc="Joint velocities (T, n) [rad/s] or None.")
-    ddq = property(lambda self: self._array("ddq"), doc="Joint accelerations (T, n) [rad/s^2] or None.")
-    d3q = property(lambda self: self._array("d3q"), doc="Joint jerks (T, n) [rad/s^3] or None.")
-    d4q = property(lambda self: self._array("d4q"), doc="Snaps (T - 1, n) [rad/s^4] or None.")
 
     @property
     def exact(self) -> bool:
@@ -142,10 +136,11 @@ class Reference:
         if not self.exact:
             return np.column_stack([np.interp(times, self.t, self.q[:, j])
                                     for j in range(self.n)])
-        tc = np.clip(times, self.t[0], self.t[-1])
-        q = np.array(self.trajectory.state(tc)[:, 0])
-        q[tc >= self.t[-1]] = self.q[-1]
-        return q
+        t, q = self.trajectory.t, self.trajectory.q
+        tc = np.clip(times, t[0], t[-1])
+        q_tc = np.array(self.trajectory.state(tc)[:, 0])
+        q_tc[tc >= t[-1]] = q[-1]
+        return q_tc
 
     def window(self, t: float, horizon: int, dt: float) -> np.ndarray:
         """The MPC reference window: q at ``t, t + dt, ..., t + horizon dt``.
@@ -194,7 +189,7 @@ def load_reference(path: str | os.PathLike, t_start: float = 0.0) -> Reference:
     with np.load(path) as data:
         if "t" not in data or "q" not in data:
             raise ValueError(f"{path} must hold arrays 't' and 'q', it has {sorted(data.files)}")
-        values = {k: data[k] for k in ("t", "q", "dq", "ddq", "d3q", "d4q") if k in data}
+        values = {k: data[k] for k in _ARRAYS if k in data}
     values["t"] = values["t"] - values["t"][0] + t_start
     return Reference(**values)
 
