@@ -17,10 +17,15 @@ import casadi as ca
 from .compiled import compile_functions
 
 SOLVERS = ("ipopt", "fatrop")
-#: the options of the warm re-solves (IPOPT): start at the previous solution and its
-#: multipliers, with a small barrier parameter
-WARM_OPTIONS = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
-                "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9}
+#: the options of the re-solves, per solver: IPOPT starts at the previous solution and its
+#: multipliers with a small barrier parameter; CasADi's fatrop interface passes the primal
+#: start only (fatrop estimates the multipliers itself), and a small initial barrier
+#: parameter makes its re-solves longer (benchmarks/results/sea_levers.md), so none
+WARM_OPTIONS = {
+    "ipopt": {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
+              "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9},
+    "fatrop": {},
+}
 #: the names of the point function and its derivatives (:func:`ocp.transcription.point_derivatives`)
 POINT_FUNCTIONS = ("ocp_point", "ocp_point_jac", "ocp_point_hess")
 
@@ -67,8 +72,7 @@ def nlp_solver(solver: str, nlp: dict, options: dict, warm: bool = False) -> ca.
     the re-solves, started from the previous solution and its multipliers (IPOPT:
     :data:`WARM_OPTIONS`)."""
     if warm:
-        if solver == "ipopt":
-            options = {**options, **WARM_OPTIONS}
+        options = {**options, **WARM_OPTIONS[solver]}
         return ca.nlpsol("point_to_point_warm", solver, nlp, options)
     return ca.nlpsol("point_to_point", solver, nlp, options)
 

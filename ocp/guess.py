@@ -1,4 +1,4 @@
-"""Initial guesses for :class:`ocp.PointToPoint`: a ruckig trajectory or a straight line.
+"""Initial guesses for :class:`ocp.PointToPoint`: a ruckig trajectory or a straight line at rest at its ends.
 
 ``ruckig`` computes the time-optimal, time-synchronised trajectory of every joint between two
 states under box limits on velocity, acceleration and jerk (Berscheid and Kroeger, RSS 2021).
@@ -11,6 +11,7 @@ bound of the minimum time.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -225,11 +226,68 @@ def ruckig_guess(start: Sequence, goal: Sequence, N: int, velocity_limit, accele
     return Guess(T=T, x=x, d4q=d4q, source="ruckig")
 
 
-def linear_guess(q_start, q_goal, N: int, T: float) -> Guess:
-    """Naive guess: q moves on the straight line from ``q_start`` to ``q_goal`` at constant velocity.
+def line_profile(N: int) -> tuple[np.ndarray, np.ndarray]:
+    """The time law of :func:`linear_guess` on T = 1: ``s(sigma)`` from 0 to 1, at rest at both
+    ends, with the least ``sum_k (d4s_k)^2`` among the motions of the planner's chain.
 
-    ``q(t_k) = q_start + (k / N) (q_goal - q_start)`` and ``q' = (q_goal - q_start) / T`` over
-    ``T``, with q'' = q''' = q'''' = 0, ignoring the boundary derivatives.
+    The chain is the planner's: on each of the N intervals the fourth derivative ``d4s`` is
+    constant and the state (s and its first three derivatives) at the next node is its exact
+    Taylor step. The boundary states ``(0, 0, 0, 0)`` and ``(1, 0, 0, 0)`` fix 4 linear
+    conditions on the N values of ``d4s``; the least-norm solution is ``M^T (M M^T)^-1 e_1``
+    with ``M`` the chain's reachability matrix (a sampled minimum-snap profile).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        The states at the nodes, shape (N+1, 4), and ``d4s`` per interval, shape (N,).
+    """
+    N, _ = _grid(N, None)
+    h = 1.0 / N
+    A = np.array([[h ** (j - i) / math.factorial(j - i) if j >= i else 0.0 for j in range(4)]
+                  for i in range(4)])
+    B = np.array([h ** (4 - i) / math.factorial(4 - i) for i in range(4)])
+    M = np.empty((4, N))
+    P = np.eye(4)
+    for k in range(N - 1, -1, -1):  # column k: the effect of d4s_k on the end state
+        M[:, k] = P @ B
+        P = P @ A
+    d4s = M.T @ np.linalg.solve(M @ M.T, np.array([1.0, 0.0, 0.0, 0.0]))
+    states = np.zeros((N + 1, 4))
+    for k in range(N):
+        states[k + 1] = A @ states[k] + B * d4s[k]
+    return states, d4s
+
+
+#: the grid on which :func:`line_duration` measures the peaks of the time law
+_PROFILE_N = 200
+
+
+def line_duration(q_start, q_goal, limits: Sequence) -> float:
+    """The shortest duration at which the line of :func:`linear_guess` keeps ``limits``.
+
+    ``limits``: bounds on ``|q'|, |q''|, |q'''|`` per joint (a prefix of them; None for none).
+    Derivative r of the line scales with ``T^-r``, so T is the largest
+    ``(|q_goal - q_start|_j max|s^(r)| / limit_j)^(1/r)`` (at least 0.01 s).
+    """
+    delta = np.abs(np.asarray(q_goal, dtype=float) - np.asarray(q_start, dtype=float))
+    states, _ = line_profile(_PROFILE_N)
+    T = 1e-2
+    for r, limit in enumerate(limits, start=1):
+        if limit is None:
+            continue
+        peak = float(np.max(np.abs(states[:, r])))
+        T = max(T, float(np.max((delta * peak / np.asarray(limit, dtype=float)) ** (1.0 / r))))
+    return T
+
+
+def linear_guess(q_start, q_goal, N: int, T: float) -> Guess:
+    """Straight line from ``q_start`` to ``q_goal``, at rest at both ends.
+
+    ``q(t) = q_start + s(t / T) (q_goal - q_start)`` with the time law ``s`` of
+    :func:`line_profile`: the states at the nodes and q'''' per interval satisfy the planner's
+    chain and rest at both ends exactly, so a solver starts without a violated equality row
+    (on a line at constant velocity the boundary velocities are violated, and fatrop's first
+    iterations are a restoration phase).
 
     Parameters
     ----------
@@ -238,12 +296,12 @@ def linear_guess(q_start, q_goal, N: int, T: float) -> Guess:
     N : int
         Number of intervals of the grid.
     T : float
-        Duration [s].
+        Duration [s] (:func:`line_duration`: the shortest within given limits).
 
     Returns
     -------
     Guess
-        ``x`` of shape (N+1, 4, n), ``d4q`` zeros of shape (N, n), ``source = "linear"``.
+        ``x`` of shape (N+1, 4, n), ``d4q`` of shape (N, n), ``source = "linear"``.
 
     Raises
     ------
@@ -257,8 +315,8 @@ def linear_guess(q_start, q_goal, N: int, T: float) -> Guess:
     if q0.shape != q1.shape or not (np.all(np.isfinite(q0)) and np.all(np.isfinite(q1))):
         raise ValueError(f"q_start and q_goal must be finite and of one size, got shapes "
                          f"{np.shape(q_start)} and {np.shape(q_goal)}")
-    s = np.linspace(0.0, 1.0, N + 1)[:, None]
-    x = np.zeros((N + 1, 4, q0.size))
-    x[:, 0] = q0 + s * (q1 - q0)
-    x[:, 1] = (q1 - q0) / T
-    return Guess(T=T, x=x, d4q=np.zeros((N, q0.size)), source="linear")
+    states, d4s = line_profile(N)
+    delta = q1 - q0
+    x = states[:, :, None] * delta[None, None, :] / (T ** np.arange(4))[None, :, None]
+    x[:, 0] += q0
+    return Guess(T=T, x=x, d4q=d4s[:, None] * delta[None, :] / T ** 4, source="linear")

@@ -79,9 +79,9 @@ from . import backends, nlp, stages
 from . import limits as limit_tools
 from .backends import SOLVERS, WARM_OPTIONS  # noqa: F401 (re-exported: ocp.problem.WARM_OPTIONS)
 from .errors import InfeasibleLimits, OCPFailed
-from .guess import Guess, linear_guess, ruckig_guess
+from .guess import Guess, line_duration, linear_guess, ruckig_guess
 from .nlp import bernstein_inner  # noqa: F401 (re-exported: ocp.problem.bernstein_inner)
-from .objective_scale import objective_scale
+from .objective_scale import AUTO, RELATIVE_TOLERANCE, barrier_scale, objective_scale
 from .sea import FLAT_INPUTS, SEAParameters, check_sea, constraint_values, flat_map_expressions, flat_maps
 from .solution import Solution
 from .solver_options import check_solver_options
@@ -119,12 +119,12 @@ DEFAULT_SOLVER_OPTIONS = {
     "fatrop": {
         "print_time": False,
         "fatrop.print_level": 0,
-        # fatrop's barrier is monotone: the objective times 1000 keeps its first barrier
-        # problems near the optimum where thousands of rows are inequalities (ocp.objective_
-        # scale; the SEA-bound Panda task converges instead of stopping at max_iter), and its
-        # dual tolerance 1e-6 is then 1e-9 of the objective
-        "objective_scale": 1000.0,
-        "fatrop.tol": 1e-6,
+        # fatrop's barrier is monotone: the objective scaled so that the barrier's weight at
+        # the start is a small share of it keeps its first barrier problems near the optimum
+        # where thousands of rows are inequalities (ocp.objective_scale: the SEA-bound Panda
+        # task converges instead of stopping at max_iter); its dual tolerance is then scaled
+        # with it ("fatrop.tol", unless given, is 1e-9 times the scale)
+        "objective_scale": "auto",
         "fatrop.max_iter": 1000,
         # A small initial barrier parameter and slacks pushed little off their bounds keep a
         # good guess good (guess="coarse": 16 instead of 28 iterations on the Panda at N = 100)
@@ -134,6 +134,9 @@ DEFAULT_SOLVER_OPTIONS = {
         "fatrop.bound_frac": 1e-6,
     },
 }
+
+#: the solvers' own initial barrier parameter (where ``solver_options`` does not set one)
+MU_INIT = {"ipopt": 0.1, "fatrop": 0.1}
 
 # A node violation above this (in units of the limit) after "success" is a solver failure.
 NODE_TOLERANCE = 1e-6
@@ -1106,22 +1109,31 @@ class Problem:
 
         opts = dict(self.solver_options)
         structured = opts.pop("structured_derivatives", True)
-        self._objective_scale = objective_scale(opts.pop("objective_scale", 1.0))
+        scale = objective_scale(opts.pop("objective_scale", 1.0))
         if self.solver == "fatrop":
             opts.update(structure_detection="auto", equality=equality.tolist())
         end_term = self._end_term if self._end_terms else None
         self.compiled = False
         if not structured:
-            V = ca.SX.sym("V", N * (nx + nu) + nx)
-            f, g = nlp.stage_nlp(V, fns["eval_sx"].map(N), fns, start, goal, N, self._time_term,
-                                 end_term, self._objective_scale)
-            problem = {"x": V, "f": f, "g": g}
+            eval_map = fns["eval_sx"].map(N)
         else:
             functions, self.compiled = backends.point_functions(
                 fns["point"], fns["physical"], fns["point_derivatives"], self.compile, self.cache_dir)
             stage = dict(zip(("eval", "jac", "hess"), fns["stage_functions"](*functions)))
             maps = {name: (f.map(N, "thread", self.threads) if self.threads > 1 else f.map(N))
                     for name, f in stage.items()}
+            eval_map = maps["eval"]
+        if scale == AUTO:
+            scale = self._barrier_scale(eval_map, start, goal, end_term, opts)
+        self._objective_scale = scale
+        if self.solver == "fatrop" and "fatrop.tol" not in opts:
+            opts["fatrop.tol"] = RELATIVE_TOLERANCE * scale
+        if not structured:
+            V = ca.SX.sym("V", N * (nx + nu) + nx)
+            f, g = nlp.stage_nlp(V, eval_map, fns, start, goal, N, self._time_term,
+                                 end_term, self._objective_scale)
+            problem = {"x": V, "f": f, "g": g}
+        else:
             problem, derivatives = nlp.structured_nlp(
                 maps, fns, start, goal, N, self._time_term, end_term, self._objective_scale,
                 lagrangian_gradient=self.solver == "fatrop")
@@ -1129,6 +1141,21 @@ class Problem:
         self._solver = backends.nlp_solver(self.solver, problem, opts)
         self._nlp_args = (problem, opts)
         self.build_time_s = time.perf_counter() - t0
+
+    def _barrier_scale(self, eval_map, start, goal, end_term, opts: dict) -> float:
+        """The objective scale of ``"objective_scale": "auto"`` (:func:`ocp.objective_scale.
+        barrier_scale`): from the number of inequality rows and bounded variables, the
+        solver's initial barrier parameter and the objective at the ruckig guess."""
+        fns, N = self._fns, self.N
+        V = ca.MX.sym("V", N * (fns["nx"] + fns["nu"]) + fns["nx"])
+        f, _ = nlp.stage_nlp(V, eval_map, fns, start, goal, N, self._time_term, end_term, 1.0)
+        x0 = np.clip(self._initial_point(self.ruckig_guess()), self._lbx, self._ubx)
+        objective = float(ca.Function("reference_objective", [V], [f])(x0))
+        inequalities = int(np.sum(self._lbg < self._ubg)
+                           + np.sum((self._lbx < self._ubx) & (np.isfinite(self._lbx)
+                                                               | np.isfinite(self._ubx))))
+        mu_init = float(opts.get(f"{self.solver}.mu_init", MU_INIT[self.solver]))
+        return barrier_scale(inequalities, mu_init, objective)
 
     def _variable_bounds(self, nx: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
         n, N = self.n, self.N
@@ -1277,13 +1304,14 @@ class Problem:
         return Guess(plan.T, x, d4q, "coarse", solve_time_s=time.perf_counter() - t0)
 
     def linear_guess(self, T: float | None = None) -> Guess:
-        """Straight line from ``q_start`` to ``q_goal`` at constant velocity (:func:`ocp.linear_guess`).
+        """Straight line from ``q_start`` to ``q_goal``, at rest at both ends (:func:`ocp.linear_guess`).
 
         Parameters
         ----------
         T : float, optional
-            Duration [s]; defaults to the fixed T or the time the slowest joint needs at its
-            velocity limit, ``max_j |q_goal - q_start|_j / v_j`` (at least 0.01 s).
+            Duration [s]; defaults to the fixed T or the shortest at which the line keeps the
+            ``guess_limits`` (velocity, acceleration, jerk) of every joint
+            (:func:`ocp.guess.line_duration`).
 
         Returns
         -------
@@ -1291,11 +1319,8 @@ class Problem:
             On the N intervals of the problem.
         """
         if T is None:
-            if self.T_fixed is not None:
-                T = self.T_fixed
-            else:
-                T = float(np.max(np.abs(self.q_goal - self.q_start) / self.guess_limits[0]))
-                T = max(T, 1e-2)
+            T = self.T_fixed if self.T_fixed is not None else line_duration(
+                self.q_start, self.q_goal, self.guess_limits)
         return linear_guess(self.q_start, self.q_goal, self.N, T)
 
     def solve(self, guess: str | Guess | None = None, refine: bool = True) -> Solution:

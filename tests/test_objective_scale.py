@@ -3,11 +3,12 @@ objective unscaled, bad values rejected; the solver's default guess."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 import ocp
 import pga_casadi as pc
-from ocp.objective_scale import objective_scale
+from ocp.objective_scale import AUTO, barrier_scale, objective_scale
 from ocp.problem import DEFAULT_GUESS, DEFAULT_SOLVER_OPTIONS
 
 LIMITS = dict(position_limits=([-3.0, -3.0], [3.0, 3.0]), velocity_limit=4.0,
@@ -29,9 +30,27 @@ def test_bad_objective_scale_is_rejected(value):
         objective_scale(value)
 
 
+def test_the_automatic_scale_follows_the_rows_and_the_objective(pendulum, tmp_path):
+    """"auto": the barrier's weight at the start (rows x mu_init) is a fixed share of the
+    objective, so twice the rows double the scale; the tolerance follows the scale."""
+    robot, sea = pendulum
+    assert DEFAULT_SOLVER_OPTIONS["fatrop"]["objective_scale"] == AUTO
+    scales = {}
+    for N in (10, 20):
+        problem = ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=N, solver="fatrop",
+                                   inner_points=1, cache_dir=tmp_path, **LIMITS)
+        problem._build()
+        rows = int((problem._lbg < problem._ubg).sum()
+                   + ((problem._lbx < problem._ubx) & np.isfinite(problem._ubx)).sum())
+        scales[N] = problem._objective_scale, rows, problem.ruckig_guess().T
+    (c10, m10, T10), (c20, m20, T20) = scales[10], scales[20]
+    assert c10 > 1
+    assert c20 / c10 == pytest.approx((m20 / m10) * (T10 / T20), rel=1e-9)
+    assert barrier_scale(10, 1e-4, 0.0) == 1.0 and barrier_scale(1, 1e-9, 1.0) == 1.0
+
+
 def test_fatrop_with_and_without_the_scale_reaches_ipopts_plan(pendulum, tmp_path):
     robot, sea = pendulum
-    assert DEFAULT_SOLVER_OPTIONS["fatrop"]["objective_scale"] > 1
     plans = {}
     for solver, options in (("ipopt", {}), ("fatrop", {}), ("fatrop", {"objective_scale": 1.0,
                                                                         "fatrop.tol": 1e-9})):
@@ -62,6 +81,6 @@ def test_the_default_guess_is_the_solvers(pendulum, tmp_path):
 def test_objective_scale_of_the_problem_is_checked(pendulum, tmp_path):
     robot, sea = pendulum
     for bad in (0.0, -1.0, float("nan"), "big"):  # refused when the problem is made
-        with pytest.raises(ValueError, match="objective_scale must be a positive number"):
+        with pytest.raises(ValueError, match="objective_scale must be a positive number or 'auto'"):
             ocp.PointToPoint(robot, sea, [0.0, 0.0], [1.0, -0.5], N=6, cache_dir=tmp_path,
                              solver_options={"objective_scale": bad}, **LIMITS)
