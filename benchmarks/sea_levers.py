@@ -72,10 +72,22 @@ LEVERS = {
     "fatrop, objective x 1000, tol 1e-9, linear": (
         "fatrop", "linear", {**OLD_FATROP, "objective_scale": 1000.0}, {},
         "the barrier weighs 1000x less; the dual tolerance 1e-12 of the objective"),
-    "fatrop, objective x 1000, tol 1e-6, ruckig (default)": (
-        "fatrop", "ruckig", {}, {}, "the dual tolerance 1e-9 of the objective"),
-    "fatrop, objective x 1000, tol 1e-6, coarse": ("fatrop", "coarse", {}, {},
-                                                   "the coarse plan as the guess"),
+    "fatrop, objective x 1000, tol 1e-6, ruckig": (
+        "fatrop", "ruckig", {"objective_scale": 1000.0, "fatrop.tol": 1e-6}, {},
+        "a constant scale; the dual tolerance 1e-9 of the objective"),
+    "fatrop, objective x 10, ruckig": (
+        "fatrop", "ruckig", {"objective_scale": 10.0, "fatrop.tol": 1e-8}, {},
+        "a smaller constant scale, the tolerance scaled with it"),
+    "fatrop, objective x 100, ruckig": (
+        "fatrop", "ruckig", {"objective_scale": 100.0, "fatrop.tol": 1e-7}, {},
+        "a smaller constant scale, the tolerance scaled with it"),
+    "fatrop, automatic objective scale, ruckig (default)": (
+        "fatrop", "ruckig", {}, {},
+        "the scale from the problem: m mu_init = 1e-3 of the objective at the ruckig guess"),
+    "fatrop, automatic objective scale, linear": (
+        "fatrop", "linear", {}, {}, "the straight line at rest at both ends as the guess"),
+    "fatrop, automatic objective scale, coarse": ("fatrop", "coarse", {}, {},
+                                                  "the coarse plan as the guess"),
 }
 
 

@@ -284,8 +284,9 @@ class Problem:
         Jacobian and Hessian stage by stage from the derivatives of one sample point; False
         lets CasADi differentiate the whole expanded NLP (same numbers, far slower to build
         for a 7-joint arm; used by the tests as the reference). ``"objective_scale"``
-        multiplies the NLP objective (:mod:`ocp.objective_scale`; default 1000 with fatrop,
-        1 with IPOPT); the plan's ``objective`` is unscaled.
+        multiplies the NLP objective (:mod:`ocp.objective_scale`; default ``"auto"`` with
+        fatrop, from the problem's rows and objective, with ``"fatrop.tol"`` 1e-9 times it
+        unless given; 1 with IPOPT); the plan's ``objective`` is unscaled.
     compile
         Compile the stage functions to C (cached, :mod:`ocp.compiled`); False, or no working
         C compiler (then with a warning), runs them in CasADi's virtual machine.
