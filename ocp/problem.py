@@ -91,8 +91,9 @@ OBJECTIVES = ("time", "energy", "jerk")
 KINEMATIC, MOTOR_SIDE = limit_tools.KINEMATIC, limit_tools.MOTOR_SIDE
 DESIGN = ("stiffness",)  # SEA constants that can be decision variables
 GUESSES = ("linear", "ruckig", "coarse")
-# the guess of solve() without one, per solver: fatrop's monotone barrier needs a start that
-# meets the boundary states (from the linear guess it begins with a restoration phase)
+# the guess of solve() without one, per solver: fatrop from the ruckig guess takes 48
+# iterations on the SEA-bound Panda task at N = 100, 69 from the line at rest
+# (benchmarks/results/sea_levers.md)
 DEFAULT_GUESS = {"ipopt": "linear", "fatrop": "ruckig"}
 #: keys of ``solver_options`` that the planner takes itself; the rest go to ``casadi.nlpsol``
 PLANNER_OPTIONS = ("structured_derivatives", "objective_scale")
