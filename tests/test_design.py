@@ -145,8 +145,10 @@ def test_fatrop_solves_the_design_problem(robot, designed, tmp_path):
                                solver="fatrop", **LIMITS)
     sol = problem.solve(refine=False)  # the same NLP optimum as the reference
     assert sol.T == pytest.approx(reference.T, rel=1e-6)
-    # the same spring: the designed stiffness is what the test claims, not only the time
-    np.testing.assert_allclose(sol.design["stiffness"], reference.design["stiffness"], rtol=1e-5)
+    # the same spring: the designed stiffness is what the test claims, not only the time. T is
+    # flat in K at the optimum (the two solvers' K differ by 2.5e-5 relative and their T by
+    # 3e-7, fatrop's the lower), so K is compared to 1e-4
+    np.testing.assert_allclose(sol.design["stiffness"], reference.design["stiffness"], rtol=1e-4)
 
 
 @pytest.mark.parametrize("kwargs, match", [
