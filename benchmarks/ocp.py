@@ -101,8 +101,8 @@ def run_planner(N: int, solver: str, guess: str, repeat: int, cache_dir, robot, 
     ok = sol is not None and sol.success
     solve = _median(times)
     return {"N": N, "method": f"PointToPoint {solver}", "guess": guess, "status": status,
-            "build_s": build, "compiled_now": problem.compiled, "solve_s": solve,
-            "solve_times_s": times,
+            "build_seconds": build, "compiled_now": problem.compiled, "solve_seconds": solve,
+            "solve_times_seconds": times,
             "iterations": sol.iterations if sol is not None else -1,
             "coarse_iterations": coarse_iterations,
             "ms_per_iteration": 1e3 * _median(fine) / sol.iterations if ok else float("nan"),
@@ -128,8 +128,8 @@ def run_opti(problem, repeat: int, idf) -> dict:
     solve = statistics.median(times[1:])
     build += times[0] - solve
     return {"N": problem.N, "method": "casadi.Opti baseline", "guess": "linear",
-            "status": status, "build_s": build, "compiled_now": False, "solve_s": solve,
-            "solve_times_s": times[1:], "iterations": iters,
+            "status": status, "build_seconds": build, "compiled_now": False, "solve_seconds": solve,
+            "solve_times_seconds": times[1:], "iterations": iters,
             "ms_per_iteration": 1e3 * solve / iters if iters > 0 else float("nan"), "T": value,
             "worst_verify": float("nan")}
 
@@ -140,7 +140,7 @@ def run_rockit(problem, idf, solver: str = "ipopt") -> dict:
     :data:`ROCKIT_WALL_LIMIT` seconds. rockit's fatrop route needs the fatropy bindings or a
     CMake build of fatrop (not on PyPI); a row that cannot run says why in its status."""
     row = {"N": problem.N, "method": f"rockit {solver}", "guess": "linear", "compiled_now": False,
-           "build_s": float("nan"), "solve_s": float("nan"), "solve_times_s": [],
+           "build_seconds": float("nan"), "solve_seconds": float("nan"), "solve_times_seconds": [],
            "iterations": -1, "ms_per_iteration": float("nan"), "T": float("nan"),
            "worst_verify": float("nan")}
     limit = {"ipopt": {"ipopt.max_wall_time": ROCKIT_WALL_LIMIT},
@@ -165,8 +165,8 @@ def run_rockit(problem, idf, solver: str = "ipopt") -> dict:
             return row
     iters = int(stats.get("iter_count", -1))
     solve = float(stats.get("t_wall_total", np.nan))
-    row.update(build_s=build + wall - solve if np.isfinite(solve) else build, solve_s=solve,
-               solve_times_s=[solve], iterations=iters,
+    row.update(build_seconds=build + wall - solve if np.isfinite(solve) else build, solve_seconds=solve,
+               solve_times_seconds=[solve], iterations=iters,
                ms_per_iteration=1e3 * solve / iters if iters > 0 else float("nan"))
     return row
 
@@ -183,7 +183,7 @@ def cold_start(out: Path) -> dict:
         run = subprocess.run([sys.executable, str(ROOT / "examples" / "panda_min_time.py"),
                               "--out", str(out / f"example_{label}")], env=env, cwd=ROOT,
                              capture_output=True, text=True)
-        row[f"{label}_wall_s"] = time.perf_counter() - t0
+        row[f"{label}_wall_seconds"] = time.perf_counter() - t0
         row[f"{label}_status"] = run.returncode
         row[f"{label}_build_report"] = [line for line in run.stdout.splitlines()
                                         + run.stderr.splitlines() if line.startswith("compiled ")]
@@ -212,7 +212,7 @@ def _relative(rows):
     base = {r["N"]: r for r in rows if r["method"].startswith("casadi.Opti")}
     for r in rows:
         b = base.get(r["N"])
-        r["solve_vs_opti"] = r["solve_s"] / b["solve_s"] if b else float("nan")
+        r["solve_vs_opti"] = r["solve_seconds"] / b["solve_seconds"] if b else float("nan")
         r["T_vs_opti"] = r["T"] / b["T"] if b else float("nan")
 
 
@@ -223,7 +223,7 @@ def _table(rows) -> list:
     for r in rows:
         lines.append(
             f"| {r['N']} | {r['method']} | {r['guess']} | {r['status']} | "
-            f"{r['build_s']:.2f}{'*' if r['compiled_now'] else ''} | {r['solve_s']:.2f} | "
+            f"{r['build_seconds']:.2f}{'*' if r['compiled_now'] else ''} | {r['solve_seconds']:.2f} | "
             f"{_iterations(r)} | {r['ms_per_iteration']:.1f} | {r['T']:.7f} | "
             f"{r['solve_vs_opti']:.3f}x | {r['T_vs_opti']:.7f} | {r['worst_verify']:.1e} |")
     return lines
@@ -240,8 +240,8 @@ def pick_place_row(N: int, cache) -> dict:
     build = time.perf_counter() - t0
     sol = problem.solve()
     return {"N": N, "method": "Problem ipopt (pick and place)", "guess": "linear",
-            "status": sol.status, "build_s": build, "compiled_now": problem.compiled,
-            "solve_s": sol.solve_seconds, "iterations": sol.iterations,
+            "status": sol.status, "build_seconds": build, "compiled_now": problem.compiled,
+            "solve_seconds": sol.solve_seconds, "iterations": sol.iterations,
             "refinements": sol.refinements, "T": sol.T,
             "worst_verify_relative": max(sol.verify(20, relative=True).values())}
 
@@ -294,7 +294,7 @@ def main(argv=None):
     if args.N:
         kin_sea = panda.stiff_sea()
         cache = tempfile.mkdtemp(prefix="pga-casadi-bench-")
-        machine["first_build_s"] = first_build(robot, kin_sea, idf, cache)
+        machine["first_build_seconds"] = first_build(robot, kin_sea, idf, cache)
         for N in args.N:
             for solver, guess in CASES:
                 row = run_planner(N, solver, guess, args.repeat, cache, robot, kin_sea, idf)
@@ -336,21 +336,21 @@ def main(argv=None):
         for label in ("cold", "warm"):
             report = "; ".join(cold[f"{label}_build_report"]) or "nothing"
             lines.append(f"| {'empty' if label == 'cold' else 'filled'} | "
-                         f"{cold[f'{label}_wall_s']:.1f} | {cold[f'{label}_status']} | {report} |")
+                         f"{cold[f'{label}_wall_seconds']:.1f} | {cold[f'{label}_status']} | {report} |")
     if sea_rows:
         lines += ["", "## The SEA-bound task: `ocp.panda.min_time_problem(N)`", "",
                   *_table(sea_rows)]
     if rows:
         lines += ["", "## The kinematics-bound task: `ocp.panda.kinematics_bound_problem(N)`", "",
                   f"First build (empty cache: point derivatives generated and compiled): "
-                  f"{machine['first_build_s']:.1f} s.", "", *_table(rows)]
+                  f"{machine['first_build_seconds']:.1f} s.", "", *_table(rows)]
     if pick_place:
         r = pick_place
         lines += ["", f"## Pick and place: `ocp.panda.pick_place_problem(N={r['N']})`", "",
                   "| N | method | status | build s | solve s | iterations | refinements | T [s] | "
                   "worst verify(20), relative |", "|---|---|---|---|---|---|---|---|---|",
-                  f"| {r['N']} | {r['method']} | {r['status']} | {r['build_s']:.2f}"
-                  f"{'*' if r['compiled_now'] else ''} | {r['solve_s']:.2f} | {r['iterations']} | "
+                  f"| {r['N']} | {r['method']} | {r['status']} | {r['build_seconds']:.2f}"
+                  f"{'*' if r['compiled_now'] else ''} | {r['solve_seconds']:.2f} | {r['iterations']} | "
                   f"{r['refinements']} | {r['T']:.7f} | {r['worst_verify_relative']:.1e} |"]
     (out / f"{stem}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

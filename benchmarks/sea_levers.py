@@ -72,10 +72,22 @@ LEVERS = {
     "fatrop, objective x 1000, tol 1e-9, linear": (
         "fatrop", "linear", {**OLD_FATROP, "objective_scale": 1000.0}, {},
         "the barrier weighs 1000x less; the dual tolerance 1e-12 of the objective"),
-    "fatrop, objective x 1000, tol 1e-6, ruckig (default)": (
-        "fatrop", "ruckig", {}, {}, "the dual tolerance 1e-9 of the objective"),
-    "fatrop, objective x 1000, tol 1e-6, coarse": ("fatrop", "coarse", {}, {},
-                                                   "the coarse plan as the guess"),
+    "fatrop, objective x 1000, tol 1e-6, ruckig": (
+        "fatrop", "ruckig", {"objective_scale": 1000.0, "fatrop.tol": 1e-6}, {},
+        "a constant scale; the dual tolerance 1e-9 of the objective"),
+    "fatrop, objective x 10, ruckig": (
+        "fatrop", "ruckig", {"objective_scale": 10.0, "fatrop.tol": 1e-8}, {},
+        "a smaller constant scale, the tolerance scaled with it"),
+    "fatrop, objective x 100, ruckig": (
+        "fatrop", "ruckig", {"objective_scale": 100.0, "fatrop.tol": 1e-7}, {},
+        "a smaller constant scale, the tolerance scaled with it"),
+    "fatrop, automatic objective scale, ruckig (default)": (
+        "fatrop", "ruckig", {}, {},
+        "the scale from the problem: m mu_init = 1e-3 of the objective at the ruckig guess"),
+    "fatrop, automatic objective scale, linear": (
+        "fatrop", "linear", {}, {}, "the straight line at rest at both ends as the guess"),
+    "fatrop, automatic objective scale, coarse": ("fatrop", "coarse", {}, {},
+                                                  "the coarse plan as the guess"),
 }
 
 
@@ -83,10 +95,10 @@ def _solve(problem, guess: str) -> dict:
     try:
         sol = problem.solve(guess)
         return {"status": sol.status, "iterations": sol.iterations, "T": sol.T,
-                "solve_s": sol.solve_seconds}
+                "solve_seconds": sol.solve_seconds}
     except ocp.OCPFailed as exc:
         return {"status": exc.status, "iterations": exc.iterations, "T": float("nan"),
-                "solve_s": float("nan")}
+                "solve_seconds": float("nan")}
 
 
 def main(argv=None):
@@ -109,10 +121,10 @@ def main(argv=None):
             base.append(_solve(reference, "linear"))
         row = {"lever": label, "what": what, "solver": solver, "guess": guess,
                "solver_options": options, "problem_options": kwargs, **runs[-1],
-               "solve_s": statistics.median(r["solve_s"] for r in runs),
-               "default_solve_s": statistics.median(r["solve_s"] for r in base),
+               "solve_seconds": statistics.median(r["solve_seconds"] for r in runs),
+               "default_solve_seconds": statistics.median(r["solve_seconds"] for r in base),
                "default_T": base[-1]["T"], "load_average": os.getloadavg()[0]}
-        row["solve_vs_default"] = row["solve_s"] / row["default_solve_s"]
+        row["solve_vs_default"] = row["solve_seconds"] / row["default_solve_seconds"]
         rows.append(row)
         print(json.dumps(row), flush=True)
     out = Path(args.out)

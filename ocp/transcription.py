@@ -33,7 +33,7 @@ def point_derivatives(point: ca.Function, physical: ca.Function, n: int, nd: int
     differentiates in v, and the chain rule carries the derivatives to y with
     v_r = p_r / T^r (p_4 = w): ``J_y = J_v D``, ``H_y = D^T H_v D + sum_i g_i d^2 v_i / dy^2``
     (+ the terms of the explicit T in e = T E), D = dv/dy. Differentiating through T instead
-    costs 1.2x the instructions (Panda). Returns ``[point, jac, hess]`` named
+    costs more instructions. Returns ``[point, jac, hess]`` named
     ``ocp_point, ocp_point_jac, ocp_point_hess``.
     """
     n_p = physical.size1_out(0)
