@@ -338,20 +338,20 @@ def test_linear_guess_is_a_straight_line_at_rest_that_keeps_the_chain():
     v = np.array([2.0, 0.5, 1.0])
     T = ocp.guess.line_duration(q0, q1, [v])
     g = ocp.linear_guess(q0, q1, N, T)
-    np.testing.assert_allclose(g.x[0], np.vstack([q0, np.zeros((3, 3))]), atol=1e-12)
-    np.testing.assert_allclose(g.x[-1], np.vstack([q1, np.zeros((3, 3))]), atol=1e-9)
-    s = (g.x[:, 0, :2] - q0[:2]) / (q1 - q0)[:2]  # the fraction of the line, per joint
+    np.testing.assert_allclose(g.trajectory.nodes[0], np.vstack([q0, np.zeros((3, 3))]), atol=1e-12)
+    np.testing.assert_allclose(g.trajectory.nodes[-1], np.vstack([q1, np.zeros((3, 3))]), atol=1e-9)
+    s = (g.trajectory.nodes[:, 0, :2] - q0[:2]) / (q1 - q0)[:2]  # the fraction of the line, per joint
     np.testing.assert_allclose(s[:, 0], s[:, 1], atol=1e-12)
-    np.testing.assert_allclose(g.x[:, :, 2], np.tile([1.0, 0, 0, 0], (N + 1, 1)), atol=0)
+    np.testing.assert_allclose(g.trajectory.nodes[:, :, 2], np.tile([1.0, 0, 0, 0], (N + 1, 1)), atol=0)
     h = T / N
     for k in range(N):
         for r in range(4):
-            step = sum(g.x[k, r + j] * h ** j / factorial(j) for j in range(4 - r))
-            step = step + g.d4q[k] * h ** (4 - r) / factorial(4 - r)
-            np.testing.assert_allclose(g.x[k + 1, r], step, rtol=1e-9, atol=1e-9 / T ** r)
+            step = sum(g.trajectory.nodes[k, r + j] * h ** j / factorial(j) for j in range(4 - r))
+            step = step + g.trajectory.d4q[k] * h ** (4 - r) / factorial(4 - r)
+            np.testing.assert_allclose(g.trajectory.nodes[k + 1, r], step, rtol=1e-9, atol=1e-9 / T ** r)
     # the speed on a fine grid of the exact polynomial pieces: the slowest joint (index 1,
     # 1.0 rad at 0.5 rad/s) reaches its limit, none exceeds it
     fine = ocp.linear_guess(q0, q1, 400, T)
-    speed = np.max(np.abs(fine.x[:, 1]), axis=0)
+    speed = np.max(np.abs(fine.trajectory.nodes[:, 1]), axis=0)
     assert speed[1] == pytest.approx(v[1], rel=1e-3)
     assert np.all(speed <= v * (1 + 1e-3))

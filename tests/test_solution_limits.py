@@ -1,7 +1,7 @@
 """Solution.limit_usage and Solution.active_limits on a plan whose motion is known in closed
-form: the linear guess, q(t) = q_start + (t / T) (q_goal - q_start) at the constant velocity
-(q_goal - q_start) / T. Its usage of the joint range and of the velocity limit follows from that
-formula, its deflection tau / K from Pinocchio's RNEA; the spans are read off those numbers."""
+form: the line q(t) = q_start + (t / T) (q_goal - q_start) at the constant velocity
+(q_goal - q_start) / T, given as the plan's trajectory. Its usage of the joint range and of
+the velocity limit follows from that formula, its deflection tau / K from Pinocchio's RNEA; the spans are read off those numbers."""
 
 from __future__ import annotations
 
@@ -23,8 +23,11 @@ def plan():
     limits = {"q": (np.array([-0.1, -np.inf]), np.array([0.7, np.inf])),  # joint 2: no range
               "dq": (np.full(2, -0.75), np.full(2, 0.75)),
               "deflection": (-sea.deflection_limit, sea.deflection_limit)}
-    guess = ocp.linear_guess(Q_START, Q_GOAL, N=N, T=T)
-    return ocp.Solution(robot, sea, limits, guess.trajectory)
+    nodes = np.zeros((N + 1, 4, 2))  # the node states; constant velocity, no q'''' either
+    nodes[:, 0] = Q_START + np.linspace(0.0, 1.0, N + 1)[:, None] * (Q_GOAL - Q_START)
+    nodes[:, 1] = (Q_GOAL - Q_START) / T
+    trajectory = ocp.QuarticTrajectory.on_grid(T, nodes, np.zeros((N, 2)))
+    return ocp.Solution(robot, sea, limits, trajectory)
 
 
 def test_limit_usage_is_each_quantity_over_its_limit(plan):
