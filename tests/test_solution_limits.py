@@ -1,7 +1,8 @@
 """Solution.limit_usage and Solution.active_limits on a plan whose motion is known in closed
 form: the line q(t) = q_start + (t / T) (q_goal - q_start) at the constant velocity
 (q_goal - q_start) / T, given as the plan's trajectory. Its usage of the joint range and of
-the velocity limit follows from that formula, its deflection tau / K from Pinocchio's RNEA; the spans are read off those numbers."""
+the velocity limit follows from that formula, its deflection tau / K from Pinocchio's RNEA;
+the spans are read off those numbers."""
 
 from __future__ import annotations
 
