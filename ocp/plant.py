@@ -258,6 +258,8 @@ class ElasticJointPlant:
 
         Raises
         ------
+        TypeError
+            If ``u_of_t`` is not callable (e.g. the arguments swapped).
         ValueError
             If ``x0`` has not 4n entries or ``t_final`` is not a positive number.
         RuntimeError
@@ -265,6 +267,9 @@ class ElasticJointPlant:
         """
         from scipy.integrate import solve_ivp
 
+        if not callable(u_of_t):
+            raise TypeError(f"u_of_t must be a function of t (the torque [Nm]), got "
+                            f"{type(u_of_t).__name__}: simulate(u_of_t, x0, t_final)")
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.shape != (4 * self.n,):
             raise ValueError(f"x0 must have 4n = {4 * self.n} entries [q, dq, theta, dtheta], got {x0.shape}")

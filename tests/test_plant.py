@@ -49,6 +49,8 @@ def test_rhs_names_a_state_or_torque_of_the_wrong_size(chain):
         plant.rhs(np.zeros(8), np.zeros(3))
     with pytest.raises(ValueError, match="t_final"):
         plant.simulate(lambda t: np.zeros(2), np.zeros(8), -1.0)
+    with pytest.raises(TypeError, match="u_of_t must be a function of t"):  # arguments swapped
+        plant.simulate(np.zeros(8), lambda t: np.zeros(2), 1.0)
 
 
 def test_a_payload_on_the_plant_model_is_pinocchios_inertia_sum(chain):
