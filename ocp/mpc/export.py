@@ -417,12 +417,7 @@ class CompiledMPC:
             ``(q, dq, theta, dtheta, d_l, d_m, kappa)``; NaN before the first finite
             measurement.
         """
-        out = np.zeros(7 * self.n)
-        f = getattr(self.lib, f"{self.name}_estimate_state")
-        f.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)]
-        f.restype = None
-        f(self._mem, out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
-        return out
+        return self._read_array("estimate_state", 7 * self.n)
 
     @property
     def monitor(self) -> np.ndarray:
@@ -434,8 +429,12 @@ class CompiledMPC:
             Per joint the moving mean of the link encoder's, then the motor encoder's, squared
             innovation over its predicted variance.
         """
-        out = np.zeros(2 * self.n)
-        f = getattr(self.lib, f"{self.name}_innovation_monitor")
+        return self._read_array("innovation_monitor", 2 * self.n)
+
+    def _read_array(self, function: str, size: int) -> np.ndarray:
+        """The ``size`` values that ``<name>_<function>(mem, out)`` writes."""
+        out = np.zeros(size)
+        f = getattr(self.lib, f"{self.name}_{function}")
         f.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)]
         f.restype = None
         f(self._mem, out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
