@@ -178,13 +178,6 @@ def _joint_positions(value, n: int, name: str) -> np.ndarray:
     return joint_vector(arr, n, name)
 
 
-def _scalar(expr, what: str) -> ca.SX:
-    if not isinstance(expr, ca.SX) or expr.numel() != 1:
-        raise ValueError(f"{what} needs a scalar casadi.SX expression of the problem's signals, "
-                         f"got {type(expr).__name__} of shape {getattr(expr, 'shape', ())}")
-    return expr
-
-
 def _payload(robot: pc.RobotModel, payload) -> pc.Payload | None:
     """The payload a problem plans for: a :class:`pga_casadi.Payload` on a frame of ``robot``,
     or None.
@@ -662,8 +655,7 @@ class Problem:
         ValueError
             If ``expr`` is not a scalar SX of this problem's signals.
         """
-        e = _scalar(expr, "integral")
-        self._check_symbols(e, "integral")
+        e = self._scalar_term(expr, "integral")
         return {"integral": e}
 
     def at_end(self, expr) -> dict:
@@ -687,8 +679,7 @@ class Problem:
         ValueError
             If ``expr`` is not a scalar SX of this problem's signals, or depends on d4q.
         """
-        e = _scalar(expr, "at_end")
-        self._check_symbols(e, "at_end")
+        e = self._scalar_term(expr, "at_end")
         if ca.depends_on(e, self.point.d4q):
             raise ValueError("at_end: the expression depends on d4q (jumps at T); use the state "
                              "at T: q, dq, ddq, d3q and what follows from them")
@@ -735,6 +726,15 @@ class Problem:
     def _changed(self) -> None:
         """A term was added: the NLP and the coarse-grid problems are built anew."""
         self._solver, self._coarse = None, {}
+
+    def _scalar_term(self, expr, name: str) -> ca.SX:
+        """``expr`` if it is a scalar SX of this problem's signals (the terms of the objective)."""
+        if not isinstance(expr, ca.SX) or expr.numel() != 1:
+            raise ValueError(f"{name} needs a scalar casadi.SX expression of the problem's "
+                             f"signals, got {type(expr).__name__} of shape "
+                             f"{getattr(expr, 'shape', ())}")
+        self._check_symbols(expr, name)
+        return expr
 
     def _check_symbols(self, expr: ca.SX, name: str) -> None:
         ours = {v.name() for v in ca.symvar(self.point.symbols)}
