@@ -19,6 +19,16 @@ releases it); the others wait for it and then load the library. The logger ``ocp
 says when a build starts, when a call waits for another process's build and when either ends
 (a study's progress line shows "compiling" meanwhile).
 
+A cache miss is answered in two steps, so that a first run does not wait for the optimiser:
+the library is compiled at :data:`QUICK_FLAGS` (-O0, a few seconds for the Panda) and loaded,
+and a detached background process (:mod:`ocp.background_build`, at the lowest priority) builds
+it at the full flags (-O1) and installs it under its name; every load after that takes the
+optimised library, and the quick one is deleted. A killed background build (its lock
+``.<library>.background.lock`` is free, the library missing) is started again by the next
+load; a failed one leaves the compiler's output in ``.<library>.failed`` and the quick library
+stays in use, with a warning at each load (delete the file to try again).
+``$PGA_CASADI_QUICK_BUILD=0`` or ``quick_flags=None`` builds at the full flags at once.
+
 Without a working C compiler (``$CC`` missing or failing) the functions are returned as they
 are, with a :class:`CompileWarning`: the result is the same, only slower.
 """
@@ -28,8 +38,11 @@ from __future__ import annotations
 import functools
 import hashlib
 import inspect
+import json
 import logging
 import os
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -41,10 +54,11 @@ from pathlib import Path
 
 import casadi as ca
 
-from pga_casadi.codegen import LIBRARY_FLAGS, CompilerError, compile_c, default_compiler
+from pga_casadi.codegen import LIBRARY_FLAGS, CompilerError, compile_c, compiler_command, default_compiler
 
 __all__ = ["compile_functions", "compile_in_pieces", "build_report", "CompiledFunctions",
-           "CompileWarning", "cache_directory", "ENV_CACHE", "DEFAULT_FLAGS"]
+           "CompileWarning", "cache_directory", "ENV_CACHE", "ENV_QUICK", "DEFAULT_FLAGS",
+           "QUICK_FLAGS"]
 
 try:  # POSIX; elsewhere concurrent builds are not serialised (os.replace keeps them safe)
     import fcntl
@@ -59,6 +73,12 @@ ENV_CACHE = "PGA_CASADI_CACHE"
 # -O3 and runs them about as fast (GCC's -O2/-O3 passes gain little on such code).
 #: the C compiler's optimisation flags of :func:`compile_functions`
 DEFAULT_FLAGS = ("-O1",)
+# -O0: the Panda's point derivatives compile in 7 instead of 31 compiler CPU-s, and run 1.6x
+# (Jacobian) and 3.2x (Hessian) slower (benchmarks/results/cold_start.md)
+#: the flags of the quick first build on a cache miss (module docstring)
+QUICK_FLAGS = ("-O0",)
+#: environment variable: "0" turns the quick first build off (the library is built at once)
+ENV_QUICK = "PGA_CASADI_QUICK_BUILD"
 
 
 class CompileWarning(UserWarning):
@@ -82,6 +102,9 @@ class CompiledFunctions:
     report : str
         What the compiler built and how long it took (:func:`build_report`; empty when
         nothing was compiled).
+    flags : tuple of str
+        The optimisation flags of the loaded library (empty in the fallback): the quick
+        flags until the background build is in place.
     """
 
     functions: dict
@@ -89,6 +112,7 @@ class CompiledFunctions:
     compiled: bool
     seconds: float
     report: str = ""
+    flags: tuple = ()
 
 
 def cache_directory(cache_dir: str | os.PathLike | None = None) -> Path:
@@ -174,7 +198,8 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
                       name: str, cache_dir: str | os.PathLike | None = None,
                       compiler: str | None = None,
                       flags: Sequence[str] = DEFAULT_FLAGS,
-                      work_array: Sequence[str] = ()) -> CompiledFunctions:
+                      work_array: Sequence[str] = (),
+                      quick_flags: Sequence[str] | None = QUICK_FLAGS) -> CompiledFunctions:
     """The C versions of the functions ``build()`` returns, from one shared library
     ``<name>_<hash>.so``.
 
@@ -200,6 +225,10 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
     work_array
         Names of functions whose intermediate values are generated into CasADi's work array
         instead of local variables (:func:`compile_in_pieces`).
+    quick_flags
+        The flags of the quick first build on a cache miss (module docstring): the library
+        at ``flags`` is then built by a background process and loaded from the next call on.
+        None (or ``$PGA_CASADI_QUICK_BUILD=0``) builds at ``flags`` at once.
 
     Returns
     -------
@@ -216,31 +245,128 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
                             .encode())
     directory = cache_directory(cache_dir)
     library = directory / f"{name}_{digest.hexdigest()[:20]}.so"
-    compiled, report = False, ""
-    if not library.exists():
-        functions = list(build())
-        generated = time.perf_counter() - start
-        print(f"compiling {library.name} into {directory} (once per robot and problem): "
-              f"{len(functions)} functions, "
-              f"{sum(f.n_instructions() for f in functions)} instructions, "
-              f"{compiler} {' '.join(flags)}", file=sys.stderr, flush=True)
-        try:
-            directory.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=directory) as tmp:
-                output = Path(tmp) / library.name
-                pieces, wall = compile_in_pieces(functions, output, compiler, flags,
-                                                 work_array=work_array)
-                os.replace(output, library)  # atomic: a concurrent build never sees half a file
-            compiled = True
-            report = build_report(library, generated, pieces, wall, compiler, flags)
-            print(report, file=sys.stderr, flush=True)
-        except (CompilerError, OSError) as exc:
-            warnings.warn(f"could not compile {name} to C ({exc}); using CasADi's virtual "
-                          "machine instead (same results, slower)", CompileWarning, stacklevel=2)
-            return CompiledFunctions(dict(zip(names, functions)), None, False,
-                                     time.perf_counter() - start)
-    loaded = {fn: ca.external(fn, str(library)) for fn in names}
-    return CompiledFunctions(loaded, library, compiled, time.perf_counter() - start, report)
+    quick = library.with_name(f".{library.stem}.quick.so")
+    if os.environ.get(ENV_QUICK, "1").strip().lower() in ("0", "no", "false", "off"):
+        quick_flags = None
+    if fcntl is None or (quick_flags is not None and tuple(quick_flags) == tuple(flags)):
+        quick_flags = None  # (no background builds without fcntl's lock)
+    if library.exists():
+        return _loaded(names, library, flags, False, start)
+    if quick_flags is not None and quick.exists():
+        state = _background_state(library)
+        if state == "idle":  # no build running and none failed: the last one was killed
+            functions = list(build())
+            _start_background_build(functions, library, quick, compiler, flags, work_array)
+            state = "running"
+        if state == "failed":
+            log.warning("the %s build of %s failed earlier (%s); loading its %s build", " ".join(flags),
+                        library.name, _failed_file(library), " ".join(quick_flags))
+        else:
+            log.info("loading the %s build of %s: the %s build is running", " ".join(quick_flags),
+                     library.name, " ".join(flags))
+        return _loaded(names, quick, quick_flags, False, start)
+
+    functions = list(build())
+    generated = time.perf_counter() - start
+    first_flags = tuple(quick_flags) if quick_flags is not None else tuple(flags)
+    target = quick if quick_flags is not None else library
+    print(f"compiling {library.name} into {directory} (once per robot and problem): "
+          f"{len(functions)} functions, "
+          f"{sum(f.n_instructions() for f in functions)} instructions, "
+          f"{compiler} {' '.join(first_flags)}", file=sys.stderr, flush=True)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=directory) as tmp:
+            output = Path(tmp) / library.name
+            # the quick build keeps every value in locals: at -O0 that compiles and runs faster
+            pieces, wall = compile_in_pieces(functions, output, compiler, first_flags,
+                                             work_array=() if quick_flags is not None else work_array)
+            os.replace(output, target)  # atomic: a concurrent build never sees half a file
+        report = build_report(library, generated, pieces, wall, compiler, first_flags)
+        if quick_flags is not None:
+            pid = _start_background_build(functions, library, quick, compiler, flags, work_array)
+            report += (f"; the {' '.join(flags)} build runs in the background"
+                       f"{f' (process {pid})' if pid else ''} and is loaded from the next build on")
+        print(report, file=sys.stderr, flush=True)
+    except (CompilerError, OSError) as exc:
+        warnings.warn(f"could not compile {name} to C ({exc}); using CasADi's virtual "
+                      "machine instead (same results, slower)", CompileWarning, stacklevel=2)
+        return CompiledFunctions(dict(zip(names, functions)), None, False,
+                                 time.perf_counter() - start)
+    return _loaded(names, target, first_flags, True, start, report)
+
+
+def _loaded(names, library: Path, flags, compiled: bool, start: float, report: str = ""):
+    functions = {fn: ca.external(fn, str(library)) for fn in names}
+    return CompiledFunctions(functions, library, compiled, time.perf_counter() - start, report,
+                             tuple(flags))
+
+
+# --- the background build of the library at the full flags -----------------------------------
+
+def _failed_file(library: Path) -> Path:
+    """Where a failed background build of ``library`` left the compiler's output."""
+    return library.with_name(f".{library.stem}.failed")
+
+
+def _background_lock(library: Path) -> Path:
+    return library.with_name(f".{library.stem}.background.lock")
+
+
+def _background_state(library: Path) -> str:
+    """"failed" (its failure file exists), "running" (a process holds its lock) or "idle"."""
+    if _failed_file(library).exists():
+        return "failed"
+    if fcntl is None:  # pragma: no cover - Windows: no background builds
+        return "failed"
+    fd = os.open(_background_lock(library), os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return "running"
+    finally:
+        os.close(fd)
+    return "idle"
+
+
+def _start_background_build(functions: Sequence[ca.Function], library: Path, quick: Path,
+                            compiler: str, flags: Sequence[str],
+                            work_array: Sequence[str]) -> int | None:
+    """Write the C files of ``library`` into a staging directory beside it and start
+    :mod:`ocp.background_build` on them, detached (its own session, so that the end of this
+    process or a Ctrl-C does not stop it), holding the background lock. Returns its pid (None
+    if another process's background build holds the lock)."""
+    directory = library.parent
+    for old in directory.glob(f".{library.stem}.build*"):  # left by a killed build
+        shutil.rmtree(old, ignore_errors=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{library.stem}.build", dir=directory))
+    compiles, objects = [], []
+    for f in sorted(functions, key=lambda f: -f.n_instructions()):
+        c_file, obj = staging / f"{f.name()}.c", staging / f"{f.name()}.o"
+        c_file.write_text(_c_code(f, f.name() in work_array))
+        compiles.append(compiler_command([c_file], obj, (*flags, "-fPIC", "-c"), compiler, ()))
+        objects.append(obj)
+    output = staging / library.name
+    job = {"compiles": compiles, "link": compiler_command(objects, output, LIBRARY_FLAGS, compiler),
+           "output": str(output), "library": str(library), "quick": str(quick),
+           "failed": str(_failed_file(library)), "staging": str(staging)}
+    (staging / "job.json").write_text(json.dumps(job, indent=1))
+    fd = os.open(_background_lock(library), os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        script = Path(__file__).with_name("background_build.py")
+        process = subprocess.Popen([sys.executable, "-I", str(script), str(staging / "job.json")],
+                                   pass_fds=(fd,), stdin=subprocess.DEVNULL,
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                   start_new_session=True)
+    except BlockingIOError:  # one is running already (the quick library was removed meanwhile)
+        shutil.rmtree(staging, ignore_errors=True)
+        return None
+    finally:
+        os.close(fd)  # the child keeps the lock until it ends
+    log.info("building %s at %s in the background (process %d)", library.name, " ".join(flags),
+             process.pid)
+    return process.pid
 
 
 # --- the compile step: what is generated and how it is compiled -------------------------------
@@ -290,11 +416,8 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
     order = sorted(functions, key=lambda f: -f.n_instructions())
     jobs = []
     for f in order:
-        generator = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False,
-                                                       "avoid_stack": f.name() in work_array})
-        generator.add(f)
         c_file = output.parent / f"{f.name()}.c"
-        c_file.write_text(generator.dump())
+        c_file.write_text(_c_code(f, f.name() in work_array))
         jobs.append((f, c_file, output.parent / f"{f.name()}.o"))
 
     def compile_one(job):
@@ -308,6 +431,14 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
         pieces = list(pool.map(compile_one, jobs))
     compile_c([obj for _, _, obj in jobs], output, flags=LIBRARY_FLAGS, compiler=compiler)
     return pieces, time.perf_counter() - start
+
+
+def _c_code(f: ca.Function, work_array: bool) -> str:
+    """The C file of one piece: ``f`` and its dependencies, its values in locals or, with
+    ``work_array``, in CasADi's work array."""
+    generator = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False, "avoid_stack": work_array})
+    generator.add(f)
+    return generator.dump()
 
 
 def build_report(library: Path, generated: float, pieces: Sequence[tuple[str, int, float]],

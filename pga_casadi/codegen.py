@@ -23,7 +23,8 @@ of the body (portable C99, unlike a GCC diagnostic pragma).
 
 Helpers for any CasADi-generated C, used by this exporter, the benchmarks and the MPC export:
 :func:`renamed` (a Function under another C name), :func:`silence_unused_parameters`,
-:func:`check_plain_c` and the one compiler driver :func:`compile_c`.
+:func:`check_plain_c` and the one compiler driver :func:`compile_c` (its command line:
+:func:`compiler_command`).
 """
 
 from __future__ import annotations
@@ -538,6 +539,46 @@ def default_compiler() -> str:
     return os.environ.get("CC", "cc")
 
 
+def compiler_command(
+    sources: Sequence[str | Path],
+    output: str | Path,
+    flags: Sequence[str] = ("-O3", *LIBRARY_FLAGS),
+    compiler: str | None = None,
+    libraries: Sequence[str] = ("-lm",),
+) -> list[str]:
+    """The command line ``compiler flags -o output sources libraries`` that :func:`compile_c`
+    runs (for a caller that runs it elsewhere, e.g. in a background process).
+
+    Parameters
+    ----------
+    sources, output, flags, compiler, libraries
+        As :func:`compile_c`.
+
+    Returns
+    -------
+    list of str
+        The command.
+
+    Raises
+    ------
+    CompilerError
+        If the compiler command is empty or malformed (``CC=""``, an unbalanced quote).
+    """
+    origin = "compiler" if compiler is not None else "$CC"
+    compiler = default_compiler() if compiler is None else compiler
+    try:
+        words = shlex.split(compiler)
+    except ValueError as exc:
+        raise CompilerError(f"C compiler command {origin}={compiler!r} is malformed: {exc}",
+                            [compiler]) from exc
+    if not words:
+        raise CompilerError(
+            f"C compiler command {origin}={compiler!r} is empty; name a compiler such as cc",
+            [compiler],
+        )
+    return [*words, *flags, "-o", str(output), *map(str, sources), *libraries]
+
+
 def compile_c(
     sources: Sequence[str | Path],
     output: str | Path,
@@ -576,19 +617,7 @@ def compile_c(
         with the command (and the compiler's output) if the compiler command is empty or
         malformed (``CC=""``, an unbalanced quote), not found, not executable, or fails.
     """
-    origin = "compiler" if compiler is not None else "$CC"
-    compiler = default_compiler() if compiler is None else compiler
-    try:
-        words = shlex.split(compiler)
-    except ValueError as exc:
-        raise CompilerError(f"C compiler command {origin}={compiler!r} is malformed: {exc}",
-                            [compiler]) from exc
-    if not words:
-        raise CompilerError(
-            f"C compiler command {origin}={compiler!r} is empty; name a compiler such as cc",
-            [compiler],
-        )
-    command = [*words, *flags, "-o", str(output), *map(str, sources), *libraries]
+    command = compiler_command(sources, output, flags, compiler, libraries)
     start = time.perf_counter()
     try:
         proc = subprocess.run(command, capture_output=True, text=True, cwd=cwd)

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 import ocp.compiled
 import pga_casadi as pc
 
 from pendulum_setup import pendulum_sea
+
+# the suite builds its libraries at the full flags at once: a quick first build would leave a
+# background compiler beside the tests (tests/test_compiled.py turns it on where it is tested)
+os.environ.setdefault(ocp.compiled.ENV_QUICK, "0")
 
 
 @pytest.fixture(scope="module")

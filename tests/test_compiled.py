@@ -1,7 +1,15 @@
 """The compile step of ocp.compiled: the library built in pieces computes what CasADi's virtual
-machine computes, reports what it compiled, and is loaded, not rebuilt, the second time."""
+machine computes, reports what it compiled, and is loaded, not rebuilt, the second time; the
+quick first build is replaced by the background build at the full flags, which is started
+again when killed and leaves its output when it fails."""
 
 from __future__ import annotations
+
+import logging
+import os
+import re
+import signal
+import time
 
 import casadi as ca
 import numpy as np
@@ -82,3 +90,145 @@ def test_work_array_variant_computes_the_same_and_has_its_own_library(tmp_path):
         c_files[work_array] = (output.parent / "piece_jac.c").read_text()
     # CasADi's work array w[...] holds the values instead of local variables
     assert "w[" in c_files[("piece_jac",)] and c_files[("piece_jac",)] != c_files[()]
+
+
+# --- the quick first build and the background build at the full flags ------------------------
+
+def _wait_for(path, seconds=120.0):
+    deadline = time.monotonic() + seconds
+    while not path.exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return path.exists()
+
+
+def _wait_until_idle(library, seconds=120.0):
+    """Until no process holds the background lock of ``library``."""
+    deadline = time.monotonic() + seconds
+    while ocp.compiled._background_state(library) == "running" and time.monotonic() < deadline:
+        time.sleep(0.1)
+
+
+def _counted():
+    calls = []
+
+    def build():
+        calls.append(1)
+        return _functions()
+
+    return build, calls
+
+
+def _check_values(functions):
+    reference = dict(zip(NAMES, _functions()))
+    x = np.array([0.3, -1.2, 2.0])
+    for name in NAMES:
+        np.testing.assert_allclose(np.asarray(functions[name](x)), np.asarray(reference[name](x)),
+                                   rtol=1e-13, atol=1e-13)
+
+
+@pytest.fixture
+def quick(monkeypatch):
+    """The quick first build on (the suite turns it off, tests/conftest.py)."""
+    monkeypatch.setenv(ocp.compiled.ENV_QUICK, "1")
+
+
+@pytest.fixture
+def wrapper(tmp_path):
+    """A compiler command that runs cc, but at -O1 first waits while the file ``slow`` exists
+    and fails while the file ``broken`` exists (the compiler is part of the library's name, so
+    the test changes its behaviour through these files, not through its command)."""
+    script = tmp_path / "cc-wrapper"
+    script.write_text(f"""#!/bin/sh
+case " $* " in *" -O1 "*)
+  while [ -e {tmp_path}/slow ]; do sleep 0.1; done
+  if [ -e {tmp_path}/broken ]; then echo "wrapper: -O1 refused" >&2; exit 3; fi;;
+esac
+exec cc "$@"
+""")
+    script.chmod(0o755)
+    return str(script)
+
+
+def test_quick_build_first_then_the_full_build_in_the_background(tmp_path, quick, capsys):
+    build, calls = _counted()
+    first = ocp.compiled.compile_functions(build, NAMES, "key", "pieces", tmp_path / "cache")
+    assert first.compiled and first.flags == ocp.compiled.QUICK_FLAGS
+    _check_values(first.functions)  # the quick library computes the same
+    report = capsys.readouterr().err
+    assert "-O0" in report and "the -O1 build runs in the background" in report
+    library = first.path.with_name(first.path.name.replace(".quick", "")[1:])
+    assert library.name.startswith("pieces_") and _wait_for(library)
+    _wait_until_idle(library)
+    again = ocp.compiled.compile_functions(build, NAMES, "key", "pieces", tmp_path / "cache")
+    assert again.path == library and again.flags == ocp.compiled.DEFAULT_FLAGS
+    assert not again.compiled and calls == [1]  # built once, not rebuilt on the swap
+    _check_values(again.functions)
+    left = sorted(p.name for p in (tmp_path / "cache").iterdir() if not p.name.endswith(".lock"))
+    assert left == [library.name]  # the quick library and the staging directory are gone
+
+
+def test_a_killed_background_build_is_started_again(tmp_path, quick, wrapper, caplog):
+    (tmp_path / "slow").touch()
+    build, calls = _counted()
+    cache = tmp_path / "cache"
+    first = ocp.compiled.compile_functions(build, NAMES, "key", "pieces", cache, compiler=wrapper)
+    library = cache / first.path.name.replace(".quick", "")[1:]
+    assert ocp.compiled._background_state(library) == "running"
+    pid = int(re.search(r"process (\d+)", first.report).group(1))
+    os.killpg(pid, signal.SIGKILL)  # the background build and its compilers
+    os.waitpid(pid, 0)
+    assert ocp.compiled._background_state(library) == "idle" and not library.exists()
+
+    (tmp_path / "slow").unlink()
+    with caplog.at_level(logging.INFO, logger="ocp.compiled"):
+        second = ocp.compiled.compile_functions(build, NAMES, "key", "pieces", cache,
+                                                compiler=wrapper)
+    assert second.path == first.path and second.flags == ocp.compiled.QUICK_FLAGS
+    assert calls == [1, 1] and "in the background" in caplog.text  # started again
+    _check_values(second.functions)
+    assert _wait_for(library)
+    _wait_until_idle(library)
+    third = ocp.compiled.compile_functions(build, NAMES, "key", "pieces", cache, compiler=wrapper)
+    assert third.path == library and calls == [1, 1]
+    _check_values(third.functions)
+    assert not list(cache.glob(".*.build*"))  # the killed build's staging directory is gone
+
+
+def test_a_failed_background_build_leaves_its_output_and_the_quick_library(tmp_path, quick,
+                                                                           wrapper, caplog):
+    (tmp_path / "broken").touch()
+    build, calls = _counted()
+    cache = tmp_path / "cache"
+    first = ocp.compiled.compile_functions(build, NAMES, "key", "pieces", cache, compiler=wrapper)
+    library = cache / first.path.name.replace(".quick", "")[1:]
+    failed = ocp.compiled._failed_file(library)
+    assert _wait_for(failed)
+    _wait_until_idle(library)
+    assert "wrapper: -O1 refused" in failed.read_text() and not library.exists()
+    with caplog.at_level(logging.WARNING, logger="ocp.compiled"):
+        second = ocp.compiled.compile_functions(build, NAMES, "key", "pieces", cache,
+                                                compiler=wrapper)
+    assert second.path == first.path and calls == [1]  # no retry at every load
+    assert "failed earlier" in caplog.text and str(failed) in caplog.text
+    _check_values(second.functions)
+    failed.unlink()  # deleting the failure file tries again
+    (tmp_path / "broken").unlink()
+    ocp.compiled.compile_functions(build, NAMES, "key", "pieces", cache, compiler=wrapper)
+    assert calls == [1, 1] and _wait_for(library)
+    _wait_until_idle(library)
+
+
+def test_no_compiler_with_the_quick_build_falls_back_to_the_virtual_machine(tmp_path, quick):
+    with pytest.warns(ocp.compiled.CompileWarning, match="no-such-cc"):
+        result = ocp.compiled.compile_functions(_functions, NAMES, "key", "pieces", tmp_path,
+                                                compiler="no-such-cc")
+    assert result.path is None and not result.compiled
+    _check_values(result.functions)
+    assert not [p for p in tmp_path.iterdir() if not p.name.endswith(".lock")]  # nothing started
+
+
+def test_quick_build_off_builds_the_full_library_at_once(tmp_path, monkeypatch):
+    monkeypatch.setenv(ocp.compiled.ENV_QUICK, "0")
+    result = ocp.compiled.compile_functions(_functions, NAMES, "key", "pieces", tmp_path)
+    assert result.compiled and result.flags == ocp.compiled.DEFAULT_FLAGS
+    assert result.path.name.startswith("pieces_") and "background" not in result.report

@@ -1,0 +1,69 @@
+"""The optimised build of a compiled library, run as a detached process after a quick first build.
+
+:func:`ocp.compiled.compile_functions` answers a cache miss with a library compiled at -O0
+(seconds) and starts this script to build the library at the full flags (-O1) beside it:
+
+    python -I ocp/background_build.py <job.json>
+
+The job names the compile commands (one per C file, run in parallel at the lowest priority,
+so that the solve which runs meanwhile keeps its core), the link command, the staged output,
+the library it becomes (an atomic ``os.replace``: a process loads the old or the new file,
+never half of one), the quick library it makes obsolete (deleted once the library is in
+place) and the file that records a failure (the command and the compiler's output). The
+staging directory is removed in every case. The parent holds the job's lock file open for
+this process (an inherited ``flock``), so the lock is released when it ends, also when it
+is killed: the next load then sees no build running and no library, and starts another.
+
+It imports the standard library only (``-I``: no user site, no ``PYTHONPATH``, not this
+directory), so it runs in a second and costs no memory beyond the compilers'.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+
+def _run(command: list) -> tuple[list, int, str]:
+    try:
+        proc = subprocess.run(command, capture_output=True, text=True)
+    except OSError as exc:
+        return command, -1, str(exc)
+    return command, proc.returncode, (proc.stdout + proc.stderr).strip()
+
+
+def run(job: dict) -> bool:
+    """Compile, link and install the library of ``job`` (module docstring); True on success,
+    False after writing the failure file."""
+    try:
+        os.nice(19)
+    except OSError:  # pragma: no cover - not permitted
+        pass
+    staging = Path(job["staging"])
+    try:
+        workers = max(1, min(len(job["compiles"]), os.cpu_count() or 1))
+        with ThreadPoolExecutor(workers) as pool:
+            results = list(pool.map(_run, job["compiles"]))
+        results.append(_run(job["link"]) if all(code == 0 for _, code, _ in results)
+                       else (job["link"], None, "not linked: a compile failed"))
+        failed = [(command, code, text) for command, code, text in results if code != 0]
+        if failed:
+            Path(job["failed"]).write_text("\n\n".join(
+                f"exit status {code}: {shlex.join(command)}\n{text}" for command, code, text in failed)
+                + "\n")
+            return False
+        os.replace(job["output"], job["library"])
+        Path(job["quick"]).unlink(missing_ok=True)
+        return True
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(0 if run(json.loads(Path(sys.argv[1]).read_text())) else 1)
