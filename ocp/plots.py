@@ -30,6 +30,14 @@ def _figure(n: int, title: str):
     return plt, fig, axes[:n]
 
 
+def _layout(fig, top: float, bottom: float = 0.5, left: float = 0.75, hspace: float = 0.45) -> None:
+    """Fixed margins in inches (``tight_layout`` would draw the figure once more to measure
+    it: 40 % of the time of these figures)."""
+    width, height = fig.get_size_inches()
+    fig.subplots_adjust(left=left / width, right=1 - 0.2 / width, bottom=bottom / height,
+                        top=1 - top / height, hspace=hspace, wspace=0.2)
+
+
 def _limit_lines(ax, limits, key, j, scale=1.0):
     if limits is not None and key in limits:
         lo, hi = limits[key]
@@ -38,11 +46,20 @@ def _limit_lines(ax, limits, key, j, scale=1.0):
                 ax.axhline(v * scale, color="r", lw=0.8, ls="--")
 
 
+#: the figures of :func:`plot_solution`, in the order drawn
+SOLUTION_FIGURES = ("q_theta", "motor_torque", "deflection", "motor_velocity")
+
+
 def plot_solution(solution: Solution, directory, samples: int = 10, prefix: str = "",
-                  title: str | None = None) -> list:
+                  title: str | None = None, figures=None) -> list:
     """Write ``q_theta.png``, ``motor_torque.png``, ``deflection.png`` and
-    ``motor_velocity.png`` (with ``prefix``) to ``directory`` (created if missing); returns their
-    paths."""
+    ``motor_velocity.png`` (with ``prefix``), or only the ``figures`` named (of
+    :data:`SOLUTION_FIGURES`), to ``directory`` (created if missing); returns their paths."""
+    figures = SOLUTION_FIGURES if figures is None else tuple(figures)
+    unknown = sorted(set(figures) - set(SOLUTION_FIGURES))
+    if unknown:
+        raise ValueError(f"figures: no figure named {', '.join(unknown)}; plot_solution draws "
+                         f"{', '.join(SOLUTION_FIGURES)}")
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     v = solution.on_intervals(samples)
@@ -61,6 +78,8 @@ def plot_solution(solution: Solution, directory, samples: int = 10, prefix: str 
          lambda j: [(v["dtheta"][:, j], "-", "dtheta")], "dtheta", 1.0),
     ]
     for fname, ylabel, curves, key, scale in panels:
+        if fname[:-len(".png")] not in figures:
+            continue
         plt, fig, axes = _figure(solution.n, f"{title}\n{ylabel}")
         for j, ax in enumerate(axes):
             for y, style, label in curves(j):
@@ -76,7 +95,7 @@ def plot_solution(solution: Solution, directory, samples: int = 10, prefix: str 
             ax.grid(alpha=0.3)
         for ax in axes[-2:]:
             ax.set_xlabel("t [s]")
-        fig.tight_layout()
+        _layout(fig, top=0.75)
         path = directory / f"{prefix}{fname}"
         fig.savefig(path, dpi=110)
         plt.close(fig)
@@ -118,7 +137,7 @@ def plot_active_limits(solution: Solution, directory, threshold: float = 0.99,
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, ncol=min(solution.n, 7), loc="lower center")
     axes[-1, 0].set_xlabel("t [s]")
-    fig.tight_layout()
+    _layout(fig, top=0.7, hspace=0.4)
     path = Path(directory) / name
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

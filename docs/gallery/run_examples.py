@@ -33,9 +33,11 @@ EXAMPLES: dict[str, tuple[str, dict[str, str]]] = {
     "paper_validation": ("python examples/paper_validation.py", {
         f"results/paper_validation/paper_{k}.png": f"paper_{k}.png"
         for k in ("tau", "dtau", "ddtau", "errors")}),
-    "panda_min_time": ("python examples/panda_min_time.py", {
+    "panda_min_time": ("python examples/panda_min_time.py --all-figures", {
         f"results/panda_min_time/{k}.png": f"panda_{k}.png"
-        for k in ("active_limits", "q_theta", "motor_torque", "deflection", "motor_velocity", "execution")}),
+        for k in ("active_limits", "q_theta", "motor_torque", "deflection", "motor_velocity")}),
+    "panda_rigid_vs_elastic": ("python examples/panda_rigid_vs_elastic.py", {
+        "results/panda_rigid_vs_elastic/execution.png": "panda_execution.png"}),
     "panda_throw": ("python examples/panda_throw.py", {"results/panda_throw/throw.png": "panda_throw.png"}),
     "panda_pick_place": ("python examples/panda_pick_place.py",
                          {"results/panda_pick_place/path.png": "panda_pick_place.png"}),
