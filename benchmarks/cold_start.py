@@ -4,16 +4,20 @@
 
 1. **Process** (``--process``): ``examples/panda_min_time.py`` in a fresh clone of this
    repository's HEAD (``git clone``), with an empty compiled-derivative cache
-   (``$PGA_CASADI_CACHE`` in a new directory) and then with the cache it filled: process wall
-   time (import to plots), the CPU seconds of the process and its compilers (user + system,
-   ``getrusage`` of the children), the load average before and after, and the build lines the
-   example printed. On a machine with c cores the wall time cannot fall below CPU / c.
+   (``$PGA_CASADI_CACHE`` in a new directory: the -O0 build, then the -O1 build in the
+   background, :mod:`ocp.compiled`), rerun at once, and rerun once the -O1 library is in place:
+   process wall time (import to plots), the CPU seconds of the process and the compilers it
+   waits for (user + system, ``getrusage`` of the children), the solve's own time and
+   iterations (the example's check.json), the load average before and after, and the build
+   lines the example printed. On a machine with c cores the wall time cannot fall below
+   CPU / c.
 2. **Compile** (``--compile``): the example's point derivatives (elastic plan) compiled one C
    file each, as ``ocp.compiled`` does, with CasADi's work variables on the stack (locals) and
    in the work array (``avoid_stack``), at -O1 and -O0: the compiler's CPU seconds per piece
    and the run time per call of each library, beside CasADi's virtual machine (no compile).
-3. **Simulation** (``--simulation``): the example's three simulations (the motor PD loop on
-   the rigid and on the elastic plan, the open-loop check of the elastic plan) with the
+3. **Simulation** (``--simulation``): the simulations of the examples (the motor PD loop on
+   the rigid and on the elastic plan of ``examples/panda_rigid_vs_elastic.py``, the open-loop
+   check of the main example) with the
    default integrator of ``ocp.simulate`` (DOP853 at its tolerances) and with Radau (the
    previous default), and the plan's signals per call from ``Solution.evaluate`` against
    ``ocp.simulate.PlanInterpolant``.
@@ -48,8 +52,21 @@ def _children_cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+RUNS = (("cold", "empty"), ("rerun", "the -O0 library, the -O1 build running"),
+        ("warm", "the -O1 library"))
+
+
+def _background_done(cache: Path, timeout: float = 1800.0) -> float:
+    """Seconds until no background build is left in ``cache`` (its staging directories gone)."""
+    t0 = time.perf_counter()
+    while list(cache.glob(".*.build*")) and time.perf_counter() - t0 < timeout:
+        time.sleep(0.5)
+    return time.perf_counter() - t0
+
+
 def process_runs(repeat: int) -> dict:
-    """The example in a fresh clone: cold (empty cache) then warm, ``repeat`` times each."""
+    """The example in a fresh clone: cold (empty cache), a rerun at once (the background
+    build still running) and a warm run once it is in place, ``repeat`` times each."""
     work = Path(tempfile.mkdtemp(prefix="pga-casadi-cold-start-"))
     clone = work / "clone"
     subprocess.run(["git", "clone", "--quiet", str(ROOT), str(clone)], check=True)
@@ -59,12 +76,18 @@ def process_runs(repeat: int) -> dict:
     for r in range(repeat):
         cache = work / f"cache{r}"
         env = {**os.environ, "PGA_CASADI_CACHE": str(cache), "PYTHONPATH": str(clone)}
-        for label in ("cold", "warm"):
+        env.pop("PGA_CASADI_QUICK_BUILD", None)  # the default a user has
+        cold_start = time.perf_counter()
+        for label, _ in RUNS:
+            if label == "warm":
+                background = _background_done(cache)
+                runs[-1]["background_ready_seconds"] = time.perf_counter() - cold_start
+                runs[-1]["waited_seconds"] = background
+            out = work / f"out_{label}{r}"
             load_before = os.getloadavg()[0]
             cpu0, t0 = _children_cpu(), time.perf_counter()
-            run = subprocess.run([sys.executable, "examples/panda_min_time.py", "--out",
-                                  str(work / f"out_{label}{r}")], env=env, cwd=clone,
-                                 capture_output=True, text=True)
+            run = subprocess.run([sys.executable, "examples/panda_min_time.py", "--out", str(out)],
+                                 env=env, cwd=clone, capture_output=True, text=True)
             wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
             # the temporary cache directory as <cache>
             lines = [line.replace(str(cache), "<cache>")
@@ -73,10 +96,14 @@ def process_runs(repeat: int) -> dict:
                    "load_before": load_before, "load_after": os.getloadavg()[0],
                    "build_lines": [line for line in lines if line.startswith(("compiling ",
                                                                               "compiled "))],
-                   "plan_lines": [line for line in lines if line.startswith(("elastic plan",
-                                                                             "rigid plan"))]}
+                   "plan_lines": [line for line in lines if line.startswith("plan:")]}
             if run.returncode:
                 row["stderr_tail"] = run.stderr[-2000:]
+            else:
+                check = json.loads((out / "check.json").read_text())
+                row.update({key: check[key] for key in ("solve_seconds", "build_seconds",
+                                                        "iterations", "T")})
+                row["wall_minus_solve_seconds"] = wall - check["solve_seconds"]
             print(json.dumps(row), flush=True)
             runs.append(row)
     return {"commit": commit, "runs": runs, "cache": work / f"cache{repeat - 1}"}
@@ -144,7 +171,7 @@ def simulation_levers() -> dict:
     from ocp.simulate import PlanInterpolant, track
 
     sys.path.insert(0, str(ROOT / "examples"))
-    import panda_min_time as example
+    import panda_rigid_vs_elastic as example
 
     robot, sea = panda.panda_robot(), panda.compliant_sea()
     plans = {"elastic": panda.min_time_problem(100, robot=robot, sea=sea).solve(),
@@ -191,6 +218,12 @@ def simulation_levers() -> dict:
     return out
 
 
+def _earlier(results: dict, part: str) -> list:
+    """The line that says a table is from an earlier run (its command), if it is."""
+    command = results.get(f"{part}_command")
+    return [f"From an earlier run: `{command}`.", ""] if command else []
+
+
 def write(results: dict, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "cold_start.json").write_text(json.dumps(results, indent=2) + "\n")
@@ -199,20 +232,36 @@ def write(results: dict, out: Path) -> None:
     process = results.get("process")
     if process:
         lines += [f"## The example as a process (fresh clone of {process['commit']})", "",
-                  "| cache | wall [s] | CPU [s] | CPU / 2 cores [s] | load before / after | "
-                  "status |", "|---|---|---|---|---|---|"]
+                  *_earlier(results, "process"),
+                  "`python examples/panda_min_time.py` (its defaults), the cache empty, then "
+                  "a rerun at once and a warm run once the background -O1 build is in place. "
+                  "CPU: the process and the compilers it waited for (not the detached "
+                  "background build). Wall minus solve: the wall time less the solve's own "
+                  "`solve_seconds` (import, build, checks, figures).", "",
+                  "| run | library | wall [s] | CPU [s] | solve [s] (iterations) | "
+                  "wall - solve [s] | load before / after | status |",
+                  "|---|---|---|---|---|---|---|---|"]
+        libraries = dict(RUNS)
         for row in process["runs"]:
-            lines.append(f"| {'empty' if row['run'] == 'cold' else 'filled'} | "
-                         f"{row['wall_seconds']:.1f} | {row['cpu_seconds']:.1f} | "
-                         f"{row['cpu_seconds'] / 2:.1f} | "
-                         f"{row['load_before']:.1f} / {row['load_after']:.1f} | "
-                         f"{row['status']} |")
+            solve = (f"{row['solve_seconds']:.1f} ({row['iterations']})" if "solve_seconds" in row
+                     else "-")
+            rest = f"{row['wall_minus_solve_seconds']:.1f}" if "solve_seconds" in row else "-"
+            lines.append(f"| {row['run']} | {libraries[row['run']]} | {row['wall_seconds']:.1f} | "
+                         f"{row['cpu_seconds']:.1f} | {solve} | {rest} | "
+                         f"{row['load_before']:.1f} / {row['load_after']:.1f} | {row['status']} |")
+        ready = [row["background_ready_seconds"] for row in process["runs"]
+                 if "background_ready_seconds" in row]
+        if ready:
+            lines += ["", "The background -O1 build was in place "
+                      + ", ".join(f"{t:.0f} s" for t in ready)
+                      + " after the start of the cold run."]
         lines += ["", "What the first run printed:", ""]
         lines += [f"- `{line}`" for line in process["runs"][0]["build_lines"]]
         lines.append("")
     levers = results.get("compile")
     if levers:
         lines += ["## Compiling the point derivatives (elastic plan, one C file each)", "",
+                  *_earlier(results, "compile"),
                   "| function | instructions | variables | flags | compiler CPU [s] | "
                   "us per call | virtual machine us per call |", "|---|---|---|---|---|---|---|"]
         for row in levers:
@@ -224,7 +273,8 @@ def write(results: dict, out: Path) -> None:
         lines.append("")
     simulation = results.get("simulation")
     if simulation:
-        lines += ["## The example's simulations", "",
+        lines += ["## The examples' simulations", "",
+                  *_earlier(results, "simulation"),
                   f"The plan's signals at one time: `Solution.evaluate` "
                   f"{simulation['evaluate_us_per_call']:.0f} us, `PlanInterpolant` "
                   f"{simulation['interpolant_us_per_call']:.0f} us per call (both integrators "
@@ -264,6 +314,14 @@ def main(argv=None) -> dict:
         if args.process:  # the plans' libraries are in the cache the warm run used
             os.environ["PGA_CASADI_CACHE"] = str(results["process"].pop("cache"))
         results["simulation"] = simulation_levers()
+    # a part not run keeps its table of the last run that measured it, with that command
+    previous = Path(args.out) / "cold_start.json"
+    if previous.exists():
+        earlier = json.loads(previous.read_text())
+        for part in ("process", "compile", "simulation"):
+            if part not in results and part in earlier:
+                results[part] = earlier[part]
+                results[f"{part}_command"] = earlier.get(f"{part}_command", earlier["command"])
     write(results, Path(args.out))
     return results
 

@@ -414,22 +414,22 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
     """
     start = time.perf_counter()
     order = sorted(functions, key=lambda f: -f.n_instructions())
-    jobs = []
-    for f in order:
-        c_file = output.parent / f"{f.name()}.c"
-        c_file.write_text(_c_code(f, f.name() in work_array))
-        jobs.append((f, c_file, output.parent / f"{f.name()}.o"))
 
-    def compile_one(job):
-        f, c_file, obj = job
+    def compile_one(f, c_file, obj):
         _, seconds = compile_c([c_file], obj, flags=(*flags, "-fPIC", "-c"), compiler=compiler,
                                libraries=())
         return f.name(), f.n_instructions(), seconds
 
-    workers = max(1, min(len(jobs), workers or os.cpu_count() or 1))
+    jobs, objects = [], []
+    workers = max(1, min(len(order), workers or os.cpu_count() or 1))
     with ThreadPoolExecutor(workers) as pool:  # each thread waits on one compiler process
-        pieces = list(pool.map(compile_one, jobs))
-    compile_c([obj for _, _, obj in jobs], output, flags=LIBRARY_FLAGS, compiler=compiler)
+        for f in order:  # each piece compiles while the next one's C is written
+            c_file, obj = output.parent / f"{f.name()}.c", output.parent / f"{f.name()}.o"
+            c_file.write_text(_c_code(f, f.name() in work_array))
+            jobs.append(pool.submit(compile_one, f, c_file, obj))
+            objects.append(obj)
+        pieces = [job.result() for job in jobs]
+    compile_c(objects, output, flags=LIBRARY_FLAGS, compiler=compiler)
     return pieces, time.perf_counter() - start
 
 
