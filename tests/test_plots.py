@@ -92,3 +92,33 @@ def test_active_limits_shade_where_a_limit_is_used(solution, kept_figures, tmp_p
         assert bool(shaded) == used, key
         at_limit |= used
     assert at_limit  # the linear guess's velocity jump uses some limit fully
+
+
+def test_plot_solution_draws_only_the_figures_asked_for(solution, kept_figures, tmp_path):
+    paths = plots.plot_solution(solution, tmp_path, samples=4, figures=("motor_velocity", "q_theta"))
+    assert [p.name for p in paths] == ["q_theta.png", "motor_velocity.png"]  # in the usual order
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["motor_velocity.png", "q_theta.png"]
+    assert len(kept_figures) == 2
+    with pytest.raises(ValueError, match="no figure named torque"):
+        plots.plot_solution(solution, tmp_path, figures=("torque",))
+
+
+def test_fixed_layout_keeps_every_panel_inside_the_figure(solution, kept_figures, tmp_path):
+    """The fixed margins (instead of tight_layout) leave every panel's title and tick labels
+    inside the figure, below the figure's title, and the panels apart."""
+    plots.plot_solution(solution, tmp_path, samples=4)
+    plots.plot_active_limits(solution, tmp_path, samples=4)
+    for fig in kept_figures:
+        renderer = fig.canvas.get_renderer()
+        box = fig.bbox
+        panels = [ax for ax in fig.axes if ax.get_visible()]
+        for ax in panels:
+            tight = ax.get_tightbbox(renderer)
+            assert tight.x0 >= box.x0 - 1 and tight.x1 <= box.x1 + 1
+            assert tight.y0 >= box.y0 - 1 and tight.y1 <= box.y1 + 1
+        title = fig._suptitle.get_window_extent(renderer)
+        assert not any(title.overlaps(ax.get_tightbbox(renderer)) for ax in panels)
+        for a in panels:  # no panel's frame overlaps another's
+            for b in panels:
+                if a is not b:
+                    assert not a.get_window_extent(renderer).overlaps(b.get_window_extent(renderer))
