@@ -56,6 +56,8 @@ import casadi as ca
 
 from pga_casadi.codegen import LIBRARY_FLAGS, CompilerError, compile_c, compiler_command, default_compiler
 
+from . import background_build
+
 __all__ = ["compile_functions", "compile_in_pieces", "build_report", "CompiledFunctions",
            "CompileWarning", "cache_directory", "ENV_CACHE", "ENV_QUICK", "DEFAULT_FLAGS",
            "QUICK_FLAGS"]
@@ -354,7 +356,7 @@ def _start_background_build(functions: Sequence[ca.Function], library: Path, qui
     fd = os.open(_background_lock(library), os.O_RDWR | os.O_CREAT, 0o666)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        script = Path(__file__).with_name("background_build.py")
+        script = Path(background_build.__file__)  # run as a script, not imported there
         process = subprocess.Popen([sys.executable, "-I", str(script), str(staging / "job.json")],
                                    pass_fds=(fd,), stdin=subprocess.DEVNULL,
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
