@@ -257,9 +257,12 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
     if quick_flags is not None and quick.exists():
         state = _background_state(library)
         if state == "idle":  # no build running and none failed: the last one was killed
-            functions = list(build())
-            _start_background_build(functions, library, quick, compiler, flags, work_array)
-            state = "running"
+            try:
+                _start_background_build(list(build()), library, quick, compiler, flags, work_array)
+                state = "running"
+            except (CompilerError, OSError) as exc:
+                log.warning("the %s build of %s could not be started: %s", " ".join(flags),
+                            library.name, exc)
         if state == "failed":
             log.warning("the %s build of %s failed earlier (%s); loading its %s build", " ".join(flags),
                         library.name, _failed_file(library), " ".join(quick_flags))
@@ -285,16 +288,19 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
                                              work_array=() if quick_flags is not None else work_array)
             os.replace(output, target)  # atomic: a concurrent build never sees half a file
         report = build_report(library, generated, pieces, wall, compiler, first_flags)
-        if quick_flags is not None:
-            pid = _start_background_build(functions, library, quick, compiler, flags, work_array)
-            report += (f"; the {' '.join(flags)} build runs in the background"
-                       f"{f' (process {pid})' if pid else ''} and is loaded from the next build on")
-        print(report, file=sys.stderr, flush=True)
     except (CompilerError, OSError) as exc:
         warnings.warn(f"could not compile {name} to C ({exc}); using CasADi's virtual "
                       "machine instead (same results, slower)", CompileWarning, stacklevel=2)
         return CompiledFunctions(dict(zip(names, functions)), None, False,
                                  time.perf_counter() - start)
+    if quick_flags is not None:
+        try:
+            pid = _start_background_build(functions, library, quick, compiler, flags, work_array)
+            report += (f"; the {' '.join(flags)} build runs in the background"
+                       f"{f' (process {pid})' if pid else ''} and is loaded from the next build on")
+        except (CompilerError, OSError) as exc:  # the quick library is in place: use it
+            report += f"; the {' '.join(flags)} build could not be started ({exc})"
+    print(report, file=sys.stderr, flush=True)
     return _loaded(names, target, first_flags, True, start, report)
 
 
@@ -364,6 +370,9 @@ def _start_background_build(functions: Sequence[ca.Function], library: Path, qui
     except BlockingIOError:  # one is running already (the quick library was removed meanwhile)
         shutil.rmtree(staging, ignore_errors=True)
         return None
+    except OSError:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
     finally:
         os.close(fd)  # the child keeps the lock until it ends
     log.info("building %s at %s in the background (process %d)", library.name, " ".join(flags),

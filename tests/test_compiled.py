@@ -9,7 +9,9 @@ import logging
 import os
 import re
 import signal
+import subprocess
 import time
+import types
 
 import casadi as ca
 import numpy as np
@@ -232,3 +234,18 @@ def test_quick_build_off_builds_the_full_library_at_once(tmp_path, monkeypatch):
     result = ocp.compiled.compile_functions(_functions, NAMES, "key", "pieces", tmp_path)
     assert result.compiled and result.flags == ocp.compiled.DEFAULT_FLAGS
     assert result.path.name.startswith("pieces_") and "background" not in result.report
+
+
+def test_a_background_build_that_cannot_start_leaves_the_quick_library_in_use(tmp_path, quick,
+                                                                              monkeypatch):
+    def refused(*args, **kwargs):
+        raise OSError("no processes left")
+
+    # the background process refused; the compilers of the quick build still run
+    monkeypatch.setattr(ocp.compiled, "subprocess",
+                        types.SimpleNamespace(Popen=refused, DEVNULL=subprocess.DEVNULL))
+    result = ocp.compiled.compile_functions(_functions, NAMES, "key", "pieces", tmp_path)
+    assert result.compiled and result.flags == ocp.compiled.QUICK_FLAGS
+    assert "could not be started (no processes left)" in result.report
+    _check_values(result.functions)
+    assert not list(tmp_path.glob(".*.build*"))  # its staging directory is gone
