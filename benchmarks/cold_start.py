@@ -104,6 +104,10 @@ def process_runs(repeat: int) -> dict:
                 row.update({key: check[key] for key in ("solve_seconds", "build_seconds",
                                                         "iterations", "T")})
                 row["wall_minus_solve_seconds"] = wall - check["solve_seconds"]
+                # the example's own clock starts after its imports and stops before it writes
+                row["import_seconds"] = wall - check["wall_seconds"]
+                row["checks_and_figures_seconds"] = (check["wall_seconds"] - check["build_seconds"]
+                                                     - check["solve_seconds"])
             print(json.dumps(row), flush=True)
             runs.append(row)
     return {"commit": commit, "runs": runs, "cache": work / f"cache{repeat - 1}"}
@@ -237,17 +241,24 @@ def write(results: dict, out: Path) -> None:
                   "a rerun at once and a warm run once the background -O1 build is in place. "
                   "CPU: the process and the compilers it waited for (not the detached "
                   "background build). Wall minus solve: the wall time less the solve's own "
-                  "`solve_seconds` (import, build, checks, figures).", "",
+                  "`solve_seconds`; its parts from the example's check.json (the interpreter's "
+                  "start and the imports, `build_seconds` with any compile, and the rest: the "
+                  "guess, the active limits, verify, the ABA check, the figures).", "",
                   "| run | library | wall [s] | CPU [s] | solve [s] (iterations) | "
-                  "wall - solve [s] | load before / after | status |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "wall - solve [s] | of it: start and imports / build / the rest [s] | "
+                  "load before / after | status |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         libraries = dict(RUNS)
         for row in process["runs"]:
-            solve = (f"{row['solve_seconds']:.1f} ({row['iterations']})" if "solve_seconds" in row
-                     else "-")
-            rest = f"{row['wall_minus_solve_seconds']:.1f}" if "solve_seconds" in row else "-"
+            if "solve_seconds" in row:
+                solve = f"{row['solve_seconds']:.1f} ({row['iterations']})"
+                rest = f"{row['wall_minus_solve_seconds']:.1f}"
+                parts = (f"{row['import_seconds']:.1f} / {row['build_seconds']:.1f} / "
+                         f"{row['checks_and_figures_seconds']:.1f}" if "import_seconds" in row else "-")
+            else:
+                solve = rest = parts = "-"
             lines.append(f"| {row['run']} | {libraries[row['run']]} | {row['wall_seconds']:.1f} | "
-                         f"{row['cpu_seconds']:.1f} | {solve} | {rest} | "
+                         f"{row['cpu_seconds']:.1f} | {solve} | {rest} | {parts} | "
                          f"{row['load_before']:.1f} / {row['load_after']:.1f} | {row['status']} |")
         ready = [row["background_ready_seconds"] for row in process["runs"]
                  if "background_ready_seconds" in row]
