@@ -5,6 +5,9 @@
 
     python -I ocp/background_build.py <job.json>
 
+(it forks, the parent returns at once, and the build runs in the forked process, in the
+process group the caller started it in)
+
 The job names the compile commands (one per C file, run in parallel at the lowest priority,
 so that the solve which runs meanwhile keeps its core), the link command, the staged output,
 the library it becomes (an atomic ``os.replace``: a process loads the old or the new file,
@@ -66,4 +69,8 @@ def run(job: dict) -> bool:
 
 
 if __name__ == "__main__":
+    # the parent waits for this process only until it has forked the build: the build is
+    # then nobody's child to wait for (no zombie, no process left running in the parent)
+    if os.fork():
+        os._exit(0)
     sys.exit(0 if run(json.loads(Path(sys.argv[1]).read_text())) else 1)

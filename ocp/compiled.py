@@ -297,7 +297,7 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
         try:
             pid = _start_background_build(functions, library, quick, compiler, flags, work_array)
             report += (f"; the {' '.join(flags)} build runs in the background"
-                       f"{f' (process {pid})' if pid else ''} and is loaded from the next build on")
+                       f"{f' (process group {pid})' if pid else ''} and is loaded from the next build on")
         except (CompilerError, OSError) as exc:  # the quick library is in place: use it
             report += f"; the {' '.join(flags)} build could not be started ({exc})"
     print(report, file=sys.stderr, flush=True)
@@ -342,8 +342,8 @@ def _start_background_build(functions: Sequence[ca.Function], library: Path, qui
                             work_array: Sequence[str]) -> int | None:
     """Write the C files of ``library`` into a staging directory beside it and start
     :mod:`ocp.background_build` on them, detached (its own session, so that the end of this
-    process or a Ctrl-C does not stop it), holding the background lock. Returns its pid (None
-    if another process's background build holds the lock)."""
+    process or a Ctrl-C does not stop it), holding the background lock. Returns its process
+    group (None if another process's background build holds the lock)."""
     directory = library.parent
     for old in directory.glob(f".{library.stem}.build*"):  # left by a killed build
         shutil.rmtree(old, ignore_errors=True)
@@ -367,6 +367,7 @@ def _start_background_build(functions: Sequence[ca.Function], library: Path, qui
                                    pass_fds=(fd,), stdin=subprocess.DEVNULL,
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                    start_new_session=True)
+        process.wait()  # it returns as soon as it has forked the build (ocp.background_build)
     except BlockingIOError:  # one is running already (the quick library was removed meanwhile)
         shutil.rmtree(staging, ignore_errors=True)
         return None
@@ -375,8 +376,8 @@ def _start_background_build(functions: Sequence[ca.Function], library: Path, qui
         raise
     finally:
         os.close(fd)  # the child keeps the lock until it ends
-    log.info("building %s at %s in the background (process %d)", library.name, " ".join(flags),
-             process.pid)
+    log.info("building %s at %s in the background (process group %d)", library.name,
+             " ".join(flags), process.pid)
     return process.pid
 
 

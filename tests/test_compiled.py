@@ -178,9 +178,11 @@ def test_a_killed_background_build_is_started_again(tmp_path, quick, wrapper, ca
     first = ocp.compiled.compile_functions(build, NAMES, "key", "pieces", cache, compiler=wrapper)
     library = cache / first.path.name.replace(".quick", "")[1:]
     assert ocp.compiled._background_state(library) == "running"
-    pid = int(re.search(r"process (\d+)", first.report).group(1))
-    os.killpg(pid, signal.SIGKILL)  # the background build and its compilers
-    os.waitpid(pid, 0)
+    group = int(re.search(r"process group (\d+)", first.report).group(1))
+    os.killpg(group, signal.SIGKILL)  # the background build and its compilers
+    deadline = time.monotonic() + 30
+    while ocp.compiled._background_state(library) == "running" and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert ocp.compiled._background_state(library) == "idle" and not library.exists()
 
     (tmp_path / "slow").unlink()
