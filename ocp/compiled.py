@@ -344,6 +344,8 @@ def _start_background_build(functions: Sequence[ca.Function], library: Path, qui
     :mod:`ocp.background_build` on them, detached (its own session, so that the end of this
     process or a Ctrl-C does not stop it), holding the background lock. Returns its process
     group (None if another process's background build holds the lock)."""
+    if not sys.executable:  # an embedded interpreter: nothing to run the build with
+        raise OSError("no Python executable (sys.executable) to run the background build")
     directory = library.parent
     for old in directory.glob(f".{library.stem}.build*"):  # left by a killed build
         shutil.rmtree(old, ignore_errors=True)
