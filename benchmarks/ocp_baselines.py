@@ -13,7 +13,12 @@ the planner, not the planner's code: the rows are written here from the formulas
 - :func:`rockit_baseline`: rockit's multiple shooting on the chain of four integrators
   (q, q', q'', q''') with control q'''' (RK4, exact on the chain), free end time, every limit
   imposed on rockit's integrator grid (the nodes and ``inner_points`` points per interval), the
-  same objective and tolerances.
+  same objective and tolerances. With ``solver="fatrop"`` it runs on CasADi's own fatrop plugin
+  (no fatropy needed): rockit creates the variables stage by stage, the end time is made a
+  variable of every interval (``UniformGrid(localize_T=True)``) so that no row couples an
+  interval to a global variable, and fatrop's structure detection finds the stages; the
+  objective gets the scale the planner computes for fatrop's monotone barrier
+  (:mod:`ocp.objective_scale`).
 """
 
 from __future__ import annotations
@@ -28,7 +33,8 @@ import numpy as np
 
 import ocp
 from ocp.integrator_chain import transition
-from ocp.problem import DEFAULT_SOLVER_OPTIONS, bernstein_inner
+from ocp.objective_scale import RELATIVE_TOLERANCE
+from ocp.problem import DEFAULT_SOLVER_OPTIONS, PLANNER_OPTIONS, bernstein_inner
 from ocp.sea import flat_map_expressions
 
 MOTOR_ROWS = {"u": "u", "dtheta": "dtheta", "spring_torque": "tau"}
@@ -122,8 +128,23 @@ def opti_baseline(problem: ocp.PointToPoint, inverse_dynamics) -> tuple:
 
 
 def rockit_baseline(problem: ocp.PointToPoint, inverse_dynamics, solver: str = "ipopt",
-                    options: dict | None = None) -> tuple:
+                    options: dict | None = None, objective_scale: float | None = None) -> tuple:
     """The task of ``problem`` in rockit (module docstring).
+
+    Parameters
+    ----------
+    problem : ocp.PointToPoint
+        The task (built or not).
+    inverse_dynamics : casadi.Function
+        The robot's inverse dynamics for :func:`ocp.sea.flat_map_expressions`.
+    solver : str
+        ``"ipopt"`` or ``"fatrop"`` (CasADi's plugin, stage structure detected).
+    options : dict, optional
+        More ``casadi.nlpsol`` options (over the planner's defaults for ``solver``).
+    objective_scale : float, optional
+        The factor T is multiplied by in the objective. Default 1 for IPOPT; for fatrop the
+        planner's own scale of ``problem`` (``"auto"``, built if need be), with ``fatrop.tol``
+        scaled as the planner scales it.
 
     Returns
     -------
@@ -136,7 +157,19 @@ def rockit_baseline(problem: ocp.PointToPoint, inverse_dynamics, solver: str = "
     ImportError
         Without rockit (``pip install -e ".[bench]"``).
     """
-    from rockit import FreeTime, MultipleShooting, Ocp
+    from rockit import FreeTime, MultipleShooting, Ocp, UniformGrid
+
+    if solver not in ("ipopt", "fatrop"):
+        raise ValueError(f"solver must be 'ipopt' or 'fatrop', got {solver!r}")
+    if objective_scale is None:
+        objective_scale = 1.0
+        if solver == "fatrop":
+            if problem.solver != "fatrop":
+                raise ValueError("objective_scale=None with solver='fatrop' takes the planner's "
+                                 "scale: pass a problem with solver='fatrop', or the scale")
+            if problem._solver is None:
+                problem._build()
+            objective_scale = float(problem._objective_scale)
 
     start = time.perf_counter()
     n, N, lim, robot, sea = problem.n, problem.N, problem.limits, problem.robot, problem.sea
@@ -155,18 +188,28 @@ def rockit_baseline(problem: ocp.PointToPoint, inverse_dynamics, solver: str = "
             lo, hi = lim[name]
             task.subject_to(lo <= (x[r] <= hi), grid="integrator")
     flat = flat_map_expressions(robot, sea, *x, d4q, inverse_dynamics=inverse_dynamics)
+    # at the end node rockit evaluates a row of the control with the last interval's control,
+    # a row fatrop's stages cannot hold: there fatrop drops the end node's motor rows (at rest,
+    # only u depends on the control)
     for row in _motor_rows(problem, flat, True, True):
-        task.subject_to(-1 <= (row <= 1), grid="integrator")
+        task.subject_to(-1 <= (row <= 1), grid="integrator", include_last=solver != "fatrop")
     task.subject_to(task.at_t0(x[0]) == problem.q_start)
     task.subject_to(task.at_tf(x[0]) == problem.q_goal)
     for r in (1, 2, 3):
         task.subject_to(task.at_t0(x[r]) == 0)
         task.subject_to(task.at_tf(x[r]) == 0)
     task.subject_to(0.5 * T0 <= (task.T <= 20 * T0))
-    task.add_objective(task.T)
+    task.add_objective(objective_scale * task.T)
     task.set_initial(x[0], problem.q_start + (problem.q_goal - problem.q_start) * task.t / T0)
     task.set_initial(x[1], (problem.q_goal - problem.q_start) / T0)
-    base = DEFAULT_SOLVER_OPTIONS[solver]
+    base = {k: v for k, v in DEFAULT_SOLVER_OPTIONS[solver].items() if k not in PLANNER_OPTIONS}
+    grid = UniformGrid()
+    if solver == "fatrop":
+        # fatrop's stages: the end time becomes one variable per interval (equal to the
+        # next one's), so that every row belongs to one interval
+        base.update({"structure_detection": "auto",
+                     "fatrop.tol": RELATIVE_TOLERANCE * objective_scale})
+        grid = UniformGrid(localize_T=True)
     task.solver(solver, {"expand": True, **base, **dict(options or {})})
-    task.method(MultipleShooting(N=N, M=problem.inner_points + 1, intg="rk"))
+    task.method(MultipleShooting(N=N, M=problem.inner_points + 1, intg="rk", grid=grid))
     return task, task.T, time.perf_counter() - start
