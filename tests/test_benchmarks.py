@@ -178,3 +178,53 @@ def test_every_benchmark_imports_as_a_module():
     code = "import importlib\n" + "".join(f"importlib.import_module('benchmarks.{n}')\n" for n in BENCHMARKS)
     subprocess.run([sys.executable, "-c", code], cwd=root, check=True,
                    env=dict(os.environ, PYTHONPATH=str(root)))
+
+
+# The rockit baseline of benchmarks/ocp.py on CasADi's own fatrop plugin. rockit imposes the
+# limits at its integrator grid only (the nodes and the inner points), with the same chain of
+# integrators (RK4 is exact on it): its task is a relaxation of the planner's, which bounds the
+# kinematic limits between the points and u on both sides of every node. So rockit's minimum
+# time is at most the planner's, and close to it.
+
+@pytest.fixture(scope="module")
+def pendulum_task(pendulum):
+    import ocp
+
+    from pendulum_setup import GOAL, LIMITS, START
+
+    robot, sea = pendulum
+    problem = ocp.PointToPoint(robot, sea, START, GOAL, N=8, inner_points=1, solver="fatrop",
+                               **LIMITS)
+    return problem, pc.inverse_dynamics(robot, order=2)
+
+
+@pytest.mark.usefixtures("compiled_cache")
+def test_rockit_with_fatrop_solves_a_relaxation_of_the_planners_task(pendulum_task):
+    from benchmarks.ocp_baselines import rockit_baseline
+    from ocp.backends import solver_status
+
+    problem, idf = pendulum_task
+    plan = problem.solve(refine=False)
+    # fatrop refuses an NLP whose rows it cannot assign to stages: a solve is the check
+    task, T, _ = rockit_baseline(problem, idf, "fatrop", {"record_time": True})
+    T_rockit = float(task.solve().value(T))
+    assert solver_status("fatrop", task._method.opti.stats()) == "Solve_Succeeded"
+    assert 0.9 * plan.T <= T_rockit <= plan.T * (1 + 1e-6)
+    # the same rockit task with IPOPT, an independent solver, finds the same minimum time
+    ipopt_task, T_ipopt, _ = rockit_baseline(problem, idf, "ipopt")
+    assert float(ipopt_task.solve().value(T_ipopt)) == pytest.approx(T_rockit, rel=1e-6)
+
+
+@pytest.mark.usefixtures("compiled_cache")
+def test_rockit_baseline_refuses_what_it_cannot_run(pendulum_task):
+    import ocp
+    from benchmarks.ocp_baselines import rockit_baseline
+
+    from pendulum_setup import GOAL, LIMITS, START
+
+    problem, idf = pendulum_task
+    ipopt_problem = ocp.PointToPoint(problem.robot, problem.sea, START, GOAL, N=8, **LIMITS)
+    with pytest.raises(ValueError, match="objective_scale"):
+        rockit_baseline(ipopt_problem, idf, "fatrop")
+    with pytest.raises(ValueError, match="solver"):
+        rockit_baseline(problem, idf, "snopt")
