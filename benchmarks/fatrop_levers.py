@@ -38,8 +38,14 @@ from ocp import panda
 from ocp.guess import Guess
 
 RESULTS = Path(__file__).resolve().parent / "results"
+#: the stiffness design of examples/panda_stiffness_design.py: K per group of joints within
+#: 0.75 to 3 times the compliant drives' stiffness
+STIFFNESS_GROUPS = [[0, 1, 2, 3], [4, 5, 6]]
+STIFFNESS_BOUNDS = (0.75 * panda.K_COMPLIANT[[0, 4]], 3.0 * panda.K_COMPLIANT[[0, 4]])
 MAKE = {"main": panda.min_time_problem, "throw": panda.throw_problem,
-        "stiffness": lambda N, **kw: panda.min_time_problem(N, design=("stiffness",), **kw)}
+        "stiffness": lambda N, **kw: panda.min_time_problem(
+            N, design=("stiffness",), stiffness_bounds=STIFFNESS_BOUNDS,
+            stiffness_groups=STIFFNESS_GROUPS, **kw)}
 #: fatrop's options of a slow monotone barrier (mu_init 0.1, mu halved, power 1.2)
 SLOW_MU = {"fatrop.mu_init": 0.1, "fatrop.bound_push": 0.01, "fatrop.bound_frac": 0.01,
            "fatrop.mu_linear_decrease_factor": 0.5, "fatrop.mu_superlinear_decrease_power": 1.2}
@@ -168,16 +174,15 @@ def run_trial(name: str, max_iter: int, ipopt_cache: dict, logs: Path | None = N
 
 
 def _central_sigma(value, lower, upper, multiplier, mu):
-    """The barrier's weight z / s of each row on the central path (s z = mu): z the larger of
-    the row's multiplier and mu over its distance to the bound, capped at 1e3 times the largest
-    multiplier (a row on its bound with a zero multiplier)."""
+    """The barrier's weight z / s = z^2 / mu of each row on the central path (s z = mu): z the
+    larger of the row's multiplier and mu over its distance to the bound, a distance of at
+    least sqrt(mu) (a row on its bound with a zero multiplier: s = z = sqrt(mu))."""
     out = np.zeros_like(value)
-    cap = 1e3 * max(float(np.abs(multiplier).max()), 1.0)
     for distance, z in ((value - lower, np.maximum(-multiplier, 0)),
                         (upper - value, np.maximum(multiplier, 0))):
         finite = np.isfinite(distance)
-        d = np.where(finite, np.maximum(distance, 1e-300), 1.0)
-        z = np.minimum(np.maximum(z, mu / d), cap)
+        d = np.where(finite, np.maximum(distance, np.sqrt(mu)), 1.0)
+        z = np.maximum(z, mu / d)
         out += np.where(finite, z * z / mu, 0.0)
     return out
 
@@ -275,6 +280,7 @@ def main(argv=None) -> None:
         task, N = args.spectrum[0], int(args.spectrum[1])
         spectrum = barrier_spectrum(task, N)
         print(json.dumps(spectrum), flush=True)
+        Path(args.out).mkdir(parents=True, exist_ok=True)
         path = Path(args.out) / "fatrop_levers_spectrum.json"
         old = json.loads(path.read_text()) if path.exists() else {}
         old[f"{task} {N}"] = spectrum
