@@ -1,6 +1,8 @@
 """fatrop on the SEA-bound tasks: each setting tried, with what fatrop's iteration log shows.
 
     python -m benchmarks.fatrop_levers [--only NAME ...] [--max-iter 300] [--out DIR]
+    python -m benchmarks.fatrop_levers --spectrum throw 60     # the reduced Hessian at IPOPT's optimum
+    python -m benchmarks.fatrop_levers --rockit 50             # rockit + fatrop against the planner
 
 Tasks (``ocp.panda``): ``main`` is :func:`~ocp.panda.min_time_problem` (the main example's),
 ``throw`` :func:`~ocp.panda.throw_problem`, ``stiffness`` ``min_time_problem(N,
@@ -233,6 +235,50 @@ def barrier_spectrum(task: str, N: int, mus=(1e-4, 1e-6)) -> dict:
     return out
 
 
+def rockit_against_planner(N: int, rounds: int = 2) -> list:
+    """rockit with fatrop (:func:`benchmarks.ocp_baselines.rockit_baseline`) against the planner
+    on ``min_time_problem(N)``, alternating in one process: the planner unrefined and with its
+    default refinement, rockit's solve (its first solve, which builds the expanded NLP, apart)."""
+    import pga_casadi as pc
+    from ocp.backends import solver_status
+
+    from .ocp_baselines import rockit_baseline
+
+    robot = panda.panda_robot()
+    idf = pc.inverse_dynamics(robot, order=2)
+    task = panda.min_time_problem(N, robot=robot, inverse_dynamics=idf)
+    task._build()
+    t0 = time.perf_counter()
+    rockit, T, _ = rockit_baseline(task, idf, "fatrop", {"record_time": True})
+    rockit.solve()
+    rows = [{"label": "rockit fatrop, first solve (builds the expanded NLP)", "N": N,
+             "wall_seconds": time.perf_counter() - t0, "load_average": os.getloadavg()[0]}]
+
+    def per_call(stats, name):
+        return 1e3 * stats[f"t_wall_{name}"] / max(stats[f"n_call_{name}"], 1)
+
+    for rnd in range(rounds):
+        for label in ("planner, refine=False", "planner, solve() (default)", "rockit fatrop"):
+            t0 = time.perf_counter()
+            if label == "rockit fatrop":
+                value = float(rockit.solve().value(T))
+                stats = rockit._method.opti.stats()
+                row = {"status": solver_status("fatrop", stats), "iterations": stats["iter_count"],
+                       "T": value, "solve_seconds": stats["t_wall_total"]}
+            else:
+                solution = task.solve(refine=label != "planner, refine=False")
+                stats = task._solver.stats()
+                row = {"status": solution.status, "iterations": solution.iterations,
+                       "T": solution.T, "solve_seconds": solution.solve_seconds}
+            row.update(label=label, N=N, round=rnd, wall_seconds=time.perf_counter() - t0,
+                       hess_ms_per_call=per_call(stats, "nlp_hess_l"),
+                       jac_ms_per_call=per_call(stats, "nlp_jac_g"),
+                       load_average=os.getloadavg()[0])
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    return rows
+
+
 def write(rows: list, out: Path, command: str) -> None:
     path = out / "fatrop_levers.json"
     old = json.loads(path.read_text()) if path.exists() else {"rows": []}
@@ -275,6 +321,8 @@ def main(argv=None) -> None:
     parser.add_argument("--logs", default=None, help="directory for fatrop's iteration logs")
     parser.add_argument("--spectrum", nargs=2, metavar=("TASK", "N"), default=None,
                         help="only the reduced barrier Hessian's spectrum at IPOPT's optimum")
+    parser.add_argument("--rockit", type=int, metavar="N", default=None,
+                        help="only rockit with fatrop against the planner at N, alternating")
     args = parser.parse_args(argv)
     if args.spectrum:
         task, N = args.spectrum[0], int(args.spectrum[1])
@@ -285,6 +333,11 @@ def main(argv=None) -> None:
         old = json.loads(path.read_text()) if path.exists() else {}
         old[f"{task} {N}"] = spectrum
         path.write_text(json.dumps(old, indent=1))
+        return
+    if args.rockit:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        rows = rockit_against_planner(args.rockit)
+        (Path(args.out) / "fatrop_levers_rockit.json").write_text(json.dumps(rows, indent=1))
         return
     names = args.only or list(TRIALS)
     unknown = [n for n in names if n not in TRIALS]
