@@ -20,15 +20,14 @@ import casadi as ca
 import numpy as np
 
 
-def bernstein_inner(r: int, N: int) -> np.ndarray:
+def bernstein_coefficients(r: int, N: int) -> np.ndarray:
     """Matrix mapping ``(p0, p1, p2, p3, w)`` at the start of an interval (normalised time,
-    interval length 1/N) to the inner Bernstein coefficients of ``p_r`` on that interval.
+    interval length 1/N) to the Bernstein coefficients of ``p_r`` on that interval.
 
     On the interval, ``p_r(sigma) = sum_i a_i sigma^i`` with ``a_i = p_{r+i} / (N^i i!)``
     (``p_4 = w``), a polynomial of degree d = 4 - r in sigma in [0, 1]. Its Bernstein
-    coefficients are ``b_j = sum_{i<=j} C(j, i) / C(d, i) a_i``; b_0 and b_d are the values at
-    the ends (the nodes); the d - 1 inner ones are returned (shape (d - 1, 5)). The polynomial
-    lies in the convex hull of all d + 1 of them.
+    coefficients are ``b_j = sum_{i<=j} C(j, i) / C(d, i) a_i`` (shape (d + 1, 5)); b_0 and
+    b_d are the values at the ends (the nodes). The polynomial lies in the convex hull of them.
     """
     d = 4 - r
     E = np.zeros((d + 1, 5))
@@ -36,7 +35,12 @@ def bernstein_inner(r: int, N: int) -> np.ndarray:
         E[i, r + i] = 1.0 / (N ** i * factorial(i))
     Bmat = np.array([[comb(j, i) / comb(d, i) if i <= j else 0.0 for i in range(d + 1)]
                      for j in range(d + 1)])
-    return (Bmat @ E)[1:d]
+    return Bmat @ E
+
+
+def bernstein_inner(r: int, N: int) -> np.ndarray:
+    """The d - 1 inner rows of :func:`bernstein_coefficients` (shape (d - 1, 5), d = 4 - r)."""
+    return bernstein_coefficients(r, N)[1:4 - r]
 
 
 def row_layout(fns: dict, N: int, n_start: int, n_goal: int) -> tuple:

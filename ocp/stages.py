@@ -3,7 +3,7 @@
 :func:`stage_functions` turns a problem description (the limits, the objective's weights, the
 user's rows and the point function of :class:`ocp.problem.Problem`) into what one stage k < N
 of the stage-ordered NLP needs: the exact gap of the integrator chain, the kinematic rows on
-the Bernstein coefficients (:func:`ocp.nlp.bernstein_inner`), the rows kept per stage, and the
+the Bernstein coefficients (:func:`ocp.nlp.bernstein_coefficients`), the rows kept per stage, and the
 stage functions assembled from the derivatives of one sample point
 (:func:`ocp.transcription.point_derivatives`). :mod:`ocp.nlp` places them stage by stage.
 """
@@ -18,7 +18,11 @@ import numpy as np
 from . import transcription
 from .integrator_chain import transition
 from .limits import KINEMATIC, MOTOR_SIDE
-from .nlp import bernstein_inner
+from .nlp import bernstein_coefficients
+
+#: True adds the node rows of q', q'' that the inner Bernstein coefficients imply (the layout
+#: before they were left out; ``benchmarks.sea_levers`` compares the two)
+REDUNDANT_NODE_ROWS = False
 
 
 def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weights: dict,
@@ -90,30 +94,38 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
         A[nz, nz] = 1.0
     A[kd:nx, kd:nx] = np.eye(nd)
 
-    # kinematic rows: node values (inner nodes) and inner Bernstein coefficients
-    rows, lo, hi, node_rows = [], [], [], []
+    # kinematic rows: the inner Bernstein coefficients of q^(r) on the interval, and node
+    # values only where no inner coefficients imply them. For r <= 2, q^(r+1) is continuous
+    # (the chain), so at an inner node k the value is the mean of the inner coefficients next
+    # to it, b_0^k = (b_{d-1}^{k-1} + b_1^k) / 2 (equal intervals, equal degree d = 4 - r):
+    # bounding those bounds the node, and a row of its own would only be a dependent row where
+    # a limit is active on an arc. The linear q''' (d = 1) has no inner coefficient: its inner
+    # nodes are rows. The last node's values (the coefficients b_d of the last stage) are rows
+    # only if the goal state is free; otherwise they are constants, checked before solving.
+    rows, lo, hi, node_rows, end_rows = [], [], [], [], []
     Y = ca.vertcat(z, w)
-    size = 0
     for r, name in enumerate(KINEMATIC):
         if name not in lim:
             continue
-        if r == 0:
+        if r == 0:  # q at the nodes: simple bounds of the variables
             joints = np.flatnonzero(np.isfinite(lim[name][0]) | np.isfinite(lim[name][1]))
             scale, b_lo, b_hi = np.ones(n), lim[name][0], lim[name][1]
         else:
             joints, scale = np.arange(n), lim[name][1]
             b_lo, b_hi = -np.ones(n), np.ones(n)
-            rows.append(z[r * n:(r + 1) * n] / (T ** r * ca.DM(scale)))
-            node_rows.extend(range(size, size + n))
-            lo.append(b_lo)
-            hi.append(b_hi)
-            size += n
-        for row in bernstein_inner(r, N):
-            coeff = ca.mtimes(np.kron(row[None, :], In), Y) / (T ** r * ca.DM(scale))
-            rows.append(coeff[joints.tolist()])
-            lo.append(b_lo[joints])
-            hi.append(b_hi[joints])
-            size += joints.size
+        coefficients = bernstein_coefficients(r, N)
+        d = 4 - r
+        for j, row in enumerate(coefficients):
+            node = j == 0 and r > 0 and (d < 2 or REDUNDANT_NODE_ROWS)
+            end = j == d and r > 0
+            if 0 < j < d or node or end:
+                first = sum(len(b) for b in lo)
+                (node_rows if node else end_rows if end else []).extend(
+                    range(first, first + joints.size))
+                coeff = ca.mtimes(np.kron(row[None, :], In), Y) / (T ** r * ca.DM(scale))
+                rows.append(coeff[joints.tolist()])
+                lo.append(b_lo[joints])
+                hi.append(b_hi[joints])
     r_kin = ca.vertcat(*rows) if rows else ca.SX(0, 1)
     e_kin = ca.SX(0)
     if "jerk" in objective_weights:
@@ -175,9 +187,15 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
     def at_node(k, varying_only):
         return [n_m + i for i in user["at"].get(k, []) if user["varying"][i] or not varying_only]
 
+    def kinematic(k):
+        """The kinematic rows kept at stage k: not the start node's, the end node's only at
+        the last stage with a free goal state."""
+        return [i for i in range(n_kin) if not (k == 0 and i in node_rows)
+                and (i not in end_rows or (k == N - 1 and goal_free))]
+
     select = []
     for k in range(N):
-        kept = [i for i in range(n_kin) if not (k == 0 and i in node_rows)]
+        kept = kinematic(k)
         if use_points:
             for j in range(J):
                 if k == 0 and j == 0:
@@ -193,8 +211,7 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
                               + at_node(N, not last_all))
         select.append(kept)
     if not use_points:
-        select = [[i for i in range(n_kin) if not (k == 0 and i in node_rows)]
-                  for k in range(N)]
+        select = [kinematic(k) for k in range(N)]
     outer = energy if not has_integrals else 1.0  # integrals: weights inside e
     weights = [outer * cj / N for cj in simpson]
 

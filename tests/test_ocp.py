@@ -23,7 +23,7 @@ from ocp.problem import bernstein_inner
 from pga_casadi.testing.chains import random_chain
 
 from nlp_checks import DERIVATIVE_CASES, assert_stage_derivatives_equal_ad
-from pendulum_setup import LIMITS
+from pendulum_setup import GOAL, LIMITS, START
 
 # --- flat maps against Spong's model -----------------------------------------------------------
 
@@ -386,6 +386,21 @@ def test_given_boundary_derivatives(pendulum):
     np.testing.assert_allclose(sol.dq[0], start[0], atol=1e-9)
     np.testing.assert_allclose(sol.dq[-1], 0.0, atol=1e-9)
     assert max(sol.verify(10).values()) <= 1e-6
+
+
+def test_free_goal_derivatives_keep_the_kinematic_limits_at_the_goal(pendulum):
+    """With the goal's acceleration and jerk free, the last node's values are decision
+    variables and must be bounded too (a minimum-time plan pushes them to the limits): the plan
+    keeps every limit to the final time, by the independent check on a 10x finer grid."""
+    robot, sea = pendulum
+    problem = ocp.PointToPoint(robot, sea, START, GOAL, N=12,
+                               goal_derivatives=([0.0, 0.0], None, None), **LIMITS)
+    sol = problem.solve()
+    assert max(sol.verify(samples=10).values()) <= 1e-6
+    for name, value in (("ddq", sol.ddq[-1]), ("d3q", sol.d3q[-1])):
+        assert np.all(np.abs(value) <= problem.limits[name][1] * (1 + 1e-6)), name
+    # minimum time pushes the free end onto a limit: the end rows are what holds it
+    assert np.max(np.abs(sol.ddq[-1]) / problem.limits["ddq"][1]) > 1 - 1e-4
 
 
 # --- the examples' tasks and the animation -----------------------------------------------------
