@@ -1,6 +1,7 @@
 """The levers tried on the SEA-bound task, each against the defaults in the same run.
 
     python -m benchmarks.sea_levers [--N 100] [--repeat 1] [--only LABEL ...]
+    python -m benchmarks.sea_levers --rows [--N 100] [--repeat 1] [--only LABEL ...]
 
 Task: ``ocp.panda.min_time_problem(N)`` (the main example's). Every lever is a
 (solver, guess, solver options, problem options) setting; the previous defaults (IPOPT with
@@ -9,6 +10,13 @@ ratio of solve times is measured under the same load. Iterations, status and T d
 on the load.
 
 Writes benchmarks/results/sea_levers.md and .json.
+
+``--rows``: the levers on the NLP's rows and the cost of one iteration (:data:`ROW_LEVERS`),
+each alternating in one process with the setting it changes (the same solver, guess and
+refinement); besides iterations, status and T, the per-call times of the Lagrangian Hessian
+and the constraint Jacobian from ``solver.stats()`` and the worst relative violation of the
+lever's plan on a 20x finer grid. Writes benchmarks/results/sea_levers_rows.json and its
+section of sea_levers.md.
 """
 
 from __future__ import annotations
@@ -22,8 +30,10 @@ import os
 import statistics
 from pathlib import Path
 
+import numpy as np
+
 import ocp
-from ocp import panda
+from ocp import panda, stages
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -91,6 +101,132 @@ LEVERS = {
 }
 
 
+#: the row levers: label -> (what it changes, the setting it is compared with: "before" is
+#: the layout with the node rows that the inner Bernstein coefficients imply, "default" the
+#: planner's defaults; the solver, solve(refine=...), min_time_problem's keyword arguments, the
+#: changes of the lever: "layout" the implied node rows, "q_node_bounds" False leaves out the
+#: joint range's simple bounds at the inner nodes (implied as well))
+ROW_LEVERS = {
+    "implied node rows left out, fatrop, refine=False": (
+        "the node rows of q' that the inner Bernstein coefficients imply left out (693 rows)",
+        "before", "fatrop", False, {}, {}),
+    "implied node rows left out, fatrop, solve() (default)": (
+        "the same with the default adaptive refinement", "before", "fatrop", True, {}, {}),
+    "implied node rows left out, ipopt, refine=False": (
+        "the same with IPOPT (linear guess)", "before", "ipopt", False, {}, {}),
+    "q node bounds left out too, fatrop, refine=False": (
+        "the joint range's simple bounds at the inner nodes left out as well (implied too)",
+        "default", "fatrop", False, {}, {"q_node_bounds": False}),
+    "no inner point, fatrop, solve()": (
+        "inner_points=0: the motor-side rows at the nodes only, the refinement does the rest",
+        "default", "fatrop", True, {"inner_points": 0}, {}),
+    "one thread, fatrop, refine=False": (
+        "the stage functions evaluated in one thread instead of two (map 'thread')",
+        "default", "fatrop", False, {"threads": 1}, {}),
+}
+
+
+def _build(N: int, solver: str, kwargs: dict, changes: dict):
+    """``min_time_problem(N)`` built with a row lever's ``changes``."""
+    stages.REDUNDANT_NODE_ROWS = changes.get("layout") == "before"
+    try:
+        problem = panda.min_time_problem(N, solver=solver, **kwargs)
+        if changes.get("q_node_bounds") is False:
+            bounds = problem._variable_bounds
+
+            def without_node_q(nx, nu):
+                lo, hi = bounds(nx, nu)
+                n, ns = problem.n, nx + nu  # the task has no via-points
+                for k in range(1, N):
+                    lo[k * ns:k * ns + n], hi[k * ns:k * ns + n] = -np.inf, np.inf
+                return lo, hi
+
+            problem._variable_bounds = without_node_q
+        problem.build()
+    finally:
+        stages.REDUNDANT_NODE_ROWS = False
+    return problem
+
+
+def _timed(problem, refine: bool) -> dict:
+    """One solve with the per-call times of the derivatives (solver.stats())."""
+    sol = problem.solve(refine=refine)
+    stats = problem._solver.stats()  # the last NLP solve's (the last re-solve with refine)
+    return {"status": sol.status, "iterations": sol.iterations, "T": sol.T,
+            "solve_seconds": sol.solve_seconds, "solution": sol,
+            "hess_ms": 1e3 * stats["t_wall_nlp_hess_l"] / max(1, stats["n_call_nlp_hess_l"]),
+            "jac_ms": 1e3 * stats["t_wall_nlp_jac_g"] / max(1, stats["n_call_nlp_jac_g"])}
+
+
+def _row_levers(args, labels: list) -> list:
+    rows = []
+    for label in labels:
+        what, base, solver, refine, kwargs, changes = ROW_LEVERS[label]
+        lever = _build(args.N, solver, kwargs, {"layout": "after", **changes})
+        reference = _build(args.N, solver, {},
+                           {"layout": "before" if base == "before" else "after"})
+        runs, refs = [], []
+        for _ in range(args.repeat):
+            runs.append(_timed(lever, refine))
+            refs.append(_timed(reference, refine))
+        last, ref = runs[-1], refs[-1]
+        report = last["solution"].verify(samples=20, relative=True)
+        row = {"lever": label, "what": what, "compared_with": base, "solver": solver,
+               "refine": refine, "problem_options": kwargs, "changes": changes,
+               "rows": int(lever._lbg.size), "reference_rows": int(reference._lbg.size),
+               "status": last["status"], "iterations": last["iterations"], "T": last["T"],
+               "reference_status": ref["status"], "reference_iterations": ref["iterations"],
+               "reference_T": ref["T"],
+               "solve_seconds": statistics.median(r["solve_seconds"] for r in runs),
+               "reference_solve_seconds": statistics.median(r["solve_seconds"] for r in refs),
+               "hess_ms": statistics.median(r["hess_ms"] for r in runs),
+               "reference_hess_ms": statistics.median(r["hess_ms"] for r in refs),
+               "jac_ms": statistics.median(r["jac_ms"] for r in runs),
+               "reference_jac_ms": statistics.median(r["jac_ms"] for r in refs),
+               "worst_relative_violation": max(v for k, v in report.items() if k != "dynamics"),
+               "load_average": os.getloadavg()[0]}
+        row["solve_vs_reference"] = row["solve_seconds"] / row["reference_solve_seconds"]
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return rows
+
+
+ROWS_SECTION = "## Rows and the cost of one iteration"
+
+
+def _write_rows(args, rows: list) -> None:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    command = f"python -m benchmarks.sea_levers --rows --N {args.N} --repeat {args.repeat}"
+    (out / "sea_levers_rows.json").write_text(json.dumps({"command": command, "N": args.N,
+                                                          "rows": rows}, indent=2) + "\n")
+    loads = [r["load_average"] for r in rows]
+    lines = [ROWS_SECTION, "",
+             f"Command: `{command}` (`min_time_problem(N={args.N})`, fatrop from the ruckig guess, "
+             "IPOPT from the linear one); each lever alternates in one process with the setting "
+             "it changes (\"before\": the layout with the node rows of q' that the inner "
+             "Bernstein coefficients imply; \"default\": the planner's defaults). Hessian and "
+             "Jacobian: ms per call (solver.stats(), the last NLP solve); worst: the lever's plan "
+             "on a 20x finer grid, relative to the bounds. Load average "
+             f"{min(loads, default=float('nan')):.1f}-{max(loads, default=float('nan')):.1f}.",
+             "", "| lever | compared with | rows | status | iterations | T [s] | solve vs "
+             "reference | Hessian ms | Jacobian ms | worst |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(
+            f"| {r['lever']}: {r['what']} | {r['compared_with']} | {r['rows']} ({r['reference_rows']}) "
+            f"| {r['status']} | {r['iterations']} ({r['reference_iterations']}) | {r['T']:.7f} "
+            f"({r['reference_T']:.7f}) | {r['solve_vs_reference']:.2f}x | {r['hess_ms']:.1f} "
+            f"({r['reference_hess_ms']:.1f}) | {r['jac_ms']:.1f} ({r['reference_jac_ms']:.1f}) | "
+            f"{r['worst_relative_violation']:.1e} |")
+    lines += ["", "In parentheses: the reference's."]
+    md = out / "sea_levers.md"
+    text = md.read_text() if md.exists() else ""
+    if ROWS_SECTION in text:
+        text = text[:text.index(ROWS_SECTION)].rstrip() + "\n"
+    md.write_text((text + "\n" if text else "") + "\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
 def _solve(problem, guess: str) -> dict:
     try:
         sol = problem.solve(guess)
@@ -107,7 +243,12 @@ def main(argv=None):
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--only", nargs="*", default=None, help="labels of the levers to run")
     parser.add_argument("--out", default=str(RESULTS))
+    parser.add_argument("--rows", action="store_true", help="the row levers (ROW_LEVERS)")
     args = parser.parse_args(argv)
+    if args.rows:
+        labels = [label for label in ROW_LEVERS if args.only is None or label in args.only]
+        _write_rows(args, _row_levers(args, labels))
+        return
     labels = [label for label in LEVERS if args.only is None or label in args.only]
     reference = panda.min_time_problem(args.N, solver="ipopt", solver_options=OLD_IPOPT)
     rows = []

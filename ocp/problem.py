@@ -34,9 +34,12 @@ Path constraints, each normalised by its limit so that every row is O(1):
 
 * joint position, velocity, acceleration and jerk limits on the whole of every interval: the
   polynomial d^r q / dt^r lies in the convex hull of its Bernstein coefficients, which are
-  linear in (p, w) (:func:`ocp.nlp.bernstein_inner`); bounding them is sufficient. The first and the
-  last coefficient are node values: they are rows (simple bounds for q) at the inner nodes
-  only, since the boundary conditions fix the nodes 0 and N;
+  linear in (p, w) (:func:`ocp.nlp.bernstein_coefficients`); bounding them is sufficient. The
+  first and the last coefficient are node values. At an inner node the value of q, q' or q''
+  is the mean of the inner coefficients next to it (the next derivative is continuous), so
+  those bound it: only q (as simple bounds) and the linear q''' have node bounds of their
+  own. The boundary conditions fix the nodes 0 and N (a free goal derivative is a row of the
+  last stage);
 * motor velocity |theta'| and spring torque |tau| or deflection |theta - q| = |tau| / K at
   the inner nodes and at ``inner_points`` equally spaced points inside every interval (at
   the nodes 0 and N they are constants of the boundary state, checked before solving);
