@@ -105,7 +105,8 @@ LEVERS = {
 #: the layout with the node rows that the inner Bernstein coefficients imply, "default" the
 #: planner's defaults; the solver, solve(refine=...), min_time_problem's keyword arguments, the
 #: changes of the lever: "layout" the implied node rows, "q_node_bounds" False leaves out the
-#: joint range's simple bounds at the inner nodes (implied as well))
+#: joint range's simple bounds at the inner nodes (implied as well), "inner_u_rows" False the
+#: motor torque rows at the inner points)
 ROW_LEVERS = {
     "implied node rows left out, fatrop, refine=False": (
         "the node rows of q' that the inner Bernstein coefficients imply left out (693 rows)",
@@ -117,6 +118,10 @@ ROW_LEVERS = {
     "q node bounds left out too, fatrop, refine=False": (
         "the joint range's simple bounds at the inner nodes left out as well (implied too)",
         "default", "fatrop", False, {}, {"q_node_bounds": False}),
+    "no u rows inside the intervals, fatrop, solve()": (
+        "the motor torque bounded at the interval ends only (the inner points keep the other "
+        "motor-side rows), the refinement does the rest", "default", "fatrop", True, {},
+        {"inner_u_rows": False}),
     "no inner point, fatrop, solve()": (
         "inner_points=0: the motor-side rows at the nodes only, the refinement does the rest",
         "default", "fatrop", True, {"inner_points": 0}, {}),
@@ -129,6 +134,7 @@ ROW_LEVERS = {
 def _build(N: int, solver: str, kwargs: dict, changes: dict):
     """``min_time_problem(N)`` built with a row lever's ``changes``."""
     stages.REDUNDANT_NODE_ROWS = changes.get("layout") == "before"
+    stages.INNER_U_ROWS = changes.get("inner_u_rows", True)
     try:
         problem = panda.min_time_problem(N, solver=solver, **kwargs)
         if changes.get("q_node_bounds") is False:
@@ -144,7 +150,7 @@ def _build(N: int, solver: str, kwargs: dict, changes: dict):
             problem._variable_bounds = without_node_q
         problem.build()
     finally:
-        stages.REDUNDANT_NODE_ROWS = False
+        stages.REDUNDANT_NODE_ROWS, stages.INNER_U_ROWS = False, True
     return problem
 
 

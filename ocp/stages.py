@@ -20,9 +20,12 @@ from .integrator_chain import transition
 from .limits import KINEMATIC, MOTOR_SIDE
 from .nlp import bernstein_coefficients
 
-#: True adds the node rows of q', q'' that the inner Bernstein coefficients imply (the layout
-#: before they were left out; ``benchmarks.sea_levers`` compares the two)
+#: True adds the node rows of q', q'' that the inner Bernstein coefficients imply (dependent
+#: rows, the same feasible set; ``benchmarks.sea_levers`` compares the two layouts)
 REDUNDANT_NODE_ROWS = False
+#: False leaves the motor torque rows at the inner points out, the other motor-side rows stay
+#: (``benchmarks.sea_levers`` measures it: the refinement then needs many more re-solves)
+INNER_U_ROWS = True
 
 
 def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weights: dict,
@@ -201,8 +204,9 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
                 if k == 0 and j == 0:
                     kept += block(0, motor_start + path_varying + at_node(0, True))
                 else:
-                    kept += block(j, list(range(n_m)) + path + (at_node(k, False) if j == 0
-                                                                  else []))
+                    motor = range(n_u if j > 0 and not INNER_U_ROWS else 0, n_m)
+                    kept += block(j, list(motor) + path + (at_node(k, False) if j == 0
+                                                           else []))
             if k < N - 1:
                 kept += block(J, list(range(n_u)) + path_varying)
             else:
