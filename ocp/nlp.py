@@ -113,19 +113,21 @@ def _terms(time_term: Callable, end_term: Callable | None, x0, xN):
     return time_term(x0), (end_term(xN) if end_term is not None else 0)
 
 
-def stage_nlp(V, stage_eval: ca.Function, fns: dict, start: ca.Function, goal: ca.Function,
+def stage_nlp(V, stage_eval: ca.Function | ca.MX, fns: dict, start: ca.Function, goal: ca.Function,
               N: int, time_term: Callable, end_term: Callable | None,
               objective_scale: float) -> tuple:
     """Objective and constraints (stage order) for the variables V; ``stage_eval`` maps the
     stage rows over the N stages, ``start``/``goal`` give the boundary rows of x_0 and x_N,
     ``time_term(x_0)`` and ``end_term(x_N)`` the objective's terms outside the stages (the
-    latter None without end terms). Returns ``(objective_scale * f, g)``."""
+    latter None without end terms). ``stage_eval`` may also be the stage rows themselves
+    (n_rows x N, from the mapped Jacobian function, which computes them too). Returns
+    ``(objective_scale * f, g)``."""
     nx, nu = fns["nx"], fns["nu"]
     ns = nx + nu
     XU = ca.reshape(V[:N * ns], ns, N)
     X, xN = XU[:nx, :], V[N * ns:]
     gap = ca.horzcat(X[:, 1:], xN) - ca.mtimes(ca.sparsify(ca.DM(fns["A"])), XU)
-    R = stage_eval(XU)
+    R = stage_eval(XU) if isinstance(stage_eval, ca.Function) else stage_eval
     E = fns["objective"].map(N)(XU)
     parts = []
     for k in range(N):
@@ -135,6 +137,34 @@ def stage_nlp(V, stage_eval: ca.Function, fns: dict, start: ca.Function, goal: c
     t_term, e_term = _terms(time_term, end_term, X[:, 0], xN)
     f = t_term + ca.sum2(E) + e_term
     return objective_scale * f, g
+
+
+def placement(expr: ca.MX, symbols: list, values: list) -> ca.MX:
+    """``expr`` with ``values`` for ``symbols``, where every nonzero of ``expr`` is one nonzero
+    of the symbols or a constant (a placement: selections, concatenations, sums of disjoint
+    patterns), as one gather of those nonzeros instead of a graph of copies.
+
+    The map is read off ``expr`` evaluated at the nonzeros' numbers, and at those numbers
+    shifted (a constant does not move). The assembly of the banded Jacobian from the stage
+    blocks costs a third of the blocks' own evaluation otherwise (N = 100).
+    """
+    f = ca.Function("placement", symbols, [expr])
+    sizes = [s.nnz() for s in symbols]
+    total = int(sum(sizes))
+    ids = np.arange(1, total + 1, dtype=float)
+    pieces = np.split(ids, np.cumsum(sizes)[:-1])
+    at = [ca.DM(s.sparsity(), piece) for s, piece in zip(symbols, pieces, strict=True)]
+    a = np.asarray(f(*at).nonzeros())
+    shifted = [ca.DM(s.sparsity(), piece + 2.0 * total) for s, piece in zip(symbols, pieces,
+                                                                            strict=True)]
+    b = np.asarray(f(*shifted).nonzeros())
+    moved = a != b
+    if not np.all(b[moved] - a[moved] == 2.0 * total):
+        raise ValueError("placement: an entry of the expression is not one nonzero of its inputs")
+    index = np.where(moved, a - 1.0, total + np.cumsum(~moved) - 1.0).astype(int)
+    sources = ca.vertcat(*[v.nz[:] if v.nnz() else ca.MX(0, 1) for v in values],
+                         ca.DM(a[~moved]))
+    return ca.MX(expr.sparsity(), sources[index.tolist()])
 
 
 def structured_nlp(maps: dict, fns: dict, start: ca.Function, goal: ca.Function, N: int,
@@ -158,7 +188,7 @@ def structured_nlp(maps: dict, fns: dict, start: ca.Function, goal: ca.Function,
     X, xN = XU[:nx, :], V[N * ns:]
     f, g = stage_nlp(V, maps["eval"], fns, start, goal, N, time_term, end_term, objective_scale)
 
-    _, J = maps["jac"](XU)
+    R, J = maps["jac"](XU)
     grad = ca.densify(ca.gradient(f, V))  # dense: the solvers copy a dense gradient
     grad_f = ca.Function("nlp_grad_f", [V, p], [f, grad], ["x", "p"], ["f", "grad_f_x"])
 
@@ -169,7 +199,6 @@ def structured_nlp(maps: dict, fns: dict, start: ca.Function, goal: ca.Function,
         return ca.DM(ca.Sparsity.triplet(len(sel), n_r, list(range(len(sel))), sel), 1.0)
 
     Sel = [selector(k) for k in range(N)]
-    blocks = ca.horzsplit(J, list(range(0, N * ns + 1, ns)))
     n_start = start.size1_out(0)
 
     def jacobian(fun):
@@ -178,29 +207,36 @@ def structured_nlp(maps: dict, fns: dict, start: ca.Function, goal: ca.Function,
 
     start_jac, goal_jac = jacobian(start), jacobian(goal)
 
-    def block_diagonal(stage_rows):
+    def block_diagonal(stage_rows, start_block, goal_block):
         """The diagonal blocks of the Jacobian: per stage its gap, (stage 0) its start
         rows, then ``stage_rows[k]``; the goal rows last."""
-        diag = [ca.vertcat(A, ca.horzcat(start_jac(X[:, 0]), ca.MX(n_start, nu)),
-                           stage_rows[0])]
+        diag = [ca.vertcat(A, ca.horzcat(start_block, ca.MX(n_start, nu)), stage_rows[0])]
         diag += [ca.vertcat(A, stage_rows[k]) for k in range(1, N)]
-        return diag + [goal_jac(xN)]
+        return diag + [goal_block]
 
-    diag = block_diagonal([ca.mtimes(Sel[k], blocks[k]) for k in range(N)])
-    Jg = ca.diagcat(*diag)
+    # the Jacobian placed from the stages' blocks, written on symbols and applied as one gather
+    parts = [ca.MX.sym("J", J.sparsity()), ca.MX.sym("start", start_jac.sparsity_out(0)),
+             ca.MX.sym("goal", goal_jac.sparsity_out(0))]
+    blocks = ca.horzsplit(parts[0], list(range(0, N * ns + 1, ns)))
+    diag = block_diagonal([ca.mtimes(Sel[k], blocks[k]) for k in range(N)], parts[1], parts[2])
     # the +I of x_{k+1} in the gap of stage k; offsets of the stages' rows
     row0 = np.cumsum([0] + [block.shape[0] for block in diag[:-1]])
     rows = [int(r) + i for r in row0[:N] for i in range(nx)]
     cols = [(k + 1) * ns + i for k in range(N) for i in range(nx)]
-    shift = ca.DM(ca.Sparsity.triplet(Jg.shape[0], Jg.shape[1], rows, cols), 1.0)
-    jac_g = ca.Function("nlp_jac_g", [V, p], [g, Jg + shift], ["x", "p"], ["g", "jac_g_x"])
+    shape = (int(row0[-1]) + diag[-1].shape[0], (N + 1) * ns - nu)
+    shift = ca.DM(ca.Sparsity.triplet(*shape, rows, cols), 1.0)
+    Jg = placement(ca.diagcat(*diag) + shift, parts, [J, start_jac(X[:, 0]), goal_jac(xN)])
+    # g from the rows that the Jacobian's stage functions return with it
+    _, g_rows = stage_nlp(V, R, fns, start, goal, N, time_term, end_term, objective_scale)
+    jac_g = ca.Function("nlp_jac_g", [V, p], [g_rows, Jg], ["x", "p"], ["g", "jac_g_x"])
 
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+    lam_sym = ca.MX.sym("lam", g.shape[0])
     Lam = []
     for k in range(N):  # the multipliers of stage k's rows, in the layout of the stage
         o = int(row0[k]) + nx + (n_start if k == 0 else 0)
-        Lam.append(ca.mtimes(Sel[k].T, lam_g[o:o + Sel[k].shape[0]]))
-    Lam = ca.horzcat(*Lam)
+        Lam.append(ca.mtimes(Sel[k].T, lam_sym[o:o + Sel[k].shape[0]]))
+    Lam = placement(ca.horzcat(*Lam), [lam_sym], [lam_g])
     lam_start = lam_g[nx:nx + n_start]
     lam_goal = lam_g[g.shape[0] - goal.size1_out(0):]
     sigma = objective_scale * lam_f  # the stages' objective terms are scaled too
@@ -226,7 +262,8 @@ def structured_nlp(maps: dict, fns: dict, start: ca.Function, goal: ca.Function,
         # the Lagrangian's gradient: the stages' rows and objective terms from the stage
         # Hessian function (which computes it anyway), the linear gaps and the boundary
         # rows from their Jacobian, the time term
-        rest = ca.diagcat(*block_diagonal([ca.MX(Sel[k].shape[0], ns) for k in range(N)]))
+        rest = ca.diagcat(*block_diagonal([ca.MX(Sel[k].shape[0], ns) for k in range(N)],
+                                          start_jac(X[:, 0]), goal_jac(xN)))
         t_term, e_term = _terms(time_term, end_term, X[:, 0], xN)
         outside = objective_scale * (t_term + e_term)
         grad_time = ca.gradient(outside, V) if isinstance(outside, ca.MX) else 0
