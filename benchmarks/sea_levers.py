@@ -2,6 +2,7 @@
 
     python -m benchmarks.sea_levers [--N 100] [--repeat 1] [--only LABEL ...]
     python -m benchmarks.sea_levers --rows [--N 100] [--repeat 1] [--only LABEL ...]
+    python -m benchmarks.sea_levers --calls [--N 100]
 
 Task: ``ocp.panda.min_time_problem(N)`` (the main example's). Every lever is a
 (solver, guess, solver options, problem options) setting; the previous defaults (IPOPT with
@@ -17,6 +18,10 @@ refinement); besides iterations, status and T, the per-call times of the Lagrang
 and the constraint Jacobian from ``solver.stats()`` and the worst relative violation of the
 lever's plan on a 20x finer grid. Writes benchmarks/results/sea_levers_rows.json and its
 section of sea_levers.md.
+
+``--calls``: the CPU time of one call of each NLP function (one thread, so that the load of a
+shared machine counts less) beside the mapped stage functions it is assembled from: what the
+assembly costs. Writes benchmarks/results/sea_levers_calls.json and its section.
 """
 
 from __future__ import annotations
@@ -225,11 +230,7 @@ def _write_rows(args, rows: list) -> None:
             f"({r['reference_hess_ms']:.1f}) | {r['jac_ms']:.1f} ({r['reference_jac_ms']:.1f}) | "
             f"{r['worst_relative_violation']:.1e} |")
     lines += ["", "In parentheses: the reference's."]
-    md = out / "sea_levers.md"
-    text = md.read_text() if md.exists() else ""
-    if ROWS_SECTION in text:
-        text = text[:text.index(ROWS_SECTION)].rstrip() + "\n"
-    md.write_text((text + "\n" if text else "") + "\n".join(lines) + "\n")
+    _replace_section(out / "sea_levers.md", ROWS_SECTION, lines)
     print("\n".join(lines))
 
 
@@ -243,6 +244,71 @@ def _solve(problem, guess: str) -> dict:
                 "solve_seconds": float("nan")}
 
 
+CALLS_SECTION = "## The cost of one call: the stage functions and the NLP's assembly"
+
+
+def _calls(args) -> dict:
+    """CPU milliseconds per call (median of 15) of the mapped stage functions and of the NLP
+    functions the solver calls, at the ruckig guess, one thread."""
+    import time
+
+    from ocp import backends
+
+    problem = panda.min_time_problem(args.N, threads=1).build()
+    fns, N = problem._fns, problem.N
+    functions, _ = backends.point_functions(fns["point"], fns["physical"],
+                                            fns["point_derivatives"], True, problem.cache_dir)
+    stage = dict(zip(("eval", "jac", "hess"), fns["stage_functions"](*functions), strict=True))
+    ns = fns["nx"] + fns["nu"]
+    x0 = np.clip(problem._initial_point(problem.ruckig_guess()), problem._lbx, problem._ubx)
+    XU = x0[:N * ns].reshape(N, ns).T
+    rng = np.random.default_rng(0)
+    lam = 1e-2 * rng.normal(size=(fns["n_rows"], N))
+    lam_g = 1e-2 * rng.normal(size=problem._lbg.size)
+    solver = problem._solver
+    calls = {
+        "stage rows (map)": (stage["eval"].map(N), [XU]),
+        "nlp_g": (solver.get_function("nlp_g"), [x0, []]),
+        "stage Jacobian (map)": (stage["jac"].map(N), [XU]),
+        "nlp_jac_g": (solver.get_function("nlp_jac_g"), [x0, []]),
+        "stage Hessian (map)": (stage["hess"].map(N), [XU, lam, np.zeros((1, N))]),
+        "nlp_hess_l": (solver.get_function("nlp_hess_l"), [x0, [], 1.0, lam_g]),
+    }
+    times = {name: [] for name in calls}
+    for _ in range(15):  # alternating: the same load for all
+        for name, (f, inputs) in calls.items():
+            t0 = time.process_time()
+            f(*inputs)
+            times[name].append(1e3 * (time.process_time() - t0))
+    return {"command": f"python -m benchmarks.sea_levers --calls --N {args.N}", "N": args.N,
+            "solver": problem.solver, "load_average": os.getloadavg()[0],
+            "cpu_ms": {name: statistics.median(t) for name, t in times.items()}}
+
+
+def _write_calls(args, result: dict) -> None:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sea_levers_calls.json").write_text(json.dumps(result, indent=2) + "\n")
+    lines = [CALLS_SECTION, "",
+             f"Command: `{result['command']}` (`min_time_problem(N={args.N})`, "
+             f"{result['solver']}, one thread, the ruckig guess); CPU ms per call, median of "
+             f"15 alternating calls; load average {result['load_average']:.1f}.", "",
+             "| function | CPU ms per call |", "|---|---|"]
+    lines += [f"| {name} | {ms:.2f} |" for name, ms in result["cpu_ms"].items()]
+    _replace_section(out / "sea_levers.md", CALLS_SECTION, lines)
+    print("\n".join(lines))
+
+
+def _replace_section(md: Path, title: str, lines: list) -> None:
+    """Write ``lines`` as the section ``title`` of ``md``, in place of the previous one."""
+    text = md.read_text() if md.exists() else ""
+    if title in text:
+        head, tail = text[:text.index(title)], text[text.index(title) + len(title):]
+        rest = tail[tail.index("\n## "):] if "\n## " in tail else ""
+        text = head.rstrip() + "\n" + rest
+    md.write_text((text.rstrip() + "\n\n" if text.strip() else "") + "\n".join(lines) + "\n")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--N", type=int, default=100)
@@ -250,7 +316,12 @@ def main(argv=None):
     parser.add_argument("--only", nargs="*", default=None, help="labels of the levers to run")
     parser.add_argument("--out", default=str(RESULTS))
     parser.add_argument("--rows", action="store_true", help="the row levers (ROW_LEVERS)")
+    parser.add_argument("--calls", action="store_true",
+                        help="CPU time per call of the stage functions and the NLP functions")
     args = parser.parse_args(argv)
+    if args.calls:
+        _write_calls(args, _calls(args))
+        return
     if args.rows:
         labels = [label for label in ROW_LEVERS if args.only is None or label in args.only]
         _write_rows(args, _row_levers(args, labels))
