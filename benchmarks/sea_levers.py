@@ -3,6 +3,7 @@
     python -m benchmarks.sea_levers [--N 100] [--repeat 1] [--only LABEL ...]
     python -m benchmarks.sea_levers --rows [--N 100] [--repeat 1] [--only LABEL ...]
     python -m benchmarks.sea_levers --calls [--N 100]
+    python -m benchmarks.sea_levers --tasks
 
 Task: ``ocp.panda.min_time_problem(N)`` (the main example's). Every lever is a
 (solver, guess, solver options, problem options) setting; the previous defaults (IPOPT with
@@ -22,6 +23,10 @@ section of sea_levers.md.
 ``--calls``: the CPU time of one call of each NLP function (one thread, so that the load of a
 shared machine counts less) beside the mapped stage functions it is assembled from: what the
 assembly costs. Writes benchmarks/results/sea_levers_calls.json and its section.
+
+``--tasks``: the row layout (with and without the implied node rows) on the other tasks of
+:mod:`ocp.panda`, solve(refine=False) with each task's default guess: iterations, status and T.
+Writes benchmarks/results/sea_levers_tasks.json and its section.
 """
 
 from __future__ import annotations
@@ -309,6 +314,68 @@ def _replace_section(md: Path, title: str, lines: list) -> None:
     md.write_text((text.rstrip() + "\n\n" if text.strip() else "") + "\n".join(lines) + "\n")
 
 
+TASKS_SECTION = "## The row layout on the other tasks"
+
+#: label -> the task's problem: the tasks of ocp.panda beside the main one
+TASKS = {
+    "kinematics-bound N=100, fatrop": lambda: panda.kinematics_bound_problem(100, solver="fatrop"),
+    "kinematics-bound N=100, ipopt": lambda: panda.kinematics_bound_problem(100, solver="ipopt"),
+    "SEA-bound N=50, fatrop": lambda: panda.min_time_problem(50),
+    "SEA-bound N=200, fatrop": lambda: panda.min_time_problem(200),
+    "SEA-bound N=200, ipopt": lambda: panda.min_time_problem(200, solver="ipopt"),
+    "throw (ipopt)": lambda: panda.throw_problem(),
+    "pick and place": lambda: panda.pick_place_problem(),
+}
+
+
+def _tasks(args) -> list:
+    rows = []
+    for label, make in TASKS.items():
+        if args.only is not None and label not in args.only:
+            continue
+        row = {"task": label}
+        for layout in ("before", "after"):
+            stages.REDUNDANT_NODE_ROWS = layout == "before"
+            try:
+                problem = make().build()
+            finally:
+                stages.REDUNDANT_NODE_ROWS = False
+            result = _solve_unrefined(problem)
+            row[layout] = {"rows": int(problem._lbg.size), **result}
+        row["load_average"] = os.getloadavg()[0]
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return rows
+
+
+def _solve_unrefined(problem) -> dict:
+    try:
+        sol = problem.solve(refine=False)
+        return {"status": sol.status, "iterations": sol.iterations, "T": sol.T}
+    except ocp.OCPFailed as exc:
+        return {"status": exc.status, "iterations": exc.iterations, "T": float("nan")}
+
+
+def _write_tasks(args, rows: list, command: str) -> None:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sea_levers_tasks.json").write_text(json.dumps({"command": command, "rows": rows},
+                                                          indent=2) + "\n")
+    loads = [r["load_average"] for r in rows]
+    lines = [TASKS_SECTION, "",
+             f"Command: `{command}`; solve(refine=False), each task's default guess; \"before\": "
+             "with the node rows of q', q'' that the inner Bernstein coefficients imply. Load "
+             f"average {min(loads, default=float('nan')):.1f}-{max(loads, default=float('nan')):.1f}.",
+             "", "| task | rows | status | iterations | T [s] |", "|---|---|---|---|---|"]
+    for r in rows:
+        b, a = r["before"], r["after"]
+        lines.append(f"| {r['task']} | {a['rows']} ({b['rows']}) | {a['status']} ({b['status']}) | "
+                     f"{a['iterations']} ({b['iterations']}) | {a['T']:.9f} ({b['T']:.9f}) |")
+    lines += ["", "In parentheses: before."]
+    _replace_section(out / "sea_levers.md", TASKS_SECTION, lines)
+    print("\n".join(lines))
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--N", type=int, default=100)
@@ -318,9 +385,13 @@ def main(argv=None):
     parser.add_argument("--rows", action="store_true", help="the row levers (ROW_LEVERS)")
     parser.add_argument("--calls", action="store_true",
                         help="CPU time per call of the stage functions and the NLP functions")
+    parser.add_argument("--tasks", action="store_true", help="the row layout on the other tasks")
     args = parser.parse_args(argv)
     if args.calls:
         _write_calls(args, _calls(args))
+        return
+    if args.tasks:
+        _write_tasks(args, _tasks(args), "python -m benchmarks.sea_levers --tasks")
         return
     if args.rows:
         labels = [label for label in ROW_LEVERS if args.only is None or label in args.only]

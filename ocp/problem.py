@@ -964,7 +964,8 @@ class Problem:
         return stages.stage_functions(
             self.n, self.N, self._D, self.limits, self.weights, self.T_fixed, self._n_design,
             self._sample_points(), self._user_rows(), self._point_function, self.point.symbols,
-            bool(self._integrals), bool(self._goal_free.any() or self._goal_pose is not None))
+            bool(self._integrals), bool(self._goal_free.any() or self._goal_pose is not None),
+            self._goal_free)
 
     def _point_function(self, names, energy: bool, physical: bool = False) -> ca.Function:
         """y = (z = (q, p1, p2, p3), w, T) -> (rows, e): the motor-side rows ``names`` stacked,

@@ -3,8 +3,8 @@
 :func:`stage_functions` turns a problem description (the limits, the objective's weights, the
 user's rows and the point function of :class:`ocp.problem.Problem`) into what one stage k < N
 of the stage-ordered NLP needs: the exact gap of the integrator chain, the kinematic rows on
-the Bernstein coefficients (:func:`ocp.nlp.bernstein_coefficients`), the rows kept per stage, and the
-stage functions assembled from the derivatives of one sample point
+the Bernstein coefficients (:func:`ocp.nlp.bernstein_coefficients`), the rows kept per stage,
+and the stage functions assembled from the derivatives of one sample point
 (:func:`ocp.transcription.point_derivatives`). :mod:`ocp.nlp` places them stage by stage.
 """
 
@@ -31,7 +31,7 @@ INNER_U_ROWS = True
 def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weights: dict,
                     T_fixed: float | None, n_design: int, sample_points: tuple, user_rows: dict,
                     point_function: Callable, point_symbols: ca.SX, has_integrals: bool,
-                    goal_free: bool) -> dict:
+                    goal_free: bool, free_goal_derivatives=(False, False, False)) -> dict:
     """Everything about one stage k < N, in the scaled variables ``v = (x_k, u_k)``.
 
     Returns a dict with the gap matrix ``A`` (``x_{k+1} = A v``, exact chain), the row
@@ -73,6 +73,8 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
         Whether the objective has user integrals.
     goal_free
         Whether the last node's state is not fixed (free goal derivatives, a Cartesian goal).
+    free_goal_derivatives
+        Which of q', q'', q''' are free at the goal (their last node values are rows then).
 
     Returns
     -------
@@ -104,7 +106,7 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
     # bounding those bounds the node, and a row of its own would only be a dependent row where
     # a limit is active on an arc. The linear q''' (d = 1) has no inner coefficient: its inner
     # nodes are rows. The last node's values (the coefficients b_d of the last stage) are rows
-    # only if the goal state is free; otherwise they are constants, checked before solving.
+    # where the goal leaves them free; otherwise they are constants, checked before solving.
     rows, lo, hi, node_rows, end_rows = [], [], [], [], []
     Y = ca.vertcat(z, w)
     for r, name in enumerate(KINEMATIC):
@@ -120,7 +122,7 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
         d = 4 - r
         for j, row in enumerate(coefficients):
             node = j == 0 and r > 0 and (d < 2 or REDUNDANT_NODE_ROWS)
-            end = j == d and r > 0
+            end = j == d and r > 0 and bool(free_goal_derivatives[r - 1])
             if 0 < j < d or node or end:
                 first = sum(len(b) for b in lo)
                 (node_rows if node else end_rows if end else []).extend(
@@ -192,9 +194,9 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
 
     def kinematic(k):
         """The kinematic rows kept at stage k: not the start node's, the end node's only at
-        the last stage with a free goal state."""
+        the last stage."""
         return [i for i in range(n_kin) if not (k == 0 and i in node_rows)
-                and (i not in end_rows or (k == N - 1 and goal_free))]
+                and (i not in end_rows or k == N - 1)]
 
     select = []
     for k in range(N):
