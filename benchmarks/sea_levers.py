@@ -135,6 +135,10 @@ ROW_LEVERS = {
     "no inner point, fatrop, solve()": (
         "inner_points=0: the motor-side rows at the nodes only, the refinement does the rest",
         "default", "fatrop", True, {"inner_points": 0}, {}),
+    "no joint range at all, fatrop, refine=False": (
+        "no q rows nor q bounds (a different task): the most that folding the never-active q "
+        "rows could give", "default", "fatrop", False,
+        {"position_limits": (np.full(7, -np.inf), np.full(7, np.inf))}, {}),
     "one thread, fatrop, refine=False": (
         "the stage functions evaluated in one thread instead of two (map 'thread')",
         "default", "fatrop", False, {"threads": 1}, {}),
@@ -188,7 +192,8 @@ def _row_levers(args, labels: list) -> list:
         last, ref = runs[-1], refs[-1]
         report = last["solution"].verify(samples=20, relative=True)
         row = {"lever": label, "what": what, "compared_with": base, "solver": solver,
-               "refine": refine, "problem_options": kwargs, "changes": changes,
+               "refine": refine, "problem_options": {k: str(v) for k, v in kwargs.items()},
+               "changes": changes,
                "rows": int(lever._lbg.size), "reference_rows": int(reference._lbg.size),
                "status": last["status"], "iterations": last["iterations"], "T": last["T"],
                "reference_status": ref["status"], "reference_iterations": ref["iterations"],
@@ -214,8 +219,14 @@ def _write_rows(args, rows: list) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     command = f"python -m benchmarks.sea_levers --rows --N {args.N} --repeat {args.repeat}"
-    (out / "sea_levers_rows.json").write_text(json.dumps({"command": command, "N": args.N,
-                                                          "rows": rows}, indent=2) + "\n")
+    previous = out / "sea_levers_rows.json"
+    if args.only is not None and previous.exists():  # the levers not run now: as they were
+        new = {r["lever"]: r for r in rows}
+        old = {r["lever"]: r for r in json.loads(previous.read_text())["rows"]}
+        rows = [new.get(label, old.get(label)) for label in ROW_LEVERS
+                if label in new or label in old]
+    previous.write_text(json.dumps({"command": command, "N": args.N, "rows": rows},
+                                   indent=2) + "\n")
     loads = [r["load_average"] for r in rows]
     lines = [ROWS_SECTION, "",
              f"Command: `{command}` (`min_time_problem(N={args.N})`, fatrop from the ruckig guess, "
