@@ -20,7 +20,9 @@ def test_fatrop_solves_the_sea_bound_panda_task_like_ipopt():
     fatrop, ipopt = plans["fatrop"], plans["ipopt"]
     assert fatrop.success and ipopt.success
     assert fatrop.T == pytest.approx(ipopt.T, rel=1e-6)
-    # the motor side decides: some motor velocity or torque row is at its limit at a node
-    usage = max(np.max(np.abs(fatrop.evaluate(fatrop.t)[name]) / fatrop.limits[name][1])
+    # the motor side decides: the motor velocity or torque reaches its limit on the motion (on
+    # a 20x finer grid: the refinement may hold the nodes a little inside the bound)
+    t = np.linspace(0.0, fatrop.T, 20 * 10 + 1)
+    usage = max(np.max(np.abs(fatrop.evaluate(t)[name]) / fatrop.limits[name][1])
                 for name in ("dtheta", "u"))
     assert usage > 0.99
