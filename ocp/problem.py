@@ -1087,11 +1087,13 @@ class Problem:
             opts.update(structure_detection="auto", equality=equality.tolist())
         end_term = self._end_term if self._end_terms else None
         self.compiled = False
+        self._point_rows = fns["point"]  # the refinement's check (_tighten): compiled below
         if not structured:
             eval_map = fns["eval_sx"].map(N)
         else:
             functions, self.compiled = backends.point_functions(
                 fns["point"], fns["physical"], fns["point_derivatives"], self.compile, self.cache_dir)
+            self._point_rows = functions[0]
             stage = dict(zip(("eval", "jac", "hess"), fns["stage_functions"](*functions)))
             maps = {name: (f.map(N, "thread", self.threads) if self.threads > 1 else f.map(N))
                     for name, f in stage.items()}
@@ -1453,15 +1455,15 @@ class Problem:
         n_p, J = fns["n_point_rows"], fns["n_points"]
         if n_p == 0 or J == 0:
             return False
-        R = REFINE_GRID
-        fine = solution.on_intervals(R)
-        N = self.N
-        inputs = np.hstack([fine[k] for k in FLAT_INPUTS])  # (N (R+1), 5n)
+        R, N, T = REFINE_GRID, self.N, solution.T
+        fine = solution.motion_on_intervals(R)
+        m = fine["t"].size
+        # the point function's y = (q, p1, p2, p3, w, T, K_g), p_r = T^r d^r q / dt^r: the
+        # compiled rows of the solver (not an independent evaluation: verify() is that)
+        y = [fine[name] * T ** r for r, name in enumerate(FLAT_INPUTS)] + [np.full((m, 1), T)]
         if self._n_design:
-            K_g = solution.design["stiffness"]
-            inputs = np.hstack([inputs, np.tile(K_g, (inputs.shape[0], 1))])
-        rows = np.asarray(self._physical_rows.map(inputs.shape[0])(inputs.T)).T
-        rows = rows.reshape(N, R + 1, n_p)
+            y.append(np.tile(solution.design["stiffness"], (m, 1)))
+        rows = np.asarray(self._point_rows.map(m)(np.hstack(y).T)[0]).T.reshape(N, R + 1, n_p)
         return nlp.tighten(rows, fns, self._g_index, lbg, ubg, R, REFINE_TRIGGER, REFINE_FACTOR)
 
     def _warm_solver(self):

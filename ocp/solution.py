@@ -164,15 +164,21 @@ class Solution:
             ``q, dq, ddq, d3q, d4q, theta, dtheta, ddtheta, u, tau, dtau, ddtau``, each of shape
             (m, n), and ``t`` of shape (m,) [s].
         """
+        motion = self.motion_on_interval(k, s)
+        inputs = [motion[name].T for name in FLAT_INPUTS]
+        outputs = self._flat_map(motion["t"].size)(*inputs)
+        values = {name: np.asarray(v).T for name, v in zip(FLAT_OUTPUTS, outputs, strict=True)}
+        values.update(motion)
+        return values
+
+    def motion_on_interval(self, k: np.ndarray, s: np.ndarray) -> dict:
+        """The polynomial motion alone at times ``t_k + s`` (no flat map): ``q, dq, ddq, d3q,
+        d4q`` of shape (m, n) and ``t`` (m,), as :meth:`evaluate_interval` gives them."""
         k = np.asarray(k, dtype=int).reshape(-1)
         s = np.asarray(s, dtype=float).reshape(-1)
         x = propagate(self._nodes[k], self.d4q[k], s)  # (m, 4, n)
-        d4q = self.d4q[k]
-        inputs = [x[:, i].T for i in range(4)] + [d4q.T]
-        outputs = self._flat_map(k.size)(*inputs)
-        values = {name: np.asarray(v).T for name, v in zip(FLAT_OUTPUTS, outputs, strict=True)}
-        values.update({name: x[:, i] for i, name in enumerate(FLAT_INPUTS[:4])})
-        values["d4q"] = d4q
+        values = {name: x[:, i] for i, name in enumerate(FLAT_INPUTS[:4])}
+        values["d4q"] = self.d4q[k]
         values["t"] = k * self.h + s
         return values
 
@@ -224,11 +230,19 @@ class Solution:
         ValueError
             If ``samples`` is not an integer >= 1.
         """
+        return self.evaluate_interval(*self._fine_grid(samples))
+
+    def motion_on_intervals(self, samples: int) -> dict:
+        """The polynomial motion alone (``q`` ... ``d4q``, ``t``) at the points of
+        :meth:`on_intervals`: what a check of rows of its own evaluates (no flat map)."""
+        return self.motion_on_interval(*self._fine_grid(samples))
+
+    def _fine_grid(self, samples: int) -> tuple[np.ndarray, np.ndarray]:
         if int(samples) != samples or samples < 1:
             raise ValueError(f"samples must be an integer >= 1, got {samples}")
         k = np.repeat(np.arange(self.N), samples + 1)
         s = np.tile(np.linspace(0.0, self.h, samples + 1), self.N)
-        return self.evaluate_interval(k, s)
+        return k, s
 
     # --- checks -------------------------------------------------------------------------------
 
