@@ -19,13 +19,21 @@ from .compiled import compile_functions
 SOLVERS = ("ipopt", "fatrop")
 #: the options of the re-solves, per solver: IPOPT starts at the previous solution and its
 #: multipliers with a small barrier parameter; CasADi's fatrop interface passes the primal
-#: start only (fatrop estimates the multipliers itself), and a small initial barrier
-#: parameter makes its re-solves longer (benchmarks/results/sea_levers.md), so none
+#: start only (fatrop sets every bound multiplier to 1 itself), and a small initial barrier
+#: parameter makes its re-solves longer (benchmarks/results/sea_levers.md), so none; its
+#: re-solves stop at a looser dual tolerance instead (:data:`REFINE_TOLERANCE`)
 WARM_OPTIONS = {
     "ipopt": {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
               "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9},
     "fatrop": {},
 }
+#: fatrop's dual tolerance in the re-solves of the refinement, in units of the objective
+#: (the first solve's is ``ocp.objective_scale.RELATIVE_TOLERANCE``): a cold fatrop re-solve
+#: from the previous plan climbs to its first barrier problem's solution and back (about 27
+#: iterations); stopped here it takes a few (benchmarks/results/ocp_refine.md). The plan is
+#: still checked at the nodes and on the fine grid; how far its objective is from the optimum
+#: is bounded by the first solve's (``Problem.solve``, ``REFINE_GAP``)
+REFINE_TOLERANCE = 1e-3
 #: the names of the point function and its derivatives (:func:`ocp.transcription.point_derivatives`)
 POINT_FUNCTIONS = ("ocp_point", "ocp_point_jac", "ocp_point_hess")
 
@@ -69,12 +77,18 @@ def derivative_options(solver: str, derivatives: dict) -> dict:
     return extra
 
 
-def nlp_solver(solver: str, nlp: dict, options: dict, warm: bool = False) -> ca.Function:
+def nlp_solver(solver: str, nlp: dict, options: dict, warm: bool = False,
+               objective_scale: float = 1.0) -> ca.Function:
     """``casadi.nlpsol`` of ``nlp`` with ``solver`` and ``options``; ``warm``: the solver of
     the re-solves, started from the previous solution and its multipliers (IPOPT:
-    :data:`WARM_OPTIONS`)."""
+    :data:`WARM_OPTIONS`), fatrop stopping at :data:`REFINE_TOLERANCE` of the objective
+    (``objective_scale``: the factor the NLP's objective is multiplied by), or at the
+    tolerance of ``options`` where that is looser."""
     if warm:
         options = {**options, **WARM_OPTIONS[solver]}
+        if solver == "fatrop":
+            options["fatrop.tol"] = max(float(options.get("fatrop.tol", 0.0)),
+                                        REFINE_TOLERANCE * objective_scale)
         return ca.nlpsol("point_to_point_warm", solver, nlp, options)
     return ca.nlpsol("point_to_point", solver, nlp, options)
 

@@ -146,6 +146,16 @@ REFINE_GRID = 20
 REFINE_TRIGGER = 1e-4
 REFINE_FACTOR = 1.2  # the bound moves by this times the overshoot between the points
 MAX_REFINEMENTS = 6
+#: the refinement only tightens, so the first solve's objective bounds the refined plan's
+#: optimum from below: where the re-solves stopped early (fatrop,
+#: :data:`ocp.backends.REFINE_TOLERANCE`) leave the refined objective more than this fraction
+#: above it, one accurate re-solve follows
+REFINE_GAP = 1e-3
+
+
+def _gap(objective: float, bound: float) -> float:
+    """How far ``objective`` lies above its lower bound ``bound``, as a fraction of |bound|."""
+    return (objective - bound) / max(abs(bound), 1e-12)
 
 
 def _objective_weights(objective) -> dict:
@@ -1333,8 +1343,12 @@ class Problem:
             continuous motion: after the solve, check them on a grid :data:`REFINE_GRID`
             times finer and, where one is exceeded, tighten it at that interval's points and
             re-solve warm (:meth:`_tighten`), until none is (at most :data:`MAX_REFINEMENTS`
-            times; ``Solution.refinements`` says how many). The kinematic limits hold on the
-            whole motion by construction (Bernstein bounds).
+            re-solves; ``Solution.refinements`` says how many). fatrop's re-solves stop at a
+            looser dual tolerance (:data:`ocp.backends.REFINE_TOLERANCE`): since the
+            refinement only tightens, the first solve's objective bounds the refined optimum
+            from below, and where the refined objective lies more than :data:`REFINE_GAP`
+            above it one accurate re-solve follows. The kinematic limits hold on the whole
+            motion by construction (Bernstein bounds).
 
         Returns
         -------
@@ -1385,21 +1399,27 @@ class Problem:
                                   float(result["f"]) / self._objective_scale)
         self._check_nodes(solution)
         self.refinements = 0
+        first_objective, accurate = solution.objective, True
         while refine and self.refinements < MAX_REFINEMENTS:
-            if not self._tighten(solution, lbg, ubg):
+            if self._tighten(solution, lbg, ubg):
+                solver = self._warm_solver()
+            elif accurate or _gap(solution.objective, first_objective) <= REFINE_GAP:
                 break
+            else:  # the early-stopped re-solves left too much of the objective: once accurately
+                solver = self._solver
             self.refinements += 1
-            warm = self._warm_solver()
             previous = result
-            result = warm(x0=previous["x"], lam_g0=previous["lam_g"], lam_x0=previous["lam_x"],
-                          lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg)
-            stats = warm.stats()
+            result = solver(x0=previous["x"], lam_g0=previous["lam_g"], lam_x0=previous["lam_x"],
+                            lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg)
+            stats = solver.stats()
             iterations += int(stats.get("iter_count", 0))
+            accurate = solver is self._solver or self.solver != "fatrop"
             if not stats.get("success", False):  # a warm start can mislead: once more, cold
                 result = self._solver(x0=previous["x"], lbx=self._lbx, ubx=self._ubx, lbg=lbg,
                                       ubg=ubg)
                 stats = self._solver.stats()
                 iterations += int(stats.get("iter_count", 0))
+                accurate = True
                 if not stats.get("success", False):
                     worst = solution.verify(REFINE_GRID, relative=True)
                     name = max(worst, key=worst.get)
@@ -1468,9 +1488,11 @@ class Problem:
 
     def _warm_solver(self):
         """The solver of the re-solves: the same NLP, started from the previous solution and
-        its multipliers (:func:`ocp.backends.nlp_solver`)."""
+        its multipliers; fatrop's stops at a looser dual tolerance
+        (:func:`ocp.backends.nlp_solver`, :data:`ocp.backends.REFINE_TOLERANCE`)."""
         if self._warm is None:
-            self._warm = backends.nlp_solver(self.solver, *self._nlp_args, warm=True)
+            self._warm = backends.nlp_solver(self.solver, *self._nlp_args, warm=True,
+                                             objective_scale=self._objective_scale)
         return self._warm
 
     def _limit_scale(self, name: str) -> float:
