@@ -1,5 +1,6 @@
 """The SEA-bound Panda task (the main example's) with its defaults: fatrop converges, to the
-T that IPOPT finds, with the motor-side rows active."""
+T that IPOPT finds, with the motor-side rows active; refined, within the refinement's
+objective gap of it."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 
 from ocp import panda
+from ocp.problem import REFINE_GAP
 
 
 @pytest.mark.filterwarnings("ignore::ocp.compiled.CompileWarning")
@@ -16,10 +18,14 @@ def test_fatrop_solves_the_sea_bound_panda_task_like_ipopt():
         kwargs = {} if solver == "default" else {"solver": solver}
         # the virtual machine: no compile in the test (the same plan, slower)
         problem = panda.min_time_problem(N=10, compile=False, **kwargs)
-        plans[problem.solver] = problem.solve()
+        plans[problem.solver] = problem.solve(refine=False)
+        if problem.solver == "fatrop":
+            refined = problem.solve()
     fatrop, ipopt = plans["fatrop"], plans["ipopt"]
     assert fatrop.success and ipopt.success
     assert fatrop.T == pytest.approx(ipopt.T, rel=1e-6)
+    # the refinement only tightens: its T is bounded below by the plan at the points
+    assert fatrop.T * (1 - 1e-9) <= refined.T <= fatrop.T * (1 + REFINE_GAP)
     # the motor side decides: some motor velocity or torque row is at its limit at a node
     usage = max(np.max(np.abs(fatrop.evaluate(fatrop.t)[name]) / fatrop.limits[name][1])
                 for name in ("dtheta", "u"))
