@@ -263,6 +263,47 @@ def test_refinement_keeps_the_motor_torque_between_the_points(pendulum, tmp_path
     assert refined.T > sampled.T  # the gaps it used cost time to close
 
 
+@pytest.fixture(scope="module")
+def fatrop_torque_bound(pendulum, tmp_path_factory):
+    """The torque-bound pendulum task of the test above with fatrop: the plan at the points,
+    the refined plan (early-stopped re-solves) and the problem."""
+    robot, sea = pendulum
+    problem = ocp.PointToPoint(robot, sea, START, GOAL, N=8, velocity_limit=8.0,
+                               position_limits=([-3.0, -3.0], [3.0, 3.0]),
+                               guess_limits=(8.0, 40.0, 1000.0), solver="fatrop",
+                               cache_dir=tmp_path_factory.mktemp("fatrop_refine"))
+    return problem.solve(refine=False), problem.solve(), problem
+
+
+def test_fatrop_refined_plan_holds_between_the_points(fatrop_torque_bound):
+    """fatrop's re-solves stop at a looser tolerance; the refined plan still keeps every limit
+    on a 20x finer grid by Pinocchio."""
+    from ocp import pinocchio_check
+
+    sampled, refined, _ = fatrop_torque_bound
+    assert pinocchio_check.relative_violations(sampled)["u"] > 0.1
+    assert refined.success and refined.refinements >= 1
+    report = pinocchio_check.relative_violations(refined)
+    assert max(report.values()) <= 1e-3, report
+    assert refined.T > sampled.T
+
+
+def test_refinement_gap_calls_an_accurate_re_solve(fatrop_torque_bound, monkeypatch):
+    """Here the refined T lies 35 % above the plan at the points (its lower bound), far more
+    than the objective gap: the early-stopped re-solves are followed by an accurate one, which
+    the plan without the gap check lacks (one re-solve less, a T no smaller)."""
+    from ocp import pinocchio_check
+    from ocp import problem as problem_module
+
+    sampled, refined, problem = fatrop_torque_bound
+    assert refined.T > sampled.T * (1 + problem_module.REFINE_GAP)
+    monkeypatch.setattr(problem_module, "REFINE_GAP", np.inf)
+    early = problem.solve()
+    assert refined.refinements == early.refinements + 1
+    assert refined.T <= early.T * (1 + 1e-9)
+    assert max(pinocchio_check.relative_violations(early).values()) <= 1e-3
+
+
 def test_independent_check_carries_the_payload(pendulum, tmp_path):
     """A payload plan holds its limits on the loaded robot by Pinocchio (the payload added with
     Pinocchio's own inertia algebra) and not on the bare one: the check sees the payload."""

@@ -24,7 +24,9 @@ def test_fatrop_solves_the_sea_bound_panda_task_like_ipopt():
     fatrop, ipopt = plans["fatrop"], plans["ipopt"]
     assert fatrop.success and ipopt.success
     assert fatrop.T == pytest.approx(ipopt.T, rel=1e-6)
-    # the refinement only tightens: its T is bounded below by the plan at the points
+    # the refinement only tightens: its T is bounded below by the plan at the points, and
+    # its early-stopped re-solves stay within the objective gap above it
+    assert refined.refinements >= 1
     assert fatrop.T * (1 - 1e-9) <= refined.T <= fatrop.T * (1 + REFINE_GAP)
     # the motor side decides: some motor velocity or torque row is at its limit at a node
     usage = max(np.max(np.abs(fatrop.evaluate(fatrop.t)[name]) / fatrop.limits[name][1])
