@@ -1,13 +1,13 @@
 """The SEA-bound Panda task (the main example's) with its defaults: fatrop converges, to the
 T that IPOPT finds, with the motor-side rows active; refined, within the refinement's
-objective gap of it."""
+objective gap of it and within its limits on the continuous motion (Pinocchio)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from ocp import panda
+from ocp import panda, pinocchio_check
 from ocp.problem import REFINE_GAP
 
 
@@ -28,6 +28,10 @@ def test_fatrop_solves_the_sea_bound_panda_task_like_ipopt():
     # its early-stopped re-solves stay within the objective gap above it
     assert refined.refinements >= 1
     assert fatrop.T * (1 - 1e-9) <= refined.T <= fatrop.T * (1 + REFINE_GAP)
+    # and every limit holds on the continuous motion (20x finer grid, Pinocchio)
+    assert max(pinocchio_check.relative_violations(fatrop).values()) > 1e-4
+    report = pinocchio_check.relative_violations(refined)
+    assert max(report.values()) <= 1e-3, report
     # the motor side decides: some motor velocity or torque row is at its limit at a node
     usage = max(np.max(np.abs(fatrop.evaluate(fatrop.t)[name]) / fatrop.limits[name][1])
                 for name in ("dtheta", "u"))
