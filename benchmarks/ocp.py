@@ -2,7 +2,7 @@
 against the same task written directly with ``casadi.Opti`` and in rockit, and the main
 example's first run.
 
-    python -m benchmarks.ocp [--sea-N 50 100 200] [--sea-repeat 2] [--baseline-repeat 1]
+    python -m benchmarks.ocp [--sea-N 50 100 200] [--sea-repeat 3] [--baseline-repeat 1]
                              [--rockit-N 50] [--cold-start | --no-cold-start]
                              [--N 50 100 200] [--repeat 3]
 
@@ -18,10 +18,13 @@ The kinematics-bound task (``--N``): ``ocp.panda.kinematics_bound_problem(N)`` (
 position, velocity, acceleration and jerk limits, K = 3000/1000 Nm/rad), the planner's five
 (solver, guess) cases of :data:`CASES` and the Opti baseline.
 
-Reported per row: the cached build (constructor + solver set-up, the compiled derivatives
-loaded from the cache), the solve time (median of the repeats from the same guess; a failed
-solve is not repeated), iterations, ms per iteration, T, the worst ``verify(10)`` violation,
-and solve time and T against the Opti baseline of the same N in the same run. With the
+The rows of one N are solved in rounds (``--sea-repeat``, ``--repeat``): each round solves
+every planner row and the Opti baseline once, in turn, so that a change of the machine's load
+moves all of them. Reported per row: the cached build (constructor + solver set-up, the
+compiled derivatives loaded from the cache), the solve time (median over the rounds; a failed
+solve is not repeated), iterations (with the refinement's re-solves), ms per iteration, T,
+the worst ``verify(10)`` violation, and solve time and T against the Opti baseline of the same
+N in the same run. With the
 coarse guess the solve time includes the coarse grid's solve.
 
 Writes benchmarks/results/ocp.md and ocp.json (the kinematics-bound task alone:
@@ -71,67 +74,100 @@ def _median(values):
     return statistics.median(values) if values else float("nan")
 
 
-def run_planner(N: int, solver: str, guess: str, repeat: int, cache_dir, robot, sea, idf,
-                make=panda.kinematics_bound_problem):
-    """Build ``make(N, ...)`` and solve it ``repeat`` times from ``guess`` (once if it fails).
-    With ``guess="coarse"`` the solve time includes the coarse grid's solve (``ms / iteration``
-    is that of the fine solve alone) and the build the coarse problem's."""
-    t0 = time.perf_counter()
-    problem = make(N=N, robot=robot, sea=sea, solver=solver, cache_dir=cache_dir,
-                   inverse_dynamics=idf)
-    problem._build()
-    build = time.perf_counter() - t0
-    times, fine, sol, status, coarse_iterations = [], [], None, None, 0
-    for _ in range(repeat):
+class PlannerCase:
+    """One (solver, guess) row of ``make(N, ...)``: built once, solved once per round
+    (:func:`alternate`); with ``guess="coarse"`` the solve time includes the coarse grid's
+    solve (``ms / iteration`` is that of the fine solve alone) and the build the coarse
+    problem's. A failed solve is not repeated."""
+
+    def __init__(self, N: int, solver: str, guess: str, cache_dir, robot, sea, idf,
+                 make=panda.kinematics_bound_problem):
+        t0 = time.perf_counter()
+        self.problem = make(N=N, robot=robot, sea=sea, solver=solver, cache_dir=cache_dir,
+                            inverse_dynamics=idf)
+        self.problem._build()
+        self.build = time.perf_counter() - t0
+        self.N, self.solver, self.guess = N, solver, guess
+        self.times, self.fine, self.sol, self.status, self.coarse_iterations = [], [], None, None, 0
+        self.failed = False
+
+    def solve(self) -> None:
+        if self.failed:
+            return
+        problem, guess = self.problem, self.guess
         start = problem.coarse_guess() if guess == "coarse" else guess
         if guess == "coarse":
             coarse = next(iter(problem._coarse.values()))
-            coarse_iterations = int(coarse._solver.stats()["iter_count"])
+            self.coarse_iterations = int(coarse._solver.stats()["iter_count"])
         try:
-            sol = problem.solve(start)
-            status = sol.status
-            times.append(sol.solve_seconds)
-            fine.append(sol.solve_seconds - getattr(start, "solve_seconds", 0.0))
+            self.sol = problem.solve(start)
+            self.status = self.sol.status
+            self.times.append(self.sol.solve_seconds)
+            self.fine.append(self.sol.solve_seconds - getattr(start, "solve_seconds", 0.0))
         except ocp.OCPFailed as exc:
-            status, sol = exc.status, getattr(exc, "solution", None)
-            times.append(float("nan"))
-            fine.append(float("nan"))
-            break
-    build += sum(c.build_seconds for c in problem._coarse.values())
-    ok = sol is not None and sol.success
-    solve = _median(times)
-    return {"N": N, "method": f"PointToPoint {solver}", "guess": guess, "status": status,
-            "build_seconds": build, "compiled_now": problem.compiled, "solve_seconds": solve,
-            "solve_times_seconds": times,
-            "iterations": sol.iterations if sol is not None else -1,
-            "coarse_iterations": coarse_iterations,
-            "ms_per_iteration": 1e3 * _median(fine) / sol.iterations if ok else float("nan"),
-            "T": sol.T if ok else float("nan"),
-            "worst_verify": max(sol.verify(10).values()) if ok else float("nan")}
+            self.status, self.sol, self.failed = exc.status, getattr(exc, "solution", None), True
+            self.times.append(float("nan"))
+            self.fine.append(float("nan"))
+
+    def row(self) -> dict:
+        sol, problem = self.sol, self.problem
+        build = self.build + sum(c.build_seconds for c in problem._coarse.values())
+        ok = sol is not None and sol.success and not self.failed
+        return {"N": self.N, "method": f"PointToPoint {self.solver}", "guess": self.guess,
+                "status": self.status, "build_seconds": build, "compiled_now": problem.compiled,
+                "solve_seconds": _median(self.times), "solve_times_seconds": self.times,
+                "iterations": sol.iterations if sol is not None else -1,
+                "refinements": sol.refinements if sol is not None else -1,
+                "coarse_iterations": self.coarse_iterations,
+                "ms_per_iteration": 1e3 * _median(self.fine) / sol.iterations if ok else float("nan"),
+                "T": sol.T if ok else float("nan"),
+                "worst_verify": max(sol.verify(10).values()) if ok else float("nan")}
 
 
-def run_opti(problem, repeat: int, idf) -> dict:
-    """The Opti baseline of ``problem``'s task: one set-up solve (counted as build), then the
-    median of ``repeat`` solves."""
-    opti, T, build = opti_baseline(problem, idf)
-    times, status, iters, value = [], None, -1, float("nan")
-    for _ in range(repeat + 1):  # the first solve sets the solver up: it counts as build
+class OptiCase:
+    """The Opti baseline of ``problem``'s task: one set-up solve (counted as build), then one
+    timed solve per round (:func:`alternate`), ``per_round`` of them."""
+
+    def __init__(self, problem, idf, per_round: int = 1):
+        self.opti, self.T, self.build = opti_baseline(problem, idf)
+        self.N, self.per_round = problem.N, per_round
+        self.times, self.status, self.iterations, self.value = [], None, -1, float("nan")
+        self._solve()
+        self.build += self.times.pop()  # the first solve sets the solver up
+
+    def _solve(self) -> None:
         t0 = time.perf_counter()
         try:
-            sol = opti.solve()
-            value = float(sol.value(T))
-            status = "Solve_Succeeded"
+            sol = self.opti.solve()
+            self.value, self.status = float(sol.value(self.T)), "Solve_Succeeded"
         except RuntimeError:
-            status, value = opti.stats()["return_status"], float("nan")
-        times.append(time.perf_counter() - t0)
-        iters = opti.stats()["iter_count"]
-    solve = statistics.median(times[1:])
-    build += times[0] - solve
-    return {"N": problem.N, "method": "casadi.Opti baseline", "guess": "linear",
-            "status": status, "build_seconds": build, "compiled_now": False, "solve_seconds": solve,
-            "solve_times_seconds": times[1:], "iterations": iters,
-            "ms_per_iteration": 1e3 * solve / iters if iters > 0 else float("nan"), "T": value,
-            "worst_verify": float("nan")}
+            self.status, self.value = self.opti.stats()["return_status"], float("nan")
+        self.times.append(time.perf_counter() - t0)
+        self.iterations = self.opti.stats()["iter_count"]
+
+    def solve(self) -> None:
+        for _ in range(self.per_round):
+            self._solve()
+
+    def row(self) -> dict:
+        solve = _median(self.times)
+        build = self.build - solve  # the set-up solve less a solve
+        return {"N": self.N, "method": "casadi.Opti baseline", "guess": "linear",
+                "status": self.status, "build_seconds": build, "compiled_now": False,
+                "solve_seconds": solve, "solve_times_seconds": self.times,
+                "iterations": self.iterations,
+                "ms_per_iteration": 1e3 * solve / self.iterations if self.iterations > 0 else float("nan"),
+                "T": self.value, "worst_verify": float("nan")}
+
+
+def alternate(cases: list, rounds: int) -> list:
+    """Solve every case once per round, in turn, ``rounds`` times (the planner rows and the
+    Opti baseline interleaved, so that a change of the machine's load moves all of them), and
+    return their rows."""
+    for _ in range(rounds):
+        for case in cases:
+            case.solve()
+    return [case.row() for case in cases]
 
 
 def run_rockit(problem, idf, solver: str = "ipopt") -> dict:
@@ -192,8 +228,9 @@ def cold_start(out: Path) -> dict:
 
 def _iterations(row) -> str:
     coarse = row.get("coarse_iterations", 0)
-    it = row["iterations"]
-    return f"{it} + {coarse} coarse" if coarse else str(it)
+    it = f"{row['iterations']} + {coarse} coarse" if coarse else str(row["iterations"])
+    refinements = row.get("refinements", 0)
+    return f"{it} ({refinements} re-solve{'s' if refinements > 1 else ''})" if refinements > 0 else it
 
 
 def first_build(robot, sea, idf, cache) -> float:
@@ -250,15 +287,18 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sea-N", type=int, nargs="*", default=[50, 100, 200],
                         help="N of the SEA-bound task (none: leave it out)")
-    parser.add_argument("--sea-repeat", type=int, default=2)
-    parser.add_argument("--baseline-repeat", type=int, default=1)
+    parser.add_argument("--sea-repeat", type=int, default=3,
+                        help="rounds of the SEA-bound task: each solves every row once, in turn")
+    parser.add_argument("--baseline-repeat", type=int, default=1,
+                        help="solves of the Opti baseline per round")
     parser.add_argument("--rockit-N", type=int, nargs="*", default=[50],
                         help="N at which rockit solves the SEA-bound task")
     parser.add_argument("--cold-start", action=argparse.BooleanOptionalAction, default=True,
                         help="time the main example as a process, cold and warm")
     parser.add_argument("--N", type=int, nargs="*", default=[],
                         help="N of the kinematics-bound task (default: leave it out)")
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="rounds of the kinematics-bound task, as --sea-repeat")
     parser.add_argument("--pick-place-N", type=int, default=60,
                         help="N of the pick-and-place task (0: leave it out)")
     parser.add_argument("--cache", default=None,
@@ -280,14 +320,13 @@ def main(argv=None):
         print(json.dumps(cold), flush=True)
     sea = panda.compliant_sea()
     for N in args.sea_N:
-        for solver, guess in SEA_CASES:
-            row = run_planner(N, solver, guess, args.sea_repeat, args.cache, robot, sea, idf,
-                              make=panda.min_time_problem)
+        cases = [PlannerCase(N, solver, guess, args.cache, robot, sea, idf, make=panda.min_time_problem)
+                 for solver, guess in SEA_CASES]
+        task = panda.min_time_problem(N, robot=robot, sea=sea, inverse_dynamics=idf)
+        cases.append(OptiCase(task, idf, args.baseline_repeat))
+        for row in alternate(cases, args.sea_repeat):
             sea_rows.append(row)
             print(json.dumps(row), flush=True)
-        task = panda.min_time_problem(N, robot=robot, sea=sea, inverse_dynamics=idf)
-        sea_rows.append(run_opti(task, args.baseline_repeat, idf))
-        print(json.dumps(sea_rows[-1]), flush=True)
         if N in args.rockit_N:
             sea_rows.append(run_rockit(task, idf))
             print(json.dumps(sea_rows[-1]), flush=True)
@@ -296,13 +335,12 @@ def main(argv=None):
         cache = tempfile.mkdtemp(prefix="pga-casadi-bench-")
         machine["first_build_seconds"] = first_build(robot, kin_sea, idf, cache)
         for N in args.N:
-            for solver, guess in CASES:
-                row = run_planner(N, solver, guess, args.repeat, cache, robot, kin_sea, idf)
+            cases = [PlannerCase(N, solver, guess, cache, robot, kin_sea, idf) for solver, guess in CASES]
+            task = panda.kinematics_bound_problem(N, robot=robot, sea=kin_sea, inverse_dynamics=idf)
+            cases.append(OptiCase(task, idf, args.baseline_repeat))
+            for row in alternate(cases, args.repeat):
                 rows.append(row)
                 print(json.dumps(row), flush=True)
-            task = panda.kinematics_bound_problem(N, robot=robot, sea=kin_sea, inverse_dynamics=idf)
-            rows.append(run_opti(task, args.baseline_repeat, idf))
-            print(json.dumps(rows[-1]), flush=True)
     pick_place = pick_place_row(args.pick_place_N, args.cache) if args.pick_place_N else None
     if pick_place:
         print(json.dumps(pick_place), flush=True)
