@@ -250,19 +250,28 @@ def _relative(rows):
     for r in rows:
         b = base.get(r["N"])
         r["solve_vs_opti"] = r["solve_seconds"] / b["solve_seconds"] if b else float("nan")
+        # per round (the rows alternate with the baseline): the spread of the ratio
+        pairs = zip(r.get("solve_times_seconds", []), b.get("solve_times_seconds", []) if b else [])
+        r["solve_vs_opti_rounds"] = [t / t_opti for t, t_opti in pairs]
         r["T_vs_opti"] = r["T"] / b["T"] if b else float("nan")
+
+
+def _spread(values) -> str:
+    values = [v for v in values if np.isfinite(v)]
+    return f"{min(values):.3f}-{max(values):.3f}x" if values else "-"
 
 
 def _table(rows) -> list:
     lines = ["| N | method | guess | status | build s | solve s | iterations | ms / iteration | "
-             "T [s] | solve vs Opti | T / T Opti | worst verify(10) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "T [s] | solve vs Opti | per round | T / T Opti | worst verify(10) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
             f"| {r['N']} | {r['method']} | {r['guess']} | {r['status']} | "
             f"{r['build_seconds']:.2f}{'*' if r['compiled_now'] else ''} | {r['solve_seconds']:.2f} | "
             f"{_iterations(r)} | {r['ms_per_iteration']:.1f} | {r['T']:.7f} | "
-            f"{r['solve_vs_opti']:.3f}x | {r['T_vs_opti']:.7f} | {r['worst_verify']:.1e} |")
+            f"{r['solve_vs_opti']:.3f}x | {_spread(r.get('solve_vs_opti_rounds', []))} | "
+            f"{r['T_vs_opti']:.7f} | {r['worst_verify']:.1e} |")
     return lines
 
 
@@ -347,8 +356,8 @@ def main(argv=None):
     _relative(rows)
     _relative(sea_rows)
     machine["load_average_end"] = os.getloadavg()
-    command = "python -m benchmarks.ocp" + "".join(
-        f" --{name} {' '.join(map(str, value))}" if value else ""
+    command = "python -m benchmarks.ocp" + "".join(  # an empty list is said (it leaves the rows out)
+        f" --{name} {' '.join(map(str, value))}" if value else f" --{name}"
         for name, value in (("sea-N", args.sea_N), ("rockit-N", args.rockit_N), ("N", args.N)))
     command += (f" --sea-repeat {args.sea_repeat} --baseline-repeat {args.baseline_repeat}"
                 f" --repeat {args.repeat} --pick-place-N {args.pick_place_N}"
@@ -365,8 +374,9 @@ def main(argv=None):
         "",
         f"CasADi {ca.__version__}; {os.cpu_count()} cores, shared (load average "
         f"{load_start[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end): wall times "
-        "are indicative, the ratios in the same run are the measure. Solve: median of the "
-        "repeats; a build marked * compiled the point derivatives.",
+        "are indicative, the ratios in the same run are the measure. Solve: median over the "
+        "rounds, each of which solves every row once, in turn (per round: the ratio's spread); "
+        "a build marked * compiled the point derivatives.",
     ]
     if cold:
         lines += ["", "## First run of `examples/panda_min_time.py` (process wall, import to plots)",
