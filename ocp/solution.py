@@ -172,8 +172,21 @@ class Solution:
         return values
 
     def motion_on_interval(self, k: np.ndarray, s: np.ndarray) -> dict:
-        """The polynomial motion alone at times ``t_k + s`` (no flat map): ``q, dq, ddq, d3q,
-        d4q`` of shape (m, n) and ``t`` (m,), as :meth:`evaluate_interval` gives them."""
+        """The polynomial motion alone at times ``t_k + s`` on intervals k (no flat map).
+
+        Parameters
+        ----------
+        k : array_like of int, shape (m,)
+            Interval indices, 0 <= k < N.
+        s : array_like, shape (m,)
+            Times [s] from the start of each interval, 0 <= s <= T / N.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``q, dq, ddq, d3q, d4q`` of shape (m, n) and ``t`` of shape (m,) [s], as
+            :meth:`evaluate_interval` gives them.
+        """
         k = np.asarray(k, dtype=int).reshape(-1)
         s = np.asarray(s, dtype=float).reshape(-1)
         x = propagate(self._nodes[k], self.d4q[k], s)  # (m, 4, n)
@@ -233,8 +246,25 @@ class Solution:
         return self.evaluate_interval(*self._fine_grid(samples))
 
     def motion_on_intervals(self, samples: int) -> dict:
-        """The polynomial motion alone (``q`` ... ``d4q``, ``t``) at the points of
-        :meth:`on_intervals`: what a check of rows of its own evaluates (no flat map)."""
+        """The polynomial motion alone at the points of :meth:`on_intervals` (no flat map):
+        what a check that evaluates rows of its own needs.
+
+        Parameters
+        ----------
+        samples : int
+            Subintervals per interval, >= 1.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``q, dq, ddq, d3q, d4q`` of shape (N * (samples + 1), n) and ``t``, ordered by
+            interval.
+
+        Raises
+        ------
+        ValueError
+            If ``samples`` is not an integer >= 1.
+        """
         return self.motion_on_interval(*self._fine_grid(samples))
 
     def _fine_grid(self, samples: int) -> tuple[np.ndarray, np.ndarray]:
