@@ -1434,6 +1434,16 @@ class Problem:
             solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
                                       time.perf_counter() - t0 + guess.solve_seconds,
                                       float(result["f"]) / self._objective_scale)
+            if not accurate and self._node_violation(solution) > NODE_TOLERANCE:
+                # the early stop left a row outside its bound at a node: finish accurately
+                result = self._solver(x0=result["x"], lbx=self._lbx, ubx=self._ubx, lbg=lbg,
+                                      ubg=ubg)
+                stats = self._solver.stats()
+                iterations += int(stats.get("iter_count", 0))
+                accurate = True
+                solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
+                                          time.perf_counter() - t0 + guess.solve_seconds,
+                                          float(result["f"]) / self._objective_scale)
             self._check_nodes(solution)
         solution.iterations = iterations
         solution.refinements = self.refinements
@@ -1451,12 +1461,17 @@ class Problem:
                             solution.iterations)
             err.solution = solution
             raise err
-        scaled = {k: v / self._limit_scale(k) for k, v in worst.items()}
-        if max(scaled.values(), default=0.0) > NODE_TOLERANCE:
+        if self._node_violation(solution, worst) > NODE_TOLERANCE:
             err = OCPFailed(f"{self.solver} reported success but the plan violates a constraint "
                             "at a node", solution.status, worst, solution.iterations)
             err.solution = solution
             raise err
+
+    def _node_violation(self, solution: Solution, worst: dict | None = None) -> float:
+        """The plan's worst violation at the nodes in units of each limit (``worst``: its
+        ``verify(samples=1)`` if computed already)."""
+        worst = solution.verify(samples=1) if worst is None else worst
+        return max((v / self._limit_scale(k) for k, v in worst.items()), default=0.0)
 
     def _tighten(self, solution: Solution, lbg: np.ndarray, ubg: np.ndarray) -> bool:
         """Adaptive refinement of the nonlinear path constraints (motor-side and user): on a

@@ -304,6 +304,46 @@ def test_refinement_gap_calls_an_accurate_re_solve(fatrop_torque_bound, monkeypa
     assert max(pinocchio_check.relative_violations(early).values()) <= 1e-3
 
 
+def test_early_stop_outside_a_bound_at_a_node_is_finished_accurately(fatrop_torque_bound,
+                                                                      monkeypatch):
+    """Where an early-stopped re-solve leaves a row outside its bound at a node (made to
+    happen here once), that re-solve is finished by the accurate solver, and the plan still
+    keeps its limits on the continuous motion (Pinocchio)."""
+    from ocp import pinocchio_check
+
+    _, _, problem = fatrop_torque_bound
+    original, flagged = problem._node_violation, []
+
+    def node_violation(solution, worst=None):
+        if worst is None and not flagged:  # the check after an early-stopped re-solve
+            flagged.append(solution)
+            return 1.0
+        return original(solution, worst)
+
+    log = []  # (solver, checks flagged before the call)
+
+    class Logged:
+        def __init__(self, solver, label):
+            self.solver, self.label = solver, label
+
+        def __call__(self, **kwargs):
+            log.append((self.label, len(flagged)))
+            return self.solver(**kwargs)
+
+        def stats(self):
+            return self.solver.stats()
+
+    monkeypatch.setattr(problem, "_node_violation", node_violation)
+    monkeypatch.setattr(problem, "_solver", Logged(problem._solver, "accurate"))
+    monkeypatch.setattr(problem, "_warm", Logged(problem._warm_solver(), "early"))
+    sol = problem.solve()
+    assert len(flagged) == 1
+    after = [label for label, n in log if n == 1]
+    assert after[0] == "accurate", log  # the flagged re-solve finished accurately
+    assert sol.success
+    assert max(pinocchio_check.relative_violations(sol).values()) <= 1e-3
+
+
 def test_independent_check_carries_the_payload(pendulum, tmp_path):
     """A payload plan holds its limits on the loaded robot by Pinocchio (the payload added with
     Pinocchio's own inertia algebra) and not on the bare one: the check sees the payload."""
