@@ -149,6 +149,16 @@ REFINE_GRID = 20
 REFINE_TRIGGER = 1e-4
 REFINE_FACTOR = 1.2  # the bound moves by this times the overshoot between the points
 MAX_REFINEMENTS = 6
+#: the refinement only tightens, so the first solve's objective bounds the refined plan's
+#: optimum from below: where the re-solves stopped early (fatrop,
+#: :data:`ocp.backends.REFINE_TOLERANCE`) leave the refined objective more than this fraction
+#: above it, one accurate re-solve follows
+REFINE_GAP = 1e-3
+
+
+def _gap(objective: float, bound: float) -> float:
+    """How far ``objective`` lies above its lower bound ``bound``, as a fraction of |bound|."""
+    return (objective - bound) / max(abs(bound), 1e-12)
 
 
 def _objective_weights(objective) -> dict:
@@ -1091,11 +1101,13 @@ class Problem:
             opts.update(structure_detection="auto", equality=equality.tolist())
         end_term = self._end_term if self._end_terms else None
         self.compiled = False
+        self._point_rows = fns["point"]  # the refinement's check (_tighten): compiled below
         if not structured:
             eval_map = fns["eval_sx"].map(N)
         else:
             functions, self.compiled = backends.point_functions(
                 fns["point"], fns["physical"], fns["point_derivatives"], self.compile, self.cache_dir)
+            self._point_rows = functions[0]
             stage = dict(zip(("eval", "jac", "hess"), fns["stage_functions"](*functions)))
             maps = {name: (f.map(N, "thread", self.threads) if self.threads > 1 else f.map(N))
                     for name, f in stage.items()}
@@ -1335,8 +1347,12 @@ class Problem:
             continuous motion: after the solve, check them on a grid :data:`REFINE_GRID`
             times finer and, where one is exceeded, tighten it at that interval's points and
             re-solve warm (:meth:`_tighten`), until none is (at most :data:`MAX_REFINEMENTS`
-            times; ``Solution.refinements`` says how many). The kinematic limits hold on the
-            whole motion by construction (Bernstein bounds).
+            re-solves; ``Solution.refinements`` says how many). fatrop's re-solves stop at a
+            looser dual tolerance (:data:`ocp.backends.REFINE_TOLERANCE`): since the
+            refinement only tightens, the first solve's objective bounds the refined optimum
+            from below, and where the refined objective lies more than :data:`REFINE_GAP`
+            above it one accurate re-solve follows. The kinematic limits hold on the whole
+            motion by construction (Bernstein bounds).
 
         Returns
         -------
@@ -1387,21 +1403,27 @@ class Problem:
                                   float(result["f"]) / self._objective_scale)
         self._check_nodes(solution)
         self.refinements = 0
+        first_objective, accurate = solution.objective, True
         while refine and self.refinements < MAX_REFINEMENTS:
-            if not self._tighten(solution, lbg, ubg):
+            if self._tighten(solution, lbg, ubg):
+                solver = self._warm_solver()
+            elif accurate or _gap(solution.objective, first_objective) <= REFINE_GAP:
                 break
+            else:  # the early-stopped re-solves left too much of the objective: once accurately
+                solver = self._solver
             self.refinements += 1
-            warm = self._warm_solver()
             previous = result
-            result = warm(x0=previous["x"], lam_g0=previous["lam_g"], lam_x0=previous["lam_x"],
-                          lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg)
-            stats = warm.stats()
+            result = solver(x0=previous["x"], lam_g0=previous["lam_g"], lam_x0=previous["lam_x"],
+                            lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg)
+            stats = solver.stats()
             iterations += int(stats.get("iter_count", 0))
+            accurate = solver is self._solver or self.solver != "fatrop"
             if not stats.get("success", False):  # a warm start can mislead: once more, cold
                 result = self._solver(x0=previous["x"], lbx=self._lbx, ubx=self._ubx, lbg=lbg,
                                       ubg=ubg)
                 stats = self._solver.stats()
                 iterations += int(stats.get("iter_count", 0))
+                accurate = True
                 if not stats.get("success", False):
                     worst = solution.verify(REFINE_GRID, relative=True)
                     name = max(worst, key=worst.get)
@@ -1416,6 +1438,16 @@ class Problem:
             solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
                                       time.perf_counter() - t0 + guess.solve_seconds,
                                       float(result["f"]) / self._objective_scale)
+            if not accurate and self._node_violation(solution) > NODE_TOLERANCE:
+                # the early stop left a row outside its bound at a node: finish accurately
+                result = self._solver(x0=result["x"], lbx=self._lbx, ubx=self._ubx, lbg=lbg,
+                                      ubg=ubg)
+                stats = self._solver.stats()
+                iterations += int(stats.get("iter_count", 0))
+                accurate = True
+                solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
+                                          time.perf_counter() - t0 + guess.solve_seconds,
+                                          float(result["f"]) / self._objective_scale)
             self._check_nodes(solution)
         solution.iterations = iterations
         solution.refinements = self.refinements
@@ -1433,12 +1465,17 @@ class Problem:
                             solution.iterations)
             err.solution = solution
             raise err
-        scaled = {k: v / self._limit_scale(k) for k, v in worst.items()}
-        if max(scaled.values(), default=0.0) > NODE_TOLERANCE:
+        if self._node_violation(solution, worst) > NODE_TOLERANCE:
             err = OCPFailed(f"{self.solver} reported success but the plan violates a constraint "
                             "at a node", solution.status, worst, solution.iterations)
             err.solution = solution
             raise err
+
+    def _node_violation(self, solution: Solution, worst: dict | None = None) -> float:
+        """The plan's worst violation at the nodes in units of each limit (``worst``: its
+        ``verify(samples=1)`` if computed already)."""
+        worst = solution.verify(samples=1) if worst is None else worst
+        return max((v / self._limit_scale(k) for k, v in worst.items()), default=0.0)
 
     def _tighten(self, solution: Solution, lbg: np.ndarray, ubg: np.ndarray) -> bool:
         """Adaptive refinement of the nonlinear path constraints (motor-side and user): on a
@@ -1457,22 +1494,24 @@ class Problem:
         n_p, J = fns["n_point_rows"], fns["n_points"]
         if n_p == 0 or J == 0:
             return False
-        R = REFINE_GRID
-        fine = solution.on_intervals(R)
-        N = self.N
-        inputs = np.hstack([fine[k] for k in FLAT_INPUTS])  # (N (R+1), 5n)
+        R, N, T = REFINE_GRID, self.N, solution.T
+        fine = solution.motion_on_intervals(R)
+        m = fine["t"].size
+        # the point function's y = (q, p1, p2, p3, w, T, K_g), p_r = T^r d^r q / dt^r: the
+        # compiled rows of the solver (not an independent evaluation: verify() is that)
+        y = [fine[name] * T ** r for r, name in enumerate(FLAT_INPUTS)] + [np.full((m, 1), T)]
         if self._n_design:
-            K_g = solution.design["stiffness"]
-            inputs = np.hstack([inputs, np.tile(K_g, (inputs.shape[0], 1))])
-        rows = np.asarray(self._physical_rows.map(inputs.shape[0])(inputs.T)).T
-        rows = rows.reshape(N, R + 1, n_p)
+            y.append(np.tile(solution.design["stiffness"], (m, 1)))
+        rows = np.asarray(self._point_rows.map(m)(np.hstack(y).T)[0]).T.reshape(N, R + 1, n_p)
         return nlp.tighten(rows, fns, self._g_index, lbg, ubg, R, REFINE_TRIGGER, REFINE_FACTOR)
 
     def _warm_solver(self):
         """The solver of the re-solves: the same NLP, started from the previous solution and
-        its multipliers (:func:`ocp.backends.nlp_solver`)."""
+        its multipliers; fatrop's stops at a looser dual tolerance
+        (:func:`ocp.backends.nlp_solver`, :data:`ocp.backends.REFINE_TOLERANCE`)."""
         if self._warm is None:
-            self._warm = backends.nlp_solver(self.solver, *self._nlp_args, warm=True)
+            self._warm = backends.nlp_solver(self.solver, *self._nlp_args, warm=True,
+                                             objective_scale=self._objective_scale)
         return self._warm
 
     def _limit_scale(self, name: str) -> float:

@@ -1,12 +1,14 @@
 """The SEA-bound Panda task (the main example's) with its defaults: fatrop converges, to the
-T that IPOPT finds, with the motor-side rows active."""
+T that IPOPT finds, with the motor-side rows active; refined, within the refinement's
+objective gap of it and within its limits on the continuous motion (Pinocchio)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from ocp import panda
+from ocp import panda, pinocchio_check
+from ocp.problem import REFINE_GAP
 
 
 @pytest.mark.filterwarnings("ignore::ocp.compiled.CompileWarning")
@@ -16,13 +18,21 @@ def test_fatrop_solves_the_sea_bound_panda_task_like_ipopt():
         kwargs = {} if solver == "default" else {"solver": solver}
         # the virtual machine: no compile in the test (the same plan, slower)
         problem = panda.min_time_problem(N=10, compile=False, **kwargs)
-        plans[problem.solver] = problem.solve()
+        plans[problem.solver] = problem.solve(refine=False)
+        if problem.solver == "fatrop":
+            refined = problem.solve()
     fatrop, ipopt = plans["fatrop"], plans["ipopt"]
     assert fatrop.success and ipopt.success
     assert fatrop.T == pytest.approx(ipopt.T, rel=1e-6)
-    # the motor side decides: the motor velocity or torque reaches its limit on the motion (on
-    # a 20x finer grid: the refinement may hold the nodes a little inside the bound)
-    t = np.linspace(0.0, fatrop.T, 20 * 10 + 1)
-    usage = max(np.max(np.abs(fatrop.evaluate(t)[name]) / fatrop.limits[name][1])
+    # the refinement only tightens: its T is bounded below by the plan at the points, and
+    # its early-stopped re-solves stay within the objective gap above it
+    assert refined.refinements >= 1
+    assert fatrop.T * (1 - 1e-9) <= refined.T <= fatrop.T * (1 + REFINE_GAP)
+    # and every limit holds on the continuous motion (20x finer grid, Pinocchio)
+    assert max(pinocchio_check.relative_violations(fatrop).values()) > 1e-4
+    report = pinocchio_check.relative_violations(refined)
+    assert max(report.values()) <= 1e-3, report
+    # the motor side decides: some motor velocity or torque row is at its limit at a node
+    usage = max(np.max(np.abs(fatrop.evaluate(fatrop.t)[name]) / fatrop.limits[name][1])
                 for name in ("dtheta", "u"))
     assert usage > 0.99
