@@ -215,7 +215,8 @@ def test_user_path_constraints_hold_on_the_continuous_motion(plans):
         assert {"tip speed", "tip y"} <= set(report)
         assert max(report.values()) <= 1e-3, report
         assert sol.T > plans["reference"].T * 1.01  # the bound costs time
-    assert plans["fatrop"].T == pytest.approx(plans["ipopt"].T, rel=1e-5)
+    # fatrop's re-solves stop early, within the refinement's objective gap (IPOPT's do not)
+    assert plans["fatrop"].T == pytest.approx(plans["ipopt"].T, rel=ocp.problem.REFINE_GAP)
 
 
 def test_bounds_that_do_not_bind_give_the_point_to_point_plan(plans):
