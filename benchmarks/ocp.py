@@ -54,6 +54,7 @@ import numpy as np
 import ocp
 import pga_casadi as pc
 from ocp import panda
+from ocp.backends import solver_status
 
 from .ocp_baselines import opti_baseline, rockit_baseline
 
@@ -173,8 +174,10 @@ def alternate(cases: list, rounds: int) -> list:
 def run_rockit(problem, idf, solver: str = "ipopt") -> dict:
     """rockit on ``problem``'s task: one solve (the first builds the expanded NLP; its
     build is the set-up time CasADi reports, the solve the rest), at most
-    :data:`ROCKIT_WALL_LIMIT` seconds. rockit's fatrop route needs the fatropy bindings or a
-    CMake build of fatrop (not on PyPI); a row that cannot run says why in its status."""
+    :data:`ROCKIT_WALL_LIMIT` seconds (IPOPT; fatrop has no wall-time option). fatrop runs
+    on CasADi's own plugin with rockit's stage structure detected; ``problem`` is then a fatrop
+    problem, whose objective scale rockit's objective takes. A row that cannot run says why in
+    its status."""
     row = {"N": problem.N, "method": f"rockit {solver}", "guess": "linear", "compiled_now": False,
            "build_seconds": float("nan"), "solve_seconds": float("nan"), "solve_times_seconds": [],
            "iterations": -1, "ms_per_iteration": float("nan"), "T": float("nan"),
@@ -188,7 +191,7 @@ def run_rockit(problem, idf, solver: str = "ipopt") -> dict:
         sol = task.solve()
         wall = time.perf_counter() - t0
         stats = task._method.opti.stats()
-        row.update(status=stats.get("return_status", "Solve_Succeeded"), T=float(sol.value(T)))
+        row.update(status=solver_status(solver, stats), T=float(sol.value(T)))
     except ImportError as exc:
         row["status"] = f"not installed ({exc})"
         return row
@@ -196,7 +199,8 @@ def run_rockit(problem, idf, solver: str = "ipopt") -> dict:
         wall = time.perf_counter() - t0 if "t0" in locals() else float("nan")
         message = str(exc).strip().splitlines()
         stats = task._method.opti.stats() if "task" in locals() else {}
-        row["status"] = stats.get("return_status") or (message[-1][:120] if message else "error")
+        row["status"] = (solver_status(solver, stats) if stats
+                         else message[-1][:120] if message else "error")
         if not stats:
             return row
     iters = int(stats.get("iter_count", -1))
@@ -337,8 +341,11 @@ def main(argv=None):
             sea_rows.append(row)
             print(json.dumps(row), flush=True)
         if N in args.rockit_N:
-            sea_rows.append(run_rockit(task, idf))
-            print(json.dumps(sea_rows[-1]), flush=True)
+            fatrop_task = task if task.solver == "fatrop" else panda.min_time_problem(
+                N, robot=robot, sea=sea, inverse_dynamics=idf, solver="fatrop")
+            for solver, problem in (("ipopt", task), ("fatrop", fatrop_task)):
+                sea_rows.append(run_rockit(problem, idf, solver))
+                print(json.dumps(sea_rows[-1]), flush=True)
     if args.N:
         kin_sea = panda.stiff_sea()
         cache = tempfile.mkdtemp(prefix="pga-casadi-bench-")
