@@ -77,7 +77,7 @@ def main(argv=None) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     problem = panda.throw_problem(args.N, speed_factor=args.factor)
-    solution = problem.solve("ruckig")  # from the linear guess IPOPT stops at "acceptable"
+    solution = problem.solve("ruckig")  # the linear guess takes IPOPT several times longer
     j, sea = panda.THROW_JOINT, problem.sea
     limit = sea.motor_velocity_limit[j]
     print(f"throw plan: T = {solution.T:.4f} s ({solution.status}, {solution.iterations} "

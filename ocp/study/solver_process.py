@@ -3,7 +3,7 @@ loop, and the solver's console output in a log per task.
 
 A Dask worker runs tasks in a thread; a solve in that thread holds the GIL for seconds (the
 worker's event loop stalls: "Event loop was unresponsive") and cannot be interrupted when it
-hangs. So each worker process keeps one child, ``python -m ocp.study.solver_process``, and
+hangs. So each worker process keeps one child (:data:`CHILD_COMMAND`, this module's ``main``), and
 hands it one task at a time (:class:`SolverProcess`). The worker thread waits on a pipe (no
 GIL held); the child keeps the robot models and their compiled code between tasks, like the
 worker did. The child reports the stage it is in ("solving", "compiling", "compiled",
@@ -41,6 +41,11 @@ class ChildDied(RuntimeError):
     """The solver process ended without a reply."""
 
 
+#: the child's program: ``main`` imported, not ``-m`` (``ocp.study`` imports this module, and
+#: running a module its package has imported makes runpy warn)
+CHILD_COMMAND = "from ocp.study.solver_process import main; main()"
+
+
 def _send(stream, message) -> None:
     data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
     stream.write(_HEADER.pack(len(data)) + data)
@@ -75,7 +80,7 @@ class SolverProcess:
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "ocp.study.solver_process"], stdin=subprocess.PIPE,
+            [sys.executable, "-c", CHILD_COMMAND], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, env=env, close_fds=True)
 
     def stop(self) -> None:
