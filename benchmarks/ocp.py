@@ -23,8 +23,8 @@ every planner row and the Opti baseline once, in turn, so that a change of the m
 moves all of them. Reported per row: the cached build (constructor + solver set-up, the
 compiled derivatives loaded from the cache), the solve time (median over the rounds; a failed
 solve is not repeated), iterations (with the refinement's re-solves), ms per iteration, T,
-the worst ``verify(10)`` violation, and solve time and T against the Opti baseline of the same
-N in the same run. With the
+the worst ``verify(10)`` violation (absolute: in the limit's unit, Nm, rad/s or rad), and
+solve time and T against the Opti baseline of the same N in the same run. With the
 coarse guess the solve time includes the coarse grid's solve.
 
 Writes benchmarks/results/ocp.md and ocp.json (the kinematics-bound task alone:
@@ -267,7 +267,7 @@ def _spread(values) -> str:
 
 def _table(rows) -> list:
     lines = ["| N | method | guess | status | build s | solve s | iterations | ms / iteration | "
-             "T [s] | solve vs Opti | per round | T / T Opti | worst verify(10) |",
+             "T [s] | solve vs Opti | per round | T / T Opti | worst verify(10), absolute |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(
