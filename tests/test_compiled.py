@@ -10,14 +10,13 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 import types
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
+from compile_race import build_twice_at_once
 
 import ocp.compiled
 
@@ -259,31 +258,12 @@ def test_processes_that_start_together_build_once_with_the_quick_build(tmp_path)
     """Two processes on a cold cache: one compiles the quick library and starts one background
     build, the other waits and loads the quick library; in the end the cache holds the one
     library at the full flags."""
-    script = tmp_path / "build.py"
-    script.write_text("""
-import logging, sys, time
-import casadi as ca
-from ocp.compiled import compile_functions
-logging.basicConfig(level=logging.INFO, format="%(message)s")
-def build():
-    time.sleep(1.0)  # a slow build, so that the second process arrives during it
-    x = ca.SX.sym("x", 2)
-    return [ca.Function("f_locked", [x], [ca.sin(x) * x[0]])]
-r = compile_functions(build, ["f_locked"], "key", "locked", cache_dir=sys.argv[1])
-print(r.compiled, " ".join(r.flags), float(r.functions["f_locked"]([0.5, 2.0])[1]))
-""")
-    cache = tmp_path / "cache"
-    env = {**os.environ, "PYTHONPATH": str(Path(ocp.__file__).parents[1]),
-           ocp.compiled.ENV_QUICK: "1"}
-    procs = [subprocess.Popen([sys.executable, str(script), str(cache)], env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for _ in range(2)]
-    outputs = [p.communicate(timeout=120) for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], outputs
-    assert sorted(out.split()[:2] for out, _ in outputs) == [["False", "-O0"], ["True", "-O0"]]
-    for out, _ in outputs:
-        assert float(out.split()[2]) == pytest.approx(np.sin(2.0) * 0.5, rel=1e-12)
-    logs = "".join(err for _, err in outputs)
+    runs, cache = build_twice_at_once(tmp_path, quick=True)
+    assert [code for code, _, _ in runs] == [0, 0], runs
+    assert sorted(out[:2] for _, out, _ in runs) == [["False", "-O0"], ["True", "-O0"]]
+    for _, out, _ in runs:
+        assert float(out[2]) == pytest.approx(np.sin(2.0) * 0.5, rel=1e-12)
+    logs = "".join(err for _, _, err in runs)
     assert logs.count("compiling locked\n") == 1 and logs.count("at -O1 in the background") == 1
     assert "waiting for another process's build" in logs
     assert _wait_for_glob(cache)  # the background build's library, once

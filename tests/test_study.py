@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from compile_race import build_twice_at_once
 
 import ocp
 import pga_casadi as pc
@@ -231,33 +232,15 @@ def test_local_cluster_on_a_cold_cache_compiles_once_and_logs_each_task(tmp_path
 
 
 def test_compile_functions_builds_once_when_processes_start_together(tmp_path):
-    script = tmp_path / "build.py"
-    script.write_text("""
-import logging, sys, time
-import casadi as ca
-from ocp.compiled import compile_functions
-logging.basicConfig(level=logging.INFO, format="%(message)s")
-def build():
-    time.sleep(1.0)  # a slow build, so that the second process arrives during it
-    x = ca.SX.sym("x", 2)
-    return [ca.Function("f_locked", [x], [ca.sin(x) * x[0]])]
-r = compile_functions(build, ["f_locked"], "key", "locked", cache_dir=sys.argv[1])
-print(r.compiled, float(r.functions["f_locked"]([0.5, 2.0])[1]))
-""")
-    env = {**os.environ, "PYTHONPATH": str(Path(ocp.__file__).parents[1])}
-    procs = [subprocess.Popen([sys.executable, str(script), str(tmp_path / "cache")], env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for _ in range(2)]
-    outputs = [p.communicate(timeout=120) for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], outputs
-    results = sorted(out.split()[0] for out, _ in outputs)
-    assert results == ["False", "True"]  # one process compiled, the other loaded
-    for out, _ in outputs:
-        assert float(out.split()[1]) == pytest.approx(np.sin(2.0) * 0.5, rel=1e-12)
-    logs = "".join(err for _, err in outputs)
+    runs, cache = build_twice_at_once(tmp_path, quick=False)
+    assert [code for code, _, _ in runs] == [0, 0], runs
+    assert sorted(out[0] for _, out, _ in runs) == ["False", "True"]  # one compiled, one loaded
+    for _, out, _ in runs:
+        assert float(out[-1]) == pytest.approx(np.sin(2.0) * 0.5, rel=1e-12)
+    logs = "".join(err for _, _, err in runs)
     assert logs.count("compiling locked\n") == 1
     assert "waiting for another process's build" in logs
-    assert len(list((tmp_path / "cache").glob("locked_*.so"))) == 1
+    assert len(list(cache.glob("locked_*.so"))) == 1
 
 
 def test_timeout_is_a_row_and_retry_failed_solves_only_the_failures(cluster, tmp_path):
