@@ -973,7 +973,7 @@ class Problem:
         """Everything about one stage k < N of this description (:func:`ocp.stages.stage_functions`)."""
         return stages.stage_functions(
             self.n, self.N, self._D, self.limits, self.weights, self.T_fixed, self._n_design,
-            self._sample_points(), self._user_rows(), self._point_function, self.point.symbols,
+            self._sample_points(), self._user_rows(), self._point_function,
             bool(self._integrals), bool(self._goal_free.any() or self._goal_pose is not None),
             self._goal_free)
 
@@ -1090,7 +1090,6 @@ class Problem:
         self._lbg, self._ubg, equality, self._g_index = nlp.row_layout(
             fns, N, start.size1_out(0), goal.size1_out(0))
         self._fns, self._warm = fns, None
-        self._physical_rows = fns["physical_rows"]
         # simple bounds: q at the inner nodes, T
         self._lbx, self._ubx = self._variable_bounds(nx, nu)
 
@@ -1395,12 +1394,25 @@ class Problem:
         x0 = np.clip(self._initial_point(guess), self._lbx, self._ubx)  # a guess may touch them
         t0 = time.perf_counter()
         lbg, ubg = self._lbg.copy(), self._ubg.copy()
-        result = self._solver(x0=x0, lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg)
-        stats = self._solver.stats()
-        iterations = int(stats.get("iter_count", -1))
-        solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
+        iterations = 0
+
+        def run(solver, start, multipliers=None):
+            """One solve from ``start`` (a previous result's multipliers too, if given)."""
+            nonlocal iterations
+            warm = {} if multipliers is None else {"lam_g0": multipliers["lam_g"],
+                                                   "lam_x0": multipliers["lam_x"]}
+            result = solver(x0=start, lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg, **warm)
+            stats = solver.stats()
+            iterations += int(stats.get("iter_count", 0))
+            return result, stats
+
+        def plan(result, stats) -> Solution:
+            return self._solution(np.asarray(result["x"]).reshape(-1), stats,
                                   time.perf_counter() - t0 + guess.solve_seconds,
                                   float(result["f"]) / self._objective_scale)
+
+        result, stats = run(self._solver, x0)
+        solution = plan(result, stats)
         self._check_nodes(solution)
         self.refinements = 0
         first_objective, accurate = solution.objective, True
@@ -1413,16 +1425,10 @@ class Problem:
                 solver = self._solver
             self.refinements += 1
             previous = result
-            result = solver(x0=previous["x"], lam_g0=previous["lam_g"], lam_x0=previous["lam_x"],
-                            lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg)
-            stats = solver.stats()
-            iterations += int(stats.get("iter_count", 0))
+            result, stats = run(solver, previous["x"], previous)
             accurate = solver is self._solver or self.solver != "fatrop"
             if not stats.get("success", False):  # a warm start can mislead: once more, cold
-                result = self._solver(x0=previous["x"], lbx=self._lbx, ubx=self._ubx, lbg=lbg,
-                                      ubg=ubg)
-                stats = self._solver.stats()
-                iterations += int(stats.get("iter_count", 0))
+                result, stats = run(self._solver, previous["x"])
                 accurate = True
                 if not stats.get("success", False):
                     worst = solution.verify(REFINE_GRID, relative=True)
@@ -1435,19 +1441,12 @@ class Problem:
                         {name: worst[name]}, iterations)
                     err.solution = solution
                     raise err
-            solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
-                                      time.perf_counter() - t0 + guess.solve_seconds,
-                                      float(result["f"]) / self._objective_scale)
+            solution = plan(result, stats)
             if not accurate and self._node_violation(solution) > NODE_TOLERANCE:
                 # the early stop left a row outside its bound at a node: finish accurately
-                result = self._solver(x0=result["x"], lbx=self._lbx, ubx=self._ubx, lbg=lbg,
-                                      ubg=ubg)
-                stats = self._solver.stats()
-                iterations += int(stats.get("iter_count", 0))
+                result, stats = run(self._solver, result["x"])
                 accurate = True
-                solution = self._solution(np.asarray(result["x"]).reshape(-1), stats,
-                                          time.perf_counter() - t0 + guess.solve_seconds,
-                                          float(result["f"]) / self._objective_scale)
+                solution = plan(result, stats)
             self._check_nodes(solution)
         solution.iterations = iterations
         solution.refinements = self.refinements

@@ -30,7 +30,7 @@ INNER_U_ROWS = True
 
 def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weights: dict,
                     T_fixed: float | None, n_design: int, sample_points: tuple, user_rows: dict,
-                    point_function: Callable, point_symbols: ca.SX, has_integrals: bool,
+                    point_function: Callable, has_integrals: bool,
                     goal_free: bool, free_goal_derivatives=(False, False, False)) -> dict:
     """Everything about one stage k < N, in the scaled variables ``v = (x_k, u_k)``.
 
@@ -67,8 +67,6 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
     point_function
         ``point_function(names, energy, physical=False)``: the point function of the
         description (``Problem._point_function``).
-    point_symbols
-        The symbols of one stage point (:class:`ocp.terms.StagePoint`).
     has_integrals
         Whether the objective has user integrals.
     goal_free
@@ -263,17 +261,11 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
     # and the objective, which CasADi differentiates (it is cheap: 0 for minimum time)
     rows_sx = rows(v, point)
     n_r = rows_sx.shape[0]
-    physical_rows = ca.Function("ocp_point_rows", [point_symbols], [ca.SX(0, 1)])
-    if use_points:
-        phys = point_function(names, False, physical=True)
-        physical_rows = ca.Function("ocp_point_rows", [point_symbols],
-                                    [phys(point_symbols)[0]])
     return {"n_kin": n_kin, "n_point_rows": n_p if use_points else 0,
             "path_rows": list(range(n_m)) + path if use_points else [],
             "n_points": J if use_points else 0,
             "point_lower": np.concatenate([-np.ones(n_m), user["lower"]]) if use_points else None,
             "point_upper": np.concatenate([np.ones(n_m), user["upper"]]) if use_points else None,
-            "physical_rows": physical_rows,
             "A": A, "lbg": np.concatenate(lo) if lo else np.zeros(0),
             "ubg": np.concatenate(hi) if hi else np.zeros(0), "select": select,
             "point": point, "physical": physical, "point_derivatives": point_derivatives,
