@@ -81,6 +81,8 @@ DEFAULT_FLAGS = ("-O1",)
 QUICK_FLAGS = ("-O0",)
 #: environment variable: "0" turns the quick first build off (the library is built at once)
 ENV_QUICK = "PGA_CASADI_QUICK_BUILD"
+#: the compiler flags of one piece's object (besides the optimisation flags)
+OBJECT_FLAGS = ("-fPIC", "-c")
 
 
 class CompileWarning(UserWarning):
@@ -351,10 +353,8 @@ def _start_background_build(functions: Sequence[ca.Function], library: Path, qui
         shutil.rmtree(old, ignore_errors=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{library.stem}.build", dir=directory))
     compiles, objects = [], []
-    for f in sorted(functions, key=lambda f: -f.n_instructions()):
-        c_file, obj = staging / f"{f.name()}.c", staging / f"{f.name()}.o"
-        c_file.write_text(_c_code(f, f.name() in work_array))
-        compiles.append(compiler_command([c_file], obj, (*flags, "-fPIC", "-c"), compiler, ()))
+    for _, c_file, obj in _pieces(functions, staging, work_array):
+        compiles.append(compiler_command([c_file], obj, (*flags, *OBJECT_FLAGS), compiler, ()))
         objects.append(obj)
     output = staging / library.name
     job = {"compiles": compiles, "link": compiler_command(objects, output, LIBRARY_FLAGS, compiler),
@@ -427,24 +427,31 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
         If a compile or the link fails (with the command).
     """
     start = time.perf_counter()
-    order = sorted(functions, key=lambda f: -f.n_instructions())
 
     def compile_one(f, c_file, obj):
-        _, seconds = compile_c([c_file], obj, flags=(*flags, "-fPIC", "-c"), compiler=compiler,
+        _, seconds = compile_c([c_file], obj, flags=(*flags, *OBJECT_FLAGS), compiler=compiler,
                                libraries=())
         return f.name(), f.n_instructions(), seconds
 
     jobs, objects = [], []
-    workers = max(1, min(len(order), workers or os.cpu_count() or 1))
+    workers = max(1, min(len(functions), workers or os.cpu_count() or 1))
     with ThreadPoolExecutor(workers) as pool:  # each thread waits on one compiler process
-        for f in order:  # each piece compiles while the next one's C is written
-            c_file, obj = output.parent / f"{f.name()}.c", output.parent / f"{f.name()}.o"
-            c_file.write_text(_c_code(f, f.name() in work_array))
-            jobs.append(pool.submit(compile_one, f, c_file, obj))
+        for f, c_file, obj in _pieces(functions, output.parent, work_array):
+            jobs.append(pool.submit(compile_one, f, c_file, obj))  # while the next C is written
             objects.append(obj)
         pieces = [job.result() for job in jobs]
     compile_c(objects, output, flags=LIBRARY_FLAGS, compiler=compiler)
     return pieces, time.perf_counter() - start
+
+
+def _pieces(functions: Sequence[ca.Function], directory: Path, work_array: Sequence[str]):
+    """The pieces of a library, largest first: ``(f, C file, object)``, each C file written
+    into ``directory`` before it is yielded (:func:`compile_in_pieces`, the background
+    build)."""
+    for f in sorted(functions, key=lambda f: -f.n_instructions()):
+        c_file, obj = directory / f"{f.name()}.c", directory / f"{f.name()}.o"
+        c_file.write_text(_c_code(f, f.name() in work_array))
+        yield f, c_file, obj
 
 
 def _c_code(f: ca.Function, work_array: bool) -> str:
