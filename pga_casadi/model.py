@@ -65,6 +65,30 @@ _DEFAULT_LOCKED = {
 # UR5 loader (example-robot-data 4.x); the UR3's own loader reads ur_description/urdf/ur3_robot.urdf.
 _LOADER_FIXES = {"ur3": "UR3Loader"}
 
+def _example_robot_model(name: str):
+    """The Pinocchio model of example-robot-data's robot ``name`` read from its URDF alone, or
+    None where its loader does more than read the URDF (its own ``__init__``, an SDF, rotor
+    parameters from the SRDF) or the name is unknown.
+
+    example-robot-data's ``load`` also builds the visual and collision geometry (meshes: about
+    0.5 s for the Panda), which the dynamics do not use; the kinematic tree and the inertias are
+    what ``pinocchio.buildModelFromUrdf`` reads, the same as its wrapper's model. Robots on a
+    free flyer stay with the wrapper, which also bounds the free flyer's coordinates.
+    """
+    import pinocchio as pin
+    from example_robot_data import robots_loader
+    from example_robot_data.utils import RobotLoader, getModelPath
+
+    loader = (getattr(robots_loader, _LOADER_FIXES[name]) if name in _LOADER_FIXES
+              else robots_loader.ROBOTS.get(name))
+    if (loader is None or loader.__init__ is not RobotLoader.__init__ or not loader.urdf_filename
+            or loader.sdf_filename or loader.has_rotor_parameters or loader.free_flyer):
+        return None
+    relative = "/".join((loader.path, loader.urdf_subpath, loader.urdf_filename))
+    root = loader.model_path if loader.model_path is not None else getModelPath(relative)
+    return pin.buildModelFromUrdf(f"{root}/{relative}")
+
+
 # Entries within a few rounding errors of 0 or +-1 are snapped, so that CasADi sees exact zeros
 # and ones (cos(pi/2) = 6e-17 would otherwise cost a multiplication in every expression it
 # touches). Only rounding is snapped: a URDF's rpy="0 0 3.14159265359" is 2e-13 rad from pi, a
@@ -633,15 +657,17 @@ class RobotModel:
         gravity = gravity_vector(gravity)
         if locked_joints is None:
             locked_joints = _DEFAULT_LOCKED.get(name, ())
-        try:
-            if name in _LOADER_FIXES:
-                from example_robot_data import robots_loader
+        model = _example_robot_model(name)
+        if model is None:  # a loader of its own making: through example-robot-data's wrapper
+            try:
+                if name in _LOADER_FIXES:
+                    from example_robot_data import robots_loader
 
-                model = getattr(robots_loader, _LOADER_FIXES[name])().robot.model
-            else:
-                model = erd.load(name).model
-        except ValueError as exc:
-            raise ValueError(f"unknown example-robot-data robot '{name}': {exc}") from exc
+                    model = getattr(robots_loader, _LOADER_FIXES[name])().robot.model
+                else:
+                    model = erd.load(name).model
+            except ValueError as exc:
+                raise ValueError(f"unknown example-robot-data robot '{name}': {exc}") from exc
         model = _reduce(model, _locked_mapping(locked_joints))
         model.gravity.linear = gravity
         return cls.from_pinocchio(model, name=name)

@@ -102,6 +102,40 @@ def test_spatial_inertia_is_eq_68():
     assert np.allclose(p[3:], np.cross(c, lin) + Ic @ w)
 
 
+@pytest.mark.parametrize("name", ["panda", "ur3", "ur5", "kinova", "z1", "double_pendulum"])
+def test_example_robot_data_model_without_geometry_is_the_loaders_model(name):
+    """The model read from the URDF alone (no meshes) is example-robot-data's own model: the
+    same joints, placements, inertias, armature and limits."""
+    import example_robot_data as erd
+    from example_robot_data import robots_loader
+
+    from pga_casadi.model import _LOADER_FIXES, _example_robot_model
+
+    fast = _example_robot_model(name)
+    ref = (getattr(robots_loader, _LOADER_FIXES[name])().robot.model if name in _LOADER_FIXES
+           else erd.load(name).model)
+    assert list(fast.names) == list(ref.names) and fast.nq == ref.nq
+    for a, b in zip(fast.jointPlacements, ref.jointPlacements):
+        assert np.array_equal(a.homogeneous, b.homogeneous)
+    for a, b in zip(fast.inertias, ref.inertias):
+        assert np.array_equal(a.toDynamicParameters(), b.toDynamicParameters())
+    for field in ("armature", "rotorInertia", "lowerPositionLimit", "upperPositionLimit",
+                  "velocityLimit", "effortLimit", "friction", "damping"):
+        assert np.array_equal(getattr(fast, field), getattr(ref, field)), field
+
+
+def test_example_robot_data_loaders_that_do_more_keep_the_wrapper():
+    """A free flyer (the wrapper bounds its coordinates), rotor parameters (read from the SRDF)
+    and an unknown name go through example-robot-data's own loader."""
+    from pga_casadi.model import _example_robot_model
+
+    assert _example_robot_model("solo12") is None
+    assert _example_robot_model("talos_arm") is None
+    assert _example_robot_model("no_such_robot") is None
+    with pytest.raises(ValueError, match="no_such_robot"):
+        pc.RobotModel.from_example_robot_data("no_such_robot")
+
+
 def test_continuous_joints_are_one_angle():
     kinova = pc.RobotModel.from_example_robot_data("kinova")
     assert kinova.n == 6 and kinova.pinocchio_model.nq == 9
