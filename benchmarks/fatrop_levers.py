@@ -54,6 +54,10 @@ SLOW_MU = {"fatrop.mu_init": 0.1, "fatrop.bound_push": 0.01, "fatrop.bound_frac"
 BOUND_PUSH = {"fatrop.bound_push": 0.01, "fatrop.bound_frac": 0.01}
 
 #: name -> (task, N, guess, solver option overrides, what it tests[, problem options])
+#: the note of the trials that make each stage block of the Lagrangian Hessian positive
+#: definite before fatrop sees it (``ocp.nlp.CONVEXIFY``: CasADi's convexify, eigenvalues
+#: clipped), so that its Riccati recursion needs no regularisation of its own
+CLIPPED = "each stage block of the Lagrangian Hessian eigen-clipped at 1e-7 (ocp.nlp.CONVEXIFY)"
 TRIALS = {
     "main 100 ruckig": ("main", 100, "ruckig", {}, "the defaults, where fatrop converges"),
     "main 100 ruckig, bound push 1e-2": ("main", 100, "ruckig", BOUND_PUSH,
@@ -99,6 +103,21 @@ TRIALS = {
         {"objective": {"time": 1.0, "jerk": 1e-6}}),
     "main 200 ruckig, jerk 1e-6": ("main", 200, "ruckig", {}, "a small jerk term",
                                    {"objective": {"time": 1.0, "jerk": 1e-6}}),
+    "throw 60 ruckig, CasADi's convexify_strategy": (
+        "throw", 60, "ruckig", {"convexify_strategy": "eigen-clip", "convexify_margin": 1e-3},
+        "the fatrop plugin's own convexification option (eigen-clip at 1e-3)"),
+    "main 100 ruckig, stage Hessians eigen-clipped": (
+        "main", 100, "ruckig", {}, CLIPPED, {"convexify": {"strategy": "eigen-clip",
+                                                           "margin": 1e-7}}),
+    "main 200 ruckig, stage Hessians eigen-clipped": (
+        "main", 200, "ruckig", {}, CLIPPED, {"convexify": {"strategy": "eigen-clip",
+                                                           "margin": 1e-7}}),
+    "throw 60 ruckig, stage Hessians eigen-clipped": (
+        "throw", 60, "ruckig", {}, CLIPPED, {"convexify": {"strategy": "eigen-clip",
+                                                           "margin": 1e-7}}),
+    "throw 60 ruckig, stage Hessians eigen-clipped at 1e-3": (
+        "throw", 60, "ruckig", {}, CLIPPED.replace("1e-7", "1e-3"),
+        {"convexify": {"strategy": "eigen-clip", "margin": 1e-3}}),
 }
 #: the heading of the hand-written reading of the trials in fatrop_levers.md
 FINDINGS = "## What the trials show"
@@ -145,7 +164,8 @@ class _Captured:
 
 def run_trial(name: str, max_iter: int, ipopt_cache: dict, logs: Path | None = None) -> dict:
     task, N, guess, overrides, note, *extra = TRIALS[name]
-    problem_options = extra[0] if extra else {}
+    problem_options = dict(extra[0]) if extra else {}
+    convexify = problem_options.pop("convexify", None)
     row = {"name": name, "task": task, "N": N, "guess": guess, "options": overrides,
            "problem_options": problem_options, "note": note, "load_average": os.getloadavg()[0]}
     start = guess
@@ -158,7 +178,11 @@ def run_trial(name: str, max_iter: int, ipopt_cache: dict, logs: Path | None = N
         start = Guess(reference.trajectory, "ipopt")
     options = {"fatrop.print_level": 10, "fatrop.max_iter": max_iter, **overrides}
     problem = MAKE[task](N, solver="fatrop", solver_options=options, **problem_options)
-    problem._build()
+    ocp.nlp.CONVEXIFY = convexify
+    try:
+        problem._build()
+    finally:
+        ocp.nlp.CONVEXIFY = None
     row["objective_scale"] = problem._objective_scale
     t0 = time.perf_counter()
     with _Captured() as log:

@@ -167,6 +167,13 @@ def placement(expr: ca.MX, symbols: list, values: list) -> ca.MX:
     return ca.MX(expr.sparsity(), sources[index.tolist()])
 
 
+#: None, or the options of ``casadi.convexify`` (e.g. ``{"strategy": "eigen-clip", "margin":
+#: 1e-7}``) applied to each stage block of the Lagrangian Hessian, so that fatrop's Riccati
+#: recursion sees positive definite blocks (``benchmarks.fatrop_levers`` measures it; the
+#: fatrop plugin's own ``convexify_strategy`` option changes nothing)
+CONVEXIFY = None
+
+
 def structured_nlp(maps: dict, fns: dict, start: ca.Function, goal: ca.Function, N: int,
                    time_term: Callable, end_term: Callable | None, objective_scale: float,
                    lagrangian_gradient: bool = False) -> tuple[dict, dict]:
@@ -254,6 +261,9 @@ def structured_nlp(maps: dict, fns: dict, start: ca.Function, goal: ca.Function,
         xs = ca.SX.sym("x", nx)
         H_end = ca.Function("ocp_end_hess", [xs], [ca.hessian(end_term(xs), xs)[0]])
         H_goal = H_goal + sigma * H_end(xN)
+    if CONVEXIFY is not None:
+        Hs = [ca.convexify(ca.densify(h), CONVEXIFY) for h in Hs]
+        H_goal = ca.convexify(ca.densify(H_goal), CONVEXIFY)
     H = ca.diagcat(*Hs, H_goal)
     hess = ca.Function("nlp_hess_l", [V, p, lam_f, lam_g], [ca.triu(H)],
                        ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
