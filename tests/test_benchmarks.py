@@ -228,3 +228,34 @@ def test_rockit_baseline_refuses_what_it_cannot_run(pendulum_task):
         rockit_baseline(ipopt_problem, idf, "fatrop")
     with pytest.raises(ValueError, match="solver"):
         rockit_baseline(problem, idf, "snopt")
+
+
+def test_the_slack_of_a_row_is_its_distance_to_the_nearer_finite_bound():
+    """``solve_levers.slack_and_multiplier``: equalities and free rows are left out, a row
+    beyond its bound has slack 0, the multiplier counts by its magnitude."""
+    from benchmarks.solve_levers import slack_and_multiplier
+
+    inf = np.inf
+    value = np.array([0.5, 2.0, 0.9, -3.0, 1.0, 4.0])
+    lower = np.array([0.0, 2.0, -inf, -inf, 0.0, -1.0])
+    upper = np.array([1.0, 2.0, 1.0, inf, 0.5, inf])
+    lam = np.array([-0.1, 7.0, 0.3, 0.0, 2.0, -0.2])
+    s, z, rows = slack_and_multiplier(value, lower, upper, lam)
+    assert rows.tolist() == [True, False, True, False, True, True]  # equality, free left out
+    np.testing.assert_allclose(s, [0.5, 0.1, 0.0, 5.0])  # 1.0 lies 0.5 beyond its upper bound
+    np.testing.assert_allclose(z, [0.1, 0.3, 2.0, 0.2])
+    with pytest.raises(ValueError, match="lengths 6, 6, 6, 5"):
+        slack_and_multiplier(value, lower, upper, lam[:5])
+    with pytest.raises(ValueError, match=r"lower > upper at rows \[0\]"):
+        slack_and_multiplier([0.0, 0.0], [2.0, 0.0], [1.0, 1.0], [0.0, 0.0])
+
+
+def test_the_decades_count_every_ratio_once_with_open_ends():
+    from benchmarks.solve_levers import decades
+
+    ratio = np.array([0.0, 1e-20, 0.5, 1.0, 9.99, 10.0, 1e13, np.inf])
+    counts = decades(ratio, low=-12, high=12)
+    assert counts == {-13: 2, -1: 1, 0: 2, 1: 1, 12: 2}
+    assert sum(counts.values()) == ratio.size
+    with pytest.raises(ValueError, match="not NaN"):
+        decades(np.array([1.0, np.nan]))

@@ -1,0 +1,763 @@
+"""The levers on the solve time of the SEA-bound task, each with its effect.
+
+    python -m benchmarks.solve_levers [--N 100] [--repeat 3] [--only SECTION ...]
+
+Task: ``ocp.panda.min_time_problem(N)`` (the main example's), fatrop, the library's defaults:
+the first solve and the re-solves of the adaptive refinement (``Problem.solve``), whose cost
+per iteration is the Lagrangian Hessian, the constraint Jacobian (both assembled from the
+compiled point derivatives, :mod:`ocp.compiled`) and fatrop's own search direction. Sections
+(``--only``):
+
+``flags``
+    The compiled point derivatives (``ocp_point_jac``, ``ocp_point_hess``, generated as the
+    library generates them) compiled by gcc at each of :data:`FLAGS`: compiler seconds (wall
+    and CPU) per piece, and the median time per call of each, mapped over the sample points
+    of the grid (N times the points per interval), the same random inputs for all flags,
+    the flags alternating call by call.
+``regularisation``
+    The objective ``{"time": 1, "jerk": eps}`` for eps in :data:`JERK_WEIGHTS`:
+    solve(refine=False), iterations, status, T / T(eps = 0), solve time / eps = 0's.
+``inner_points``
+    ``inner_points`` 1 (the default) and 2: solve(), iterations, refinements, T, and the
+    worst relative ``verify(samples=20)`` of solve(refine=False); solve time ratios.
+``warm``
+    fatrop re-solved by the same solver from its own optimum (same bounds), with and without
+    the multipliers; the refinement's re-solve iterations for each
+    ``ocp.backends.REFINE_TOLERANCE`` of :data:`REFINE_TOLERANCES`; whether fatrop takes the
+    option ``warm_start_init_point``.
+``options``
+    ``fatrop.mu_allow_fast_monotone_decrease`` true and false against the default: solve().
+``active_set``
+    At fatrop's optimum (refine=False): log10(slack / multiplier) of every inequality row and
+    bounded variable in decades, the rows with slack < multiplier against the degrees of
+    freedom (variables minus equality rows), and Newton steps on the KKT system of the rows so
+    taken as active (equalities), with the residual per step.
+``construction``
+    ``casadi.nlpsol("fatrop")`` construction with ``structure_detection`` "auto" (the
+    planner's) and "manual" (N, nx, nu, ng from the first solver's stats).
+
+Every variant alternates with its reference in one process, ``--repeat`` rounds: the time
+ratios are per round, given as the median and the range. Iterations, status and T do not
+depend on the load. Set ``PGA_CASADI_QUICK_BUILD=0`` (the library at -O1, not the quick -O0
+build) and run niced on a shared machine.
+
+Writes benchmarks/results/solve_levers.json (sections merged by name) and .md.
+"""
+
+from __future__ import annotations
+
+if not __package__:  # as a script, benchmarks/ would come first on sys.path (benchmarks/ocp.py shadows ocp)
+    raise SystemExit("run it from the repository root as a module: python -m benchmarks.solve_levers")
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+import ocp
+from ocp import backends, compiled, panda
+from pga_casadi.codegen import LIBRARY_FLAGS, compile_c
+
+RESULTS = Path(__file__).resolve().parent / "results"
+SECTIONS = ("flags", "regularisation", "inner_points", "warm", "options", "active_set",
+            "construction")
+#: gcc flags of the compiled point derivatives (ocp.compiled.DEFAULT_FLAGS is -O1)
+FLAGS = ("-O0", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
+#: the point derivatives timed in ``flags``; the library writes the Jacobian's intermediate
+#: values into CasADi's work array (ocp.backends.point_functions), the Hessian's into locals
+PIECES = {"ocp_point_jac": True, "ocp_point_hess": False}
+JERK_WEIGHTS = (0.0, 1e-10, 1e-8, 1e-7)
+INNER_POINTS = (1, 2)
+REFINE_TOLERANCES = (1e-3, 1e-2, 3e-2)
+FAST_MONOTONE = "fatrop.mu_allow_fast_monotone_decrease"
+#: calls per flag in ``flags`` (alternating)
+CALLS = 15
+#: the decades of the histograms in ``active_set``: below 10^-12 and from 10^12 on in one each
+DECADES = (-12, 12)
+#: Newton steps of the active-set polish in ``active_set``
+NEWTON_STEPS = 6
+
+
+# --- pure helpers ----------------------------------------------------------------------------
+
+def slack_and_multiplier(value: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                         multiplier: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The inequality rows of ``lower <= value <= upper`` (not equalities, at least one finite
+    bound): their slack ``s`` (the distance to the nearer finite bound, 0 for a row on or,
+    within the solver's tolerance, beyond it), the multiplier's magnitude
+    ``z = |multiplier|`` and the mask of these rows in the input.
+
+    At an interior-point optimum ``s z ~ mu`` row by row; an active row has ``s << z``, an
+    inactive one ``s >> z``.
+
+    Raises
+    ------
+    ValueError
+        If the arrays differ in length or a lower bound exceeds its upper bound.
+    """
+    value, lower, upper, multiplier = (np.asarray(a, float).ravel()
+                                       for a in (value, lower, upper, multiplier))
+    if not value.size == lower.size == upper.size == multiplier.size:
+        raise ValueError(f"value, lower, upper, multiplier have lengths {value.size}, "
+                         f"{lower.size}, {upper.size}, {multiplier.size}: they must be equal")
+    if np.any(lower > upper):
+        raise ValueError(f"lower > upper at rows {np.flatnonzero(lower > upper)[:5].tolist()}")
+    rows = (lower < upper) & (np.isfinite(lower) | np.isfinite(upper))
+    with np.errstate(invalid="ignore"):
+        s = np.minimum(np.where(np.isfinite(upper), upper - value, np.inf),
+                       np.where(np.isfinite(lower), value - lower, np.inf))
+    return np.maximum(s[rows], 0.0), np.abs(multiplier[rows]), rows
+
+
+def decades(ratio: np.ndarray, low: int = DECADES[0], high: int = DECADES[1]) -> dict[int, int]:
+    """Histogram of ``log10(ratio)`` in decades: ``d -> #{10^d <= ratio < 10^(d+1)}``, the
+    ends open (below ``10^low`` counts in ``low - 1``, from ``10^high`` on in ``high``);
+    ratio 0 counts as below, inf as above. Only the decades that hold rows."""
+    ratio = np.asarray(ratio, float).ravel()
+    if np.any(np.isnan(ratio)) or np.any(ratio < 0):
+        raise ValueError("ratio must be >= 0 and not NaN")
+    with np.errstate(divide="ignore"):
+        d = np.floor(np.log10(ratio))
+    d = np.clip(d, low - 1, high).astype(int)
+    keys, counts = np.unique(d, return_counts=True)
+    return {int(k): int(c) for k, c in zip(keys, counts, strict=True)}
+
+
+def ratio_summary(values: list[float], references: list[float]) -> dict:
+    """Per-round ratios ``values[i] / references[i]``: median, min, max."""
+    r = [v / b for v, b in zip(values, references, strict=True)]
+    return {"median": statistics.median(r), "min": min(r), "max": max(r), "rounds": r}
+
+
+# --- helpers ---------------------------------------------------------------------------------
+
+def _load() -> float:
+    return os.getloadavg()[0]
+
+
+def _start(problem) -> np.ndarray:
+    """The ruckig guess as the solver's variables, in the simple bounds (as Problem.solve)."""
+    return np.clip(problem._initial_point(problem.ruckig_guess()), problem._lbx, problem._ubx)
+
+
+def _solve(problem, refine: bool) -> dict:
+    """One solve: status, iterations, refinements, T, solve seconds, the solution."""
+    try:
+        sol = problem.solve(refine=refine)
+    except ocp.OCPFailed as exc:
+        return {"status": exc.status, "iterations": exc.iterations, "refinements": None,
+                "T": float("nan"), "seconds": float("nan"), "solution": None}
+    return {"status": sol.status, "iterations": sol.iterations,
+            "refinements": sol.refinements if refine else 0, "T": sol.T,
+            "seconds": sol.solve_seconds, "solution": sol}
+
+
+def _worst(solution) -> float:
+    if solution is None:
+        return float("nan")
+    return max(solution.verify(samples=20, relative=True).values())
+
+
+def _alternate(problems: dict, refine: bool, repeat: int) -> dict:
+    """Each problem solved once (the build and the warm solver), then ``repeat`` rounds of
+    one solve each, alternating: label -> the runs."""
+    for problem in problems.values():
+        _solve(problem, refine)
+    runs = {label: [] for label in problems}
+    for _ in range(repeat):
+        for label, problem in problems.items():
+            runs[label].append(_solve(problem, refine))
+    return runs
+
+
+def _row(runs: list, reference: list) -> dict:
+    """The last run's status, iterations, refinements, T; the time ratio to ``reference``."""
+    last = runs[-1]
+    row = {k: last[k] for k in ("status", "iterations", "refinements", "T")}
+    row["seconds"] = statistics.median(r["seconds"] for r in runs)
+    row["time_ratio"] = ratio_summary([r["seconds"] for r in runs],
+                                      [r["seconds"] for r in reference])
+    return row
+
+
+def _section(name: str, args, body) -> dict:
+    load = _load()
+    result = body(args)
+    result.update(load_before=load, load_after=_load(), casadi=ca.__version__,
+                  command=f"PGA_CASADI_QUICK_BUILD=0 nice python -m benchmarks.solve_levers "
+                          f"--N {args.N} --repeat {args.repeat} --only {name}")
+    return result
+
+
+# --- 1. compiler flags -----------------------------------------------------------------------
+
+def flags(args) -> dict:
+    problem = panda.min_time_problem(args.N)
+    problem._D = problem._scale()  # what _build sets before the stage functions
+    fns = problem._stage_functions()
+    functions = {f.name(): f for f in fns["point_derivatives"]() if f.name() in PIECES}
+    points = args.N * fns["n_points"]
+    rng = np.random.default_rng(0)
+    hess = functions["ocp_point_hess"]
+    y = rng.uniform(0.5, 1.0, (hess.size1_in(0), points))  # T > 0 among them
+    lam = rng.normal(size=(hess.size1_in(1), points))
+    inputs = {"ocp_point_jac": [y], "ocp_point_hess": [y, lam, np.ones((1, points))]}
+    rows, mapped, outputs = [], {}, {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, f in functions.items():
+            c_file = Path(tmp) / f"{name}.c"
+            c_file.write_text(compiled._c_code(f, PIECES[name]))
+            for flag in FLAGS:
+                library = Path(tmp) / f"{name}_{flag.replace(' ', '_')}.so"
+                cpu = resource.getrusage(resource.RUSAGE_CHILDREN)
+                _, wall = compile_c([c_file], library, flags=(*flag.split(), *LIBRARY_FLAGS),
+                                    compiler="gcc")
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu = after.ru_utime + after.ru_stime - cpu.ru_utime - cpu.ru_stime
+                g = ca.external(name, str(library)).map(points)
+                mapped[name, flag] = g
+                outputs[name, flag] = [np.asarray(o) for o in g(*inputs[name])]
+                rows.append({"piece": name, "flags": flag, "instructions": f.n_instructions(),
+                             "compile_wall_s": wall, "compile_cpu_s": cpu})
+                print(json.dumps(rows[-1]), flush=True)
+        times = {key: [] for key in mapped}
+        for _ in range(CALLS):
+            for (name, flag), g in mapped.items():
+                t0 = time.perf_counter()
+                g(*inputs[name])
+                times[name, flag].append(1e3 * (time.perf_counter() - t0))
+    for row in rows:
+        key = (row["piece"], row["flags"])
+        ms = times[key]
+        base = outputs[row["piece"], compiled.DEFAULT_FLAGS[0]]
+        row.update(ms_median=statistics.median(ms), ms_q1=float(np.percentile(ms, 25)),
+                   ms_q3=float(np.percentile(ms, 75)),
+                   max_difference_to_default=max(
+                       float(np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))))
+                       for a, b in zip(outputs[key], base, strict=True)))
+    reference = {r["piece"]: r["ms_median"] for r in rows
+                 if r["flags"] == " ".join(compiled.DEFAULT_FLAGS)}
+    for row in rows:
+        row["vs_default"] = row["ms_median"] / reference[row["piece"]]
+    return {"points": points, "calls": CALLS, "cpu": _cpu_model(), "gcc": _gcc_version(),
+            "rows": rows}
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _gcc_version() -> str:
+    import subprocess
+
+    out = subprocess.run(["gcc", "--version"], capture_output=True, text=True, check=True)
+    return out.stdout.splitlines()[0]
+
+
+# --- 2. a small jerk term --------------------------------------------------------------------
+
+def regularisation(args) -> dict:
+    problems = {eps: panda.min_time_problem(
+        args.N, objective="time" if eps == 0 else {"time": 1.0, "jerk": eps})
+        for eps in JERK_WEIGHTS}
+    runs = _alternate(problems, False, args.repeat)
+    T0 = runs[0.0][-1]["T"]
+    rows = []
+    for eps in JERK_WEIGHTS:
+        row = {"jerk": eps, **_row(runs[eps], runs[0.0])}
+        row["T_ratio"] = row["T"] / T0
+        rows.append(row)
+    return {"rows": rows}
+
+
+# --- 3. inner points -------------------------------------------------------------------------
+
+def inner_points(args) -> dict:
+    problems = {m: panda.min_time_problem(args.N, inner_points=m) for m in INNER_POINTS}
+    refined = _alternate(problems, True, args.repeat)
+    unrefined = _alternate(problems, False, args.repeat)
+    ref = INNER_POINTS[0]
+    rows = []
+    for m in INNER_POINTS:
+        row = {"inner_points": m, **_row(refined[m], refined[ref]),
+               "rows": int(problems[m]._lbg.size)}
+        plain = _row(unrefined[m], unrefined[ref])
+        row.update(unrefined_iterations=plain["iterations"], unrefined_T=plain["T"],
+                   unrefined_seconds=plain["seconds"], unrefined_time_ratio=plain["time_ratio"],
+                   unrefined_worst=_worst(unrefined[m][-1]["solution"]))
+        rows.append(row)
+    return {"rows": rows}
+
+
+# --- 4. warm starts --------------------------------------------------------------------------
+
+def warm(args) -> dict:
+    problem = panda.min_time_problem(args.N).build()
+    solver, bounds = problem._solver, {"lbx": problem._lbx, "ubx": problem._ubx,
+                                       "lbg": problem._lbg, "ubg": problem._ubg}
+    first = solver(x0=_start(problem), **bounds)
+    f0, it0 = float(first["f"]), solver.stats()["iter_count"]
+    again = []
+    for label, extra in (("from its optimum", {}),
+                         ("from its optimum and multipliers",
+                          {"lam_g0": first["lam_g"], "lam_x0": first["lam_x"]})):
+        r = solver(x0=first["x"], **bounds, **extra)
+        again.append({"start": label, "iterations": solver.stats()["iter_count"],
+                      "success": bool(solver.stats()["success"]),
+                      "objective_change": abs(float(r["f"]) - f0) / abs(f0)})
+    early = problem._warm_solver()
+    early(x0=first["x"], **bounds)
+    again.append({"start": "from its optimum, the re-solves' tolerance (REFINE_TOLERANCE "
+                           f"{backends.REFINE_TOLERANCE:g})",
+                  "iterations": early.stats()["iter_count"],
+                  "success": bool(early.stats()["success"]), "objective_change": None})
+
+    nlp, opts = problem._nlp_args
+    try:  # fatrop's CasADi interface checks its options at the first call
+        probe = ca.nlpsol("warm_start_probe", "fatrop", nlp,
+                          {**opts, "fatrop.warm_start_init_point": True})
+        probe(x0=first["x"], **bounds)
+        option = {"accepted": True, "message": "", "iterations": probe.stats()["iter_count"]}
+    except RuntimeError as exc:
+        option = {"accepted": False, "message": str(exc).strip().splitlines()[-1]}
+
+    default = backends.REFINE_TOLERANCE
+    problems = {}
+    try:
+        for tol in REFINE_TOLERANCES:  # read when the re-solves' solver is built
+            backends.REFINE_TOLERANCE = tol
+            problems[tol] = panda.min_time_problem(args.N)
+            _solve(problems[tol], True)
+    finally:
+        backends.REFINE_TOLERANCE = default
+    firsts = {tol: _solve(p, False)["iterations"] for tol, p in problems.items()}
+    runs = _alternate(problems, True, args.repeat)
+    rows = []
+    T_default = runs[default][-1]["T"]
+    for tol in REFINE_TOLERANCES:
+        row = {"refine_tolerance": tol, **_row(runs[tol], runs[default]),
+               "first_iterations": firsts[tol]}
+        row["resolve_iterations"] = row["iterations"] - firsts[tol]
+        row["T_ratio"] = row["T"] / T_default
+        row["worst"] = _worst(runs[tol][-1]["solution"])
+        rows.append(row)
+    return {"first_iterations": it0, "again": again, "warm_start_init_point": option,
+            "rows": rows}
+
+
+# --- 5. fatrop's options ---------------------------------------------------------------------
+
+def options(args) -> dict:
+    variants = {"default": {}, "true": {FAST_MONOTONE: True}, "false": {FAST_MONOTONE: False}}
+    problems = {label: panda.min_time_problem(args.N, solver_options=extra)
+                for label, extra in variants.items()}
+    runs = _alternate(problems, True, args.repeat)
+    rows = [{"setting": label, **_row(runs[label], runs["default"])} for label in variants]
+    return {"option": FAST_MONOTONE, "rows": rows}
+
+
+# --- 6. the active set at the optimum --------------------------------------------------------
+
+def _csc(M):
+    import scipy.sparse as sp
+
+    M = M if isinstance(M, ca.DM) else ca.DM(M)
+    s = M.sparsity()
+    return sp.csc_matrix((np.array(M.nonzeros()), np.array(s.row()), np.array(s.colind())),
+                         shape=M.shape)
+
+
+def active_set(args) -> dict:
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    problem = panda.min_time_problem(args.N).build()
+    lbx, ubx, lbg, ubg = problem._lbx, problem._ubx, problem._lbg, problem._ubg
+    solver = problem._solver
+    r = solver(x0=_start(problem), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    status = backends.solver_status("fatrop", solver.stats())
+    x, g = np.asarray(r["x"]).ravel(), np.asarray(r["g"]).ravel()
+    lam_g, lam_x = np.asarray(r["lam_g"]).ravel(), np.asarray(r["lam_x"]).ravel()
+    s_g, z_g, rows_g = slack_and_multiplier(g, lbg, ubg, lam_g)
+    s_x, z_x, rows_x = slack_and_multiplier(x, lbx, ubx, lam_x)
+    # a zero multiplier counts as inactive (ratio inf), whatever the slack
+    ratio_g, ratio_x = (np.divide(s, z, out=np.full(s.size, np.inf), where=z > 0)
+                        for s, z in ((s_g, z_g), (s_x, z_x)))
+    active_g, active_x = np.zeros(g.size, bool), np.zeros(x.size, bool)
+    active_g[np.flatnonzero(rows_g)[ratio_g < 1]] = True
+    active_x[np.flatnonzero(rows_x)[ratio_x < 1]] = True
+    eq_g, fixed_x = lbg == ubg, lbx == ubx
+    freedom = int(x.size - eq_g.sum() - fixed_x.sum())
+    both = np.concatenate([ratio_g, ratio_x])
+    summary = {
+        "status": status, "iterations": solver.stats()["iter_count"], "variables": int(x.size),
+        "equality_rows": int(eq_g.sum()), "fixed_variables": int(fixed_x.sum()),
+        "degrees_of_freedom": freedom, "inequality_rows": int(rows_g.sum()),
+        "bounded_variables": int(rows_x.sum()),
+        "active_rows": int(active_g.sum()), "active_bounds": int(active_x.sum()),
+        "zero_slack": int(np.sum(s_g == 0) + np.sum(s_x == 0)),
+        "zero_multiplier": int(np.sum(z_g == 0) + np.sum(z_x == 0)),
+        "within_two_decades_of_1": int(np.sum(np.abs(np.log10(np.maximum(both, 1e-300))) < 2)),
+        "decades_rows": decades(ratio_g), "decades_bounds": decades(ratio_x)}
+    print(json.dumps(summary), flush=True)
+
+    # Newton's method on the KKT system of the rows taken as active (as equalities at the
+    # side they are at), from fatrop's optimum and its multipliers
+    fun = problem._nlp_args[1]["cache"]
+    jac_g, hess = fun["nlp_jac_g"], fun["nlp_hess_l"]
+    upper_g = active_g & (ubg - g < g - lbg)
+    A_g = np.flatnonzero(eq_g | active_g)
+    A_x = np.flatnonzero(active_x | fixed_x)
+    b_g = np.where(upper_g, ubg, lbg)[A_g]
+    b_x = np.where(ubx - x < x - lbx, ubx, lbx)[A_x]
+    nu_g, nu_x = lam_g[A_g].copy(), lam_x[A_x].copy()
+    E = sp.csr_matrix((np.ones(A_x.size), (np.arange(A_x.size), A_x)), shape=(A_x.size, x.size))
+    steps, T0 = [], float(problem._solution(x, solver.stats(), 0.0, 0.0).T)
+    for k in range(NEWTON_STEPS + 1):
+        multipliers = np.zeros(g.size)
+        multipliers[A_g] = nu_g
+        gk, J = jac_g(x, [])
+        gk = np.asarray(gk).ravel()
+        gradient, H = hess(x, [], 1.0, multipliers)
+        r_d = np.asarray(gradient).ravel() + E.T @ nu_x
+        r_p = np.concatenate([gk[A_g] - b_g, x[A_x] - b_x])
+        inactive = ~(eq_g | active_g)
+        outside = np.maximum(np.maximum(gk - ubg, lbg - gk), 0.0)[inactive]
+        step = {"step": k, "dual_residual": float(np.max(np.abs(r_d))),
+                "primal_residual": float(np.max(np.abs(r_p), initial=0.0)),
+                "inactive_rows_outside": int(np.sum(outside > 1e-9)),
+                "T": float(problem._solution(x, solver.stats(), 0.0, 0.0).T)}
+        steps.append(step)
+        print(json.dumps(step), flush=True)
+        if k == NEWTON_STEPS:
+            break
+        A = sp.vstack([_csc(J).tocsr()[A_g], E]).tocsc()
+        K = sp.bmat([[_csc(H), A.T], [A, -1e-12 * sp.eye(A.shape[0])]], format="csc")
+        try:
+            d = spla.splu(K).solve(-np.concatenate([r_d, r_p]))
+        except RuntimeError as exc:  # an exactly singular factorisation
+            step["solve_error"] = str(exc)
+            break
+        x = x + d[:x.size]
+        nu_g += d[x.size:x.size + A_g.size]
+        nu_x += d[x.size + A_g.size:]
+    summary.update(newton=steps, active_equations=int(A_g.size + A_x.size), T=T0)
+    return summary
+
+
+# --- 7. the solver's construction ------------------------------------------------------------
+
+def construction(args) -> dict:
+    problem = panda.min_time_problem(args.N).build()
+    nlp, opts = problem._nlp_args
+    x0 = _start(problem)
+    bounds = {"lbx": problem._lbx, "ubx": problem._ubx, "lbg": problem._lbg, "ubg": problem._ubg}
+    auto = problem._solver
+    auto(x0=x0, **bounds)
+    stats = auto.stats()
+    manual_opts = {**opts, "structure_detection": "manual",
+                   **{k: stats[k] for k in ("N", "nx", "nu", "ng")}}
+    variants = {"auto": opts, "manual": manual_opts}
+    seconds = {label: [] for label in variants}
+    solvers = {}
+    for _ in range(args.repeat):
+        for label, o in variants.items():
+            t0 = time.perf_counter()
+            solvers[label] = ca.nlpsol(f"construction_{label}", "fatrop", nlp, o)
+            seconds[label].append(time.perf_counter() - t0)
+    rows = []
+    for label, solver in solvers.items():
+        result = solver(x0=x0, **bounds)
+        rows.append({"structure_detection": label, "seconds": statistics.median(seconds[label]),
+                     "time_ratio": ratio_summary(seconds[label], seconds["auto"]),
+                     "iterations": solver.stats()["iter_count"],
+                     "status": backends.solver_status("fatrop", solver.stats()),
+                     "objective": float(result["f"]) / problem._objective_scale})
+    return {"N": stats["N"], "nx": sorted(set(stats["nx"])), "nu": sorted(set(stats["nu"])),
+            "ng": sorted(set(stats["ng"])), "rows": rows}
+
+
+SECTION_FUNCTIONS = {"flags": flags, "regularisation": regularisation,
+                     "inner_points": inner_points, "warm": warm, "options": options,
+                     "active_set": active_set, "construction": construction}
+
+
+# --- the results file ------------------------------------------------------------------------
+
+def _ratio(summary: dict) -> str:
+    return f"{summary['median']:.2f}x ({summary['min']:.2f}-{summary['max']:.2f})"
+
+
+def _T(value) -> str:
+    return "-" if value is None or not np.isfinite(value) else f"{value:.7f}"
+
+
+def _flags_md(r: dict) -> list:
+    lines = [f"Pieces generated as the library generates them, {r['gcc']}, on {r['cpu']}; "
+             f"each mapped over {r['points']} sample points (serial map), the same random "
+             f"inputs; ms per call: median (quartiles) of {r['calls']} calls alternating over "
+             "the flags. Difference: the largest of |output - output at -O1| / max(1, |output "
+             "at -O1|).", "",
+             "| piece | flags | compile wall s | compile CPU s | ms per call | vs -O1 | "
+             "difference |", "|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['piece']} | `{row['flags']}` | {row['compile_wall_s']:.1f} | "
+                     f"{row['compile_cpu_s']:.1f} | {row['ms_median']:.2f} ({row['ms_q1']:.2f}-"
+                     f"{row['ms_q3']:.2f}) | {row['vs_default']:.2f}x | "
+                     f"{row['max_difference_to_default']:.0e} |")
+    best = {}
+    for row in r["rows"]:
+        if row["piece"] not in best or row["vs_default"] < best[row["piece"]]["vs_default"]:
+            best[row["piece"]] = row
+    default = {row["piece"]: row for row in r["rows"] if row["flags"] == "-O1"}
+    lines += ["", "The fastest flags per piece: " + "; ".join(
+        f"{p} `{b['flags']}` at {b['vs_default']:.2f}x -O1's time per call for "
+        f"{b['compile_cpu_s'] / default[p]['compile_cpu_s']:.1f}x its compiler CPU time"
+        for p, b in best.items()) + "."]
+    return lines
+
+
+def _regularisation_md(r: dict) -> list:
+    lines = ["solve(refine=False) from the ruckig guess; the objective T + eps * (the jerk "
+             "term of `objective={\"time\": 1, \"jerk\": eps}`).", "",
+             "| jerk eps | status | iterations | T [s] | T / T(0) | solve s | vs eps = 0 |",
+             "|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['jerk']:g} | {row['status']} | {row['iterations']} | "
+                     f"{_T(row['T'])} | {row['T_ratio']:.8f} | {row['seconds']:.2f} | "
+                     f"{_ratio(row['time_ratio'])} |")
+    base = r["rows"][0]
+    fewer = [row for row in r["rows"][1:] if row["iterations"] < base["iterations"]]
+    lines += ["", (f"A jerk term saves iterations from eps = {fewer[0]['jerk']:g} on "
+                   f"({fewer[0]['iterations']} against {base['iterations']}) at T "
+                   f"{fewer[0]['T_ratio']:.7f}x" if fewer else
+                   f"No jerk weight tried takes fewer iterations than the pure minimum time "
+                   f"({base['iterations']})") + "; the largest T change is "
+              f"{max(abs(row['T_ratio'] - 1) for row in r['rows']):.1e} of T."]
+    return lines
+
+
+def _inner_points_md(r: dict) -> list:
+    lines = ["solve() (with the adaptive refinement) and solve(refine=False), alternating; "
+             "worst: the unrefined plan's largest violation on a 20x finer grid, relative to "
+             "its bound.", "",
+             "| inner points | rows | status | iterations | refinements | T [s] | solve s | "
+             "vs 1 | refine=False: iterations | T [s] | worst | vs 1 |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['inner_points']} | {row['rows']} | {row['status']} | "
+                     f"{row['iterations']} | {row['refinements']} | {_T(row['T'])} | "
+                     f"{row['seconds']:.2f} | {_ratio(row['time_ratio'])} | "
+                     f"{row['unrefined_iterations']} | {_T(row['unrefined_T'])} | "
+                     f"{row['unrefined_worst']:.1e} | {_ratio(row['unrefined_time_ratio'])} |")
+    a, b = r["rows"][0], r["rows"][-1]
+    lines += ["", f"inner_points={b['inner_points']} leaves {b['unrefined_worst']:.1e} between "
+              f"the points against {a['unrefined_worst']:.1e}, and solve() takes "
+              f"{b['time_ratio']['median']:.2f}x the time ({b['iterations']} against "
+              f"{a['iterations']} iterations, {b['refinements']} against {a['refinements']} "
+              "refinements)."]
+    return lines
+
+
+def _warm_md(r: dict) -> list:
+    lines = [f"The planner's fatrop solver re-solved from its own optimum (the first solve: "
+             f"{r['first_iterations']} iterations), the same bounds:", "",
+             "| start | iterations | success | objective change |", "|---|---|---|---|"]
+    for row in r["again"]:
+        change = "-" if row["objective_change"] is None else f"{row['objective_change']:.1e}"
+        lines.append(f"| {row['start']} | {row['iterations']} | {row['success']} | {change} |")
+    option = r["warm_start_init_point"]
+    lines += ["", "`fatrop.warm_start_init_point`: " + (
+        "accepted" if option["accepted"] else f"refused: \"{option['message']}\"") + ".", "",
+        "The refinement's re-solves with `ocp.backends.REFINE_TOLERANCE` set before the "
+        "problem is built, solve() alternating; re-solve iterations: all but the first "
+        "solve's; worst: as above, the refined plan's.", "",
+        "| REFINE_TOLERANCE | status | iterations | re-solve iterations | refinements | T [s] | "
+        "T / T(1e-3) | worst | solve s | vs 1e-3 |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['refine_tolerance']:g} | {row['status']} | {row['iterations']} | "
+                     f"{row['resolve_iterations']} | {row['refinements']} | {_T(row['T'])} | "
+                     f"{row['T_ratio']:.7f} | {row['worst']:.1e} | {row['seconds']:.2f} | "
+                     f"{_ratio(row['time_ratio'])} |")
+    same = r["again"][0]["iterations"] == r["again"][1]["iterations"]
+    lines += ["", f"From its own optimum fatrop takes {r['again'][0]['iterations']} iterations "
+              f"({r['again'][1]['iterations']} with the multipliers passed"
+              + (": they are not used" if same else "") + "), the re-solves' tolerance "
+              f"{r['again'][2]['iterations']}; a looser REFINE_TOLERANCE takes "
+              + ", ".join(f"{row['resolve_iterations']} re-solve iterations at "
+                          f"{row['refine_tolerance']:g}" for row in r["rows"]) + "."]
+    return lines
+
+
+def _options_md(r: dict) -> list:
+    lines = [f"`{r['option']}` set in `solver_options` (the first solve and the re-solves), "
+             "solve() alternating with the default.", "",
+             "| setting | status | iterations | refinements | T [s] | solve s | vs default |",
+             "|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['setting']} | {row['status']} | {row['iterations']} | "
+                     f"{row['refinements']} | {_T(row['T'])} | {row['seconds']:.2f} | "
+                     f"{_ratio(row['time_ratio'])} |")
+    default = r["rows"][0]
+    same = [row["setting"] for row in r["rows"][1:] if row["iterations"] == default["iterations"]
+            and row["T"] == default["T"]]
+    lines += ["", f"Iterations: default {default['iterations']}, " + ", ".join(
+        f"{row['setting']} {row['iterations']} ({_ratio(row['time_ratio'])} of the default's "
+        "time)" for row in r["rows"][1:]) + "; " + (
+        f"the default runs the same iterates as {' and '.join(same)} (same iterations and T)."
+        if same else "neither setting runs the default's iterates.")]
+    return lines
+
+
+def _active_set_md(r: dict) -> list:
+    keys = sorted(set(r["decades_rows"]) | set(r["decades_bounds"]), key=int)
+    lines = [f"fatrop's optimum of solve(refine=False) ({r['status']}, {r['iterations']} "
+             f"iterations, T {r['T']:.7f} s): {r['variables']} variables, "
+             f"{r['equality_rows']} equality rows, {r['fixed_variables']} fixed variables: "
+             f"{r['degrees_of_freedom']} degrees of freedom; {r['inequality_rows']} inequality "
+             f"rows and {r['bounded_variables']} bounded variables. Slack: the distance to the "
+             f"nearer finite bound, 0 on or beyond it ({r['zero_slack']} rows and bounds); "
+             f"multiplier: |lam| ({r['zero_multiplier']} exactly 0: ratio inf).", "",
+             "| log10(slack / multiplier) | rows | bounds |", "|---|---|---|"]
+    for k in keys:
+        label = {DECADES[0] - 1: f"< {DECADES[0]}", DECADES[1]: f">= {DECADES[1]}"}.get(
+            int(k), f"[{k}, {int(k) + 1})")
+        lines.append(f"| {label} | {r['decades_rows'].get(k, 0)} | {r['decades_bounds'].get(k, 0)} |")
+    lines += ["", f"Slack < multiplier: {r['active_rows']} rows and {r['active_bounds']} bounds, "
+              f"{r['active_rows'] + r['active_bounds']} against {r['degrees_of_freedom']} degrees "
+              f"of freedom; {r['within_two_decades_of_1']} rows and bounds within two decades of "
+              "slack = multiplier.", "",
+              f"Newton steps on the KKT system of the equalities and the rows and bounds taken as "
+              f"active ({r['active_equations']} equations in {r['variables']} variables, "
+              "regularised by -1e-12 in the multipliers' block), from fatrop's optimum and "
+              "multipliers:", "",
+              "| step | dual residual | primal residual | inactive rows outside | T [s] |",
+              "|---|---|---|---|---|"]
+    for s in r["newton"]:
+        lines.append(f"| {s['step']} | {s['dual_residual']:.1e} | {s['primal_residual']:.1e} | "
+                     f"{s['inactive_rows_outside']} | {s['T']:.7f} |")
+    first, last = r["newton"][0], r["newton"][-1]
+    active = r["active_rows"] + r["active_bounds"]
+    near = r["within_two_decades_of_1"]
+    split = (f"{near} rows and bounds lie within two decades of slack = multiplier: there is no "
+             "gap between active and inactive rows" if near else
+             "no row lies within two decades of slack = multiplier: a gap separates the active "
+             "rows from the inactive")
+    more = (f"the {active} rows with slack < multiplier exceed the {r['degrees_of_freedom']} "
+            "degrees of freedom (the optimum is degenerate)" if active > r["degrees_of_freedom"]
+            else f"the {active} rows with slack < multiplier are fewer than the "
+                 f"{r['degrees_of_freedom']} degrees of freedom")
+    if "solve_error" in first:
+        newton = f"the KKT matrix of that active set cannot be factorised ({first['solve_error']})"
+    else:
+        trend = "grows" if last["dual_residual"] > first["dual_residual"] else "falls"
+        newton = (f"Newton's method on that active set: the dual residual {trend} from "
+                  f"{first['dual_residual']:.1e} to {last['dual_residual']:.1e} and the primal "
+                  f"goes from {first['primal_residual']:.1e} to {last['primal_residual']:.1e} "
+                  f"in {last['step']} steps, with {last['inactive_rows_outside']} of the rows "
+                  "taken as inactive outside their bounds at the end")
+    lines += ["", f"{split[0].upper()}{split[1:]}, and {more}; {newton}."]
+    if "solve_error" in last and len(r["newton"]) > 1:
+        lines[-1] += f" The factorisation after step {last['step']} failed: {last['solve_error']}."
+    return lines
+
+
+def _construction_md(r: dict) -> list:
+    lines = [f"`casadi.nlpsol(\"fatrop\")` of the planner's NLP and options, timed alternating; "
+             f"\"manual\": N = {r['N']}, nx {r['nx']}, nu {r['nu']}, ng {r['ng']} (per stage, "
+             "the distinct values) from the first solver's stats. Each solver then solves once "
+             "from the ruckig guess.", "",
+             "| structure_detection | construction s | vs auto | iterations | status | "
+             "objective |", "|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['structure_detection']} | {row['seconds']:.3f} | "
+                     f"{_ratio(row['time_ratio'])} | {row['iterations']} | {row['status']} | "
+                     f"{row['objective']:.9f} |")
+    auto, manual = r["rows"]
+    lines += ["", f"The manual structure saves {auto['seconds'] - manual['seconds']:.3f} s of "
+              f"construction ({_ratio(manual['time_ratio'])} of auto's), the same solve "
+              f"({manual['iterations']} against {auto['iterations']} iterations)."]
+    return lines
+
+
+TITLES = {"flags": "1. Compiler flags of the point derivatives",
+          "regularisation": "2. A small jerk term in the objective",
+          "inner_points": "3. Inner points per interval",
+          "warm": "4. Warm starts and the re-solves' tolerance",
+          "options": "5. fatrop's fast monotone barrier decrease",
+          "active_set": "6. The active set at fatrop's optimum",
+          "construction": "7. Constructing the fatrop solver"}
+WRITERS = {"flags": _flags_md, "regularisation": _regularisation_md,
+           "inner_points": _inner_points_md, "warm": _warm_md, "options": _options_md,
+           "active_set": _active_set_md, "construction": _construction_md}
+
+
+def write(results: dict, out: Path, N: int) -> None:
+    """Merge ``results`` (section -> result) into solve_levers.json and write solve_levers.md
+    from all sections held."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "solve_levers.json"
+    held = json.loads(path.read_text()).get("sections", {}) if path.exists() else {}
+    held.update(results)
+    # through JSON: the sections run now as those read back (string keys, plain numbers)
+    sections = json.loads(json.dumps({name: held[name] for name in SECTIONS if name in held},
+                                     default=_plain))
+    path.write_text(json.dumps({"N": N, "sections": sections}, indent=2) + "\n")
+    lines = [f"# Levers on the solve time of the SEA-bound task (`min_time_problem(N={N})`, "
+             "fatrop)", "",
+             "All sections: `PGA_CASADI_QUICK_BUILD=0 nice python -m benchmarks.solve_levers "
+             f"--N {N} --repeat 3`; each section's own command below. Time ratios: median "
+             "(range) of the per-round ratios of variants alternating in one process. "
+             "Iterations, status and T do not depend on the load."]
+    for name, r in sections.items():
+        lines += ["", f"## {TITLES[name]}", "",
+                  f"Command: `{r['command']}`; CasADi {r['casadi']}; load average "
+                  f"{r['load_before']:.2f} before, {r['load_after']:.2f} after.", ""]
+        lines += WRITERS[name](r)
+    (out / "solve_levers.md").write_text("\n".join(lines) + "\n")
+
+
+def _plain(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--N", type=int, default=100)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--only", nargs="*", choices=SECTIONS, default=None,
+                        help="the sections to run (default: all)")
+    parser.add_argument("--out", default=str(RESULTS))
+    args = parser.parse_args(argv)
+    if args.repeat < 1:
+        parser.error("--repeat must be >= 1")
+    if os.environ.get(compiled.ENV_QUICK, "1").strip().lower() not in ("0", "no", "false", "off"):
+        print(f"note: {compiled.ENV_QUICK} is not 0: a first build loads the quick -O0 library",
+              file=sys.stderr)
+    results = {}
+    for name in args.only or SECTIONS:
+        print(f"--- {name}", flush=True)
+        results[name] = _section(name, args, SECTION_FUNCTIONS[name])
+        write(results, Path(args.out), args.N)  # each section as soon as it is done
+    print((Path(args.out) / "solve_levers.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
