@@ -77,7 +77,8 @@ FLAGS = ("-O0", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
 PIECES = {"ocp_point_jac": True, "ocp_point_hess": False}
 JERK_WEIGHTS = (0.0, 1e-10, 1e-8, 1e-7)
 INNER_POINTS = (1, 2)
-REFINE_TOLERANCES = (1e-3, 1e-2, 3e-2)
+#: the first is the default (ocp.backends.REFINE_TOLERANCE); 1 stands for "no dual tolerance"
+REFINE_TOLERANCES = (1e-3, 1e-2, 3e-2, 1.0)
 FAST_MONOTONE = "fatrop.mu_allow_fast_monotone_decrease"
 #: calls per flag in ``flags`` (alternating)
 CALLS = 15
@@ -353,6 +354,9 @@ def warm(args) -> dict:
         row = {"refine_tolerance": tol, **_row(runs[tol], runs[default]),
                "first_iterations": firsts[tol]}
         row["resolve_iterations"] = row["iterations"] - firsts[tol]
+        # the re-solves' fatrop.tol, as ocp.backends.nlp_solver sets it
+        row["resolve_fatrop_tol"] = max(float(problems[tol]._nlp_args[1]["fatrop.tol"]),
+                                        tol * problems[tol]._objective_scale)
         row["T_ratio"] = row["T"] / T_default
         row["worst"] = _worst(runs[tol][-1]["solution"])
         rows.append(row)
@@ -524,11 +528,18 @@ def _flags_md(r: dict) -> list:
     for row in r["rows"]:
         if row["piece"] not in best or row["vs_default"] < best[row["piece"]]["vs_default"]:
             best[row["piece"]] = row
-    default = {row["piece"]: row for row in r["rows"] if row["flags"] == "-O1"}
-    lines += ["", "The fastest flags per piece: " + "; ".join(
+    default = {row["piece"]: row for row in r["rows"] if row["flags"] == " ".join(compiled.DEFAULT_FLAGS)}
+    cheap = {}
+    for row in r["rows"]:
+        if row["compile_cpu_s"] <= 1.2 * default[row["piece"]]["compile_cpu_s"] and (
+                row["piece"] not in cheap or row["vs_default"] < cheap[row["piece"]]["vs_default"]):
+            cheap[row["piece"]] = row
+    lines += ["", "Within 1.2x -O1's compiler CPU time the fastest: " + "; ".join(
+        f"{p} `{b['flags']}` at {b['vs_default']:.2f}x" for p, b in cheap.items()) + "."]
+    lines[-1] += " Overall the fastest: " + "; ".join(
         f"{p} `{b['flags']}` at {b['vs_default']:.2f}x -O1's time per call for "
         f"{b['compile_cpu_s'] / default[p]['compile_cpu_s']:.1f}x its compiler CPU time"
-        for p, b in best.items()) + "."]
+        for p, b in best.items()) + ". -march=native code runs on this CPU model only."
     return lines
 
 
@@ -587,20 +598,28 @@ def _warm_md(r: dict) -> list:
         "The refinement's re-solves with `ocp.backends.REFINE_TOLERANCE` set before the "
         "problem is built, solve() alternating; re-solve iterations: all but the first "
         "solve's; worst: as above, the refined plan's.", "",
-        "| REFINE_TOLERANCE | status | iterations | re-solve iterations | refinements | T [s] | "
-        "T / T(1e-3) | worst | solve s | vs 1e-3 |", "|---|---|---|---|---|---|---|---|---|---|"]
+        "| REFINE_TOLERANCE | re-solves' fatrop.tol | status | iterations | re-solve iterations | "
+        "refinements | T [s] | T / T(1e-3) | worst | solve s | vs 1e-3 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in r["rows"]:
-        lines.append(f"| {row['refine_tolerance']:g} | {row['status']} | {row['iterations']} | "
+        lines.append(f"| {row['refine_tolerance']:g} | {row['resolve_fatrop_tol']:.3g} | "
+                     f"{row['status']} | {row['iterations']} | "
                      f"{row['resolve_iterations']} | {row['refinements']} | {_T(row['T'])} | "
                      f"{row['T_ratio']:.7f} | {row['worst']:.1e} | {row['seconds']:.2f} | "
                      f"{_ratio(row['time_ratio'])} |")
     same = r["again"][0]["iterations"] == r["again"][1]["iterations"]
+    resolves = {row["resolve_iterations"] for row in r["rows"]}
     lines += ["", f"From its own optimum fatrop takes {r['again'][0]['iterations']} iterations "
               f"({r['again'][1]['iterations']} with the multipliers passed"
-              + (": they are not used" if same else "") + "), the re-solves' tolerance "
-              f"{r['again'][2]['iterations']}; a looser REFINE_TOLERANCE takes "
-              + ", ".join(f"{row['resolve_iterations']} re-solve iterations at "
-                          f"{row['refine_tolerance']:g}" for row in r["rows"]) + "."]
+              + (": they are not used, the duals restart" if same else "")
+              + f"), {r['again'][2]['iterations']} at the re-solves' tolerance. " + (
+                  f"The refinement's re-solves take {resolves.pop()} iterations at every "
+                  f"REFINE_TOLERANCE tried, up to {r['rows'][-1]['refine_tolerance']:g}, to the "
+                  "same T: their length is not set by the dual tolerance."
+                  if len(resolves) == 1 else
+                  "The refinement's re-solves take " + ", ".join(
+                      f"{row['resolve_iterations']} iterations at {row['refine_tolerance']:g}"
+                      for row in r["rows"]) + ".")]
     return lines
 
 
@@ -616,6 +635,11 @@ def _options_md(r: dict) -> list:
     default = r["rows"][0]
     same = [row["setting"] for row in r["rows"][1:] if row["iterations"] == default["iterations"]
             and row["T"] == default["T"]]
+    if len(same) == len(r["rows"]) - 1:
+        lines += ["", f"All settings run {default['iterations']} iterations to the same T: the "
+                  "option does not change fatrop's iterates on this task (the time ratios are "
+                  "the spread of equal work)."]
+        return lines
     lines += ["", f"Iterations: default {default['iterations']}, " + ", ".join(
         f"{row['setting']} {row['iterations']} ({_ratio(row['time_ratio'])} of the default's "
         "time)" for row in r["rows"][1:]) + "; " + (
