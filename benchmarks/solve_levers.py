@@ -71,7 +71,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 SECTIONS = ("flags", "regularisation", "inner_points", "warm", "options", "active_set",
             "construction")
 #: gcc flags of the compiled point derivatives (ocp.compiled.DEFAULT_FLAGS is -O1)
-FLAGS = ("-O0", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
+FLAGS = ("-O0", "-Og", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
 #: the point derivatives timed in ``flags``; the library writes the Jacobian's intermediate
 #: values into CasADi's work array (ocp.backends.point_functions), the Hessian's into locals
 PIECES = {"ocp_point_jac": True, "ocp_point_hess": False}
