@@ -13,7 +13,7 @@
    CPU / c.
 2. **Compile** (``--compile``): the example's point derivatives (elastic plan) compiled one C
    file each, as ``ocp.compiled`` does, with CasADi's work variables on the stack (locals) and
-   in the work array (``avoid_stack``), at -O1 and -O0: the compiler's CPU seconds per piece
+   in the work array (``avoid_stack``), at -O1, -Og and -O0: the compiler's CPU seconds per piece
    and the run time per call of each library, beside CasADi's virtual machine (no compile).
 3. **Simulation** (``--simulation``): the simulations of the examples (the motor PD loop on
    the rigid and on the elastic plan of ``examples/panda_rigid_vs_elastic.py``, the open-loop
@@ -150,7 +150,7 @@ def compile_levers() -> list:
             generator.add(f)
             c_file = work / f"{f.name()}_{int(avoid_stack)}.c"
             c_file.write_text(generator.dump())
-            for level in ("-O1", "-O0"):
+            for level in ("-O1", "-Og", "-O0"):
                 library = work / f"{f.name()}_{int(avoid_stack)}{level}.so"
                 cpu0 = _children_cpu()
                 compile_c([c_file], library, flags=(level, *LIBRARY_FLAGS), compiler=compiler)
