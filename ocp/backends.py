@@ -36,8 +36,6 @@ WARM_OPTIONS = {
 REFINE_TOLERANCE = 1e-3
 #: the names of the point function and its derivatives (:func:`ocp.transcription.point_derivatives`)
 POINT_FUNCTIONS = ("ocp_point", "ocp_point_jac", "ocp_point_hess")
-#: the point Jacobian's flags in the quick first build (the other pieces: ``ocp.compiled.QUICK_FLAGS``)
-QUICK_JACOBIAN_FLAGS = ("-Og",)
 
 
 def point_functions(point: ca.Function, physical: ca.Function, build: Callable[[], Sequence[ca.Function]],
@@ -55,12 +53,9 @@ def point_functions(point: ca.Function, physical: ca.Function, build: Callable[[
     generator = ca.CodeGenerator("key.c")
     generator.add(point)
     generator.add(physical)
-    # the Jacobian compiles 1.8x faster with its values in the work array (ocp.compiled); in
-    # the quick first build it compiles at -Og, in about the Hessian's -O0 time on the other
-    # core, and runs 6x faster than at -O0, as fast as at -O1 (benchmarks/results/solve_levers.md)
+    # the Jacobian compiles 1.8x faster with its values in the work array (ocp.compiled)
     result = compile_functions(build, POINT_FUNCTIONS, generator.dump(), "ocp_point", cache_dir,
-                               work_array=("ocp_point_jac",),
-                               quick_pieces={"ocp_point_jac": QUICK_JACOBIAN_FLAGS})
+                               work_array=("ocp_point_jac",))
     return [result.functions[name] for name in POINT_FUNCTIONS], result.compiled
 
 

@@ -47,7 +47,7 @@ import sys
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -203,8 +203,7 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
                       compiler: str | None = None,
                       flags: Sequence[str] = DEFAULT_FLAGS,
                       work_array: Sequence[str] = (),
-                      quick_flags: Sequence[str] | None = QUICK_FLAGS,
-                      quick_pieces: Mapping[str, Sequence[str]] | None = None) -> CompiledFunctions:
+                      quick_flags: Sequence[str] | None = QUICK_FLAGS) -> CompiledFunctions:
     """The C versions of the functions ``build()`` returns, from one shared library
     ``<name>_<hash>.so``.
 
@@ -234,10 +233,6 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
         The flags of the quick first build on a cache miss (module docstring): the library
         at ``flags`` is then built by a background process and loaded from the next call on.
         None (or ``$PGA_CASADI_QUICK_BUILD=0``) builds at ``flags`` at once.
-    quick_pieces
-        Function name -> the flags of that piece in the quick build, instead of
-        ``quick_flags`` (a piece that compiles fast enough at a higher level to run much
-        faster, measured in ``benchmarks/results/solve_levers.md``).
 
     Returns
     -------
@@ -291,13 +286,10 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
         with tempfile.TemporaryDirectory(dir=directory) as tmp:
             output = Path(tmp) / library.name
             # the quick build keeps every value in locals: at -O0 that compiles and runs faster
-            pieces, wall = compile_in_pieces(
-                functions, output, compiler, first_flags,
-                work_array=() if quick_flags is not None else work_array,
-                piece_flags=quick_pieces if quick_flags is not None else None)
+            pieces, wall = compile_in_pieces(functions, output, compiler, first_flags,
+                                             work_array=() if quick_flags is not None else work_array)
             os.replace(output, target)  # atomic: a concurrent build never sees half a file
-        report = build_report(library, generated, pieces, wall, compiler, first_flags,
-                              quick_pieces if quick_flags is not None else None)
+        report = build_report(library, generated, pieces, wall, compiler, first_flags)
     except (CompilerError, OSError) as exc:
         warnings.warn(f"could not compile {name} to C ({exc}); using CasADi's virtual "
                       "machine instead (same results, slower)", CompileWarning, stacklevel=2)
@@ -395,9 +387,7 @@ def _start_background_build(functions: Sequence[ca.Function], library: Path, qui
 
 def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: str,
                       flags: Sequence[str] = DEFAULT_FLAGS, workers: int | None = None,
-                      work_array: Sequence[str] = (),
-                      piece_flags: Mapping[str, Sequence[str]] | None = None,
-                      ) -> tuple[list[tuple[str, int, float]], float]:
+                      work_array: Sequence[str] = ()) -> tuple[list[tuple[str, int, float]], float]:
     """Compile ``functions`` into the shared library ``output``: one C file per function
     (each with its own dependencies), compiled to objects by parallel compiler processes,
     largest first, then linked.
@@ -424,8 +414,6 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
         Parallel compiler processes (default: the number of CPUs, at most one per function).
     work_array
         Names of the functions generated with their intermediate values in the work array.
-    piece_flags
-        Function name -> its optimisation flags, instead of ``flags``.
 
     Returns
     -------
@@ -441,8 +429,7 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
     start = time.perf_counter()
 
     def compile_one(f, c_file, obj):
-        own = (piece_flags or {}).get(f.name(), flags)
-        _, seconds = compile_c([c_file], obj, flags=(*own, *OBJECT_FLAGS), compiler=compiler,
+        _, seconds = compile_c([c_file], obj, flags=(*flags, *OBJECT_FLAGS), compiler=compiler,
                                libraries=())
         return f.name(), f.n_instructions(), seconds
 
@@ -476,8 +463,7 @@ def _c_code(f: ca.Function, work_array: bool) -> str:
 
 
 def build_report(library: Path, generated: float, pieces: Sequence[tuple[str, int, float]],
-                 wall: float, compiler: str, flags: Sequence[str],
-                 piece_flags: Mapping[str, Sequence[str]] | None = None) -> str:
+                 wall: float, compiler: str, flags: Sequence[str]) -> str:
     """One line: the library compiled, the time generating the functions took, and per
     function its instructions and compile seconds.
 
@@ -491,17 +477,13 @@ def build_report(library: Path, generated: float, pieces: Sequence[tuple[str, in
         What :func:`compile_in_pieces` returns.
     compiler, flags
         The compiler command and its optimisation flags.
-    piece_flags
-        The pieces compiled at other flags (:func:`compile_in_pieces`): named with them.
 
     Returns
     -------
     str
         ``"compiled <library> in <wall> s (...)"``.
     """
-    own = piece_flags or {}
-    parts = ", ".join(f"{name} ({instructions} instructions"
-                      f"{', ' + ' '.join(own[name]) if name in own else ''}) {seconds:.1f} s"
+    parts = ", ".join(f"{name} ({instructions} instructions) {seconds:.1f} s"
                       for name, instructions, seconds in pieces)
     return (f"compiled {library.name} in {wall:.1f} s ({compiler} {' '.join(flags)}, "
             f"{len(pieces)} pieces in parallel: {parts}); generating the functions took "

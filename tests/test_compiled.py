@@ -170,28 +170,6 @@ def test_quick_build_first_then_the_full_build_in_the_background(tmp_path, quick
     assert left == [library.name]  # the quick library and the staging directory are gone
 
 
-def test_a_piece_with_its_own_quick_flags_is_compiled_with_them(tmp_path, quick, capsys):
-    """quick_pieces: the named piece at its flags in the quick build, the others at the quick
-    flags; the report names the piece's flags; the library computes the same."""
-    log = tmp_path / "commands.txt"
-    script = tmp_path / "cc-log"
-    script.write_text(f'#!/bin/sh\necho "$*" >> {log}\nexec cc "$@"\n')
-    script.chmod(0o755)
-    first = ocp.compiled.compile_functions(_functions, NAMES, "key", "pieces", tmp_path / "cache",
-                                           compiler=str(script),
-                                           quick_pieces={"piece_jac": ("-Og",)})
-    _check_values(first.functions)
-    report = capsys.readouterr().err
-    assert "piece_jac (" in report and "instructions, -Og)" in report
-    quick_commands = [line for line in log.read_text().splitlines()
-                      if " -c " in f" {line} " and "-O1" not in line.split()]
-    by_piece = {name: [line.split() for line in quick_commands if f"{name}.c" in line]
-                for name in NAMES}
-    assert "-Og" in by_piece["piece_jac"][0] and "-O0" not in by_piece["piece_jac"][0]
-    assert "-O0" in by_piece["piece_hess"][0] and "-O0" in by_piece["piece_value"][0]
-    _wait_until_idle(first.path.with_name(first.path.name.replace(".quick", "")[1:]))
-
-
 def test_a_killed_background_build_is_started_again(tmp_path, quick, wrapper, caplog):
     (tmp_path / "slow").touch()
     build, calls = _counted()
