@@ -65,13 +65,14 @@ _DEFAULT_LOCKED = {
 # UR5 loader (example-robot-data 4.x); the UR3's own loader reads ur_description/urdf/ur3_robot.urdf.
 _LOADER_FIXES = {"ur3": "UR3Loader"}
 
-def _example_robot_model(name: str):
+
+def _example_robot_model(name: str) -> "pinocchio.Model | None":  # noqa: F821 (imported lazily)
     """The Pinocchio model of example-robot-data's robot ``name`` read from its URDF alone, or
     None where its loader does more than read the URDF (its own ``__init__``, an SDF, rotor
     parameters from the SRDF) or the name is unknown.
 
-    example-robot-data's ``load`` also builds the visual and collision geometry (meshes: about
-    0.5 s for the Panda), which the dynamics do not use; the kinematic tree and the inertias are
+    example-robot-data's ``load`` also builds the visual and collision geometry (meshes: 0.7 s
+    for the Panda), which the dynamics do not use; the kinematic tree and the inertias are
     what ``pinocchio.buildModelFromUrdf`` reads, the same as its wrapper's model. Robots on a
     free flyer stay with the wrapper, which also bounds the free flyer's coordinates.
     """
