@@ -377,15 +377,6 @@ def options(args) -> dict:
 
 # --- 6. the active set at the optimum --------------------------------------------------------
 
-def _csc(M):
-    import scipy.sparse as sp
-
-    M = M if isinstance(M, ca.DM) else ca.DM(M)
-    s = M.sparsity()
-    return sp.csc_matrix((np.array(M.nonzeros()), np.array(s.row()), np.array(s.colind())),
-                         shape=M.shape)
-
-
 def active_set(args) -> dict:
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
@@ -450,8 +441,8 @@ def active_set(args) -> dict:
         print(json.dumps(step), flush=True)
         if k == NEWTON_STEPS:
             break
-        A = sp.vstack([_csc(J).tocsr()[A_g], E]).tocsc()
-        K = sp.bmat([[_csc(H), A.T], [A, -1e-12 * sp.eye(A.shape[0])]], format="csc")
+        A = sp.vstack([J.sparse().tocsr()[A_g], E]).tocsc()
+        K = sp.bmat([[H.sparse(), A.T], [A, -1e-12 * sp.eye(A.shape[0])]], format="csc")
         try:
             d = spla.splu(K).solve(-np.concatenate([r_d, r_p]))
         except RuntimeError as exc:  # an exactly singular factorisation
