@@ -66,6 +66,16 @@ _DEFAULT_LOCKED = {
 _LOADER_FIXES = {"ur3": "UR3Loader"}
 
 
+def _example_robot_loader(name: str):
+    """example-robot-data's loader class of ``name`` (with :data:`_LOADER_FIXES`), or None for
+    a name it does not know."""
+    from example_robot_data import robots_loader
+
+    if name in _LOADER_FIXES:
+        return getattr(robots_loader, _LOADER_FIXES[name])
+    return robots_loader.ROBOTS.get(name)
+
+
 def _example_robot_model(name: str) -> "pinocchio.Model | None":  # noqa: F821 (imported lazily)
     """The Pinocchio model of example-robot-data's robot ``name`` read from its URDF alone, or
     None where its loader does more than read the URDF (its own ``__init__``, an SDF, rotor
@@ -77,11 +87,9 @@ def _example_robot_model(name: str) -> "pinocchio.Model | None":  # noqa: F821 (
     free flyer stay with the wrapper, which also bounds the free flyer's coordinates.
     """
     import pinocchio as pin
-    from example_robot_data import robots_loader
     from example_robot_data.utils import RobotLoader, getModelPath
 
-    loader = (getattr(robots_loader, _LOADER_FIXES[name]) if name in _LOADER_FIXES
-              else robots_loader.ROBOTS.get(name))
+    loader = _example_robot_loader(name)
     if (loader is None or loader.__init__ is not RobotLoader.__init__ or not loader.urdf_filename
             or loader.sdf_filename or loader.has_rotor_parameters or loader.free_flyer):
         return None
@@ -653,22 +661,18 @@ class RobotModel:
         ValueError
             For an unknown robot, or as :meth:`from_pinocchio`.
         """
-        import example_robot_data as erd
+        from example_robot_data import robots_loader
 
         gravity = gravity_vector(gravity)
         if locked_joints is None:
             locked_joints = _DEFAULT_LOCKED.get(name, ())
         model = _example_robot_model(name)
-        if model is None:  # a loader of its own making: through example-robot-data's wrapper
-            try:
-                if name in _LOADER_FIXES:
-                    from example_robot_data import robots_loader
-
-                    model = getattr(robots_loader, _LOADER_FIXES[name])().robot.model
-                else:
-                    model = erd.load(name).model
-            except ValueError as exc:
-                raise ValueError(f"unknown example-robot-data robot '{name}': {exc}") from exc
+        if model is None:
+            loader = _example_robot_loader(name)
+            if loader is None:
+                raise ValueError(f"unknown example-robot-data robot '{name}'; known: "
+                                 f"{', '.join(sorted(robots_loader.ROBOTS))}")
+            model = loader().robot.model  # a loader that does more: through its wrapper
         model = _reduce(model, _locked_mapping(locked_joints))
         model.gravity.linear = gravity
         return cls.from_pinocchio(model, name=name)
