@@ -41,13 +41,30 @@ def _run(command: list) -> tuple[list, int, str]:
     return command, proc.returncode, (proc.stdout + proc.stderr).strip()
 
 
-def run(job: dict) -> bool:
-    """Compile, link and install the library of ``job`` (module docstring); True on success,
-    False after writing the failure file."""
+#: Linux's nice value of this process's autogroup (sched(7)): the scheduler shares the CPU
+#: fairly between autogroups (one per session) before it weighs the nice values inside each
+AUTOGROUP = Path("/proc/self/autogroup")
+
+
+def lowest_priority() -> None:
+    """Run at the lowest priority: nice 19 and, where the kernel groups processes by session
+    (autogroup, the default of desktop and server distributions), the same for the group.
+    The build has a session of its own, so nice alone would leave it an equal share of the
+    CPU beside the solve that runs meanwhile (benchmarks/results/cold_start.md)."""
     try:
         os.nice(19)
     except OSError:  # pragma: no cover - not permitted
         pass
+    try:
+        AUTOGROUP.write_text("19")
+    except OSError:  # no autogroup (other kernels, a read-only /proc): nice is what there is
+        pass
+
+
+def run(job: dict) -> bool:
+    """Compile, link and install the library of ``job`` (module docstring); True on success,
+    False after writing the failure file."""
+    lowest_priority()
     staging = Path(job["staging"])
     try:
         workers = max(1, min(len(job["compiles"]), os.cpu_count() or 1))

@@ -12,6 +12,7 @@ import signal
 import subprocess
 import time
 import types
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -197,6 +198,48 @@ def test_a_killed_background_build_is_started_again(tmp_path, quick, wrapper, ca
     assert third.path == library and calls == [1, 1]
     _check_values(third.functions)
     assert not list(cache.glob(".*.build*"))  # the killed build's staging directory is gone
+
+
+def _group_members(group: int) -> list:
+    """The process ids of process group ``group`` (from /proc/<pid>/stat)."""
+    members = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # ended meanwhile
+            continue
+        if int(fields[2]) == group:
+            members.append(int(stat.parent.name))
+    return members
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux's /proc")
+def test_the_background_build_runs_at_the_lowest_priority_of_its_session(tmp_path, quick,
+                                                                         wrapper):
+    """nice 19, and where the kernel shares the CPU by session (autogroup) the build's
+    session at 19 too: it has a session of its own, so nice alone would give it as much CPU
+    as the process that solves meanwhile."""
+    (tmp_path / "slow").touch()  # the -O1 compiler waits: the build stays running
+    build, _ = _counted()
+    cache = tmp_path / "cache"
+    first = ocp.compiled.compile_functions(build, NAMES, "key", "pieces", cache, compiler=wrapper)
+    library = cache / first.path.name.replace(".quick", "")[1:]
+    group = int(re.search(r"process group (\d+)", first.report).group(1))
+    try:
+        deadline = time.monotonic() + 30
+        members = []
+        while not members and time.monotonic() < deadline:
+            members = _group_members(group)
+            time.sleep(0.05)
+        assert members, "no process of the background build found"
+        for pid in members:
+            assert os.getpriority(os.PRIO_PROCESS, pid) == 19
+            autogroup = Path(f"/proc/{pid}/autogroup")
+            if autogroup.exists():
+                assert autogroup.read_text().split()[-1] == "19", autogroup.read_text()
+    finally:
+        (tmp_path / "slow").unlink()
+        _wait_until_idle(library)
 
 
 def test_a_failed_background_build_leaves_its_output_and_the_quick_library(tmp_path, quick,
