@@ -91,7 +91,7 @@ def plot_solution(solution: Solution, directory, samples: int = 10, prefix: str 
                            color="r", lw=0.8, ls="--")
                 ax.axhline(-1e3 * lim["spring_torque"][1][j] / solution.sea.stiffness[j],
                            color="r", lw=0.8, ls="--")
-            ax.set_title(names[j], fontsize=9)
+            ax.set_title(names[j], fontsize=9, y=1.0)
             ax.grid(alpha=0.3)
         for ax in axes[-2:]:
             ax.set_xlabel("t [s]")
@@ -133,7 +133,7 @@ def plot_active_limits(solution: Solution, directory, threshold: float = 0.99,
         ax.axhline(1.0, color="r", lw=0.8, ls="--")
         ax.set_ylim(0, 1.1)
         ax.set_ylabel("usage", fontsize=8)
-        ax.set_title(LIMIT_LABELS.get(key, key), fontsize=9)
+        ax.set_title(LIMIT_LABELS.get(key, key), fontsize=9, y=1.0)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7, ncol=min(solution.n, 7), loc="lower center")
     axes[-1, 0].set_xlabel("t [s]")
