@@ -69,6 +69,7 @@ import os
 import time
 import warnings
 from collections.abc import Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import replace
 
 import casadi as ca
@@ -1411,6 +1412,8 @@ class Problem:
                                   time.perf_counter() - t0 + guess.solve_seconds,
                                   float(result["f"]) / self._objective_scale)
 
+        if refine:
+            self._start_warm_solver()
         result, stats = run(self._solver, x0)
         solution = plan(result, stats)
         self._check_nodes(solution)
@@ -1507,11 +1510,29 @@ class Problem:
     def _warm_solver(self):
         """The solver of the re-solves: the same NLP, started from the previous solution and
         its multipliers; fatrop's stops at a looser dual tolerance
-        (:func:`ocp.backends.nlp_solver`, :data:`ocp.backends.REFINE_TOLERANCE`)."""
+        (:func:`ocp.backends.nlp_solver`, :data:`ocp.backends.REFINE_TOLERANCE`). Built here,
+        or taken from the thread of :meth:`_start_warm_solver` (its error raised here)."""
+        if isinstance(self._warm, Future):
+            self._warm = self._warm.result()
         if self._warm is None:
-            self._warm = backends.nlp_solver(self.solver, *self._nlp_args, warm=True,
-                                             objective_scale=self._objective_scale)
+            self._warm = self._build_warm_solver()
         return self._warm
+
+    def _build_warm_solver(self):
+        return backends.nlp_solver(self.solver, *self._nlp_args, warm=True,
+                                   objective_scale=self._objective_scale)
+
+    def _start_warm_solver(self) -> None:
+        """Build the re-solves' solver in a thread while the first solve runs, if the problem
+        has rows that the refinement may tighten and it is not built yet. CasADi releases
+        the GIL in both, and the construction (``casadi.nlpsol``, O(N^2) in CasADi's fatrop
+        interface) then costs the first solve little of its time instead of adding to it
+        (``benchmarks/results/cold_start.md``, the warm run's solve)."""
+        if self._warm is not None or not self._fns["n_point_rows"] or not self._fns["n_points"]:
+            return
+        pool = ThreadPoolExecutor(1, thread_name_prefix="ocp-warm-solver")
+        self._warm = pool.submit(self._build_warm_solver)
+        pool.shutdown(wait=False)  # the thread ends with the construction
 
     def _limit_scale(self, name: str) -> float:
         for term in self._path + self._at:

@@ -345,6 +345,43 @@ def test_early_stop_outside_a_bound_at_a_node_is_finished_accurately(fatrop_torq
     assert max(pinocchio_check.relative_violations(sol).values()) <= 1e-3
 
 
+def test_re_solves_solver_is_built_in_a_thread_beside_the_first_solve(fatrop_torque_bound,
+                                                                       monkeypatch):
+    """The refinement's solver is constructed while the first solve runs, in a thread of its
+    own, once per problem, and the re-solves use it; solve(refine=False) does not build it."""
+    import threading
+
+    _, refined, problem = fatrop_torque_bound
+    build, threads = problem._build_warm_solver, []
+
+    def recorded():
+        threads.append(threading.current_thread())
+        return build()
+
+    monkeypatch.setattr(problem, "_build_warm_solver", recorded)
+    monkeypatch.setattr(problem, "_warm", None)
+    problem.solve(refine=False)
+    assert threads == []
+    sol = problem.solve()
+    assert len(threads) == 1 and threads[0] is not threading.main_thread()
+    assert sol.refinements == refined.refinements >= 1 and sol.T == pytest.approx(refined.T, rel=1e-9)
+    problem.solve()
+    assert len(threads) == 1  # built once
+
+
+def test_an_error_building_the_re_solves_solver_is_raised_by_the_solve(fatrop_torque_bound,
+                                                                       monkeypatch):
+    _, _, problem = fatrop_torque_bound
+
+    def broken():
+        raise RuntimeError("the re-solves' solver refused its options")
+
+    monkeypatch.setattr(problem, "_build_warm_solver", broken)
+    monkeypatch.setattr(problem, "_warm", None)
+    with pytest.raises(RuntimeError, match="refused its options"):
+        problem.solve()
+
+
 def test_independent_check_carries_the_payload(pendulum, tmp_path):
     """A payload plan holds its limits on the loaded robot by Pinocchio (the payload added with
     Pinocchio's own inertia algebra) and not on the bare one: the check sees the payload."""
