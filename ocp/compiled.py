@@ -281,23 +281,41 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
           f"{len(functions)} functions, "
           f"{sum(f.n_instructions() for f in functions)} instructions, "
           f"{compiler} {' '.join(first_flags)}", file=sys.stderr, flush=True)
+    background = {}  # the background build's staging directory, or why it cannot be
+
+    def prepare_background():
+        """The background build's C files, written while the quick build's compilers run
+        (the pieces in locals are the same C code in both)."""
+        try:
+            background["staging"] = _prepare_background_build(
+                functions, library, quick, compiler, flags, work_array, codes)
+        except (CompilerError, OSError) as exc:
+            background["error"] = exc
+
+    codes = {}
     try:
         directory.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=directory) as tmp:
             output = Path(tmp) / library.name
             # the quick build keeps every value in locals: at -O0 that compiles and runs faster
-            pieces, wall = compile_in_pieces(functions, output, compiler, first_flags,
-                                             work_array=() if quick_flags is not None else work_array)
+            pieces, wall = compile_in_pieces(
+                functions, output, compiler, first_flags,
+                work_array=() if quick_flags is not None else work_array, codes=codes,
+                meanwhile=prepare_background if quick_flags is not None else None)
             os.replace(output, target)  # atomic: a concurrent build never sees half a file
         report = build_report(library, generated, pieces, wall, compiler, first_flags)
     except (CompilerError, OSError) as exc:
+        if "staging" in background:
+            shutil.rmtree(background["staging"], ignore_errors=True)
         warnings.warn(f"could not compile {name} to C ({exc}); using CasADi's virtual "
                       "machine instead (same results, slower)", CompileWarning, stacklevel=2)
         return CompiledFunctions(dict(zip(names, functions)), None, False,
                                  time.perf_counter() - start)
     if quick_flags is not None:
         try:
-            pid = _start_background_build(functions, library, quick, compiler, flags, work_array)
+            if "error" in background:
+                raise background["error"]
+            pid = _launch_background_build(background["staging"], library, flags)
             report += (f"; the {' '.join(flags)} build runs in the background"
                        f"{f' (process group {pid})' if pid else ''} and is loaded from the next build on")
         except (CompilerError, OSError) as exc:  # the quick library is in place: use it
@@ -343,24 +361,48 @@ def _start_background_build(functions: Sequence[ca.Function], library: Path, qui
                             compiler: str, flags: Sequence[str],
                             work_array: Sequence[str]) -> int | None:
     """Write the C files of ``library`` into a staging directory beside it and start
-    :mod:`ocp.background_build` on them, detached (its own session, so that the end of this
-    process or a Ctrl-C does not stop it), holding the background lock. Returns its process
-    group (None if another process's background build holds the lock)."""
+    :mod:`ocp.background_build` on them (:func:`_prepare_background_build`,
+    :func:`_launch_background_build`). Returns its process group (None if another process's
+    background build holds the lock)."""
+    staging = _prepare_background_build(functions, library, quick, compiler, flags, work_array)
+    return _launch_background_build(staging, library, flags)
+
+
+def _prepare_background_build(functions: Sequence[ca.Function], library: Path, quick: Path,
+                              compiler: str, flags: Sequence[str], work_array: Sequence[str],
+                              codes: dict | None = None) -> Path:
+    """The staging directory of the background build of ``library``: its C files, written
+    (``codes``: the C code of pieces generated already, by name and layout), and its job.
+    Left by a killed build, older staging directories are removed first."""
     if not sys.executable:  # an embedded interpreter: nothing to run the build with
         raise OSError("no Python executable (sys.executable) to run the background build")
     directory = library.parent
     for old in directory.glob(f".{library.stem}.build*"):  # left by a killed build
         shutil.rmtree(old, ignore_errors=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{library.stem}.build", dir=directory))
-    compiles, objects = [], []
-    for _, c_file, obj in _pieces(functions, staging, work_array):
-        compiles.append(compiler_command([c_file], obj, (*flags, *OBJECT_FLAGS), compiler, ()))
-        objects.append(obj)
-    output = staging / library.name
-    job = {"compiles": compiles, "link": compiler_command(objects, output, LIBRARY_FLAGS, compiler),
-           "output": str(output), "library": str(library), "quick": str(quick),
-           "failed": str(_failed_file(library)), "staging": str(staging)}
-    (staging / "job.json").write_text(json.dumps(job, indent=1))
+    try:
+        compiles, objects = [], []
+        for _, c_file, obj in _pieces(functions, staging, work_array, codes):
+            compiles.append(compiler_command([c_file], obj, (*flags, *OBJECT_FLAGS), compiler, ()))
+            objects.append(obj)
+        output = staging / library.name
+        job = {"compiles": compiles,
+               "link": compiler_command(objects, output, LIBRARY_FLAGS, compiler),
+               "output": str(output), "library": str(library), "quick": str(quick),
+               "failed": str(_failed_file(library)), "staging": str(staging)}
+        (staging / "job.json").write_text(json.dumps(job, indent=1))
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return staging
+
+
+def _launch_background_build(staging: Path, library: Path, flags: Sequence[str]) -> int | None:
+    """Start :mod:`ocp.background_build` on the job in ``staging``, detached (its own
+    session, so that the end of this process or a Ctrl-C does not stop it), holding the
+    background lock; ``flags``: the job's compiler flags, for the log. Returns its process
+    group (None, and ``staging`` removed, if another process's background build holds the
+    lock)."""
     fd = os.open(_background_lock(library), os.O_RDWR | os.O_CREAT, 0o666)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -387,7 +429,9 @@ def _start_background_build(functions: Sequence[ca.Function], library: Path, qui
 
 def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: str,
                       flags: Sequence[str] = DEFAULT_FLAGS, workers: int | None = None,
-                      work_array: Sequence[str] = ()) -> tuple[list[tuple[str, int, float]], float]:
+                      work_array: Sequence[str] = (), codes: dict | None = None,
+                      meanwhile: Callable[[], None] | None = None,
+                      ) -> tuple[list[tuple[str, int, float]], float]:
     """Compile ``functions`` into the shared library ``output``: one C file per function
     (each with its own dependencies), compiled to objects by parallel compiler processes,
     largest first, then linked.
@@ -414,6 +458,12 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
         Parallel compiler processes (default: the number of CPUs, at most one per function).
     work_array
         Names of the functions generated with their intermediate values in the work array.
+    codes
+        The C code of the pieces by ``(name, in the work array)``: used where present, filled
+        in with what is generated here.
+    meanwhile
+        Called once all pieces but the largest have compiled, while the largest compiles on
+        (the quick build writes the background build's C files then).
 
     Returns
     -------
@@ -436,21 +486,31 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
     jobs, objects = [], []
     workers = max(1, min(len(functions), workers or os.cpu_count() or 1))
     with ThreadPoolExecutor(workers) as pool:  # each thread waits on one compiler process
-        for f, c_file, obj in _pieces(functions, output.parent, work_array):
+        for f, c_file, obj in _pieces(functions, output.parent, work_array, codes):
             jobs.append(pool.submit(compile_one, f, c_file, obj))  # while the next C is written
             objects.append(obj)
+        if meanwhile is not None:
+            for job in jobs[1:]:  # the largest piece compiles longest: the others leave a core
+                job.result()
+            meanwhile()
         pieces = [job.result() for job in jobs]
     compile_c(objects, output, flags=LIBRARY_FLAGS, compiler=compiler)
     return pieces, time.perf_counter() - start
 
 
-def _pieces(functions: Sequence[ca.Function], directory: Path, work_array: Sequence[str]):
+def _pieces(functions: Sequence[ca.Function], directory: Path, work_array: Sequence[str],
+            codes: dict | None = None):
     """The pieces of a library, largest first: ``(f, C file, object)``, each C file written
     into ``directory`` before it is yielded (:func:`compile_in_pieces`, the background
-    build)."""
+    build). ``codes``: the C code by ``(name, in the work array)``, taken from there where
+    generated already and added to it otherwise (the quick and the full build share it)."""
+    codes = {} if codes is None else codes
     for f in sorted(functions, key=lambda f: -f.n_instructions()):
         c_file, obj = directory / f"{f.name()}.c", directory / f"{f.name()}.o"
-        c_file.write_text(_c_code(f, f.name() in work_array))
+        layout = (f.name(), f.name() in work_array)
+        if layout not in codes:
+            codes[layout] = _c_code(f, layout[1])
+        c_file.write_text(codes[layout])
         yield f, c_file, obj
 
 

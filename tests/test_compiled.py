@@ -200,6 +200,33 @@ def test_a_killed_background_build_is_started_again(tmp_path, quick, wrapper, ca
     assert not list(cache.glob(".*.build*"))  # the killed build's staging directory is gone
 
 
+def test_the_background_build_is_written_while_the_quick_build_compiles(tmp_path, quick,
+                                                                         monkeypatch):
+    """The background build's C files are written while the quick build's compilers run, a
+    piece that both keep in locals generated once; the full library computes the same."""
+    generated = []
+    c_code = ocp.compiled._c_code
+
+    def counted(f, work_array):
+        generated.append((f.name(), work_array))
+        return c_code(f, work_array)
+
+    monkeypatch.setattr(ocp.compiled, "_c_code", counted)
+    cache = tmp_path / "cache"
+    first = ocp.compiled.compile_functions(_functions, NAMES, "key", "pieces", cache,
+                                           work_array=("piece_jac",))
+    assert first.flags == ocp.compiled.QUICK_FLAGS
+    assert sorted(generated) == sorted(
+        [(name, False) for name in NAMES] + [("piece_jac", True)])
+    # the background build's own piece (in the work array) after the quick build's pieces
+    assert generated[-1] == ("piece_jac", True)
+    library = cache / first.path.name.replace(".quick", "")[1:]
+    assert _wait_for(library)
+    _wait_until_idle(library)
+    _check_values(ocp.compiled.compile_functions(_functions, NAMES, "key", "pieces", cache,
+                                                 work_array=("piece_jac",)).functions)
+
+
 def _group_members(group: int) -> list:
     """The process ids of process group ``group`` (from /proc/<pid>/stat)."""
     members = []
