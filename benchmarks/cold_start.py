@@ -4,8 +4,8 @@
 
 1. **Process** (``--process``): ``examples/panda_min_time.py`` in a fresh clone of this
    repository's HEAD (``git clone``), with an empty compiled-derivative cache
-   (``$PGA_CASADI_CACHE`` in a new directory: the -O0 build, then the -O1 build in the
-   background, :mod:`ocp.compiled`), rerun at once, and rerun once the -O1 library is in place:
+   (``$PGA_CASADI_CACHE`` in a new directory: the -O0 build, then the full build (-Og) in
+   the background, :mod:`ocp.compiled`), rerun at once, and rerun once that library is in place:
    process wall time (import to plots), the CPU seconds of the process and the compilers it
    waits for (user + system, ``getrusage`` of the children), the solve's own time and
    iterations (the example's check.json), the load average before and after, and the build
@@ -52,8 +52,9 @@ def _children_cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-RUNS = (("cold", "empty"), ("rerun", "the -O0 library, the -O1 build running"),
-        ("warm", "the -O1 library"))
+#: the library each run loads; the full build's flags are the clone's (its build lines say)
+RUNS = (("cold", "empty"), ("rerun", "the -O0 library, the full build running"),
+        ("warm", "the full build's library"))
 
 
 def _background_done(cache: Path, timeout: float = 1800.0) -> float:
@@ -238,7 +239,8 @@ def write(results: dict, out: Path) -> None:
         lines += [f"## The example as a process (fresh clone of {process['commit']})", "",
                   *_earlier(results, "process"),
                   "`python examples/panda_min_time.py` (its defaults), the cache empty, then "
-                  "a rerun at once and a warm run once the background -O1 build is in place. "
+                  "a rerun at once and a warm run once the background build at the full flags is in "
+                  "place. "
                   "CPU: the process and the compilers it waited for (not the detached "
                   "background build). Wall minus solve: the wall time less the solve's own "
                   "`solve_seconds`; its parts from the example's check.json (the interpreter's "
@@ -263,7 +265,7 @@ def write(results: dict, out: Path) -> None:
         ready = [row["background_ready_seconds"] for row in process["runs"]
                  if "background_ready_seconds" in row]
         if ready:
-            lines += ["", "The background -O1 build was in place "
+            lines += ["", "The background build was in place "
                       + ", ".join(f"{t:.0f} s" for t in ready)
                       + " after the start of the cold run."]
         lines += ["", "What the first run printed:", ""]

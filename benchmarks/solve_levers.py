@@ -38,8 +38,8 @@ compiled point derivatives, :mod:`ocp.compiled`) and fatrop's own search directi
 
 Every variant alternates with its reference in one process, ``--repeat`` rounds: the time
 ratios are per round, given as the median and the range. Iterations, status and T do not
-depend on the load. Set ``PGA_CASADI_QUICK_BUILD=0`` (the library at -O1, not the quick -O0
-build) and run niced on a shared machine.
+depend on the load. Set ``PGA_CASADI_QUICK_BUILD=0`` (the library at its full flags, not the
+quick -O0 build) and run niced on a shared machine.
 
 Writes benchmarks/results/solve_levers.json (sections merged by name) and .md.
 """
@@ -70,11 +70,11 @@ from pga_casadi.codegen import LIBRARY_FLAGS, compile_c
 RESULTS = Path(__file__).resolve().parent / "results"
 SECTIONS = ("flags", "regularisation", "inner_points", "warm", "options", "active_set",
             "construction")
-#: gcc flags of the compiled point derivatives (ocp.compiled.DEFAULT_FLAGS is -O1)
+#: gcc flags of the compiled point derivatives (the library's: ocp.compiled.DEFAULT_FLAGS)
 FLAGS = ("-O0", "-Og", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
-#: the point derivatives timed in ``flags``; the library writes the Jacobian's intermediate
-#: values into CasADi's work array (ocp.backends.point_functions), the Hessian's into locals
-PIECES = {"ocp_point_jac": True, "ocp_point_hess": False}
+#: the point derivatives timed in ``flags``, and whether their intermediate values go into
+#: CasADi's work array; as the library generates them (ocp.backends.point_functions: locals)
+PIECES = {"ocp_point_jac": False, "ocp_point_hess": False}
 JERK_WEIGHTS = (0.0, 1e-10, 1e-8, 1e-7)
 INNER_POINTS = (1, 2)
 #: the first is the default (ocp.backends.REFINE_TOLERANCE); 1 stands for "no dual tolerance"
@@ -239,7 +239,7 @@ def flags(args) -> dict:
     for row in rows:
         key = (row["piece"], row["flags"])
         ms = times[key]
-        base = outputs[row["piece"], compiled.DEFAULT_FLAGS[0]]
+        base = outputs[row["piece"], " ".join(compiled.DEFAULT_FLAGS)]
         row.update(ms_median=statistics.median(ms), ms_q1=float(np.percentile(ms, 25)),
                    ms_q3=float(np.percentile(ms, 75)),
                    max_difference_to_default=max(
@@ -250,7 +250,7 @@ def flags(args) -> dict:
     for row in rows:
         row["vs_default"] = row["ms_median"] / reference[row["piece"]]
     return {"points": points, "calls": CALLS, "cpu": _cpu_model(), "gcc": _gcc_version(),
-            "rows": rows}
+            "default": " ".join(compiled.DEFAULT_FLAGS), "work_array": PIECES, "rows": rows}
 
 
 def _cpu_model() -> str:
@@ -503,12 +503,17 @@ def _T(value) -> str:
 
 
 def _flags_md(r: dict) -> list:
-    lines = [f"Pieces generated as the library generates them, {r['gcc']}, on {r['cpu']}; "
-             f"each mapped over {r['points']} sample points (serial map), the same random "
-             f"inputs; ms per call: median (quartiles) of {r['calls']} calls alternating over "
-             "the flags. Difference: the largest of |output - output at -O1| / max(1, |output "
-             "at -O1|).", "",
-             "| piece | flags | compile wall s | compile CPU s | ms per call | vs -O1 | "
+    # the library's flags and layout when the section ran (-O1 and the Jacobian in the work
+    # array before they were -Og and locals)
+    ref = r.get("default", "-O1")
+    layout = r.get("work_array", {"ocp_point_jac": True, "ocp_point_hess": False})
+    where = "; ".join(f"{p}: {'work array' if w else 'locals'}" for p, w in layout.items())
+    lines = [f"Pieces generated as the library generated them ({where}), {r['gcc']}, on "
+             f"{r['cpu']}; each mapped over {r['points']} sample points (serial map), the same "
+             f"random inputs; ms per call: median (quartiles) of {r['calls']} calls alternating "
+             f"over the flags. Difference: the largest of |output - output at {ref}| / "
+             f"max(1, |output at {ref}|).", "",
+             f"| piece | flags | compile wall s | compile CPU s | ms per call | vs {ref} | "
              "difference |", "|---|---|---|---|---|---|---|"]
     for row in r["rows"]:
         lines.append(f"| {row['piece']} | `{row['flags']}` | {row['compile_wall_s']:.1f} | "
@@ -519,16 +524,16 @@ def _flags_md(r: dict) -> list:
     for row in r["rows"]:
         if row["piece"] not in best or row["vs_default"] < best[row["piece"]]["vs_default"]:
             best[row["piece"]] = row
-    default = {row["piece"]: row for row in r["rows"] if row["flags"] == " ".join(compiled.DEFAULT_FLAGS)}
+    default = {row["piece"]: row for row in r["rows"] if row["flags"] == ref}
     cheap = {}
     for row in r["rows"]:
         if row["compile_cpu_s"] <= 1.2 * default[row["piece"]]["compile_cpu_s"] and (
                 row["piece"] not in cheap or row["vs_default"] < cheap[row["piece"]]["vs_default"]):
             cheap[row["piece"]] = row
-    lines += ["", "Within 1.2x -O1's compiler CPU time the fastest: " + "; ".join(
+    lines += ["", f"Within 1.2x {ref}'s compiler CPU time the fastest: " + "; ".join(
         f"{p} `{b['flags']}` at {b['vs_default']:.2f}x" for p, b in cheap.items()) + "."]
     lines[-1] += " Overall the fastest: " + "; ".join(
-        f"{p} `{b['flags']}` at {b['vs_default']:.2f}x -O1's time per call for "
+        f"{p} `{b['flags']}` at {b['vs_default']:.2f}x {ref}'s time per call for "
         f"{b['compile_cpu_s'] / default[p]['compile_cpu_s']:.1f}x its compiler CPU time"
         for p, b in best.items()) + ". -march=native code runs on this CPU model only."
     return lines

@@ -10,7 +10,7 @@ kinematics-bound task took 1.1 s on one day and 2.4 s on another, its Opti basel
 this one), each of which builds the task (``ocp.panda.kinematics_bound_problem``, or
 ``ocp.franka.panda_point_to_point`` in versions before it) with a filled cache and times one
 solve per row (IPOPT from the linear and the ruckig guess, fatrop from the linear guess). Both
-versions compile at -O1 (``$PGA_CASADI_QUICK_BUILD=0``).
+versions compile at their full flags (``$PGA_CASADI_QUICK_BUILD=0``).
 
 Writes benchmarks/results/versions.md and .json: the median solve time per row and version,
 their ratio, the iterations and T.

@@ -53,9 +53,7 @@ def point_functions(point: ca.Function, physical: ca.Function, build: Callable[[
     generator = ca.CodeGenerator("key.c")
     generator.add(point)
     generator.add(physical)
-    # the Jacobian compiles 1.8x faster with its values in the work array (ocp.compiled)
-    result = compile_functions(build, POINT_FUNCTIONS, generator.dump(), "ocp_point", cache_dir,
-                               work_array=("ocp_point_jac",))
+    result = compile_functions(build, POINT_FUNCTIONS, generator.dump(), "ocp_point", cache_dir)
     return [result.functions[name] for name in POINT_FUNCTIONS], result.compiled
 
 

@@ -1,7 +1,7 @@
 """The optimised build of a compiled library, run as a detached process after a quick first build.
 
 :func:`ocp.compiled.compile_functions` answers a cache miss with a library compiled at -O0
-(seconds) and starts this script to build the library at the full flags (-O1) beside it:
+(seconds) and starts this script to build the library at the full flags (-Og) beside it:
 
     python -I ocp/background_build.py <job.json>
 

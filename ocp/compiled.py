@@ -22,7 +22,7 @@ says when a build starts, when a call waits for another process's build and when
 A cache miss is answered in two steps, so that a first run does not wait for the optimiser:
 the library is compiled at :data:`QUICK_FLAGS` (-O0, a few seconds for the Panda) and loaded,
 and a detached background process (:mod:`ocp.background_build`, at the lowest priority) builds
-it at the full flags (-O1) and installs it under its name; every load after that takes the
+it at the full flags (-Og) and installs it under its name; every load after that takes the
 optimised library, and the quick one is deleted. A killed background build (its lock
 ``.<library>.background.lock`` is free, the library missing) is started again by the next
 load; a failed one leaves the compiler's output in ``.<library>.failed`` and the quick library
@@ -71,12 +71,14 @@ log = logging.getLogger(__name__)
 
 #: environment variable naming the cache directory (after the ``cache_dir`` argument)
 ENV_CACHE = "PGA_CASADI_CACHE"
-# -O1: the Hessians are long straight-line code; -O1 compiles them several times faster than
-# -O3 and runs them about as fast (GCC's -O2/-O3 passes gain little on such code).
+# -Og: the derivatives are long straight-line code. With their values in locals, -Og compiles
+# the Panda's point derivatives in half the compiler time of -O1, and they run as fast; -O2
+# and -O3 gain little on such code for several times the time
+# (benchmarks/results/cold_start.md, benchmarks/results/solve_levers.md)
 #: the C compiler's optimisation flags of :func:`compile_functions`
-DEFAULT_FLAGS = ("-O1",)
-# -O0: the Panda's point derivatives compile in 7 instead of 31 compiler CPU-s, and run 1.6x
-# (Jacobian) and 3.2x (Hessian) slower (benchmarks/results/cold_start.md)
+DEFAULT_FLAGS = ("-Og",)
+# -O0: the Panda's point derivatives compile in less than half the compiler time of -Og and
+# run 1.7x (Jacobian) and 1.8x (Hessian) slower (benchmarks/results/cold_start.md)
 #: the flags of the quick first build on a cache miss (module docstring)
 QUICK_FLAGS = ("-O0",)
 #: environment variable: "0" turns the quick first build off (the library is built at once)
@@ -442,9 +444,10 @@ def compile_in_pieces(functions: Sequence[ca.Function], output: Path, compiler: 
     largest instead of the sum. Most of that time is register allocation over CasADi's local
     variables; for the functions named in ``work_array`` CasADi writes its intermediate
     values to the work array instead (its ``avoid_stack`` option), which the compiler
-    handles as memory. Which way compiles faster depends on the function and is measured
-    (the Panda's Jacobian: 1.8x less compiler time in the work array, the same run time; its
-    Hessian: 2.5x more; ``benchmarks/results/cold_start.md``).
+    handles as memory. Which way compiles faster depends on the function and the flags, and
+    is measured (at -O1 the Panda's Jacobian takes 1.8x less compiler time in the work array,
+    its Hessian 2.5x more; at -Og both compile fastest in locals:
+    ``benchmarks/results/cold_start.md``).
 
     Parameters
     ----------

@@ -138,14 +138,15 @@ def quick(monkeypatch):
 
 @pytest.fixture
 def wrapper(tmp_path):
-    """A compiler command that runs cc, but at -O1 first waits while the file ``slow`` exists
-    and fails while the file ``broken`` exists (the compiler is part of the library's name, so
-    the test changes its behaviour through these files, not through its command)."""
+    """A compiler command that runs cc, but at the full flags first waits while the file
+    ``slow`` exists and fails while the file ``broken`` exists (the compiler is part of the
+    library's name, so the test changes its behaviour through these files, not through its
+    command)."""
     script = tmp_path / "cc-wrapper"
     script.write_text(f"""#!/bin/sh
-case " $* " in *" -O1 "*)
+case " $* " in *" {ocp.compiled.DEFAULT_FLAGS[0]} "*)
   while [ -e {tmp_path}/slow ]; do sleep 0.1; done
-  if [ -e {tmp_path}/broken ]; then echo "wrapper: -O1 refused" >&2; exit 3; fi;;
+  if [ -e {tmp_path}/broken ]; then echo "wrapper: full flags refused" >&2; exit 3; fi;;
 esac
 exec cc "$@"
 """)
@@ -159,7 +160,8 @@ def test_quick_build_first_then_the_full_build_in_the_background(tmp_path, quick
     assert first.compiled and first.flags == ocp.compiled.QUICK_FLAGS
     _check_values(first.functions)  # the quick library computes the same
     report = capsys.readouterr().err
-    assert "-O0" in report and "the -O1 build runs in the background" in report
+    full = " ".join(ocp.compiled.DEFAULT_FLAGS)
+    assert "-O0" in report and f"the {full} build runs in the background" in report
     library = first.path.with_name(first.path.name.replace(".quick", "")[1:])
     assert library.name.startswith("pieces_") and _wait_for(library)
     _wait_until_idle(library)
@@ -246,7 +248,7 @@ def test_the_background_build_runs_at_the_lowest_priority_of_its_session(tmp_pat
     """nice 19, and where the kernel shares the CPU by session (autogroup) the build's
     session at 19 too: it has a session of its own, so nice alone would give it as much CPU
     as the process that solves meanwhile."""
-    (tmp_path / "slow").touch()  # the -O1 compiler waits: the build stays running
+    (tmp_path / "slow").touch()  # the full build's compiler waits: it stays running
     build, _ = _counted()
     cache = tmp_path / "cache"
     first = ocp.compiled.compile_functions(build, NAMES, "key", "pieces", cache, compiler=wrapper)
@@ -279,7 +281,7 @@ def test_a_failed_background_build_leaves_its_output_and_the_quick_library(tmp_p
     failed = ocp.compiled._failed_file(library)
     assert _wait_for(failed)
     _wait_until_idle(library)
-    assert "wrapper: -O1 refused" in failed.read_text() and not library.exists()
+    assert "wrapper: full flags refused" in failed.read_text() and not library.exists()
     with caplog.at_level(logging.WARNING, logger="ocp.compiled"):
         second = ocp.compiled.compile_functions(build, NAMES, "key", "pieces", cache,
                                                 compiler=wrapper)
@@ -334,7 +336,8 @@ def test_processes_that_start_together_build_once_with_the_quick_build(tmp_path)
     for _, out, _ in runs:
         assert float(out[2]) == pytest.approx(np.sin(2.0) * 0.5, rel=1e-12)
     logs = "".join(err for _, _, err in runs)
-    assert logs.count("compiling locked\n") == 1 and logs.count("at -O1 in the background") == 1
+    full = " ".join(ocp.compiled.DEFAULT_FLAGS)
+    assert logs.count("compiling locked\n") == 1 and logs.count(f"at {full} in the background") == 1
     assert "waiting for another process's build" in logs
     assert _wait_for_glob(cache)  # the background build's library, once
     library = next(cache.glob("locked_*.so"))
