@@ -13,21 +13,24 @@ import numpy as np
 from .solution import Solution
 
 
+def _new_figure(width: float, height: float):
+    """A figure of its own, through matplotlib's object interface: no pyplot, so neither the
+    user's backend nor pyplot's figure list changes (``savefig`` renders the file with Agg)."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height))
+
+
 def _figure(n: int, title: str):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     cols = 2 if n > 3 else 1
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(10 if cols == 2 else 6, 1.9 * rows + 0.8),
-                             sharex=True, squeeze=False)
+    fig = _new_figure(10 if cols == 2 else 6, 1.9 * rows + 0.8)
+    axes = fig.subplots(rows, cols, sharex=True, squeeze=False)
     fig.suptitle(title)
     axes = axes.ravel()
     for ax in axes[n:]:
         ax.set_visible(False)
-    return plt, fig, axes[:n]
+    return fig, axes[:n]
 
 
 def _layout(fig, top: float, bottom: float = 0.5, left: float = 0.75, hspace: float = 0.45) -> None:
@@ -80,7 +83,7 @@ def plot_solution(solution: Solution, directory, samples: int = 10, prefix: str 
     for fname, ylabel, curves, key, scale in panels:
         if fname[:-len(".png")] not in figures:
             continue
-        plt, fig, axes = _figure(solution.n, f"{title}\n{ylabel}")
+        fig, axes = _figure(solution.n, f"{title}\n{ylabel}")
         for j, ax in enumerate(axes):
             for y, style, label in curves(j):
                 ax.plot(t, y, style, lw=1.2, label=label)
@@ -98,7 +101,6 @@ def plot_solution(solution: Solution, directory, samples: int = 10, prefix: str 
         _layout(fig, top=0.75)
         path = directory / f"{prefix}{fname}"
         fig.savefig(path, dpi=110)
-        plt.close(fig)
         paths.append(path)
     return paths
 
@@ -115,15 +117,10 @@ def plot_active_limits(solution: Solution, directory, threshold: float = 0.99,
     """One panel per limit: the usage (value / limit, :meth:`Solution.limit_usage`) of every
     joint over time, the spans at or above ``threshold`` shaded, written to ``directory/name``.
     Returns the path."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     t, usage = solution.limit_usage(samples)
     names = list(usage)
-    fig, axes = plt.subplots(len(names), 1, figsize=(9, 1.7 * len(names) + 0.8), sharex=True,
-                             squeeze=False)
+    fig = _new_figure(9, 1.7 * len(names) + 0.8)
+    axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)
     fig.suptitle(title or f"{solution.robot.name}: limit usage, shaded where >= {threshold:g}")
     for ax, key in zip(axes[:, 0], names):
         for j in range(solution.n):
@@ -141,5 +138,4 @@ def plot_active_limits(solution: Solution, directory, threshold: float = 0.99,
     path = Path(directory) / name
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

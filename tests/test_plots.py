@@ -5,16 +5,15 @@ spans at a limit; the files are written where asked."""
 from __future__ import annotations
 
 import matplotlib
+import matplotlib.figure
+import numpy as np
+import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-import ocp  # noqa: E402
-import pga_casadi as pc  # noqa: E402
-from ocp import plots  # noqa: E402
-from pga_casadi.testing.chains import random_chain  # noqa: E402
+import ocp
+import pga_casadi as pc
+from ocp import plots
+from pga_casadi.testing.chains import random_chain
 
 
 @pytest.fixture(scope="module")
@@ -33,9 +32,14 @@ def solution():
 
 @pytest.fixture
 def kept_figures(monkeypatch):
-    """The figures the plots close, kept open to be read."""
-    figures = []
-    monkeypatch.setattr(plt, "close", lambda fig=None: figures.append(fig))
+    """The figures the plots save, kept to be read."""
+    figures, savefig = [], matplotlib.figure.Figure.savefig
+
+    def kept(fig, *args, **kwargs):
+        figures.append(fig)
+        return savefig(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", kept)
     return figures
 
 
@@ -109,7 +113,7 @@ def test_fixed_layout_keeps_every_panel_inside_the_figure(solution, kept_figures
     plots.plot_solution(solution, tmp_path, samples=4)
     plots.plot_active_limits(solution, tmp_path, samples=4)
     for fig in kept_figures:
-        renderer = fig.canvas.get_renderer()
+        renderer = FigureCanvasAgg(fig).get_renderer()  # the renderer savefig drew with
         box = fig.bbox
         panels = [ax for ax in fig.axes if ax.get_visible()]
         for ax in panels:
@@ -122,3 +126,18 @@ def test_fixed_layout_keeps_every_panel_inside_the_figure(solution, kept_figures
             for b in panels:
                 if a is not b:
                     assert not a.get_window_extent(renderer).overlaps(b.get_window_extent(renderer))
+
+
+def test_figures_leave_the_users_backend_alone(solution, tmp_path):
+    """A session's matplotlib backend (here svg) stays what it was: the figures are drawn
+    through the object interface, not through pyplot after switching to Agg."""
+    before = matplotlib.get_backend()
+    matplotlib.use("svg")
+    try:
+        paths = plots.plot_solution(solution, tmp_path, figures=("q_theta",))
+        paths.append(plots.plot_active_limits(solution, tmp_path))
+        assert matplotlib.get_backend() == "svg"
+    finally:
+        matplotlib.use(before)
+    for path in paths:
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # still PNG files
