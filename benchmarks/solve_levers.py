@@ -35,6 +35,16 @@ compiled point derivatives, :mod:`ocp.compiled`) and fatrop's own search directi
 ``construction``
     ``casadi.nlpsol("fatrop")`` construction with ``structure_detection`` "auto" (the
     planner's) and "manual" (N, nx, nu, ng from the first solver's stats).
+``slowed``
+    The refinement's re-solves started from the previous plan slowed down, T times
+    (1 + delta) for delta in :data:`SLOWDOWNS` (the same path, every motor-side row of the
+    dynamics relaxed, the rows at a limit off it): solve(), iterations, refinements, T; and
+    the throw (``ocp.panda.throw_problem``, its example's ruckig guess) at the delta of the
+    fewest iterations.
+``guess_limits``
+    The ruckig guess under the default ``guess_limits`` (the link velocity limit, 4x it as
+    acceleration, 25x that as jerk) scaled per derivative (:data:`GUESS_SCALES`): the guess's
+    T, the first solve's iterations and T, solve().
 
 Every variant alternates with its reference in one process, ``--repeat`` rounds: the time
 ratios are per round, given as the median and the range. Iterations, status and T do not
@@ -69,7 +79,7 @@ from pga_casadi.codegen import LIBRARY_FLAGS, compile_c
 
 RESULTS = Path(__file__).resolve().parent / "results"
 SECTIONS = ("flags", "regularisation", "inner_points", "warm", "options", "active_set",
-            "construction")
+            "construction", "slowed", "guess_limits")
 #: gcc flags of the compiled point derivatives (the library's: ocp.compiled.DEFAULT_FLAGS)
 FLAGS = ("-O0", "-Og", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
 #: the point derivatives timed in ``flags``, and whether their intermediate values go into
@@ -80,6 +90,11 @@ INNER_POINTS = (1, 2)
 #: the first is the default (ocp.backends.REFINE_TOLERANCE); 1 stands for "no dual tolerance"
 REFINE_TOLERANCES = (1e-3, 1e-2, 3e-2, 1.0)
 FAST_MONOTONE = "fatrop.mu_allow_fast_monotone_decrease"
+#: the re-solves' start in ``slowed``: the previous plan with T times (1 + delta)
+SLOWDOWNS = (0.0, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2)
+#: the factors of the default guess limits (velocity, acceleration, jerk) in ``guess_limits``
+GUESS_SCALES = ((1.0, 1.0, 1.0), (0.95, 1.0, 1.0), (0.9, 1.0, 1.0), (0.8, 1.0, 1.0),
+                (1.0, 0.5, 1.0), (1.0, 2.0, 1.0), (1.0, 1.0, 0.3), (1.0, 0.5, 0.3))
 #: calls per flag in ``flags`` (alternating)
 CALLS = 15
 #: the decades of the histograms in ``active_set``: below 10^-12 and from 10^12 on in one each
@@ -487,9 +502,81 @@ def construction(args) -> dict:
             "ng": sorted(set(stats["ng"])), "rows": rows}
 
 
+# --- 8. the re-solves from a slowed-down plan -------------------------------------------------
+
+class _Slowed:
+    """The re-solves' solver, started from the previous plan with T times (1 + delta) at
+    every node (``T_index``: T's place in the variables)."""
+
+    def __init__(self, solver, T_index: list, delta: float):
+        self.solver, self.T_index, self.delta = solver, T_index, delta
+
+    def __call__(self, x0, **kwargs):
+        x0 = np.array(x0, float).reshape(-1)
+        x0[self.T_index] *= 1.0 + self.delta
+        return self.solver(x0=x0, **kwargs)
+
+    def stats(self) -> dict:
+        return self.solver.stats()
+
+
+def _slowed_problem(make, delta: float):
+    problem = make().build()
+    nx, nu, n = problem._fns["nx"], problem._fns["nu"], problem.n
+    T_index = [k * (nx + nu) + 4 * n for k in range(problem.N + 1)]  # x_k = (q, p1..p3, T)
+    problem._warm = _Slowed(problem._warm_solver(), T_index, delta)
+    return problem
+
+
+def slowed(args) -> dict:
+    problems = {delta: _slowed_problem(lambda: panda.min_time_problem(args.N), delta)
+                for delta in SLOWDOWNS}
+    firsts = {delta: _solve(p, False)["iterations"] for delta, p in problems.items()}
+    runs = _alternate(problems, True, args.repeat)
+    rows = []
+    for delta in SLOWDOWNS:
+        row = {"delta": delta, **_row(runs[delta], runs[SLOWDOWNS[0]])}
+        row["resolve_iterations"] = row["iterations"] - firsts[delta]
+        row["worst"] = _worst(runs[delta][-1]["solution"])
+        rows.append(row)
+    best = min(rows, key=lambda row: row["iterations"])["delta"]
+    throw = []
+    for delta in sorted({SLOWDOWNS[0], best}):
+        problem = _slowed_problem(panda.throw_problem, delta)
+        try:
+            sol = problem.solve("ruckig")
+            throw.append({"delta": delta, "status": sol.status, "iterations": sol.iterations,
+                          "refinements": sol.refinements, "T": sol.T})
+        except ocp.OCPFailed as exc:
+            throw.append({"delta": delta, "status": exc.status, "iterations": exc.iterations,
+                          "refinements": None, "T": float("nan")})
+    return {"first_iterations": firsts[SLOWDOWNS[0]], "rows": rows, "throw": throw}
+
+
+# --- 9. the guess's limits -------------------------------------------------------------------
+
+def guess_limits(args) -> dict:
+    default = panda.min_time_problem(args.N).guess_limits
+    problems, guesses = {}, {}
+    for scale in GUESS_SCALES:
+        limits = tuple(f * np.asarray(v) for f, v in zip(scale, default, strict=True))
+        problems[scale] = panda.min_time_problem(args.N, guess_limits=limits)
+        guesses[scale] = problems[scale].ruckig_guess().T
+    firsts = {scale: _solve(p, False) for scale, p in problems.items()}
+    runs = _alternate(problems, True, args.repeat)
+    rows = []
+    for scale in GUESS_SCALES:
+        row = {"scale": list(scale), "guess_T": guesses[scale],
+               "first_iterations": firsts[scale]["iterations"], "first_T": firsts[scale]["T"],
+               **_row(runs[scale], runs[GUESS_SCALES[0]])}
+        rows.append(row)
+    return {"default": [float(np.max(v)) for v in default], "rows": rows}
+
+
 SECTION_FUNCTIONS = {"flags": flags, "regularisation": regularisation,
                      "inner_points": inner_points, "warm": warm, "options": options,
-                     "active_set": active_set, "construction": construction}
+                     "active_set": active_set, "construction": construction, "slowed": slowed,
+                     "guess_limits": guess_limits}
 
 
 # --- the results file ------------------------------------------------------------------------
@@ -715,16 +802,54 @@ def _construction_md(r: dict) -> list:
     return lines
 
 
+def _slowed_md(r: dict) -> list:
+    lines = ["The refinement's re-solves (fatrop at the re-solves' tolerance) started from the "
+             "previous plan with T times (1 + delta), solve() alternating; re-solve iterations: "
+             f"all but the first solve's ({r['first_iterations']}); worst: the refined plan's "
+             "largest relative `verify(samples=20)`.", "",
+             "| delta | status | iterations | re-solve iterations | refinements | T [s] | worst "
+             "| solve s | vs 0 |", "|---|---|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['delta']:g} | {row['status']} | {row['iterations']} | "
+                     f"{row['resolve_iterations']} | {row['refinements']} | {_T(row['T'])} | "
+                     f"{row['worst']:.1e} | {row['seconds']:.2f} | {_ratio(row['time_ratio'])} |")
+    if r.get("throw"):
+        lines += ["", "The throw (`ocp.panda.throw_problem()`, solve(\"ruckig\")): " + "; ".join(
+            f"delta {t['delta']:g}: {t['status']}, {t['iterations']} iterations, "
+            f"{t['refinements']} refinements, T {_T(t['T'])} s" for t in r["throw"]) + "."]
+    return lines
+
+
+def _guess_limits_md(r: dict) -> list:
+    v, a, j = r["default"]
+    lines = [f"The default guess limits (largest over the joints: velocity {v:.2f} rad/s, "
+             f"acceleration {a:.1f} rad/s², jerk {j:.0f} rad/s³) times the factors; the first "
+             "solve is solve(refine=False), then solve() alternating.", "",
+             "| velocity x | acceleration x | jerk x | guess T [s] | first solve iterations | "
+             "first T [s] | iterations | refinements | T [s] | solve s | vs defaults |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        fv, fa, fj = row["scale"]
+        lines.append(f"| {fv:g} | {fa:g} | {fj:g} | {row['guess_T']:.3f} | "
+                     f"{row['first_iterations']} | {_T(row['first_T'])} | {row['iterations']} | "
+                     f"{row['refinements']} | {_T(row['T'])} | {row['seconds']:.2f} | "
+                     f"{_ratio(row['time_ratio'])} |")
+    return lines
+
+
 TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "regularisation": "2. A small jerk term in the objective",
           "inner_points": "3. Inner points per interval",
           "warm": "4. Warm starts and the re-solves' tolerance",
           "options": "5. fatrop's fast monotone barrier decrease",
           "active_set": "6. The active set at fatrop's optimum",
-          "construction": "7. Constructing the fatrop solver"}
+          "construction": "7. Constructing the fatrop solver",
+          "slowed": "8. The re-solves from the previous plan slowed down",
+          "guess_limits": "9. The limits of the ruckig guess"}
 WRITERS = {"flags": _flags_md, "regularisation": _regularisation_md,
            "inner_points": _inner_points_md, "warm": _warm_md, "options": _options_md,
-           "active_set": _active_set_md, "construction": _construction_md}
+           "active_set": _active_set_md, "construction": _construction_md,
+           "slowed": _slowed_md, "guess_limits": _guess_limits_md}
 
 
 def write(results: dict, out: Path, N: int) -> None:
