@@ -78,7 +78,7 @@ ENV_CACHE = "PGA_CASADI_CACHE"
 #: the C compiler's optimisation flags of :func:`compile_functions`
 DEFAULT_FLAGS = ("-Og",)
 # -O0: the Panda's point derivatives compile in less than half the compiler time of -Og and
-# run 1.7x (Jacobian) and 1.8x (Hessian) slower (benchmarks/results/cold_start.md)
+# run 1.6x (Jacobian) and 1.8x (Hessian) slower (benchmarks/results/cold_start.md)
 #: the flags of the quick first build on a cache miss (module docstring)
 QUICK_FLAGS = ("-O0",)
 #: environment variable: "0" turns the quick first build off (the library is built at once)
