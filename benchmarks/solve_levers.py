@@ -41,6 +41,10 @@ compiled point derivatives, :mod:`ocp.compiled`) and fatrop's own search directi
     dynamics relaxed, the rows at a limit off it): solve(), iterations, refinements, T; and
     the throw (``ocp.panda.throw_problem``, its example's ruckig guess) at the delta of the
     fewest iterations.
+``resolve_options``
+    The re-solves' own fatrop options (``ocp.backends.WARM_OPTIONS``, read when the problem
+    builds its re-solves' solver): the initial barrier parameter and the slacks' push off
+    their bounds (:data:`RESOLVE_OPTIONS`), solve().
 ``guess_limits``
     The ruckig guess under the default ``guess_limits`` (the link velocity limit, 4x it as
     acceleration, 25x that as jerk) scaled per derivative (:data:`GUESS_SCALES`): the guess's
@@ -79,7 +83,7 @@ from pga_casadi.codegen import LIBRARY_FLAGS, compile_c
 
 RESULTS = Path(__file__).resolve().parent / "results"
 SECTIONS = ("flags", "regularisation", "inner_points", "warm", "options", "active_set",
-            "construction", "slowed", "guess_limits")
+            "construction", "slowed", "resolve_options", "guess_limits")
 #: gcc flags of the compiled point derivatives (the library's: ocp.compiled.DEFAULT_FLAGS)
 FLAGS = ("-O0", "-Og", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
 #: the point derivatives timed in ``flags``, and whether their intermediate values go into
@@ -92,6 +96,11 @@ REFINE_TOLERANCES = (1e-3, 1e-2, 3e-2, 1.0)
 FAST_MONOTONE = "fatrop.mu_allow_fast_monotone_decrease"
 #: the re-solves' start in ``slowed``: the previous plan with T times (1 + delta)
 SLOWDOWNS = (0.0, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2)
+#: the re-solves' fatrop options in ``resolve_options`` (the first: the library's, none)
+RESOLVE_OPTIONS = ({}, {"fatrop.mu_init": 1e-3}, {"fatrop.mu_init": 1e-5},
+                   {"fatrop.bound_push": 1e-4, "fatrop.bound_frac": 1e-4},
+                   {"fatrop.bound_push": 1e-2, "fatrop.bound_frac": 1e-2},
+                   {"fatrop.mu_init": 1e-3, "fatrop.bound_push": 1e-4, "fatrop.bound_frac": 1e-4})
 #: the factors of the default guess limits (velocity, acceleration, jerk) in ``guess_limits``
 GUESS_SCALES = ((1.0, 1.0, 1.0), (0.95, 1.0, 1.0), (0.9, 1.0, 1.0), (0.8, 1.0, 1.0),
                 (1.0, 0.5, 1.0), (1.0, 2.0, 1.0), (1.0, 1.0, 0.3), (1.0, 0.5, 0.3))
@@ -553,7 +562,24 @@ def slowed(args) -> dict:
     return {"first_iterations": firsts[SLOWDOWNS[0]], "rows": rows, "throw": throw}
 
 
-# --- 9. the guess's limits -------------------------------------------------------------------
+# --- 9. the re-solves' options --------------------------------------------------------------
+
+def resolve_options(args) -> dict:
+    default = dict(backends.WARM_OPTIONS["fatrop"])
+    problems = {}
+    try:
+        for i, extra in enumerate(RESOLVE_OPTIONS):
+            backends.WARM_OPTIONS["fatrop"] = {**default, **extra}
+            problems[i] = panda.min_time_problem(args.N).build()
+            problems[i]._warm_solver()  # built now, with these options
+    finally:
+        backends.WARM_OPTIONS["fatrop"] = default
+    runs = _alternate(problems, True, args.repeat)
+    rows = [{"options": RESOLVE_OPTIONS[i], **_row(runs[i], runs[0])} for i in problems]
+    return {"rows": rows}
+
+
+# --- 10. the guess's limits -------------------------------------------------------------------
 
 def guess_limits(args) -> dict:
     default = panda.min_time_problem(args.N).guess_limits
@@ -576,7 +602,7 @@ def guess_limits(args) -> dict:
 SECTION_FUNCTIONS = {"flags": flags, "regularisation": regularisation,
                      "inner_points": inner_points, "warm": warm, "options": options,
                      "active_set": active_set, "construction": construction, "slowed": slowed,
-                     "guess_limits": guess_limits}
+                     "resolve_options": resolve_options, "guess_limits": guess_limits}
 
 
 # --- the results file ------------------------------------------------------------------------
@@ -820,6 +846,19 @@ def _slowed_md(r: dict) -> list:
     return lines
 
 
+def _resolve_options_md(r: dict) -> list:
+    lines = ["The refinement's re-solves with fatrop options of their own (the first solve keeps "
+             "the library's), solve() alternating.", "",
+             "| re-solves' options | status | iterations | refinements | T [s] | solve s | "
+             "vs none |", "|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        options = ", ".join(f"`{k}` {v:g}" for k, v in row["options"].items()) or "none (the library's)"
+        lines.append(f"| {options} | {row['status']} | {row['iterations']} | "
+                     f"{row['refinements']} | {_T(row['T'])} | {row['seconds']:.2f} | "
+                     f"{_ratio(row['time_ratio'])} |")
+    return lines
+
+
 def _guess_limits_md(r: dict) -> list:
     v, a, j = r["default"]
     lines = [f"The default guess limits (largest over the joints: velocity {v:.2f} rad/s, "
@@ -845,11 +884,13 @@ TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "active_set": "6. The active set at fatrop's optimum",
           "construction": "7. Constructing the fatrop solver",
           "slowed": "8. The re-solves from the previous plan slowed down",
-          "guess_limits": "9. The limits of the ruckig guess"}
+          "resolve_options": "9. The re-solves' own fatrop options",
+          "guess_limits": "10. The limits of the ruckig guess"}
 WRITERS = {"flags": _flags_md, "regularisation": _regularisation_md,
            "inner_points": _inner_points_md, "warm": _warm_md, "options": _options_md,
            "active_set": _active_set_md, "construction": _construction_md,
-           "slowed": _slowed_md, "guess_limits": _guess_limits_md}
+           "slowed": _slowed_md, "resolve_options": _resolve_options_md,
+           "guess_limits": _guess_limits_md}
 
 
 def write(results: dict, out: Path, N: int) -> None:
