@@ -1512,8 +1512,9 @@ class Problem:
         its multipliers; fatrop's stops at a looser dual tolerance
         (:func:`ocp.backends.nlp_solver`, :data:`ocp.backends.REFINE_TOLERANCE`). Built here,
         or taken from the thread of :meth:`_start_warm_solver` (its error raised here)."""
-        if isinstance(self._warm, Future):
-            self._warm = self._warm.result()
+        if isinstance(self._warm, Future):  # failed: None, built again at the next call
+            future, self._warm = self._warm, None
+            self._warm = future.result()
         if self._warm is None:
             self._warm = self._build_warm_solver()
         return self._warm

@@ -380,6 +380,7 @@ def test_an_error_building_the_re_solves_solver_is_raised_by_the_solve(fatrop_to
     monkeypatch.setattr(problem, "_warm", None)
     with pytest.raises(RuntimeError, match="refused its options"):
         problem.solve()
+    assert problem._warm is None  # tried again at the next solve, not the old error kept
 
 
 def test_independent_check_carries_the_payload(pendulum, tmp_path):
