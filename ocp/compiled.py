@@ -283,6 +283,7 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
           f"{len(functions)} functions, "
           f"{sum(f.n_instructions() for f in functions)} instructions, "
           f"{compiler} {' '.join(first_flags)}", file=sys.stderr, flush=True)
+    codes = {}  # the C code of each piece, shared by the quick and the background build
     background = {}  # the background build's staging directory, or why it cannot be
 
     def prepare_background():
@@ -294,7 +295,6 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
         except (CompilerError, OSError) as exc:
             background["error"] = exc
 
-    codes = {}
     try:
         directory.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=directory) as tmp:
