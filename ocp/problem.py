@@ -138,6 +138,12 @@ DEFAULT_SOLVER_OPTIONS = {
     },
 }
 
+#: what a fatrop failure adds to its message: where fatrop stalls (its Riccati recursion on a
+#: degenerate optimum, docs/elastic-joint-planning.md), IPOPT's factorisation with pivoting
+#: converges
+FATROP_HINT = ("; fatrop stalls on some tasks (where the active limits leave the optimum "
+               "degenerate, for example the Panda throw or min_time_problem at N = 200): "
+               "solver='ipopt' solves them")
 #: the solvers' own initial barrier parameter (where ``solver_options`` does not set one)
 MU_INIT = {"ipopt": 0.1, "fatrop": 0.1}
 
@@ -1463,8 +1469,9 @@ class Problem:
         the nodes (within :data:`NODE_TOLERANCE` of the limit)."""
         worst = solution.verify(samples=1)
         if not solution.success:
-            err = OCPFailed(f"{self.solver} did not find a solution", solution.status, worst,
-                            solution.iterations)
+            hint = FATROP_HINT if self.solver == "fatrop" else ""
+            err = OCPFailed(f"{self.solver} did not find a solution{hint}", solution.status,
+                            worst, solution.iterations)
             err.solution = solution
             raise err
         if self._node_violation(solution, worst) > NODE_TOLERANCE:

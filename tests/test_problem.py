@@ -345,6 +345,22 @@ def test_early_stop_outside_a_bound_at_a_node_is_finished_accurately(fatrop_torq
     assert max(pinocchio_check.relative_violations(sol).values()) <= 1e-3
 
 
+def test_a_fatrop_failure_names_the_solver_that_converges_there(pendulum, tmp_path):
+    """fatrop stopped before it converges: OCPFailed with its status, its iterations, and the
+    hint to solve with IPOPT; IPOPT's failures carry no such hint."""
+    robot, sea = pendulum
+    kwargs = dict(N=8, velocity_limit=8.0, position_limits=([-3.0, -3.0], [3.0, 3.0]),
+                  guess_limits=(8.0, 40.0, 1000.0), cache_dir=tmp_path)
+    stopped = {"fatrop": {"fatrop.max_iter": 2}, "ipopt": {"ipopt.max_iter": 2}}
+    for solver, options in stopped.items():
+        problem = ocp.PointToPoint(robot, sea, START, GOAL, solver=solver,
+                                   solver_options=options, **kwargs)
+        with pytest.raises(ocp.OCPFailed, match="did not find a solution") as err:
+            problem.solve(refine=False)
+        assert err.value.iterations <= 3
+        assert ("solver='ipopt'" in str(err.value)) == (solver == "fatrop"), str(err.value)
+
+
 def test_re_solves_solver_is_built_in_a_thread_beside_the_first_solve(fatrop_torque_bound,
                                                                        monkeypatch):
     """The refinement's solver is constructed while the first solve runs, in a thread of its
