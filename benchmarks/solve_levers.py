@@ -49,6 +49,21 @@ compiled point derivatives, :mod:`ocp.compiled`) and fatrop's own search directi
     The ruckig guess under the default ``guess_limits`` (the link velocity limit, 4x it as
     acceleration, 25x that as jerk) scaled per derivative (:data:`GUESS_SCALES`): the guess's
     T, the first solve's iterations and T, solve().
+``velocity_rows``
+    The link velocity limit at the B-spline control points of q' instead of the inner
+    Bernstein coefficients of every interval. q' is a C2 cubic spline on the uniform grid; its
+    control point ``d_k = q'(t_k) - h^2 q'''(t_k) / 6`` depends on node k alone, so one row per
+    node and joint bounds the whole motion (the convex hull of the control points), and on an
+    arc at the limit the active rows stay independent (the Bernstein rows of consecutive
+    intervals are not). solve() and solve(refine=False) alternating; solve(refine=False) at 2N.
+``hessian_rows``
+    The Lagrangian Hessian without the curvature of the motor-torque rows u (the rows that
+    depend on q''''; the gradient exact), at most :data:`HESSIAN_MAX_ITER` iterations: the u
+    rows are nearly all of the point Hessian's instructions. Uncompiled (``compile=False``: the
+    compiled library's key does not see the change), so only iterations and status count.
+``fallback``
+    At 2N, where fatrop stalls: fatrop stopped after :data:`FALLBACK_MAX_ITER` iterations,
+    then IPOPT from its last iterate, against IPOPT from the linear and the ruckig guess.
 
 Every variant alternates with its reference in one process, ``--repeat`` rounds: the time
 ratios are per round, given as the median and the range. Iterations, status and T do not
@@ -78,12 +93,14 @@ import casadi as ca
 import numpy as np
 
 import ocp
-from ocp import backends, compiled, panda
+from ocp import backends, compiled, nlp, panda, stages, transcription
+from ocp.trajectory import QuarticTrajectory
 from pga_casadi.codegen import LIBRARY_FLAGS, compile_c
 
 RESULTS = Path(__file__).resolve().parent / "results"
 SECTIONS = ("flags", "regularisation", "inner_points", "warm", "options", "active_set",
-            "construction", "slowed", "resolve_options", "guess_limits")
+            "construction", "slowed", "resolve_options", "guess_limits", "velocity_rows",
+            "hessian_rows", "fallback")
 #: gcc flags of the compiled point derivatives (the library's: ocp.compiled.DEFAULT_FLAGS)
 FLAGS = ("-O0", "-Og", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
 #: the point derivatives timed in ``flags``, and whether their intermediate values go into
@@ -104,6 +121,10 @@ RESOLVE_OPTIONS = ({}, {"fatrop.mu_init": 1e-3}, {"fatrop.mu_init": 1e-5},
 #: the factors of the default guess limits (velocity, acceleration, jerk) in ``guess_limits``
 GUESS_SCALES = ((1.0, 1.0, 1.0), (0.95, 1.0, 1.0), (0.9, 1.0, 1.0), (0.8, 1.0, 1.0),
                 (1.0, 0.5, 1.0), (1.0, 2.0, 1.0), (1.0, 1.0, 0.3), (1.0, 0.5, 0.3))
+#: fatrop's iteration limit in ``hessian_rows`` (the exact Hessian takes 37 + 19) and in
+#: ``fallback`` (where fatrop converges on these tasks, it takes fewer than 100)
+HESSIAN_MAX_ITER = 300
+FALLBACK_MAX_ITER = 150
 #: calls per flag in ``flags`` (alternating)
 CALLS = 15
 #: the decades of the histograms in ``active_set``: below 10^-12 and from 10^12 on in one each
@@ -599,10 +620,143 @@ def guess_limits(args) -> dict:
     return {"default": [float(np.max(v)) for v in default], "rows": rows}
 
 
+# --- 11. the velocity rows at the B-spline control points -----------------------------------
+
+def bspline_coefficients(r: int, N: int) -> np.ndarray:
+    """:func:`ocp.nlp.bernstein_coefficients` with, for r = 1, the inner rows replaced: the
+    first by the B-spline control point of q' at the interval's start node,
+    ``d_k = p1 - p3 / (6 N^2)`` in normalised time (knot spacing 1/N), the second by a
+    constant zero row (never active). At rest at both ends the control points d_-1, d_N and
+    d_N+1 are zero, so the rows d_0 .. d_N-1 bound the whole motion."""
+    B = nlp.bernstein_coefficients(r, N)
+    if r == 1:
+        B = B.copy()
+        B[1] = [0.0, 1.0, 0.0, -1.0 / (6.0 * N * N), 0.0]
+        B[2] = 0.0
+    return B
+
+
+def _with_bspline_rows(make):
+    """The problem of ``make()``, built with :func:`bspline_coefficients`."""
+    original = stages.bernstein_coefficients
+    stages.bernstein_coefficients = bspline_coefficients
+    try:
+        return make().build()
+    finally:
+        stages.bernstein_coefficients = original
+
+
+def velocity_rows(args) -> dict:
+    problems = {"bernstein": panda.min_time_problem(args.N).build(),
+                "bspline": _with_bspline_rows(lambda: panda.min_time_problem(args.N))}
+    refined = _alternate(problems, True, args.repeat)
+    unrefined = _alternate(problems, False, args.repeat)
+    rows = []
+    for label, problem in problems.items():
+        row = {"rows": label, "g_rows": int(problem._lbg.size),
+               **_row(refined[label], refined["bernstein"])}
+        plain = _row(unrefined[label], unrefined["bernstein"])
+        row.update(worst=_worst(refined[label][-1]["solution"]),
+                   unrefined_iterations=plain["iterations"], unrefined_T=plain["T"],
+                   unrefined_time_ratio=plain["time_ratio"])
+        rows.append(row)
+    fine = []
+    for label, problem in (
+            ("bernstein", panda.min_time_problem(2 * args.N).build()),
+            ("bspline", _with_bspline_rows(lambda: panda.min_time_problem(2 * args.N)))):
+        run = _solve(problem, False)
+        fine.append({"rows": label, "N": 2 * args.N, "status": run["status"],
+                     "iterations": run["iterations"], "T": run["T"]})
+    return {"rows": rows, "fine": fine}
+
+
+# --- 12. the Hessian without the motor-torque rows' curvature --------------------------------
+
+def _hessian_without_u(exact):
+    """``point_derivatives`` like ``exact`` (:func:`ocp.transcription.point_derivatives`) but
+    with the multipliers of the rows that depend on q'''' (the motor torques u) set to zero
+    in the Hessian; the Lagrangian's gradient stays exact."""
+    def derivatives(point, physical, n, nd, has_e):
+        out = exact(point, physical, n, nd, has_e)
+        v = ca.SX.sym("v", 5 * n + nd)
+        J = ca.jacobian(physical(v)[0], v)
+        keep = ca.DM([0.0 if J[i, 4 * n:5 * n].nnz() else 1.0 for i in range(J.shape[0])])
+        hess = out[2]
+        y, lam, mu = (ca.SX.sym(name, hess.size1_in(i))
+                      for i, name in enumerate(("y", "lam", "mu")))
+        H, g = hess(y, lam * keep, mu)[0], hess(y, lam, mu)[1]
+        out[2] = ca.Function("ocp_point_hess", [y, lam, mu], [H, g], {"cse": True})
+        return out
+
+    return derivatives
+
+
+def hessian_rows(args) -> dict:
+    options = {"fatrop.max_iter": HESSIAN_MAX_ITER}
+    exact = transcription.point_derivatives
+    problems = {"exact": panda.min_time_problem(args.N, compile=False,
+                                                solver_options=options).build()}
+    transcription.point_derivatives = _hessian_without_u(exact)
+    try:
+        problems["without u"] = panda.min_time_problem(args.N, compile=False,
+                                                       solver_options=options).build()
+    finally:
+        transcription.point_derivatives = exact
+    rows = []
+    for label, problem in problems.items():
+        for refine in (False, True):
+            run = _solve(problem, refine)
+            rows.append({"hessian": label, "refine": refine, "status": run["status"],
+                         "iterations": run["iterations"], "refinements": run["refinements"],
+                         "T": run["T"]})
+    return {"max_iter": HESSIAN_MAX_ITER, "rows": rows}
+
+
+# --- 13. IPOPT after fatrop's stall ----------------------------------------------------------
+
+def _as_guess(plan, N: int) -> ocp.Guess:
+    """A plan as a guess on its own grid (the nodes, q'''' at the interval midpoints)."""
+    t = np.linspace(0.0, plan.T, N + 1)
+    nodes = plan.evaluate(t)
+    d4q = plan.evaluate(0.5 * (t[:-1] + t[1:]))["d4q"]
+    x = np.stack([nodes[name] for name in ("q", "dq", "ddq", "d3q")], axis=1)
+    return ocp.Guess(QuarticTrajectory.on_grid(plan.T, x, d4q), "fatrop")
+
+
+def _timed(problem, guess) -> dict:
+    t0 = time.perf_counter()
+    try:
+        plan = problem.solve(guess)
+        row = {"status": plan.status, "iterations": plan.iterations,
+               "refinements": plan.refinements, "T": plan.T}
+    except ocp.OCPFailed as exc:
+        row = {"status": exc.status, "iterations": exc.iterations, "refinements": None,
+               "T": exc.solution.T, "plan": exc.solution}
+    row["seconds"] = time.perf_counter() - t0
+    return row
+
+
+def fallback(args) -> dict:
+    N = 2 * args.N
+    capped = panda.min_time_problem(N, solver_options={"fatrop.max_iter": FALLBACK_MAX_ITER})
+    ipopt = panda.min_time_problem(N, solver="ipopt").build()
+    capped.build()
+    first = _timed(capped, "ruckig")
+    last = first.pop("plan", None)  # fatrop's last iterate, where it failed
+    rows = [{"run": "fatrop from ruckig", **first}]
+    if last is not None:
+        rows.append({"run": "IPOPT from fatrop's last iterate",
+                     **_timed(ipopt, _as_guess(last, N))})
+    rows += [{"run": f"IPOPT from {guess}", **_timed(ipopt, guess)} for guess in ("linear", "ruckig")]
+    return {"N": N, "max_iter": FALLBACK_MAX_ITER, "rows": rows}
+
+
 SECTION_FUNCTIONS = {"flags": flags, "regularisation": regularisation,
                      "inner_points": inner_points, "warm": warm, "options": options,
                      "active_set": active_set, "construction": construction, "slowed": slowed,
-                     "resolve_options": resolve_options, "guess_limits": guess_limits}
+                     "resolve_options": resolve_options, "guess_limits": guess_limits,
+                     "velocity_rows": velocity_rows, "hessian_rows": hessian_rows,
+                     "fallback": fallback}
 
 
 # --- the results file ------------------------------------------------------------------------
@@ -876,6 +1030,70 @@ def _guess_limits_md(r: dict) -> list:
     return lines
 
 
+def _velocity_rows_md(r: dict) -> list:
+    lines = ["The link velocity limit at the inner Bernstein coefficients of q' on every interval "
+             "(the library's) and at the B-spline control points of q' (one row per node and "
+             "joint, a constant zero row in place of the second Bernstein row); solve() and "
+             "solve(refine=False) alternating; worst: the refined plan's "
+             "largest relative `verify(samples=20)`.", "",
+             "| q' rows | g rows | status | iterations | refinements | T [s] | worst | solve s | "
+             "vs Bernstein | refine=False: iterations | T [s] | vs Bernstein |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['rows']} | {row['g_rows']} | {row['status']} | "
+                     f"{row['iterations']} | {row['refinements']} | {_T(row['T'])} | "
+                     f"{row['worst']:.1e} | {row['seconds']:.2f} | {_ratio(row['time_ratio'])} | "
+                     f"{row['unrefined_iterations']} | {_T(row['unrefined_T'])} | "
+                     f"{_ratio(row['unrefined_time_ratio'])} |")
+    lines += ["", "At twice the grid, solve(refine=False): " + "; ".join(
+        f"{f['rows']} {f['status']} after {f['iterations']} iterations" for f in r["fine"]) + "."]
+    base, spline = r["rows"]
+    lines += ["", f"The control points take {spline['iterations']} iterations against "
+              f"{base['iterations']} ({spline['refinements']} against {base['refinements']} "
+              f"refinements, {_ratio(spline['time_ratio'])} the time) for a T "
+              f"{spline['T'] / base['T']:.6f}x; they do not make fatrop converge at twice "
+              "the grid. Not taken."]
+    return lines
+
+
+def _hessian_rows_md(r: dict) -> list:
+    lines = ["fatrop with the exact Lagrangian Hessian and with the Hessian that leaves out the "
+             "motor-torque rows' curvature (uncompiled, at most "
+             f"{r['max_iter']} iterations).", "",
+             "| Hessian | solve | status | iterations | refinements | T [s] |",
+             "|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['hessian']} | {'solve()' if row['refine'] else 'refine=False'} | "
+                     f"{row['status']} | {row['iterations']} | {row['refinements']} | "
+                     f"{_T(row['T'])} |")
+    failed = [row for row in r["rows"] if row["hessian"] != "exact"
+              and row["status"] != "Solve_Succeeded"]
+    lines += ["", "Without the motor torques' curvature fatrop "
+              + ("fails: the exact Hessian stays." if failed else "converges.")]
+    return lines
+
+
+def _fallback_md(r: dict) -> list:
+    lines = [f"`min_time_problem(N={r['N']})`: fatrop stopped after {r['max_iter']} iterations, "
+             "then IPOPT from its last iterate, against IPOPT from the linear and the ruckig "
+             "guess (solve(), one run each).", "",
+             "| run | status | iterations | refinements | T [s] | seconds |",
+             "|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['run']} | {row['status']} | {row['iterations']} | "
+                     f"{row['refinements']} | {_T(row['T'])} | {row['seconds']:.1f} |")
+    runs = {row["run"]: row for row in r["rows"]}
+    after = runs.get("IPOPT from fatrop's last iterate")
+    if after is not None:
+        direct = min(runs["IPOPT from linear"]["seconds"], runs["IPOPT from ruckig"]["seconds"])
+        lines += ["", "IPOPT after fatrop's stall takes "
+                  f"{runs['fatrop from ruckig']['seconds'] + after['seconds']:.1f} s in all, "
+                  f"IPOPT from a guess {direct:.1f} s: a fallback from fatrop to IPOPT costs "
+                  "more than IPOPT alone, so a fatrop failure names IPOPT "
+                  "(`ocp.problem.FATROP_HINT`) instead."]
+    return lines
+
+
 TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "regularisation": "2. A small jerk term in the objective",
           "inner_points": "3. Inner points per interval",
@@ -885,12 +1103,16 @@ TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "construction": "7. Constructing the fatrop solver",
           "slowed": "8. The re-solves from the previous plan slowed down",
           "resolve_options": "9. The re-solves' own fatrop options",
-          "guess_limits": "10. The limits of the ruckig guess"}
+          "guess_limits": "10. The limits of the ruckig guess",
+          "velocity_rows": "11. The velocity limit at the B-spline control points",
+          "hessian_rows": "12. The Hessian without the motor torques' curvature",
+          "fallback": "13. IPOPT after fatrop's stall at twice the grid"}
 WRITERS = {"flags": _flags_md, "regularisation": _regularisation_md,
            "inner_points": _inner_points_md, "warm": _warm_md, "options": _options_md,
            "active_set": _active_set_md, "construction": _construction_md,
            "slowed": _slowed_md, "resolve_options": _resolve_options_md,
-           "guess_limits": _guess_limits_md}
+           "guess_limits": _guess_limits_md, "velocity_rows": _velocity_rows_md,
+           "hessian_rows": _hessian_rows_md, "fallback": _fallback_md}
 
 
 def write(results: dict, out: Path, N: int) -> None:

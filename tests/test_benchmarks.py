@@ -259,3 +259,29 @@ def test_the_decades_count_every_ratio_once_with_open_ends():
     assert sum(counts.values()) == ratio.size
     with pytest.raises(ValueError, match="not NaN"):
         decades(np.array([1.0, np.nan]))
+
+
+def test_the_velocity_row_at_a_node_is_the_b_spline_control_point():
+    """``solve_levers.bspline_coefficients``: on a cubic spline with uniform knots 1/N
+    (scipy's BSpline, random coefficients), the row of node k applied to (p0, f, f', f'', w)
+    there gives the coefficient of the basis function centred at node k; the other rows are
+    the Bernstein ones."""
+    from scipy.interpolate import BSpline
+
+    from benchmarks.solve_levers import bspline_coefficients
+    from ocp.nlp import bernstein_coefficients
+
+    N = 7
+    h = 1.0 / N
+    knots = h * np.arange(-3, N + 4)
+    c = np.random.default_rng(3).normal(size=knots.size - 4)
+    f = BSpline(knots, c, 3)
+    B = bspline_coefficients(1, N)
+    for k in range(N + 1):
+        s = k * h
+        y = np.array([0.3, f(s), f(s, 1), f(s, 2), -0.7])  # p0 and w: any values
+        assert B[1] @ y == pytest.approx(c[k + 1], abs=1e-12)  # B_{k+1} peaks at node k
+    np.testing.assert_array_equal(B[2], 0.0)
+    np.testing.assert_array_equal(B[[0, 3]], bernstein_coefficients(1, N)[[0, 3]])
+    for r in (2, 3):
+        np.testing.assert_array_equal(bspline_coefficients(r, N), bernstein_coefficients(r, N))
