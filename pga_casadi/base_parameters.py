@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from .model import RobotModel
 from .parameters import PARAMETER_NAMES, parameter_names
@@ -197,6 +196,8 @@ def base_parameters(
     if states * robot.n < p:
         raise ValueError(f"states = {states} gives {states * robot.n} rows for {p} parameters; "
                          f"use at least {-(-p // robot.n)}")
+    import scipy.linalg  # here: importing it takes 0.3 s, which ``import pga_casadi`` need not pay
+
     W = stacked_regressor(robot, sample_states(robot, states, seed), payload, payload_frame)
     _, R, perm = scipy.linalg.qr(W, mode="economic", pivoting=True)
     diag = np.abs(np.diag(R))

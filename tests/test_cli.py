@@ -164,3 +164,14 @@ def test_the_core_imports_nothing_of_the_planner():
     tomllib = pytest.importorskip("tomllib" if sys.version_info >= (3, 11) else "tomli")
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert project["entry-points"]["pga_casadi.commands"] == {"study": "ocp.study.cli:main"}
+
+
+def test_importing_the_library_leaves_scipy_to_the_functions_that_use_it():
+    """``import pga_casadi, ocp`` imports no scipy (0.3 s of import time for ``scipy.linalg``
+    alone): the base parameters, the simulation and the studies import it when called."""
+    code = ("import sys, pga_casadi, ocp\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True)
+    assert run.stdout.strip() == "[]"
