@@ -64,6 +64,10 @@ compiled point derivatives, :mod:`ocp.compiled`) and fatrop's own search directi
 ``fallback``
     At 2N, where fatrop stalls: fatrop stopped after :data:`FALLBACK_MAX_ITER` iterations,
     then IPOPT from its last iterate, against IPOPT from the linear and the ruckig guess.
+``stretched``
+    The first solve from the ruckig guess with its T times c (:data:`STRETCHES`; the same
+    path in normalised time, every derivative smaller): the motor-side rows' worst violation
+    at the start, iterations, status, T.
 
 Every variant alternates with its reference in one process, ``--repeat`` rounds: the time
 ratios are per round, given as the median and the range. Iterations, status and T do not
@@ -100,7 +104,7 @@ from pga_casadi.codegen import LIBRARY_FLAGS, compile_c
 RESULTS = Path(__file__).resolve().parent / "results"
 SECTIONS = ("flags", "regularisation", "inner_points", "warm", "options", "active_set",
             "construction", "slowed", "resolve_options", "guess_limits", "velocity_rows",
-            "hessian_rows", "fallback")
+            "hessian_rows", "fallback", "stretched")
 #: gcc flags of the compiled point derivatives (the library's: ocp.compiled.DEFAULT_FLAGS)
 FLAGS = ("-O0", "-Og", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
 #: the point derivatives timed in ``flags``, and whether their intermediate values go into
@@ -125,6 +129,8 @@ GUESS_SCALES = ((1.0, 1.0, 1.0), (0.95, 1.0, 1.0), (0.9, 1.0, 1.0), (0.8, 1.0, 1
 #: ``fallback`` (where fatrop converges on these tasks, it takes fewer than 100)
 HESSIAN_MAX_ITER = 300
 FALLBACK_MAX_ITER = 150
+#: the factors of the ruckig guess's T in ``stretched`` (the first: the guess itself)
+STRETCHES = (1.0, 1.05, 1.1, 1.2, 1.3, 1.5)
 #: calls per flag in ``flags`` (alternating)
 CALLS = 15
 #: the decades of the histograms in ``active_set``: below 10^-12 and from 10^12 on in one each
@@ -660,14 +666,20 @@ def velocity_rows(args) -> dict:
                    unrefined_iterations=plain["iterations"], unrefined_T=plain["T"],
                    unrefined_time_ratio=plain["time_ratio"])
         rows.append(row)
-    fine = []
+    fine, throw = [], []
     for label, problem in (
             ("bernstein", panda.min_time_problem(2 * args.N).build()),
             ("bspline", _with_bspline_rows(lambda: panda.min_time_problem(2 * args.N)))):
         run = _solve(problem, False)
         fine.append({"rows": label, "N": 2 * args.N, "status": run["status"],
                      "iterations": run["iterations"], "T": run["T"]})
-    return {"rows": rows, "fine": fine}
+    for label, problem in (
+            ("bernstein", panda.throw_problem(solver="fatrop").build()),
+            ("bspline", _with_bspline_rows(lambda: panda.throw_problem(solver="fatrop")))):
+        run = _timed(problem, "ruckig")
+        run.pop("plan", None)
+        throw.append({"rows": label, **run})
+    return {"rows": rows, "fine": fine, "throw": throw}
 
 
 # --- 12. the Hessian without the motor-torque rows' curvature --------------------------------
@@ -751,12 +763,38 @@ def fallback(args) -> dict:
     return {"N": N, "max_iter": FALLBACK_MAX_ITER, "rows": rows}
 
 
+# --- 14. the ruckig guess stretched in time --------------------------------------------------
+
+def stretched(args) -> dict:
+    problem = panda.min_time_problem(args.N).build()
+    nx, nu, n = problem._fns["nx"], problem._fns["nu"], problem.n
+    T_index = [k * (nx + nu) + 4 * n for k in range(problem.N + 1)]  # x_k = (q, p1..p3, T)
+    bounds = {"lbx": problem._lbx, "ubx": problem._ubx, "lbg": problem._lbg,
+              "ubg": problem._ubg}
+    inequality = problem._lbg < problem._ubg
+    g = ca.Function("g", [problem._nlp_args[0]["x"]], [problem._nlp_args[0]["g"]])
+    rows = []
+    for c in STRETCHES:
+        x0 = _start(problem)
+        x0[T_index] *= c
+        x0 = np.clip(x0, problem._lbx, problem._ubx)
+        value = np.asarray(g(x0)).ravel()[inequality]
+        over = np.maximum(value - problem._ubg[inequality], problem._lbg[inequality] - value)
+        result = problem._solver(x0=x0, **bounds)
+        stats = problem._solver.stats()
+        rows.append({"factor": c, "start_violation": float(np.max(over)),
+                     "iterations": int(stats["iter_count"]),
+                     "status": backends.solver_status("fatrop", stats),
+                     "T": float(result["f"]) / problem._objective_scale})
+    return {"rows": rows}
+
+
 SECTION_FUNCTIONS = {"flags": flags, "regularisation": regularisation,
                      "inner_points": inner_points, "warm": warm, "options": options,
                      "active_set": active_set, "construction": construction, "slowed": slowed,
                      "resolve_options": resolve_options, "guess_limits": guess_limits,
                      "velocity_rows": velocity_rows, "hessian_rows": hessian_rows,
-                     "fallback": fallback}
+                     "fallback": fallback, "stretched": stretched}
 
 
 # --- the results file ------------------------------------------------------------------------
@@ -1047,12 +1085,20 @@ def _velocity_rows_md(r: dict) -> list:
                      f"{_ratio(row['unrefined_time_ratio'])} |")
     lines += ["", "At twice the grid, solve(refine=False): " + "; ".join(
         f"{f['rows']} {f['status']} after {f['iterations']} iterations" for f in r["fine"]) + "."]
+    if r.get("throw"):
+        lines += ["", "The throw (`ocp.panda.throw_problem(solver=\"fatrop\")`, solve(\"ruckig\")): "
+                  + "; ".join(f"{t['rows']} {t['status']} after {t['iterations']} iterations"
+                              for t in r["throw"]) + "."]
     base, spline = r["rows"]
     lines += ["", f"The control points take {spline['iterations']} iterations against "
               f"{base['iterations']} ({spline['refinements']} against {base['refinements']} "
               f"refinements, {_ratio(spline['time_ratio'])} the time) for a T "
-              f"{spline['T'] / base['T']:.6f}x; they do not make fatrop converge at twice "
-              "the grid. Not taken."]
+              f"{spline['T'] / base['T']:.6f}x. With them fatrop "
+              + "; ".join(f"{'converges' if t['status'] == 'Solve_Succeeded' else 'fails'} "
+                          f"{where}" for where, t in
+                          [("at twice the grid", r["fine"][1])]
+                          + ([("on the throw", r["throw"][1])] if r.get("throw") else []))
+              + ". Not taken."]
     return lines
 
 
@@ -1094,6 +1140,20 @@ def _fallback_md(r: dict) -> list:
     return lines
 
 
+def _stretched_md(r: dict) -> list:
+    lines = ["The first solve (fatrop, refine=False) from the ruckig guess with its T times the "
+             "factor; start violation: the largest violation of an inequality row at the start, "
+             "in units of its bound (negative: every row inside its bounds by that much).", "",
+             "| T factor | start violation | status | iterations | T [s] |", "|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['factor']:g} | {row['start_violation']:.2f} | {row['status']} | "
+                     f"{row['iterations']} | {_T(row['T'])} |")
+    best = min(r["rows"], key=lambda row: row["iterations"])
+    lines += ["", f"The fewest iterations: {best['iterations']} at T x {best['factor']:g} "
+              f"(the guess itself: {r['rows'][0]['iterations']})."]
+    return lines
+
+
 TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "regularisation": "2. A small jerk term in the objective",
           "inner_points": "3. Inner points per interval",
@@ -1106,13 +1166,15 @@ TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "guess_limits": "10. The limits of the ruckig guess",
           "velocity_rows": "11. The velocity limit at the B-spline control points",
           "hessian_rows": "12. The Hessian without the motor torques' curvature",
-          "fallback": "13. IPOPT after fatrop's stall at twice the grid"}
+          "fallback": "13. IPOPT after fatrop's stall at twice the grid",
+          "stretched": "14. The ruckig guess stretched in time"}
 WRITERS = {"flags": _flags_md, "regularisation": _regularisation_md,
            "inner_points": _inner_points_md, "warm": _warm_md, "options": _options_md,
            "active_set": _active_set_md, "construction": _construction_md,
            "slowed": _slowed_md, "resolve_options": _resolve_options_md,
            "guess_limits": _guess_limits_md, "velocity_rows": _velocity_rows_md,
-           "hessian_rows": _hessian_rows_md, "fallback": _fallback_md}
+           "hessian_rows": _hessian_rows_md, "fallback": _fallback_md,
+           "stretched": _stretched_md}
 
 
 def write(results: dict, out: Path, N: int) -> None:
