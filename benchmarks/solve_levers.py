@@ -68,6 +68,9 @@ compiled point derivatives, :mod:`ocp.compiled`) and fatrop's own search directi
     The first solve from the ruckig guess with its T times c (:data:`STRETCHES`; the same
     path in normalised time, every derivative smaller): the motor-side rows' worst violation
     at the start, iterations, status, T.
+``grids``
+    Where fatrop stops converging on the task: solve(refine=False) from the ruckig guess at
+    the N of :data:`GRIDS` (times N / 100), status, iterations, T.
 
 Every variant alternates with its reference in one process, ``--repeat`` rounds: the time
 ratios are per round, given as the median and the range. Iterations, status and T do not
@@ -104,7 +107,7 @@ from pga_casadi.codegen import LIBRARY_FLAGS, compile_c
 RESULTS = Path(__file__).resolve().parent / "results"
 SECTIONS = ("flags", "regularisation", "inner_points", "warm", "options", "active_set",
             "construction", "slowed", "resolve_options", "guess_limits", "velocity_rows",
-            "hessian_rows", "fallback", "stretched")
+            "hessian_rows", "fallback", "stretched", "grids")
 #: gcc flags of the compiled point derivatives (the library's: ocp.compiled.DEFAULT_FLAGS)
 FLAGS = ("-O0", "-Og", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
 #: the point derivatives timed in ``flags``, and whether their intermediate values go into
@@ -131,6 +134,8 @@ HESSIAN_MAX_ITER = 300
 FALLBACK_MAX_ITER = 150
 #: the factors of the ruckig guess's T in ``stretched`` (the first: the guess itself)
 STRETCHES = (1.0, 1.05, 1.1, 1.2, 1.3, 1.5)
+#: the grids of ``grids``, for N = 100 (scaled by N / 100)
+GRIDS = (100, 120, 140, 160, 180, 200)
 #: calls per flag in ``flags`` (alternating)
 CALLS = 15
 #: the decades of the histograms in ``active_set``: below 10^-12 and from 10^12 on in one each
@@ -789,12 +794,25 @@ def stretched(args) -> dict:
     return {"rows": rows}
 
 
+# --- 15. the grids where fatrop converges ----------------------------------------------------
+
+def grids(args) -> dict:
+    rows = []
+    for size in GRIDS:
+        N = round(size * args.N / 100)
+        run = _solve(panda.min_time_problem(N), False)
+        rows.append({"N": N, "status": run["status"], "iterations": run["iterations"],
+                     "T": run["T"]})
+        print(json.dumps(rows[-1]), flush=True)
+    return {"rows": rows}
+
+
 SECTION_FUNCTIONS = {"flags": flags, "regularisation": regularisation,
                      "inner_points": inner_points, "warm": warm, "options": options,
                      "active_set": active_set, "construction": construction, "slowed": slowed,
                      "resolve_options": resolve_options, "guess_limits": guess_limits,
                      "velocity_rows": velocity_rows, "hessian_rows": hessian_rows,
-                     "fallback": fallback, "stretched": stretched}
+                     "fallback": fallback, "stretched": stretched, "grids": grids}
 
 
 # --- the results file ------------------------------------------------------------------------
@@ -1154,6 +1172,18 @@ def _stretched_md(r: dict) -> list:
     return lines
 
 
+def _grids_md(r: dict) -> list:
+    lines = ["fatrop's first solve (refine=False) from the ruckig guess, the library's defaults, "
+             "on finer grids.", "", "| N | status | iterations | T [s] |", "|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['N']} | {row['status']} | {row['iterations']} | {_T(row['T'])} |")
+    good = [row["N"] for row in r["rows"] if row["status"] == "Solve_Succeeded"]
+    bad = [row["N"] for row in r["rows"] if row["status"] != "Solve_Succeeded"]
+    lines += ["", f"fatrop converges at N = {', '.join(map(str, good)) or 'none'} and fails at "
+              f"N = {', '.join(map(str, bad)) or 'none'}."]
+    return lines
+
+
 TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "regularisation": "2. A small jerk term in the objective",
           "inner_points": "3. Inner points per interval",
@@ -1167,14 +1197,15 @@ TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "velocity_rows": "11. The velocity limit at the B-spline control points",
           "hessian_rows": "12. The Hessian without the motor torques' curvature",
           "fallback": "13. IPOPT after fatrop's stall at twice the grid",
-          "stretched": "14. The ruckig guess stretched in time"}
+          "stretched": "14. The ruckig guess stretched in time",
+          "grids": "15. The grids where fatrop converges"}
 WRITERS = {"flags": _flags_md, "regularisation": _regularisation_md,
            "inner_points": _inner_points_md, "warm": _warm_md, "options": _options_md,
            "active_set": _active_set_md, "construction": _construction_md,
            "slowed": _slowed_md, "resolve_options": _resolve_options_md,
            "guess_limits": _guess_limits_md, "velocity_rows": _velocity_rows_md,
            "hessian_rows": _hessian_rows_md, "fallback": _fallback_md,
-           "stretched": _stretched_md}
+           "stretched": _stretched_md, "grids": _grids_md}
 
 
 def write(results: dict, out: Path, N: int) -> None:
