@@ -142,7 +142,7 @@ DEFAULT_SOLVER_OPTIONS = {
 #: degenerate optimum, docs/elastic-joint-planning.md), IPOPT's factorisation with pivoting
 #: converges
 FATROP_HINT = ("; fatrop stalls on some tasks (where the active limits leave the optimum "
-               "degenerate, for example the Panda throw or min_time_problem at N = 200): "
+               "degenerate, for example the Panda throw, or min_time_problem from N = 180 on): "
                "solver='ipopt' solves them")
 #: the solvers' own initial barrier parameter (where ``solver_options`` does not set one)
 MU_INIT = {"ipopt": 0.1, "fatrop": 0.1}
