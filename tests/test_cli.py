@@ -168,7 +168,7 @@ def test_the_core_imports_nothing_of_the_planner():
 
 def test_importing_the_library_leaves_scipy_to_the_functions_that_use_it():
     """``import pga_casadi, ocp`` imports no scipy (0.3 s of import time for ``scipy.linalg``
-    alone): the base parameters, the simulation and the studies import it when called."""
+    alone): the base parameters, the plant's simulation and the MPC import it when called."""
     code = ("import sys, pga_casadi, ocp\n"
             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
