@@ -101,7 +101,6 @@ import numpy as np
 
 import ocp
 from ocp import backends, compiled, nlp, panda, stages, transcription
-from ocp.trajectory import QuarticTrajectory
 from pga_casadi.codegen import LIBRARY_FLAGS, compile_c
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -206,16 +205,20 @@ def _start(problem) -> np.ndarray:
     return np.clip(problem._initial_point(problem.ruckig_guess()), problem._lbx, problem._ubx)
 
 
-def _solve(problem, refine: bool) -> dict:
-    """One solve: status, iterations, refinements, T, solve seconds, the solution."""
+def _solve(problem, refine: bool = True, guess=None) -> dict:
+    """One solve from ``guess`` (None: the problem's default): status, iterations,
+    refinements, T, solve seconds, the wall seconds of the call, the solution (None where it
+    failed, and the failed solve's last iterate as ``last``)."""
+    t0 = time.perf_counter()
     try:
-        sol = problem.solve(refine=refine)
+        sol = problem.solve(guess, refine=refine)
     except ocp.OCPFailed as exc:
         return {"status": exc.status, "iterations": exc.iterations, "refinements": None,
-                "T": float("nan"), "seconds": float("nan"), "solution": None}
+                "T": float("nan"), "seconds": float("nan"), "wall": time.perf_counter() - t0,
+                "solution": None, "last": exc.solution}
     return {"status": sol.status, "iterations": sol.iterations,
             "refinements": sol.refinements if refine else 0, "T": sol.T,
-            "seconds": sol.solve_seconds, "solution": sol}
+            "seconds": sol.solve_seconds, "wall": time.perf_counter() - t0, "solution": sol}
 
 
 def _worst(solution) -> float:
@@ -681,9 +684,8 @@ def velocity_rows(args) -> dict:
     for label, problem in (
             ("bernstein", panda.throw_problem(solver="fatrop").build()),
             ("bspline", _with_bspline_rows(lambda: panda.throw_problem(solver="fatrop")))):
-        run = _timed(problem, "ruckig")
-        run.pop("plan", None)
-        throw.append({"rows": label, **run})
+        run = _solve(problem, guess="ruckig")
+        throw.append({"rows": label, "status": run["status"], "iterations": run["iterations"]})
     return {"rows": rows, "fine": fine, "throw": throw}
 
 
@@ -701,6 +703,8 @@ def _hessian_without_u(exact):
         hess = out[2]
         y, lam, mu = (ca.SX.sym(name, hess.size1_in(i))
                       for i, name in enumerate(("y", "lam", "mu")))
+        # two calls: the masked Lagrangian's Hessian and the full one's gradient are
+        # different quantities (uncompiled here: only the iterations are measured)
         H, g = hess(y, lam * keep, mu)[0], hess(y, lam, mu)[1]
         out[2] = ca.Function("ocp_point_hess", [y, lam, mu], [H, g], {"cse": True})
         return out
@@ -731,26 +735,11 @@ def hessian_rows(args) -> dict:
 
 # --- 13. IPOPT after fatrop's stall ----------------------------------------------------------
 
-def _as_guess(plan, N: int) -> ocp.Guess:
-    """A plan as a guess on its own grid (the nodes, q'''' at the interval midpoints)."""
-    t = np.linspace(0.0, plan.T, N + 1)
-    nodes = plan.evaluate(t)
-    d4q = plan.evaluate(0.5 * (t[:-1] + t[1:]))["d4q"]
-    x = np.stack([nodes[name] for name in ("q", "dq", "ddq", "d3q")], axis=1)
-    return ocp.Guess(QuarticTrajectory.on_grid(plan.T, x, d4q), "fatrop")
-
-
-def _timed(problem, guess) -> dict:
-    t0 = time.perf_counter()
-    try:
-        plan = problem.solve(guess)
-        row = {"status": plan.status, "iterations": plan.iterations,
-               "refinements": plan.refinements, "T": plan.T}
-    except ocp.OCPFailed as exc:
-        row = {"status": exc.status, "iterations": exc.iterations, "refinements": None,
-               "T": exc.solution.T, "plan": exc.solution}
-    row["seconds"] = time.perf_counter() - t0
-    return row
+def _fallback_row(label: str, run: dict) -> dict:
+    """A row of ``fallback``: T of the last iterate where the solve failed, wall seconds."""
+    plan = run["solution"] or run["last"]
+    return {"run": label, "status": run["status"], "iterations": run["iterations"],
+            "refinements": run["refinements"], "T": plan.T, "seconds": run["wall"]}
 
 
 def fallback(args) -> dict:
@@ -758,13 +747,14 @@ def fallback(args) -> dict:
     capped = panda.min_time_problem(N, solver_options={"fatrop.max_iter": FALLBACK_MAX_ITER})
     ipopt = panda.min_time_problem(N, solver="ipopt").build()
     capped.build()
-    first = _timed(capped, "ruckig")
-    last = first.pop("plan", None)  # fatrop's last iterate, where it failed
-    rows = [{"run": "fatrop from ruckig", **first}]
-    if last is not None:
-        rows.append({"run": "IPOPT from fatrop's last iterate",
-                     **_timed(ipopt, _as_guess(last, N))})
-    rows += [{"run": f"IPOPT from {guess}", **_timed(ipopt, guess)} for guess in ("linear", "ruckig")]
+    first = _solve(capped, guess="ruckig")
+    rows = [_fallback_row("fatrop from ruckig", first)]
+    if first["solution"] is None:  # from fatrop's last iterate (the same grid)
+        rows.append(_fallback_row("IPOPT from fatrop's last iterate",
+                                  _solve(ipopt, guess=ocp.Guess(first["last"].trajectory,
+                                                                "fatrop"))))
+    rows += [_fallback_row(f"IPOPT from {guess}", _solve(ipopt, guess=guess))
+             for guess in ("linear", "ruckig")]
     return {"N": N, "max_iter": FALLBACK_MAX_ITER, "rows": rows}
 
 
