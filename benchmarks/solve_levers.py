@@ -71,6 +71,12 @@ compiled point derivatives, :mod:`ocp.compiled`) and fatrop's own search directi
 ``grids``
     Where fatrop stops converging on the task: solve(refine=False) from the ruckig guess at
     the N of :data:`GRIDS` (times N / 100), status, iterations, T.
+``row_scale``
+    The refinement's re-solves started at the previous multipliers through the rows' scale
+    (``ocp.nlp.row_scaled``, the library's default) with the inactive rows' start multiplier
+    at each of :data:`WARM_FLOORS`, against fatrop's own start (every multiplier 1), at the N
+    of :data:`ROW_SCALE_GRIDS` (times N / 100): solve(), iterations, re-solve iterations,
+    refinements, T, the worst relative ``verify(samples=20)``.
 
 Every variant alternates with its reference in one process, ``--repeat`` rounds: the time
 ratios are per round, given as the median and the range. Iterations, status and T do not
@@ -106,7 +112,7 @@ from pga_casadi.codegen import LIBRARY_FLAGS, compile_c
 RESULTS = Path(__file__).resolve().parent / "results"
 SECTIONS = ("flags", "regularisation", "inner_points", "warm", "options", "active_set",
             "construction", "slowed", "resolve_options", "guess_limits", "velocity_rows",
-            "hessian_rows", "fallback", "stretched", "grids")
+            "hessian_rows", "fallback", "stretched", "grids", "row_scale")
 #: gcc flags of the compiled point derivatives (the library's: ocp.compiled.DEFAULT_FLAGS)
 FLAGS = ("-O0", "-Og", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
 #: the point derivatives timed in ``flags``, and whether their intermediate values go into
@@ -135,6 +141,11 @@ FALLBACK_MAX_ITER = 150
 STRETCHES = (1.0, 1.05, 1.1, 1.2, 1.3, 1.5)
 #: the grids of ``grids``, for N = 100 (scaled by N / 100)
 GRIDS = (100, 120, 140, 160, 180, 200)
+#: the start multiplier of the inactive rows in ``row_scale`` (ocp.backends.
+#: WARM_MULTIPLIER_FLOOR); None: the re-solves without the rows' scale, fatrop's own start
+WARM_FLOORS = (None, 1e-4, 1e-3, 1e-2)
+#: the grids of ``row_scale``, for N = 100 (scaled by N / 100)
+ROW_SCALE_GRIDS = (50, 100, 140)
 #: calls per flag in ``flags`` (alternating)
 CALLS = 15
 #: the decades of the histograms in ``active_set``: below 10^-12 and from 10^12 on in one each
@@ -797,12 +808,61 @@ def grids(args) -> dict:
     return {"rows": rows}
 
 
+# --- 16. the re-solves started at the previous multipliers through the rows' scale ------------
+
+class _Floor:
+    """``problem`` solving with ``floor`` as ``ocp.backends.WARM_MULTIPLIER_FLOOR`` (the
+    library reads it at every re-solve), so that variants alternate in one process."""
+
+    def __init__(self, problem, floor: float):
+        self.problem, self.floor = problem, floor
+
+    def solve(self, guess=None, refine: bool = True):
+        saved = backends.WARM_MULTIPLIER_FLOOR
+        backends.WARM_MULTIPLIER_FLOOR = self.floor
+        try:
+            return self.problem.solve(guess, refine=refine)
+        finally:
+            backends.WARM_MULTIPLIER_FLOOR = saved
+
+
+def _without_row_scale(make):
+    """The problem of ``make()``, built with fatrop's re-solves started by fatrop itself."""
+    saved = backends.ROW_SCALED
+    backends.ROW_SCALED = ()
+    try:
+        return make().build()
+    finally:
+        backends.ROW_SCALED = saved
+
+
+def row_scale(args) -> dict:
+    rows = []
+    for grid in ROW_SCALE_GRIDS:
+        N = max(2, round(grid * args.N / 100))
+
+        def make(N=N):
+            return panda.min_time_problem(N)
+
+        problems = {floor: (_without_row_scale(make) if floor is None
+                            else _Floor(make().build(), floor)) for floor in WARM_FLOORS}
+        firsts = {floor: _solve(p, False)["iterations"] for floor, p in problems.items()}
+        runs = _alternate(problems, True, args.repeat)
+        for floor in WARM_FLOORS:
+            row = {"N": N, "floor": floor, **_row(runs[floor], runs[WARM_FLOORS[0]])}
+            row["resolve_iterations"] = row["iterations"] - firsts[floor]
+            row["worst"] = _worst(runs[floor][-1]["solution"])
+            rows.append(row)
+    return {"rows": rows}
+
+
 SECTION_FUNCTIONS = {"flags": flags, "regularisation": regularisation,
                      "inner_points": inner_points, "warm": warm, "options": options,
                      "active_set": active_set, "construction": construction, "slowed": slowed,
                      "resolve_options": resolve_options, "guess_limits": guess_limits,
                      "velocity_rows": velocity_rows, "hessian_rows": hessian_rows,
-                     "fallback": fallback, "stretched": stretched, "grids": grids}
+                     "fallback": fallback, "stretched": stretched, "grids": grids,
+                     "row_scale": row_scale}
 
 
 # --- the results file ------------------------------------------------------------------------
@@ -1174,6 +1234,23 @@ def _grids_md(r: dict) -> list:
     return lines
 
 
+def _row_scale_md(r: dict) -> list:
+    lines = ["fatrop's re-solves of the refinement started at the previous solution's "
+             "multipliers through the rows' scale (`ocp.nlp.row_scaled`: row i times "
+             "c_i = max(|lam_i|, floor), so that fatrop's start multiplier 1 is c_i in the "
+             "row), against fatrop's own start (every multiplier 1), solve() alternating; "
+             "re-solve iterations: all but the first solve's; worst: the refined plan's "
+             "largest relative `verify(samples=20)`.", "",
+             "| N | floor | status | iterations | re-solve iterations | refinements | T [s] | "
+             "worst | solve s | vs fatrop's start |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        floor = "fatrop's start" if row["floor"] is None else f"{row['floor']:g}"
+        lines.append(f"| {row['N']} | {floor} | {row['status']} | {row['iterations']} | "
+                     f"{row['resolve_iterations']} | {row['refinements']} | {_T(row['T'])} | "
+                     f"{row['worst']:.1e} | {row['seconds']:.2f} | {_ratio(row['time_ratio'])} |")
+    return lines
+
+
 TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "regularisation": "2. A small jerk term in the objective",
           "inner_points": "3. Inner points per interval",
@@ -1188,14 +1265,15 @@ TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "hessian_rows": "12. The Hessian without the motor torques' curvature",
           "fallback": "13. IPOPT after fatrop's stall at twice the grid",
           "stretched": "14. The ruckig guess stretched in time",
-          "grids": "15. The grids where fatrop converges"}
+          "grids": "15. The grids where fatrop converges",
+          "row_scale": "16. The re-solves started at the previous multipliers"}
 WRITERS = {"flags": _flags_md, "regularisation": _regularisation_md,
            "inner_points": _inner_points_md, "warm": _warm_md, "options": _options_md,
            "active_set": _active_set_md, "construction": _construction_md,
            "slowed": _slowed_md, "resolve_options": _resolve_options_md,
            "guess_limits": _guess_limits_md, "velocity_rows": _velocity_rows_md,
            "hessian_rows": _hessian_rows_md, "fallback": _fallback_md,
-           "stretched": _stretched_md, "grids": _grids_md}
+           "stretched": _stretched_md, "grids": _grids_md, "row_scale": _row_scale_md}
 
 
 def write(results: dict, out: Path, N: int) -> None:

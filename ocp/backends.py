@@ -34,6 +34,13 @@ WARM_OPTIONS = {
 #: still checked at the nodes and on the fine grid; how far its objective is from the optimum
 #: is bounded by the first solve's (``Problem.solve``, ``REFINE_GAP``)
 REFINE_TOLERANCE = 1e-3
+#: the solvers whose re-solves start at the previous multipliers through the rows' scale
+#: (:func:`ocp.nlp.row_scaled`: fatrop sets every inequality multiplier to 1 itself)
+ROW_SCALED = ("fatrop",)
+#: the start multiplier of the rows that the previous solution leaves inactive (in the units
+#: of the solver's objective, :mod:`ocp.objective_scale`): fatrop's re-solves of the
+#: SEA-bound Panda task take fewest iterations at about 1e-3 (benchmarks/results/solve_levers.md)
+WARM_MULTIPLIER_FLOOR = 1e-3
 #: the names of the point function and its derivatives (:func:`ocp.transcription.point_derivatives`)
 POINT_FUNCTIONS = ("ocp_point", "ocp_point_jac", "ocp_point_hess")
 

@@ -326,3 +326,54 @@ def tighten(rows: np.ndarray, fns: dict, g_index: list, lbg: np.ndarray, ubg: np
                 lbg[g] = ubg[g] = 0.5 * (lbg[g] + ubg[g])
             moved = True
     return moved
+
+
+def row_scaled(problem: dict, derivatives: dict | None) -> tuple[dict, dict | None]:
+    """The NLP with every constraint row scaled by a factor of its own: ``g_i -> c_i g_i``
+    with ``c = exp(p)``, the NLP's parameter ``p`` (one entry per row; 0, the default, is the
+    NLP itself). The bounds scale with the rows (the caller's ``c * lbg``, ``c * ubg``) and
+    the multipliers of the scaled rows are ``lam_i / c_i``.
+
+    A positive row scale leaves the solution and the barrier problems of an interior-point
+    method as they are (``log(c_i s_i) = log c_i + log s_i``), but not its start: fatrop sets
+    every inequality multiplier of the rows it is given to 1, which is ``c_i`` in row i. So
+    ``c`` from a previous solution's multipliers (:func:`warm_row_scale`) starts a re-solve at
+    them, the dual warm start that fatrop does not offer (``benchmarks/results/solve_levers.md``).
+
+    ``derivatives``: the functions of :func:`structured_nlp` that take ``p`` (all of them),
+    returned with the scaled rows, Jacobian and multipliers; None for an NLP that the solver
+    differentiates itself.
+    """
+    V, g = problem["x"], problem["g"]
+    n_g = g.shape[0]
+    P = (ca.MX if isinstance(V, ca.MX) else ca.SX).sym("p", n_g)
+    c = ca.exp(P)
+    scaled = {**problem, "p": P, "g": c * g}
+    if derivatives is None:
+        return scaled, None
+    x, p0 = ca.MX.sym("x", V.shape[0]), ca.MX(0, 1)
+    p, lam_f, lam_g = ca.MX.sym("p", n_g), ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
+    c = ca.exp(p)
+    out = {}
+    for key, fun in derivatives.items():
+        args = [x, p0, lam_f, c * lam_g][:fun.n_in()]
+        res = list(fun(*args)) if fun.n_out() > 1 else [fun(*args)]
+        names = [fun.name_out(i) for i in range(fun.n_out())]
+        for i, name in enumerate(names):
+            if name in ("g", "jac_g_x"):  # the rows and their Jacobian: row i times c_i
+                res[i] = ca.mtimes(ca.diag(c), res[i]) if name == "jac_g_x" else c * res[i]
+        if key == "grad_lag":  # (f, g, grad_x, grad_p): g scaled, grad_p sized for p
+            res[1], res[3] = c * res[1], ca.MX(n_g, 1)
+        out[key] = ca.Function(fun.name(), [x, p, lam_f, lam_g][:fun.n_in()], res,
+                               fun.name_in(), names)
+    return scaled, out
+
+
+def warm_row_scale(lam_g: np.ndarray, equality: np.ndarray, floor: float) -> np.ndarray:
+    """``p`` of :func:`row_scaled` that starts fatrop at the multipliers ``lam_g`` (of the
+    unscaled rows): ``log max(|lam_i|, floor)`` for the inequality rows, 0 for the equalities
+    (their multipliers fatrop computes itself). ``floor``: the start of the rows that were
+    inactive (in the units of the solver's objective)."""
+    p = np.log(np.maximum(np.abs(np.asarray(lam_g, float).reshape(-1)), floor))
+    p[np.asarray(equality, bool)] = 0.0
+    return p

@@ -1128,10 +1128,16 @@ class Problem:
             f, g = nlp.stage_nlp(V, eval_map, fns, start, goal, N, self._time_term,
                                  end_term, self._objective_scale)
             problem = {"x": V, "f": f, "g": g}
+            derivatives = None
         else:
             problem, derivatives = nlp.structured_nlp(
                 maps, fns, start, goal, N, self._time_term, end_term, self._objective_scale,
                 lagrangian_gradient=self.solver == "fatrop")
+        self._equality = equality
+        self._row_scaled = self.solver in backends.ROW_SCALED
+        if self._row_scaled:  # the re-solves' dual warm start (nlp.row_scaled)
+            problem, derivatives = nlp.row_scaled(problem, derivatives)
+        if derivatives is not None:
             opts.update(backends.derivative_options(self.solver, derivatives))
         self._solver = backends.nlp_solver(self.solver, problem, opts)
         self._nlp_args = (problem, opts)
@@ -1404,11 +1410,21 @@ class Problem:
         iterations = 0
 
         def run(solver, start, multipliers=None):
-            """One solve from ``start`` (a previous result's multipliers too, if given)."""
+            """One solve from ``start`` (a previous result's multipliers too, if given: for
+            fatrop through the rows' scale, :func:`ocp.nlp.row_scaled`)."""
             nonlocal iterations
-            warm = {} if multipliers is None else {"lam_g0": multipliers["lam_g"],
-                                                   "lam_x0": multipliers["lam_x"]}
-            result = solver(x0=start, lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg, **warm)
+            warm, c = {}, np.ones(lbg.size)
+            if multipliers is not None and self._row_scaled:
+                warm["p"] = nlp.warm_row_scale(multipliers["lam_g"], self._equality,
+                                               backends.WARM_MULTIPLIER_FLOOR)
+                c = np.exp(warm["p"])
+            elif multipliers is not None:
+                warm = {"lam_g0": multipliers["lam_g"], "lam_x0": multipliers["lam_x"]}
+            result = solver(x0=start, lbx=self._lbx, ubx=self._ubx, lbg=c * lbg, ubg=c * ubg,
+                            **warm)
+            if self._row_scaled:  # the multipliers and rows of the unscaled NLP
+                result = {**result, "lam_g": ca.DM(c) * result["lam_g"],
+                          "g": result["g"] / ca.DM(c)}
             stats = solver.stats()
             iterations += int(stats.get("iter_count", 0))
             return result, stats

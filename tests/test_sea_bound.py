@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ocp import panda, pinocchio_check
+from ocp import nlp, panda, pinocchio_check
+from ocp.backends import WARM_MULTIPLIER_FLOOR
 from ocp.problem import REFINE_GAP, REFINE_TRIGGER
 
 
@@ -39,3 +40,33 @@ def test_fatrop_solves_the_sea_bound_panda_task_like_ipopt():
     usage = max(np.max(np.abs(fatrop.evaluate(t)[name]) / fatrop.limits[name][1])
                 for name in ("dtheta", "u"))
     assert usage > 0.99
+
+
+@pytest.mark.filterwarnings("ignore::ocp.compiled.CompileWarning")
+def test_fatrop_re_solves_start_at_the_previous_multipliers():
+    """fatrop re-solved from its optimum with every inequality row's bounds 1 % tighter (as
+    the refinement tightens them): with the rows scaled by the optimum's multipliers
+    (ocp.nlp.row_scaled: fatrop's start multiplier 1 stands for them) it reaches the same
+    objective in fewer iterations than from its own start, where every multiplier is 1."""
+    problem = panda.min_time_problem(N=20, compile=False)
+    problem._build()
+    bounds = {"lbx": problem._lbx, "ubx": problem._ubx}
+    x0 = np.clip(problem._initial_point(problem.ruckig_guess()), problem._lbx, problem._ubx)
+    solver = problem._solver
+    first = solver(x0=x0, lbg=problem._lbg, ubg=problem._ubg, **bounds)
+    assert solver.stats()["success"]
+    inequality = ~problem._equality
+    lbg, ubg = problem._lbg.copy(), problem._ubg.copy()
+    lbg[inequality] *= 0.99
+    ubg[inequality] *= 0.99
+    p = nlp.warm_row_scale(first["lam_g"].full(), problem._equality, WARM_MULTIPLIER_FLOOR)
+    assert np.all(p[problem._equality] == 0.0) and np.any(p != 0.0)
+    runs = {}
+    for label, scale in (("own start", np.zeros_like(p)), ("multipliers", p)):
+        c = np.exp(scale)
+        result = solver(x0=first["x"], p=scale, lbg=c * lbg, ubg=c * ubg, **bounds)
+        assert solver.stats()["success"], label
+        runs[label] = (solver.stats()["iter_count"], float(result["f"]))
+    assert runs["multipliers"][1] == pytest.approx(runs["own start"][1], rel=1e-8)
+    assert runs["multipliers"][1] > float(first["f"])  # tighter bounds: a longer motion
+    assert runs["multipliers"][0] < runs["own start"][0], runs
