@@ -1469,7 +1469,7 @@ class Problem:
             solution = plan(result, stats)
             if not accurate and self._node_violation(solution) > NODE_TOLERANCE:
                 # the early stop left a row outside its bound at a node: finish accurately
-                result, stats = run(self._solver, result["x"])
+                result, stats = run(self._solver, result["x"], result)
                 accurate = True
                 solution = plan(result, stats)
             self._check_nodes(solution)
