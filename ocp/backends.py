@@ -19,9 +19,10 @@ from .compiled import compile_functions
 SOLVERS = ("ipopt", "fatrop")
 #: the options of the re-solves, per solver: IPOPT starts at the previous solution and its
 #: multipliers with a small barrier parameter; CasADi's fatrop interface passes the primal
-#: start only (fatrop sets every bound multiplier to 1 itself), and a small initial barrier
+#: start only (fatrop sets every bound multiplier to 1 itself: the previous multipliers come
+#: through the rows' scale instead, :data:`ROW_SCALED`), and a small initial barrier
 #: parameter makes its re-solves longer (benchmarks/results/sea_levers.md), so none; its
-#: re-solves stop at a looser dual tolerance instead (:data:`REFINE_TOLERANCE`)
+#: re-solves stop at a looser dual tolerance (:data:`REFINE_TOLERANCE`)
 WARM_OPTIONS = {
     "ipopt": {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
               "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9},

@@ -359,9 +359,11 @@ def row_scaled(problem: dict, derivatives: dict | None) -> tuple[dict, dict | No
         args = [x, p0, lam_f, c * lam_g][:fun.n_in()]
         res = list(fun(*args)) if fun.n_out() > 1 else [fun(*args)]
         names = [fun.name_out(i) for i in range(fun.n_out())]
-        for i, name in enumerate(names):
-            if name in ("g", "jac_g_x"):  # the rows and their Jacobian: row i times c_i
-                res[i] = ca.mtimes(ca.diag(c), res[i]) if name == "jac_g_x" else c * res[i]
+        for i, name in enumerate(names):  # the rows and their Jacobian: row i times c_i
+            if name == "g":
+                res[i] = c * res[i]
+            elif name == "jac_g_x":
+                res[i] = ca.mtimes(ca.diag(c), res[i])
         if key == "grad_lag":  # (f, g, grad_x, grad_p): g scaled, grad_p sized for p
             res[1], res[3] = c * res[1], ca.MX(n_g, 1)
         out[key] = ca.Function(fun.name(), [x, p, lam_f, lam_g][:fun.n_in()], res,
