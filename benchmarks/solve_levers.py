@@ -101,6 +101,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 import casadi as ca
 import numpy as np
@@ -409,13 +410,10 @@ def warm(args) -> dict:
 
     default = backends.REFINE_TOLERANCE
     problems = {}
-    try:
-        for tol in REFINE_TOLERANCES:  # read when the re-solves' solver is built
-            backends.REFINE_TOLERANCE = tol
+    for tol in REFINE_TOLERANCES:  # read when the re-solves' solver is built
+        with mock.patch.object(backends, "REFINE_TOLERANCE", tol):
             problems[tol] = panda.min_time_problem(args.N)
             _solve(problems[tol], True)
-    finally:
-        backends.REFINE_TOLERANCE = default
     firsts = {tol: _solve(p, False)["iterations"] for tol, p in problems.items()}
     runs = _alternate(problems, True, args.repeat)
     rows = []
@@ -611,15 +609,12 @@ def slowed(args) -> dict:
 # --- 9. the re-solves' options --------------------------------------------------------------
 
 def resolve_options(args) -> dict:
-    default = dict(backends.WARM_OPTIONS["fatrop"])
+    default = backends.WARM_OPTIONS["fatrop"]
     problems = {}
-    try:
-        for i, extra in enumerate(RESOLVE_OPTIONS):
-            backends.WARM_OPTIONS["fatrop"] = {**default, **extra}
+    for i, extra in enumerate(RESOLVE_OPTIONS):
+        with mock.patch.dict(backends.WARM_OPTIONS, {"fatrop": {**default, **extra}}):
             problems[i] = panda.min_time_problem(args.N).build()
             problems[i]._warm_solver()  # built now, with these options
-    finally:
-        backends.WARM_OPTIONS["fatrop"] = default
     runs = _alternate(problems, True, args.repeat)
     rows = [{"options": RESOLVE_OPTIONS[i], **_row(runs[i], runs[0])} for i in problems]
     return {"rows": rows}
@@ -663,12 +658,8 @@ def bspline_coefficients(r: int, N: int) -> np.ndarray:
 
 def _with_bspline_rows(make):
     """The problem of ``make()``, built with :func:`bspline_coefficients`."""
-    original = stages.bernstein_coefficients
-    stages.bernstein_coefficients = bspline_coefficients
-    try:
+    with mock.patch.object(stages, "bernstein_coefficients", bspline_coefficients):
         return make().build()
-    finally:
-        stages.bernstein_coefficients = original
 
 
 def velocity_rows(args) -> dict:
@@ -728,12 +719,9 @@ def hessian_rows(args) -> dict:
     exact = transcription.point_derivatives
     problems = {"exact": panda.min_time_problem(args.N, compile=False,
                                                 solver_options=options).build()}
-    transcription.point_derivatives = _hessian_without_u(exact)
-    try:
+    with mock.patch.object(transcription, "point_derivatives", _hessian_without_u(exact)):
         problems["without u"] = panda.min_time_problem(args.N, compile=False,
                                                        solver_options=options).build()
-    finally:
-        transcription.point_derivatives = exact
     rows = []
     for label, problem in problems.items():
         for refine in (False, True):
@@ -818,22 +806,14 @@ class _Floor:
         self.problem, self.floor = problem, floor
 
     def solve(self, guess=None, refine: bool = True):
-        saved = backends.WARM_MULTIPLIER_FLOOR
-        backends.WARM_MULTIPLIER_FLOOR = self.floor
-        try:
+        with mock.patch.object(backends, "WARM_MULTIPLIER_FLOOR", self.floor):
             return self.problem.solve(guess, refine=refine)
-        finally:
-            backends.WARM_MULTIPLIER_FLOOR = saved
 
 
 def _without_row_scale(make):
     """The problem of ``make()``, built with fatrop's re-solves started by fatrop itself."""
-    saved = backends.ROW_SCALED
-    backends.ROW_SCALED = ()
-    try:
+    with mock.patch.object(backends, "ROW_SCALED", ()):
         return make().build()
-    finally:
-        backends.ROW_SCALED = saved
 
 
 def row_scale(args) -> dict:

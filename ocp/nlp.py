@@ -282,7 +282,8 @@ def structured_nlp(maps: dict, fns: dict, start: ca.Function, goal: ca.Function,
         derivatives.update(
             grad=ca.Function("nlp_grad_f", [V, p], [grad]),
             grad_lag_hess=ca.Function("nlp_hess_l", [V, p, lam_f, lam_g], [grad_lag, H]),
-            grad_lag=ca.Function("nlp_grad", [V, p, lam_f, lam_g], [f, g, grad_lag, ca.MX(0, 1)]))
+            grad_lag=ca.Function("nlp_grad", [V, p, lam_f, lam_g], [f, g, grad_lag, ca.MX(0, 1)],
+                                 ["x", "p", "lam_f", "lam_g"], ["f", "g", "grad_x", "grad_p"]))
     return {"x": V, "f": f, "g": g}, derivatives
 
 
@@ -355,7 +356,7 @@ def row_scaled(problem: dict, derivatives: dict | None) -> tuple[dict, dict | No
     p, lam_f, lam_g = ca.MX.sym("p", n_g), ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
     c = ca.exp(p)
     out = {}
-    for key, fun in derivatives.items():
+    for key, fun in derivatives.items():  # by output name: g, jac_g_x, grad_p
         args = [x, p0, lam_f, c * lam_g][:fun.n_in()]
         res = list(fun(*args)) if fun.n_out() > 1 else [fun(*args)]
         names = [fun.name_out(i) for i in range(fun.n_out())]
@@ -364,8 +365,8 @@ def row_scaled(problem: dict, derivatives: dict | None) -> tuple[dict, dict | No
                 res[i] = c * res[i]
             elif name == "jac_g_x":
                 res[i] = ca.mtimes(ca.diag(c), res[i])
-        if key == "grad_lag":  # (f, g, grad_x, grad_p): g scaled, grad_p sized for p
-            res[1], res[3] = c * res[1], ca.MX(n_g, 1)
+            elif name == "grad_p":  # the gradient in p, not computed (calc_lam_p False)
+                res[i] = ca.MX(n_g, 1)
         out[key] = ca.Function(fun.name(), [x, p, lam_f, lam_g][:fun.n_in()], res,
                                fun.name_in(), names)
     return scaled, out
