@@ -272,7 +272,7 @@ def _calls(args) -> dict:
 
     problem = panda.min_time_problem(args.N, threads=1).build()
     fns, N = problem._fns, problem.N
-    functions, _ = backends.point_functions(fns["point"], fns["physical"],
+    functions, _ = backends.point_functions(fns["point"], fns["physical"], fns["point_pattern"],
                                             fns["point_derivatives"], True, problem.cache_dir)
     stage = dict(zip(("eval", "jac", "hess"), fns["stage_functions"](*functions), strict=True))
     ns = fns["nx"] + fns["nu"]

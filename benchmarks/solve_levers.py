@@ -77,6 +77,11 @@ compiled point derivatives, :mod:`ocp.compiled`) and fatrop's own search directi
     at each of :data:`WARM_FLOORS`, against fatrop's own start (every multiplier 1), at the N
     of :data:`ROW_SCALE_GRIDS` (times N / 100): solve(), iterations, re-solve iterations,
     refinements, T, the worst relative ``verify(samples=20)``.
+``lanes``
+    The point derivatives compiled one point per call (CasADi's C code) against their code
+    in vector lanes (``ocp.vector_code``, the library's default), at N = 50 and 100 (times
+    N / 100): solve(), iterations, T, ms per call of the Lagrangian Hessian and the
+    constraint Jacobian.
 
 Every variant alternates with its reference in one process, ``--repeat`` rounds: the time
 ratios are per round, given as the median and the range. Iterations, status and T do not
@@ -107,13 +112,13 @@ import casadi as ca
 import numpy as np
 
 import ocp
-from ocp import backends, compiled, nlp, panda, stages, transcription
+from ocp import backends, compiled, nlp, panda, stages, transcription, vector_code
 from pga_casadi.codegen import LIBRARY_FLAGS, compile_c
 
 RESULTS = Path(__file__).resolve().parent / "results"
 SECTIONS = ("flags", "regularisation", "inner_points", "warm", "options", "active_set",
             "construction", "slowed", "resolve_options", "guess_limits", "velocity_rows",
-            "hessian_rows", "fallback", "stretched", "grids", "row_scale")
+            "hessian_rows", "fallback", "stretched", "grids", "row_scale", "lanes")
 #: gcc flags of the compiled point derivatives (the library's: ocp.compiled.DEFAULT_FLAGS)
 FLAGS = ("-O0", "-Og", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
 #: the point derivatives timed in ``flags``, and whether their intermediate values go into
@@ -836,13 +841,46 @@ def row_scale(args) -> dict:
     return {"rows": rows}
 
 
+def _one_point_per_call(make):
+    """``make()`` built with the point derivatives compiled one point per call (CasADi's own
+    C code), as before they ran in vector lanes."""
+    with mock.patch.object(vector_code, "vector_target", lambda: (1, ())):
+        return make().build()
+
+
+def _derivative_ms(problem) -> dict:
+    """ms per call of the Lagrangian Hessian and the constraint Jacobian in the last solve."""
+    stats = problem._solver.stats()
+    return {name: 1e3 * stats[f"t_wall_{fn}"] / max(1, stats[f"n_call_{fn}"])
+            for name, fn in (("hessian_ms", "nlp_hess_l"), ("jacobian_ms", "nlp_jac_g"))}
+
+
+def lanes(args) -> dict:
+    rows = []
+    for grid in (50, 100):
+        N = max(2, round(grid * args.N / 100))
+
+        def make(N=N):
+            return panda.min_time_problem(N)
+
+        problems = {"one point per call": _one_point_per_call(make),
+                    f"{vector_code.vector_target()[0]} lanes": make().build()}
+        runs = _alternate(problems, True, args.repeat)
+        reference = runs["one point per call"]
+        for label, problem in problems.items():
+            problem.solve(refine=False)
+            rows.append({"N": N, "code": label, **_row(runs[label], reference),
+                         **_derivative_ms(problem)})
+    return {"rows": rows, "target": list(vector_code.vector_target())}
+
+
 SECTION_FUNCTIONS = {"flags": flags, "regularisation": regularisation,
                      "inner_points": inner_points, "warm": warm, "options": options,
                      "active_set": active_set, "construction": construction, "slowed": slowed,
                      "resolve_options": resolve_options, "guess_limits": guess_limits,
                      "velocity_rows": velocity_rows, "hessian_rows": hessian_rows,
                      "fallback": fallback, "stretched": stretched, "grids": grids,
-                     "row_scale": row_scale}
+                     "row_scale": row_scale, "lanes": lanes}
 
 
 # --- the results file ------------------------------------------------------------------------
@@ -1231,6 +1269,23 @@ def _row_scale_md(r: dict) -> list:
     return lines
 
 
+def _lanes_md(r: dict) -> list:
+    lanes, flags = r["target"]
+    lines = ["The point derivatives (`ocp_point_jac`, `ocp_point_hess`) compiled one point per "
+             "call (CasADi's own C code) against their code in vector lanes "
+             f"(`ocp.vector_code`: {lanes} points per call, flags `{' '.join(flags) or 'none'}` "
+             "on this CPU), solve() alternating; Hessian and Jacobian: ms per call of "
+             "`nlp_hess_l` and `nlp_jac_g` (wall, the stages in two threads) in a solve(refine=False) "
+             "after the rounds.", "",
+             "| N | code | status | iterations | T [s] | Hessian ms | Jacobian ms | solve s | "
+             "vs one point per call |", "|---|---|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        lines.append(f"| {row['N']} | {row['code']} | {row['status']} | {row['iterations']} | "
+                     f"{_T(row['T'])} | {row['hessian_ms']:.1f} | {row['jacobian_ms']:.1f} | "
+                     f"{row['seconds']:.2f} | {_ratio(row['time_ratio'])} |")
+    return lines
+
+
 TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "regularisation": "2. A small jerk term in the objective",
           "inner_points": "3. Inner points per interval",
@@ -1246,14 +1301,16 @@ TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "fallback": "13. IPOPT after fatrop's stall at twice the grid",
           "stretched": "14. The ruckig guess stretched in time",
           "grids": "15. The grids where fatrop converges",
-          "row_scale": "16. The re-solves started at the previous multipliers"}
+          "row_scale": "16. The re-solves started at the previous multipliers",
+          "lanes": "17. The point derivatives in vector lanes"}
 WRITERS = {"flags": _flags_md, "regularisation": _regularisation_md,
            "inner_points": _inner_points_md, "warm": _warm_md, "options": _options_md,
            "active_set": _active_set_md, "construction": _construction_md,
            "slowed": _slowed_md, "resolve_options": _resolve_options_md,
            "guess_limits": _guess_limits_md, "velocity_rows": _velocity_rows_md,
            "hessian_rows": _hessian_rows_md, "fallback": _fallback_md,
-           "stretched": _stretched_md, "grids": _grids_md, "row_scale": _row_scale_md}
+           "stretched": _stretched_md, "grids": _grids_md, "row_scale": _row_scale_md,
+           "lanes": _lanes_md}
 
 
 def write(results: dict, out: Path, N: int) -> None:

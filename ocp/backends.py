@@ -9,12 +9,15 @@ solver reports, in one spelling.
 
 from __future__ import annotations
 
+import functools
+import inspect
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import casadi as ca
 
-from .compiled import compile_functions
+from . import vector_code
+from .compiled import DEFAULT_FLAGS, QUICK_FLAGS, compile_functions
 
 SOLVERS = ("ipopt", "fatrop")
 #: the options of the re-solves, per solver: IPOPT starts at the previous solution and its
@@ -46,22 +49,44 @@ WARM_MULTIPLIER_FLOOR = 1e-3
 POINT_FUNCTIONS = ("ocp_point", "ocp_point_jac", "ocp_point_hess")
 
 
-def point_functions(point: ca.Function, physical: ca.Function, build: Callable[[], Sequence[ca.Function]],
-                    compile: bool, cache_dir: str | Path | None) -> tuple[list, bool]:
+def point_functions(point: ca.Function, physical: ca.Function, pattern: ca.Sparsity,
+                    build: Callable[[], Sequence[ca.Function]], compile: bool,
+                    cache_dir: str | Path | None) -> tuple[list, bool]:
     """The point function with its Jacobian and Hessian: from the compiled library (built
     on a cache miss), or the CasADi functions of ``build()`` with ``compile=False``.
 
+    The compiled Jacobian and Hessian evaluate as many points at once as the CPU's vector
+    units hold (:func:`ocp.vector_code.vector_target`; their signature is that of their
+    ``map``): the solver evaluates them at every sample point in every iteration, and one
+    vector instruction does the arithmetic of all lanes. Where their operations have no
+    vector form they stay one point per call; the stage functions read the lanes from the
+    functions' shapes (:func:`ocp.stages.stage_layout`). The point function itself (the rows,
+    evaluated once per iteration and in the refinement's checks) stays one point per call.
+
     The library is named after the C code of ``point`` and ``physical`` (robot, actuators,
-    limits, objective terms), whatever the grid, and the source of ``build``'s module
-    (:mod:`ocp.transcription`). Returns the three functions and whether a library was
-    compiled now.
+    limits, objective terms), whatever the grid, the ``pattern`` of a stage's map to a point
+    (:func:`ocp.transcription.point_derivatives`), the lanes and the source of ``build``'s
+    module (:mod:`ocp.transcription`) and of :mod:`ocp.vector_code`. Returns the three
+    functions and whether a library was compiled now.
     """
     if not compile:
         return list(build()), False
+    lanes, vector_flags = vector_code.vector_target()
+
+    @functools.wraps(build)  # its module's source is part of the library's name
+    def build_batched() -> list:
+        functions = list(build())
+        return [f if f.name() == POINT_FUNCTIONS[0] or lanes == 1 or not vector_code.supported(f)
+                else vector_code.Batched(f, lanes) for f in functions]
+
     generator = ca.CodeGenerator("key.c")
     generator.add(point)
     generator.add(physical)
-    result = compile_functions(build, POINT_FUNCTIONS, generator.dump(), "ocp_point", cache_dir)
+    key = "\0".join([generator.dump(), str(pattern.serialize()), f"lanes {lanes}",
+                     inspect.getsource(vector_code)])
+    result = compile_functions(build_batched, POINT_FUNCTIONS, key, "ocp_point", cache_dir,
+                               flags=(*DEFAULT_FLAGS, *vector_flags),
+                               quick_flags=(*QUICK_FLAGS, *vector_flags))
     return [result.functions[name] for name in POINT_FUNCTIONS], result.compiled
 
 

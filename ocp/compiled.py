@@ -57,6 +57,7 @@ import casadi as ca
 from pga_casadi.codegen import LIBRARY_FLAGS, CompilerError, compile_c, compiler_command, default_compiler
 
 from . import background_build
+from .vector_code import Batched
 
 __all__ = ["compile_functions", "compile_in_pieces", "build_report", "CompiledFunctions",
            "CompileWarning", "cache_directory", "ENV_CACHE", "ENV_QUICK", "DEFAULT_FLAGS",
@@ -214,7 +215,10 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
     build
         Returns the CasADi functions (with distinct ``names``; their dependencies are
         generated with them). Called only when the cache does not hold the library yet, or for
-        the fallback: building the derivatives is the slow part of a first build.
+        the fallback: building the derivatives is the slow part of a first build. A
+        :class:`ocp.vector_code.Batched` function is compiled to run several points at once
+        (its map over them; ``key`` must then name the lanes and ``flags`` carry the vector
+        flags).
     names
         The names of the functions ``build`` returns, in order.
     key
@@ -311,7 +315,8 @@ def compile_functions(build: Callable[[], Sequence[ca.Function]], names: Sequenc
             shutil.rmtree(background["staging"], ignore_errors=True)
         warnings.warn(f"could not compile {name} to C ({exc}); using CasADi's virtual "
                       "machine instead (same results, slower)", CompileWarning, stacklevel=2)
-        return CompiledFunctions(dict(zip(names, functions)), None, False,
+        return CompiledFunctions(dict(zip(names, [f.mapped() if isinstance(f, Batched) else f
+                                                  for f in functions])), None, False,
                                  time.perf_counter() - start)
     if quick_flags is not None:
         try:
@@ -520,6 +525,8 @@ def _pieces(functions: Sequence[ca.Function], directory: Path, work_array: Seque
 def _c_code(f: ca.Function, work_array: bool) -> str:
     """The C file of one piece: ``f`` and its dependencies, its values in locals or, with
     ``work_array``, in CasADi's work array."""
+    if isinstance(f, Batched):
+        return f.c_code(work_array)
     generator = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False, "avoid_stack": work_array})
     generator.add(f)
     return generator.dump()

@@ -1112,7 +1112,8 @@ class Problem:
             eval_map = fns["eval_sx"].map(N)
         else:
             functions, self.compiled = backends.point_functions(
-                fns["point"], fns["physical"], fns["point_derivatives"], self.compile, self.cache_dir)
+                fns["point"], fns["physical"], fns["point_pattern"], fns["point_derivatives"],
+                self.compile, self.cache_dir)
             self._point_rows = functions[0]
             stage = dict(zip(("eval", "jac", "hess"), fns["stage_functions"](*functions)))
             maps = {name: (f.map(N, "thread", self.threads) if self.threads > 1 else f.map(N))

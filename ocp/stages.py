@@ -219,17 +219,10 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
     outer = energy if not has_integrals else 1.0  # integrals: weights inside e
     weights = [outer * cj / N for cj in simpson]
 
-    def rows(vm, point, point_jac=None):
-        """The rows of a stage (and their Jacobian, given ``point_jac``)."""
-        with_jac = point_jac is not None
-        out = (kin_jac if with_jac else kin)(vm)
-        r_parts, j_parts = [out[0]], [out[2]] if with_jac else None
-        for Sj, cj in zip(S, c):
-            res = (point_jac if with_jac else point)(ca.mtimes(Sj, vm) + cj)
-            r_parts.append(res[0])
-            if with_jac:
-                j_parts.append(ca.mtimes(res[1], Sj))
-        return (ca.vertcat(*r_parts), ca.vertcat(*j_parts)) if with_jac else ca.vertcat(*r_parts)
+    def rows(vm, point):
+        """The rows of a stage."""
+        return ca.vertcat(kin(vm)[0], *[point(ca.mtimes(Sj, vm) + cj)[0]
+                                        for Sj, cj in zip(S, c)])
 
     def objective(vm):
         e = kin(vm)[1]
@@ -238,23 +231,48 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
         return e
 
     physical = point_function(names, has_e, physical=True)
-    point_derivatives = transcription.point_builder(point, physical, n, nd, has_e)
+    # the map of the stage's variables to each point, y = S_j x + c_j: its nonzeros lie in
+    # the pattern of the inner points (the node's is diagonal), whatever the grid
+    pattern = ca.Sparsity(5 * n + 1 + nd, nx + nu)
+    for Sj in S:
+        pattern = pattern + Sj.sparsity()
+    S_nz = [ca.DM(ca.project(Sj, pattern)).nonzeros() for Sj in S]
+    point_derivatives = transcription.point_builder(point, physical, n, nd, has_e, pattern)
+
+    def at_points(f, *columns):
+        """``f`` at the stage's points: ``columns[i][j]`` is input i at point j. ``f`` takes
+        as many points per call as its first input has columns (the compiled derivatives
+        evaluate several at once, :func:`ocp.backends.point_functions`); the last call's
+        empty places get the first point of the call, and their outputs are dropped.
+        Returns per output the list of its values at the points."""
+        lanes = f.size2_in(0)
+        values = [[] for _ in range(f.n_out())]
+        for first in range(0, len(S), lanes):
+            group = range(first, min(first + lanes, len(S)))
+            inputs = [ca.horzcat(*[col[j] for j in group],
+                                 *[col[first]] * (lanes - len(group))) for col in columns]
+            for i, out in enumerate(f(*inputs)):
+                values[i] += ca.horzsplit(out, out.size2() // lanes)[:len(group)]
+        return values
 
     def stage_functions(point, point_jac, point_hess) -> list:
-        """rows, (rows, Jacobian) and Lagrangian Hessian of a stage from the point's."""
+        """rows, (rows, Jacobian) and Lagrangian Hessian of a stage from the point's
+        (``point_jac`` and ``point_hess`` in the stage's variables,
+        :func:`ocp.transcription.point_derivatives`; they may take several points per call:
+        their map)."""
         vm = ca.MX.sym("v", nx + nu)
+        x, maps = [vm] * len(S), [ca.DM(nz) for nz in S_nz]
         evaluate = ca.Function("ocp_stage", [vm], [rows(vm, point)], ["v"], ["rows"])
-        jac = ca.Function("ocp_stage_jac", [vm], list(rows(vm, point, point_jac)), ["v"],
-                          ["rows", "jac_rows"])
+        r_kin, _, j_kin, _ = kin_jac(vm)
+        R, J = at_points(point_jac, x, maps, c)
+        jac = ca.Function("ocp_stage_jac", [vm], [ca.vertcat(r_kin, *R), ca.vertcat(j_kin, *J)],
+                          ["v"], ["rows", "jac_rows"])
         lam, sig = ca.MX.sym("lam", n_r), ca.MX.sym("sigma")
         H, G = kin_hess(vm, lam[:n_kin], sig)
-        for j, (Sj, cj) in enumerate(zip(S, c)):
-            lam_j = lam[n_kin + j * n_p:n_kin + (j + 1) * n_p]
-            Hj, gj = point_hess(ca.mtimes(Sj, vm) + cj, lam_j, sig * weights[j])
-            H = H + ca.mtimes(Sj.T, ca.mtimes(Hj, Sj))
-            G = G + ca.mtimes(Sj.T, gj)
-        hess = ca.Function("ocp_stage_hess", [vm, lam, sig], [H, G], ["v", "lam", "sigma"],
-                           ["hess", "grad"])
+        lam_points = [lam[n_kin + j * n_p:n_kin + (j + 1) * n_p] for j in range(len(S))]
+        Hs, gs = at_points(point_hess, x, maps, c, lam_points, [sig * w for w in weights])
+        hess = ca.Function("ocp_stage_hess", [vm, lam, sig], [H + sum(Hs), G + sum(gs)],
+                           ["v", "lam", "sigma"], ["hess", "grad"])
         return [evaluate, jac, hess]
 
     # the stage in plain SX (every point inlined): the rows of the tests' reference NLP,
@@ -269,6 +287,7 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
             "A": A, "lbg": np.concatenate(lo) if lo else np.zeros(0),
             "ubg": np.concatenate(hi) if hi else np.zeros(0), "select": select,
             "point": point, "physical": physical, "point_derivatives": point_derivatives,
+            "point_pattern": pattern,
             "stage_functions": stage_functions,
             "eval_sx": ca.Function("ocp_stage_sx", [v], [rows_sx]),
             "objective": ca.Function("ocp_stage_objective", [v], [objective(v)]),

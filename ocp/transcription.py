@@ -14,27 +14,36 @@ from __future__ import annotations
 import casadi as ca
 
 
-def point_builder(point: ca.Function, physical: ca.Function, n: int, nd: int, has_e: bool):
+def point_builder(point: ca.Function, physical: ca.Function, n: int, nd: int, has_e: bool,
+                  pattern: ca.Sparsity):
     """``build()`` for :func:`ocp.compiled.compile_functions`: :func:`point_derivatives` of
     these arguments, called only when the cache misses (this module's source keys the cache)."""
     def build() -> list:
-        return point_derivatives(point, physical, n, nd, has_e)
+        return point_derivatives(point, physical, n, nd, has_e, pattern)
 
     return build
 
 
 def point_derivatives(point: ca.Function, physical: ca.Function, n: int, nd: int,
-                      has_e: bool) -> list:
-    """The point function, its Jacobian and its Lagrangian Hessian (what is compiled: it
-    depends on the robot, the actuators, the limits and the user's terms, not on the grid).
+                      has_e: bool, pattern: ca.Sparsity) -> list:
+    """The point function, and its Jacobian and Lagrangian Hessian in a stage's variables
+    (what is compiled: it depends on the robot, the actuators, the limits, the user's terms
+    and the pattern of the stage's map to a point, not on the grid).
 
     ``point``: y = (q, p1, p2, p3, w, T, K_g) -> (rows, e); ``physical``: the same of the
     physical inputs v = (q, dq, ddq, d3q, d4q, K_g) -> (rows, E) with e = T E. CasADi
     differentiates in v, and the chain rule carries the derivatives to y with
     v_r = p_r / T^r (p_4 = w): ``J_y = J_v D``, ``H_y = D^T H_v D + sum_i g_i d^2 v_i / dy^2``
     (+ the terms of the explicit T in e = T E), D = dv/dy. Differentiating through T instead
-    costs more instructions. Returns ``[point, jac, hess]`` named
-    ``ocp_point, ocp_point_jac, ocp_point_hess``.
+    costs more instructions.
+
+    A stage's variables x reach the point as y = S x + c (:func:`ocp.stages.stage_functions`;
+    S and c depend on the grid and the point's place in the interval, the nonzeros of S lie in
+    ``pattern``). The derivatives take S (its nonzeros in ``pattern``) and c as inputs and
+    return ``J_y S``, ``S^T H_y S`` and ``S^T g_y``: the products are part of the compiled
+    code instead of sparse products per point at every evaluation. Returns ``[point, jac,
+    hess]`` named ``ocp_point`` (of y), ``ocp_point_jac`` (x, S, c) -> (rows, jac) and
+    ``ocp_point_hess`` (x, S, c, lam, sigma) -> (hess, grad).
     """
     n_p = physical.size1_out(0)
     vs, Ts = ca.SX.sym("v", 5 * n + nd), ca.SX.sym("T")  # (q, ..., q, K_g), T
@@ -69,6 +78,14 @@ def point_derivatives(point: ca.Function, physical: ca.Function, n: int, nd: int
     # the Lagrangian's gradient in y comes with the Hessian (forward over reverse
     # computes it anyway): fatrop needs it, and without it that would cost a Jacobian
     g = ca.mtimes(D.T, gv) + (mu * E * eT if has_e else 0)
-    jac = ca.Function("ocp_point_jac", [y], [R, ca.mtimes(Jv, D)], {"cse": True})
-    hess = ca.Function("ocp_point_hess", [y, lam_p, mu], [H, g], {"cse": True})
+    x, c = ca.SX.sym("x", pattern.size2()), ca.SX.sym("c", pattern.size1())
+    S = ca.SX.sym("S", pattern)
+    point_y = ca.Function("point_y", [y, lam_p, mu], [R, ca.mtimes(Jv, D), H, g])
+    R, Jy, H, g = point_y(ca.mtimes(S, x) + c, lam_p, mu)
+    inputs = [x, S.nz[:], c]
+    jac = ca.Function("ocp_point_jac", inputs, [R, ca.mtimes(Jy, S)], ["x", "S", "c"],
+                      ["rows", "jac"], {"cse": True})
+    hess = ca.Function("ocp_point_hess", [*inputs, lam_p, mu],
+                       [ca.mtimes([S.T, H, S]), ca.mtimes(S.T, g)],
+                       ["x", "S", "c", "lam", "sigma"], ["hess", "grad"], {"cse": True})
     return [point, jac, hess]
