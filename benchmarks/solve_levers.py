@@ -284,10 +284,15 @@ def flags(args) -> dict:
     functions = {f.name(): f for f in fns["point_derivatives"]() if f.name() in PIECES}
     points = args.N * fns["n_points"]
     rng = np.random.default_rng(0)
-    hess = functions["ocp_point_hess"]
-    y = rng.uniform(0.5, 1.0, (hess.size1_in(0), points))  # T > 0 among them
-    lam = rng.normal(size=(hess.size1_in(1), points))
-    inputs = {"ocp_point_jac": [y], "ocp_point_hess": [y, lam, np.ones((1, points))]}
+
+    def random_inputs(f):
+        """x, S, c (and lam, sigma): S and x positive, so that the point's T is"""
+        x = rng.uniform(0.5, 1.0, (f.size1_in(0), points))
+        S = rng.uniform(0.0, 1.0, (f.size1_in(1), points))
+        rest = [rng.normal(size=(f.size1_in(3), points)), np.ones((1, points))] if f.n_in() > 3 else []
+        return [x, S, np.zeros((f.size1_in(2), points)), *rest]
+
+    inputs = {name: random_inputs(f) for name, f in functions.items()}
     rows, mapped, outputs = [], {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, f in functions.items():
@@ -702,18 +707,18 @@ def _hessian_without_u(exact):
     """``point_derivatives`` like ``exact`` (:func:`ocp.transcription.point_derivatives`) but
     with the multipliers of the rows that depend on q'''' (the motor torques u) set to zero
     in the Hessian; the Lagrangian's gradient stays exact."""
-    def derivatives(point, physical, n, nd, has_e):
-        out = exact(point, physical, n, nd, has_e)
+    def derivatives(point, physical, n, nd, has_e, pattern):
+        out = exact(point, physical, n, nd, has_e, pattern)
         v = ca.SX.sym("v", 5 * n + nd)
         J = ca.jacobian(physical(v)[0], v)
         keep = ca.DM([0.0 if J[i, 4 * n:5 * n].nnz() else 1.0 for i in range(J.shape[0])])
         hess = out[2]
-        y, lam, mu = (ca.SX.sym(name, hess.size1_in(i))
-                      for i, name in enumerate(("y", "lam", "mu")))
+        args = [ca.SX.sym(hess.name_in(i), hess.sparsity_in(i)) for i in range(hess.n_in())]
+        lam = args[3]  # (x, S, c, lam, sigma)
         # two calls: the masked Lagrangian's Hessian and the full one's gradient are
         # different quantities (uncompiled here: only the iterations are measured)
-        H, g = hess(y, lam * keep, mu)[0], hess(y, lam, mu)[1]
-        out[2] = ca.Function("ocp_point_hess", [y, lam, mu], [H, g], {"cse": True})
+        H, g = hess(*args[:3], lam * keep, args[4])[0], hess(*args)[1]
+        out[2] = ca.Function("ocp_point_hess", args, [H, g], {"cse": True})
         return out
 
     return derivatives

@@ -255,6 +255,19 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
                 values[i] += ca.horzsplit(out, out.size2() // lanes)[:len(group)]
         return values
 
+    y_sym = ca.SX.sym("y", point.size1_in(0))
+    jac_y = ca.jacobian(point(y_sym)[0], y_sym).sparsity()
+    hess_y = ca.Sparsity.dense(point.size1_in(0), point.size1_in(0))
+
+    def jac_pattern(Sj):
+        """The pattern of J_y S_j (J_y's from the point function)."""
+        return ca.mtimes(ca.DM(jac_y, 1.0), ca.DM(Sj.sparsity(), 1.0)).sparsity()
+
+    def hess_pattern(Sj):
+        """The pattern of S_j^T H_y S_j (H_y taken dense)."""
+        St = ca.DM(Sj.sparsity(), 1.0)
+        return ca.mtimes([St.T, ca.DM(hess_y, 1.0), St]).sparsity()
+
     def stage_functions(point, point_jac, point_hess) -> list:
         """rows, (rows, Jacobian) and Lagrangian Hessian of a stage from the point's
         (``point_jac`` and ``point_hess`` in the stage's variables,
@@ -265,12 +278,16 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
         evaluate = ca.Function("ocp_stage", [vm], [rows(vm, point)], ["v"], ["rows"])
         r_kin, _, j_kin, _ = kin_jac(vm)
         R, J = at_points(point_jac, x, maps, c)
+        # the compiled products have the pattern of all points' maps; each point's own is
+        # smaller (the node's map is diagonal): its structural zeros leave the NLP's pattern
+        J = [ca.project(Jj, jac_pattern(Sj)) for Jj, Sj in zip(J, S)]
         jac = ca.Function("ocp_stage_jac", [vm], [ca.vertcat(r_kin, *R), ca.vertcat(j_kin, *J)],
                           ["v"], ["rows", "jac_rows"])
         lam, sig = ca.MX.sym("lam", n_r), ca.MX.sym("sigma")
         H, G = kin_hess(vm, lam[:n_kin], sig)
         lam_points = [lam[n_kin + j * n_p:n_kin + (j + 1) * n_p] for j in range(len(S))]
         Hs, gs = at_points(point_hess, x, maps, c, lam_points, [sig * w for w in weights])
+        Hs = [ca.project(Hj, hess_pattern(Sj)) for Hj, Sj in zip(Hs, S)]
         hess = ca.Function("ocp_stage_hess", [vm, lam, sig], [H + sum(Hs), G + sum(gs)],
                            ["v", "lam", "sigma"], ["hess", "grad"])
         return [evaluate, jac, hess]

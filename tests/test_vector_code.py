@@ -22,22 +22,23 @@ def _function() -> ca.Function:
                        ["rows", "jac", "hess", "grad"], {"cse": True})
 
 
-def _compiled(f: ca.Function, lanes: int, flags, tmp_path) -> ca.Function:
-    source = tmp_path / f"{f.name()}_{lanes}.c"
-    source.write_text(vector_code.batched_c_code(f, lanes))
-    library = tmp_path / f"{f.name()}_{lanes}.so"
+def _compiled(f: ca.Function, lanes: int, flags, tmp_path, work_array=False) -> ca.Function:
+    source = tmp_path / f"{f.name()}_{lanes}_{work_array}.c"
+    source.write_text(vector_code.batched_c_code(f, lanes, work_array))
+    library = tmp_path / f"{f.name()}_{lanes}_{work_array}.so"
     compile_c([source], library, flags=("-O1", *flags, "-fPIC", "-shared"))
     return ca.external(f.name(), str(library))
 
 
+@pytest.mark.parametrize("work_array", [False, True])
 @pytest.mark.parametrize("lanes", sorted({1, 2, vector_code.vector_target()[0]}))
-def test_batched_code_equals_casadis_map(lanes, tmp_path):
+def test_batched_code_equals_casadis_map(lanes, work_array, tmp_path):
     """Every output at every lane equals ``f.map(lanes)`` (CasADi's own evaluation) to
-    rounding, with the signature of the map; an output that is not asked for is not
-    written (an MX function that uses one output only)."""
+    rounding, with the signature of the map, the values in locals or in the work array; an
+    output that is not asked for is not written (an MX function that uses one output only)."""
     f = _function()
     flags = vector_code.vector_target()[1] if lanes == vector_code.vector_target()[0] else ()
-    batched, mapped = _compiled(f, lanes, flags, tmp_path), f.map(lanes)
+    batched, mapped = _compiled(f, lanes, flags, tmp_path, work_array), f.map(lanes)
     for i in range(f.n_in()):
         assert batched.sparsity_in(i) == mapped.sparsity_in(i)
     for i in range(f.n_out()):
