@@ -60,14 +60,15 @@ def point_functions(point: ca.Function, physical: ca.Function, pattern: ca.Spars
     ``map``): the solver evaluates them at every sample point in every iteration, and one
     vector instruction does the arithmetic of all lanes. Where their operations have no
     vector form they stay one point per call; the stage functions read the lanes from the
-    functions' shapes (:func:`ocp.stages.stage_layout`). The point function itself (the rows,
+    functions' shapes (:func:`ocp.stages.stage_functions`). The point function itself (the rows,
     evaluated once per iteration and in the refinement's checks) stays one point per call.
 
     The library is named after the C code of ``point`` and ``physical`` (robot, actuators,
     limits, objective terms), whatever the grid, the ``pattern`` of a stage's map to a point
     (:func:`ocp.transcription.point_derivatives`), the lanes and the source of ``build``'s
-    module (:mod:`ocp.transcription`) and of :mod:`ocp.vector_code`. Returns the three
-    functions and whether a library was compiled now.
+    module (:mod:`ocp.transcription`), of the choice of the functions in lanes and of
+    :mod:`ocp.vector_code`. Returns the three functions and whether a library was compiled
+    now.
     """
     if not compile:
         return list(build()), False
@@ -82,8 +83,9 @@ def point_functions(point: ca.Function, physical: ca.Function, pattern: ca.Spars
     generator = ca.CodeGenerator("key.c")
     generator.add(point)
     generator.add(physical)
+    # which functions run in lanes, and how their code is written, name the library too
     key = "\0".join([generator.dump(), str(pattern.serialize()), f"lanes {lanes}",
-                     inspect.getsource(vector_code)])
+                     inspect.getsource(build_batched), inspect.getsource(vector_code)])
     result = compile_functions(build_batched, POINT_FUNCTIONS, key, "ocp_point", cache_dir,
                                flags=(*DEFAULT_FLAGS, *vector_flags),
                                quick_flags=(*QUICK_FLAGS, *vector_flags))
