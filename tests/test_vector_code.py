@@ -98,3 +98,33 @@ def test_vector_target_follows_the_cpu(tmp_path, monkeypatch):
     assert vector_code.vector_target(tmp_path / "missing") == (2, ())
     monkeypatch.setattr(vector_code.platform, "machine", lambda: "aarch64")
     assert vector_code.vector_target(avx) == (2, ())
+
+
+
+@pytest.mark.parametrize("compiler", [None, "no-such-cc"])
+def test_compile_functions_builds_the_map_of_a_batched_function(compiler, tmp_path):
+    """``ocp.compiled.compile_functions`` compiles a ``Batched`` function to the signature
+    and values of its map; without a compiler it returns that map itself (with a warning)."""
+    import ocp.compiled
+
+    f = _function()
+    lanes, flags = vector_code.vector_target()
+
+    def compile_it():
+        return ocp.compiled.compile_functions(
+            lambda: [vector_code.Batched(f, lanes)], ["vc_test"], f"key {lanes}", "lanes",
+            tmp_path, compiler=compiler, flags=("-O1", *flags), quick_flags=None)
+
+    if compiler is None:
+        result = compile_it()
+        assert result.path is not None
+    else:
+        with pytest.warns(ocp.compiled.CompileWarning, match="no-such-cc"):
+            result = compile_it()
+        assert result.path is None
+    batched, mapped = result.functions["vc_test"], f.map(lanes)
+    assert batched.sparsity_in(0) == mapped.sparsity_in(0)
+    rng = np.random.default_rng(3)
+    x, lam = rng.uniform(-1.0, 1.0, (3, lanes)), rng.normal(size=(2, lanes))
+    for got, want in zip(batched(x, lam), mapped(x, lam)):
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-14, atol=1e-14)
