@@ -275,6 +275,11 @@ def write(results: dict, out: Path) -> None:
     if levers:
         lines += ["## Compiling the point derivatives (elastic plan, one C file each)", "",
                   *_earlier(results, "compile"),
+                  "CasADi's C code of each function, one point per call, of the point's own "
+                  "variables y (the library now compiles the Jacobian and the Hessian in the "
+                  "stage's variables and in vector lanes: `ocp.vector_code`, "
+                  "`benchmarks/results/solve_levers.md` section 17).",
+                  "",
                   "| function | instructions | variables | flags | compiler CPU [s] | "
                   "us per call | virtual machine us per call |", "|---|---|---|---|---|---|---|"]
         for row in levers:
