@@ -82,6 +82,11 @@ compiled point derivatives, :mod:`ocp.compiled`) and fatrop's own search directi
     in vector lanes (``ocp.vector_code``, the library's default), at N = 50 and 100 (times
     N / 100): solve(), iterations, T, ms per call of the Lagrangian Hessian and the
     constraint Jacobian.
+``first_rows``
+    fatrop's first solve on the NLP's rows as they are (the library's default: only the
+    re-solves' NLP has its rows scaled) against the first solve on the scaled NLP with p = 0,
+    refine=False and solve(), twice ``--repeat`` rounds: iterations, T, ms per call of the
+    Hessian and the Jacobian.
 
 Every variant alternates with its reference in one process, ``--repeat`` rounds: the time
 ratios are per round, given as the median and the range. Iterations, status and T do not
@@ -118,7 +123,8 @@ from pga_casadi.codegen import LIBRARY_FLAGS, compile_c
 RESULTS = Path(__file__).resolve().parent / "results"
 SECTIONS = ("flags", "regularisation", "inner_points", "warm", "options", "active_set",
             "construction", "slowed", "resolve_options", "guess_limits", "velocity_rows",
-            "hessian_rows", "fallback", "stretched", "grids", "row_scale", "lanes")
+            "hessian_rows", "fallback", "stretched", "grids", "row_scale", "lanes",
+            "first_rows")
 #: gcc flags of the compiled point derivatives (the library's: ocp.compiled.DEFAULT_FLAGS)
 FLAGS = ("-O0", "-Og", "-O1", "-O2", "-O3", "-O1 -march=native", "-O2 -march=native")
 #: the point derivatives timed in ``flags``, and whether their intermediate values go into
@@ -879,13 +885,40 @@ def lanes(args) -> dict:
     return {"rows": rows, "target": list(vector_code.vector_target())}
 
 
+class _FirstOnScaledRows:
+    """``problem`` with its first solve on the re-solves' NLP, whose rows are scaled
+    (``ocp.nlp.row_scaled``; p = 0, the first solve's tolerance), as fatrop's first solve ran
+    before the first solver kept the rows as they are."""
+
+    def __init__(self, problem):
+        self.problem = problem
+        problem._solver = backends.nlp_solver(problem.solver, *problem._nlp_args)
+
+    def solve(self, guess=None, refine: bool = True):
+        return self.problem.solve(guess, refine=refine)
+
+
+def first_rows(args) -> dict:
+    rows = []
+    for refine in (False, True):
+        problems = {"rows as they are": panda.min_time_problem(args.N).build(),
+                    "scaled rows": _FirstOnScaledRows(panda.min_time_problem(args.N).build())}
+        runs = _alternate(problems, refine, 2 * args.repeat)
+        for label in problems:
+            problem = getattr(problems[label], "problem", problems[label])
+            problem.solve(refine=False)
+            rows.append({"N": args.N, "refine": refine, "first_solve": label,
+                         **_row(runs[label], runs["scaled rows"]), **_derivative_ms(problem)})
+    return {"rows": rows}
+
+
 SECTION_FUNCTIONS = {"flags": flags, "regularisation": regularisation,
                      "inner_points": inner_points, "warm": warm, "options": options,
                      "active_set": active_set, "construction": construction, "slowed": slowed,
                      "resolve_options": resolve_options, "guess_limits": guess_limits,
                      "velocity_rows": velocity_rows, "hessian_rows": hessian_rows,
                      "fallback": fallback, "stretched": stretched, "grids": grids,
-                     "row_scale": row_scale, "lanes": lanes}
+                     "row_scale": row_scale, "lanes": lanes, "first_rows": first_rows}
 
 
 # --- the results file ------------------------------------------------------------------------
@@ -1291,6 +1324,24 @@ def _lanes_md(r: dict) -> list:
     return lines
 
 
+def _first_rows_md(r: dict) -> list:
+    lines = ["fatrop's first solve on its NLP's rows as they are (the library's default) against "
+             "the re-solves' NLP with its rows scaled (`ocp.nlp.row_scaled`, p = 0: the same "
+             "values, one more layer of functions and the product with the scale at every "
+             "call), alternating, twice `--repeat` rounds; Hessian and Jacobian: ms per call "
+             "of the first solver's `nlp_hess_l` and `nlp_jac_g` in a solve(refine=False) "
+             "after the rounds.", "",
+             "| N | solve | first solve on | status | iterations | T [s] | Hessian ms | "
+             "Jacobian ms | solve s | vs scaled rows |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for row in r["rows"]:
+        kind = "solve()" if row["refine"] else "refine=False"
+        lines.append(f"| {row['N']} | {kind} | {row['first_solve']} | {row['status']} | "
+                     f"{row['iterations']} | {_T(row['T'])} | {row['hessian_ms']:.1f} | "
+                     f"{row['jacobian_ms']:.1f} | {row['seconds']:.2f} | "
+                     f"{_ratio(row['time_ratio'])} |")
+    return lines
+
+
 TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "regularisation": "2. A small jerk term in the objective",
           "inner_points": "3. Inner points per interval",
@@ -1307,7 +1358,8 @@ TITLES = {"flags": "1. Compiler flags of the point derivatives",
           "stretched": "14. The ruckig guess stretched in time",
           "grids": "15. The grids where fatrop converges",
           "row_scale": "16. The re-solves started at the previous multipliers",
-          "lanes": "17. The point derivatives in vector lanes"}
+          "lanes": "17. The point derivatives in vector lanes",
+          "first_rows": "18. fatrop's first solve without the rows' scale"}
 WRITERS = {"flags": _flags_md, "regularisation": _regularisation_md,
            "inner_points": _inner_points_md, "warm": _warm_md, "options": _options_md,
            "active_set": _active_set_md, "construction": _construction_md,
@@ -1315,7 +1367,7 @@ WRITERS = {"flags": _flags_md, "regularisation": _regularisation_md,
            "guess_limits": _guess_limits_md, "velocity_rows": _velocity_rows_md,
            "hessian_rows": _hessian_rows_md, "fallback": _fallback_md,
            "stretched": _stretched_md, "grids": _grids_md, "row_scale": _row_scale_md,
-           "lanes": _lanes_md}
+           "lanes": _lanes_md, "first_rows": _first_rows_md}
 
 
 def write(results: dict, out: Path, N: int) -> None:

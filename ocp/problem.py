@@ -1096,7 +1096,7 @@ class Problem:
         # bounds of g, which rows are equalities (for fatrop), per stage row -> index in g
         self._lbg, self._ubg, equality, self._g_index = nlp.row_layout(
             fns, N, start.size1_out(0), goal.size1_out(0))
-        self._fns, self._warm = fns, None
+        self._fns, self._warm, self._accurate = fns, None, None
         # simple bounds: q at the inner nodes, T
         self._lbx, self._ubx = self._variable_bounds(nx, nu)
 
@@ -1135,13 +1135,19 @@ class Problem:
                 maps, fns, start, goal, N, self._time_term, end_term, self._objective_scale,
                 lagrangian_gradient=self.solver == "fatrop")
         self._equality = equality
+
+        def with_derivatives(derivatives) -> dict:
+            if derivatives is None:
+                return dict(opts)
+            return {**opts, **backends.derivative_options(self.solver, derivatives)}
+
+        self._solver = backends.nlp_solver(self.solver, problem, with_derivatives(derivatives))
+        # the re-solves' dual warm start (nlp.row_scaled) scales the rows of their solver only:
+        # the first solve has no multipliers to start at, and the scale costs it time per call
         self._row_scaled = self.solver in backends.ROW_SCALED
-        if self._row_scaled:  # the re-solves' dual warm start (nlp.row_scaled)
+        if self._row_scaled:
             problem, derivatives = nlp.row_scaled(problem, derivatives)
-        if derivatives is not None:
-            opts.update(backends.derivative_options(self.solver, derivatives))
-        self._solver = backends.nlp_solver(self.solver, problem, opts)
-        self._nlp_args = (problem, opts)
+        self._nlp_args = (problem, with_derivatives(derivatives))
         self.build_seconds = time.perf_counter() - t0
 
     def _barrier_scale(self, eval_map, start, goal, end_term, opts: dict) -> float:
@@ -1412,10 +1418,11 @@ class Problem:
 
         def run(solver, start, multipliers=None):
             """One solve from ``start`` (a previous result's multipliers too, if given: for
-            fatrop through the rows' scale, :func:`ocp.nlp.row_scaled`)."""
+            fatrop's re-solves through the rows' scale, :func:`ocp.nlp.row_scaled`)."""
             nonlocal iterations
+            scaled = self._row_scaled and solver is not self._solver
             warm, c = {}, np.ones(lbg.size)
-            if multipliers is not None and self._row_scaled:
+            if multipliers is not None and scaled:
                 warm["p"] = nlp.warm_row_scale(multipliers["lam_g"], self._equality,
                                                backends.WARM_MULTIPLIER_FLOOR)
                 c = np.exp(warm["p"])
@@ -1423,7 +1430,7 @@ class Problem:
                 warm = {"lam_g0": multipliers["lam_g"], "lam_x0": multipliers["lam_x"]}
             result = solver(x0=start, lbx=self._lbx, ubx=self._ubx, lbg=c * lbg, ubg=c * ubg,
                             **warm)
-            if self._row_scaled:  # the multipliers and rows of the unscaled NLP
+            if scaled:  # the multipliers and rows of the unscaled NLP
                 result = {**result, "lam_g": ca.DM(c) * result["lam_g"],
                           "g": result["g"] / ca.DM(c)}
             stats = solver.stats()
@@ -1444,15 +1451,15 @@ class Problem:
         first_objective, accurate = solution.objective, True
         while refine and self.refinements < MAX_REFINEMENTS:
             if self._tighten(solution, lbg, ubg):
-                solver = self._warm_solver()
+                solver, accurate_next = self._warm_solver(), self.solver != "fatrop"
             elif accurate or _gap(solution.objective, first_objective) <= REFINE_GAP:
                 break
             else:  # the early-stopped re-solves left too much of the objective: once accurately
-                solver = self._solver
+                solver, accurate_next = self._accurate_resolver(), True
             self.refinements += 1
             previous = result
             result, stats = run(solver, previous["x"], previous)
-            accurate = solver is self._solver or self.solver != "fatrop"
+            accurate = accurate_next
             if not stats.get("success", False):  # a warm start can mislead: once more, cold
                 result, stats = run(self._solver, previous["x"])
                 accurate = True
@@ -1470,7 +1477,7 @@ class Problem:
             solution = plan(result, stats)
             if not accurate and self._node_violation(solution) > NODE_TOLERANCE:
                 # the early stop left a row outside its bound at a node: finish accurately
-                result, stats = run(self._solver, result["x"], result)
+                result, stats = run(self._accurate_resolver(), result["x"], result)
                 accurate = True
                 solution = plan(result, stats)
             self._check_nodes(solution)
@@ -1530,6 +1537,16 @@ class Problem:
             y.append(np.tile(solution.design["stiffness"], (m, 1)))
         rows = np.asarray(self._point_rows.map(m)(np.hstack(y).T)[0]).T.reshape(N, R + 1, n_p)
         return nlp.tighten(rows, fns, self._g_index, lbg, ubg, R, REFINE_TRIGGER, REFINE_FACTOR)
+
+    def _accurate_resolver(self):
+        """The solver of an accurate re-solve from a previous solution and its multipliers:
+        for fatrop the re-solves' NLP (its rows scaled, :func:`ocp.nlp.row_scaled`) at the
+        first solve's tolerance, built at its first use; else the first solve's solver."""
+        if not self._row_scaled:
+            return self._solver
+        if self._accurate is None:
+            self._accurate = backends.nlp_solver(self.solver, *self._nlp_args)
+        return self._accurate
 
     def _warm_solver(self):
         """The solver of the re-solves: the same NLP, started from the previous solution and

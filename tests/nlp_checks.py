@@ -24,9 +24,10 @@ def assert_stage_derivatives_equal_ad(make_problem) -> None:
     compiled, placed stage by stage) equal CasADi's AD of the whole expanded NLP, at a
     perturbed guess, to 1e-12 relative: for IPOPT the constraint Jacobian, the (upper
     triangle of the) Lagrangian Hessian and the objective gradient; for fatrop the functions
-    it is given instead, with its rows scaled (:func:`ocp.nlp.row_scaled`, a random scale): the
-    rows and their Jacobian, the Lagrangian's gradient ``lam_f grad f + J^T (s lam)`` with the
-    full Hessian, and the objective gradient.
+    it is given instead, those of the first solve and those of the re-solves, whose rows are
+    scaled (:func:`ocp.nlp.row_scaled`, a random scale): the rows and their Jacobian, the
+    Lagrangian's gradient ``lam_f grad f + J^T (s lam)`` with the full Hessian, and the
+    objective gradient.
 
     Parameters
     ----------
@@ -53,24 +54,26 @@ def assert_stage_derivatives_equal_ad(make_problem) -> None:
         for u, v in zip(a, b, strict=True):
             _close(u.full(), v.full())
 
-    # fatrop's rows come scaled by exp(p) (ocp.nlp.row_scaled): row i times s_i, its
-    # multiplier lam_i standing for s_i lam_i of the reference's row
+    # fatrop's re-solves get their rows scaled by exp(p) (ocp.nlp.row_scaled): row i times
+    # s_i, its multiplier lam_i standing for s_i lam_i of the reference's row; the first
+    # solve's solver has the rows as they are (s = 1, no p)
     fatrop = make_problem("fatrop", {"structured_derivatives": True})
     fatrop._build()
     c = fatrop._objective_scale  # fatrop's NLP objective is c times IPOPT's (the reference)
-    p = 0.5 * rng.normal(size=lam.size)
-    s = np.exp(p)
     g, J = (v.full() for v in reference.get_function("nlp_jac_g")(x, []))
     grad = c * reference.get_function("nlp_grad_f")(x, [])[1].full().reshape(-1)
-    H = reference.get_function("nlp_hess_l")(x, [], c * lam_f, s * lam).full()
-    H = H + np.triu(H, 1).T
-    gs, Js = fatrop._solver.get_function("nlp_jac_g")(x, p)
-    _close(gs.full().reshape(-1), s * g.reshape(-1))
-    _close(Js.full(), s[:, None] * J)
-    grad_lag, hess = fatrop._solver.get_function("nlp_hess_l")(x, p, lam_f, lam)
-    _close(grad_lag.full().reshape(-1), lam_f * grad + J.T @ (s * lam))
-    _close(hess.full(), H)
-    _close(fatrop._solver.get_function("nlp_grad_f")(x, p).full().reshape(-1), grad)
-    out = fatrop._solver.get_function("nlp_grad")(x, p, lam_f, lam)
-    _close(out[1].full().reshape(-1), s * g.reshape(-1))
-    _close(out[2].full().reshape(-1), lam_f * grad + J.T @ (s * lam))
+    scaled = 0.5 * rng.normal(size=lam.size)
+    for solver, p in ((fatrop._solver, []), (fatrop._warm_solver(), scaled)):
+        s = np.exp(p) if len(p) else np.ones(lam.size)
+        H = reference.get_function("nlp_hess_l")(x, [], c * lam_f, s * lam).full()
+        H = H + np.triu(H, 1).T
+        gs, Js = solver.get_function("nlp_jac_g")(x, p)
+        _close(gs.full().reshape(-1), s * g.reshape(-1))
+        _close(Js.full(), s[:, None] * J)
+        grad_lag, hess = solver.get_function("nlp_hess_l")(x, p, lam_f, lam)
+        _close(grad_lag.full().reshape(-1), lam_f * grad + J.T @ (s * lam))
+        _close(hess.full(), H)
+        _close(solver.get_function("nlp_grad_f")(x, p).full().reshape(-1), grad)
+        out = solver.get_function("nlp_grad")(x, p, lam_f, lam)
+        _close(out[1].full().reshape(-1), s * g.reshape(-1))
+        _close(out[2].full().reshape(-1), lam_f * grad + J.T @ (s * lam))

@@ -308,8 +308,8 @@ def test_refinement_gap_calls_an_accurate_re_solve(fatrop_torque_bound, monkeypa
 def test_early_stop_outside_a_bound_at_a_node_is_finished_accurately(fatrop_torque_bound,
                                                                       monkeypatch):
     """Where an early-stopped re-solve leaves a row outside its bound at a node (made to
-    happen here once), that re-solve is finished by the accurate solver, and the plan still
-    keeps its limits on the continuous motion (Pinocchio)."""
+    happen here once), that re-solve is finished at the first solve's tolerance, and the plan
+    still keeps its limits on the continuous motion (Pinocchio)."""
     from ocp import pinocchio_check
 
     _, _, problem = fatrop_torque_bound
@@ -337,6 +337,8 @@ def test_early_stop_outside_a_bound_at_a_node_is_finished_accurately(fatrop_torq
     monkeypatch.setattr(problem, "_node_violation", node_violation)
     monkeypatch.setattr(problem, "_solver", Logged(problem._solver, "accurate"))
     monkeypatch.setattr(problem, "_warm", Logged(problem._warm_solver(), "early"))
+    # fatrop's accurate re-solves from a previous solution: the re-solves' scaled NLP
+    monkeypatch.setattr(problem, "_accurate", Logged(problem._accurate_resolver(), "accurate"))
     sol = problem.solve()
     assert len(flagged) == 1
     after = [label for label, n in log if n == 1]

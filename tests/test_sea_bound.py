@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ocp import nlp, panda, pinocchio_check
+from ocp import backends, nlp, panda, pinocchio_check
 from ocp.backends import WARM_MULTIPLIER_FLOOR
 from ocp.problem import REFINE_GAP, REFINE_TRIGGER
 
@@ -52,9 +52,11 @@ def test_fatrop_re_solves_start_at_the_previous_multipliers():
     problem._build()
     bounds = {"lbx": problem._lbx, "ubx": problem._ubx}
     x0 = np.clip(problem._initial_point(problem.ruckig_guess()), problem._lbx, problem._ubx)
-    solver = problem._solver
-    first = solver(x0=x0, lbg=problem._lbg, ubg=problem._ubg, **bounds)
-    assert solver.stats()["success"]
+    first = problem._solver(x0=x0, lbg=problem._lbg, ubg=problem._ubg, **bounds)
+    assert problem._solver.stats()["success"]
+    # the re-solves' NLP (its rows scaled by p) at the first solve's tolerance, so that the
+    # two starts reach the same objective
+    solver = backends.nlp_solver("fatrop", *problem._nlp_args)
     inequality = ~problem._equality
     lbg, ubg = problem._lbg.copy(), problem._ubg.copy()
     lbg[inequality] *= 0.99
