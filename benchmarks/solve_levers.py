@@ -885,27 +885,21 @@ def lanes(args) -> dict:
     return {"rows": rows, "target": list(vector_code.vector_target())}
 
 
-class _FirstOnScaledRows:
-    """``problem`` with its first solve on the re-solves' NLP, whose rows are scaled
+def _first_on_scaled_rows(problem):
+    """``problem`` (built) with its first solve on the re-solves' NLP, whose rows are scaled
     (``ocp.nlp.row_scaled``; p = 0, the first solve's tolerance), as fatrop's first solve ran
     before the first solver kept the rows as they are."""
-
-    def __init__(self, problem):
-        self.problem = problem
-        problem._solver = backends.nlp_solver(problem.solver, *problem._nlp_args)
-
-    def solve(self, guess=None, refine: bool = True):
-        return self.problem.solve(guess, refine=refine)
+    problem._solver = backends.nlp_solver(problem.solver, *problem._nlp_args)
+    return problem
 
 
 def first_rows(args) -> dict:
     rows = []
     for refine in (False, True):
         problems = {"rows as they are": panda.min_time_problem(args.N).build(),
-                    "scaled rows": _FirstOnScaledRows(panda.min_time_problem(args.N).build())}
+                    "scaled rows": _first_on_scaled_rows(panda.min_time_problem(args.N).build())}
         runs = _alternate(problems, refine, 2 * args.repeat)
-        for label in problems:
-            problem = getattr(problems[label], "problem", problems[label])
+        for label, problem in problems.items():
             problem.solve(refine=False)
             rows.append({"N": args.N, "refine": refine, "first_solve": label,
                          **_row(runs[label], runs["scaled rows"]), **_derivative_ms(problem)})

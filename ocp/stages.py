@@ -255,8 +255,7 @@ def stage_functions(n: int, N: int, D: np.ndarray, limits: dict, objective_weigh
                 values[i] += ca.horzsplit(out, out.size2() // lanes)[:len(group)]
         return values
 
-    y_sym = ca.SX.sym("y", point.size1_in(0))
-    jac_y = ca.jacobian(point(y_sym)[0], y_sym).sparsity()
+    jac_y = point.jac_sparsity(0, 0)
     hess_y = ca.Sparsity.dense(point.size1_in(0), point.size1_in(0))
 
     def jac_pattern(Sj):

@@ -14,6 +14,14 @@ from __future__ import annotations
 import casadi as ca
 
 
+def symmetric(A: ca.SX) -> ca.SX:
+    """The symmetric matrix of ``A``'s upper triangle: the entries below the diagonal are the
+    same expressions as those above (computing them as products of their own would repeat
+    the sums in another order, which common-subexpression elimination does not merge)."""
+    upper = ca.triu(A)
+    return upper + ca.tril(upper.T, False)
+
+
 def point_builder(point: ca.Function, physical: ca.Function, n: int, nd: int, has_e: bool,
                   pattern: ca.Sparsity):
     """``build()`` for :func:`ocp.compiled.compile_functions`: :func:`point_derivatives` of
@@ -71,7 +79,7 @@ def point_derivatives(point: ca.Function, physical: ca.Function, n: int, nd: int
     eT = ca.DM.zeros(5 * n + 1 + nd, 1)
     eT[5 * n] = 1.0  # T's place in y
     second = ca.mtimes(pT, eT.T) + ca.mtimes(eT, pT.T) - TT * ca.mtimes(eT, eT.T)
-    H = ca.mtimes([D.T, Hv, D]) + second
+    H = symmetric(ca.mtimes([D.T, Hv, D])) + second
     if has_e:  # mu T E(v): the explicit T times v
         cross = ca.mtimes(D.T, mu * gE)
         H = H + ca.mtimes(cross, eT.T) + ca.mtimes(eT, cross.T)
@@ -86,6 +94,6 @@ def point_derivatives(point: ca.Function, physical: ca.Function, n: int, nd: int
     jac = ca.Function("ocp_point_jac", inputs, [R, ca.mtimes(Jy, S)], ["x", "S", "c"],
                       ["rows", "jac"], {"cse": True})
     hess = ca.Function("ocp_point_hess", [*inputs, lam_p, mu],
-                       [ca.mtimes([S.T, H, S]), ca.mtimes(S.T, g)],
+                       [symmetric(ca.mtimes([S.T, H, S])), ca.mtimes(S.T, g)],
                        ["x", "S", "c", "lam", "sigma"], ["hess", "grad"], {"cse": True})
     return [point, jac, hess]

@@ -23,16 +23,15 @@ from pathlib import Path
 
 import casadi as ca
 
-#: the operations of CasADi's SX whose generated C works on vector types: arithmetic, and the
-#: functions that :data:`LANE_FUNCTIONS` apply lane by lane. Their derivatives stay within the
-#: set (comparisons, ``fabs``, ``fmin``/``fmax``, ``if_else``, ``pow`` and ``atan2`` do not).
-VECTOR_OPERATIONS = frozenset(getattr(ca, f"OP_{name}") for name in (
-    "ASSIGN", "INPUT", "OUTPUT", "CONST", "PARAMETER", "ADD", "SUB", "MUL", "DIV", "NEG",
-    "SQ", "TWICE", "INV", "SIN", "COS", "TAN", "EXP", "LOG", "SQRT", "ASIN", "ACOS", "ATAN",
-    "SINH", "COSH", "TANH"))
-#: the C math functions of :data:`VECTOR_OPERATIONS`, evaluated lane by lane
+#: the C math functions that the vector code evaluates lane by lane
 LANE_FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt", "asin", "acos", "atan", "sinh",
                   "cosh", "tanh")
+#: the operations of CasADi's SX whose generated C works on vector types: arithmetic and
+#: :data:`LANE_FUNCTIONS`. Their derivatives stay within the set (comparisons, ``fabs``,
+#: ``fmin``/``fmax``, ``if_else``, ``pow`` and ``atan2`` do not).
+VECTOR_OPERATIONS = frozenset(getattr(ca, f"OP_{name.upper()}") for name in (
+    "assign", "input", "output", "const", "add", "sub", "mul", "div", "neg", "sq", "twice",
+    "inv", *LANE_FUNCTIONS))
 #: the vector type of the generated code
 VECTOR_TYPE = "ocp_vreal"
 
